@@ -1,0 +1,1 @@
+"""The host: the paper's GA, evaluators, run directories, analyses, and the ``rover`` CLI."""

@@ -1,0 +1,1 @@
+"""The ``rover`` command line: one entry point, subcommands registered by ``cmd_*`` modules."""

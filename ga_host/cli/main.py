@@ -1,0 +1,47 @@
+"""Entry point of ``rover``: builds the parser from every ``cmd_*`` module and dispatches."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from ga_host import cli as cli_pkg
+from ga_host.cli.registry import Registry, UserError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full ``rover`` parser, every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="rover",
+        description="rover-hil: evolved Mars-rover controller as flight software on a bench "
+        "(fixed-point firmware, pymunk plant, CAN/UDS bus, GA host).",
+    )
+    reg = Registry(parser)
+    for mod in sorted(m.name for m in pkgutil.iter_modules(cli_pkg.__path__) if m.name.startswith("cmd_")):
+        importlib.import_module(f"ga_host.cli.{mod}").register(reg)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``rover``; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "_handler", None)
+    if handler is None:
+        (getattr(args, "_group_parser", None) or parser).print_help(sys.stderr)
+        return 2
+    try:
+        rc = handler(args)
+    except UserError as exc:
+        print(f"rover: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("rover: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Subcommand registry for the ``rover`` CLI and the user-error convention.
+
+Each ``ga_host/cli/cmd_*.py`` module defines ``register(reg: Registry)`` and
+adds its commands with ``reg.command("trace", "decode", help=...)``; group
+parsers ("trace", "genome", ...) are shared, so several modules can add to one
+group. Handlers take the parsed ``argparse.Namespace`` and return an exit code.
+Bad user input raises :class:`UserError`: one line on stderr, exit 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from typing import Any
+
+Handler = Callable[[argparse.Namespace], int | None]
+
+
+class UserError(Exception):
+    """Bad input from the user: reported as one clear line, exit code 2."""
+
+    exit_code = 2
+
+
+class Registry:
+    """Holds the top-level parser and lazily created command groups."""
+
+    def __init__(self, parser: argparse.ArgumentParser) -> None:
+        self._sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def group(self, name: str, help: str) -> argparse._SubParsersAction:
+        """The subparsers of command group ``name`` (created on first use)."""
+        if name not in self._groups:
+            p = self._sub.add_parser(name, help=help, description=help)
+            sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
+            p.set_defaults(_group_parser=p)
+            self._groups[name] = sub
+        return self._groups[name]
+
+    def command(
+        self,
+        group: str | None,
+        name: str,
+        help: str,
+        handler: Handler,
+        group_help: str = "",
+    ) -> argparse.ArgumentParser:
+        """Add ``rover [GROUP] NAME``; returns its parser for the caller's arguments."""
+        sub = self._sub if group is None else self.group(group, group_help or f"{group} commands")
+        p = sub.add_parser(name, help=help, description=help)
+        p.set_defaults(_handler=handler)
+        return p
+
+
+def print_json(obj: Any) -> None:
+    """The one JSON object a ``--json`` command prints on stdout."""
+    json.dump(obj, sys.stdout, indent=2, sort_keys=True)
+    sys.stdout.write("\n")
+    sys.stdout.flush()
