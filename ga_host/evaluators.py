@@ -1,0 +1,188 @@
+"""Evaluators: where a batch of genomes is run -- in this process, a local process pool, or a Dask cluster.
+
+Every evaluator has the fast path's signature,
+``evaluate(genomes_q14 (G, 43) int16, terrain, trials, cycles, seed) -> EvalResult``, and
+returns the same bytes whichever it is: the plant guarantees that trial ``i`` of seed ``S``
+is the same trial for every genome, batch size and process, so splitting a generation's
+genomes into chunks and running the chunks anywhere cannot change a result.
+
+Chunks are strided (genome ``k`` goes to chunk ``k % n``), which spreads the offspring
+of each parent -- similar survival times, hence similar costs -- over the chunks.
+
+A new kind of evaluator (e.g. the HIL loop over a bus) plugs in with
+:func:`register_evaluator`; the CLI offers every registered name under ``--evaluator``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Protocol
+
+import numpy as np
+
+
+class Evaluator(Protocol):
+    """Runs genomes on the plant: the interface every evaluator implements."""
+
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+        """(G, 43) int16 genomes -> the plant's ``EvalResult`` with per-genome rows in input order."""
+        ...
+
+    def close(self) -> None:
+        """Release workers / connections."""
+        ...
+
+
+def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+    """The unit of work sent to a worker (a module-level function so it pickles by name)."""
+    from plant.evaluate import evaluate
+
+    return evaluate(np.ascontiguousarray(genomes_q14, dtype=np.int16), terrain, trials, cycles, seed)
+
+
+def warm_worker(terrains: tuple[str, ...]) -> None:
+    """Worker initializer: import the plant and build the terrains once per process, not per chunk."""
+    import plant.evaluate as pe
+
+    prepare = getattr(pe, "prepare_terrain", None) or getattr(pe, "get_terrain", None)
+    if prepare is not None:
+        for t in terrains:
+            prepare(t)
+
+
+def split_strided(n_items: int, n_chunks: int) -> list[np.ndarray]:
+    """Indices of ``n_items`` in ``min(n_chunks, n_items)`` strided chunks: chunk k = k, k+n, k+2n, ..."""
+    n = max(1, min(n_chunks, n_items))
+    return [np.arange(k, n_items, n) for k in range(n)]
+
+
+def merge_results(parts: list[Any], index_sets: list[np.ndarray], n_items: int) -> Any:
+    """Reassemble chunk results (dataclasses of per-genome arrays) into one, rows in genome order."""
+    first = parts[0]
+    merged = {}
+    for f in dataclasses.fields(first):
+        arrays = [np.asarray(getattr(p, f.name)) for p in parts]
+        out = np.empty((n_items, *arrays[0].shape[1:]), dtype=arrays[0].dtype)
+        for idx, arr in zip(index_sets, arrays, strict=True):
+            out[idx] = arr
+        merged[f.name] = out
+    return type(first)(**merged)
+
+
+class InProcessEvaluator:
+    """The whole batch in this process: one plant batch of G x trials rovers."""
+
+    name = "in-process"
+
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+        return evaluate_chunk(genomes_q14, terrain, trials, cycles, seed)
+
+    def close(self) -> None:
+        pass
+
+
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """forkserver where available (no inherited threads/locks from the parent), else spawn."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
+class PoolEvaluator:
+    """A persistent pool of ``workers`` local processes; each generation is split in ``workers`` chunks."""
+
+    name = "process-pool"
+
+    def __init__(self, workers: int, terrains: tuple[str, ...] = ()) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(),
+                                         initializer=warm_worker, initargs=(tuple(terrains),))
+
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+        g = np.asarray(genomes_q14, dtype=np.int16)
+        index_sets = split_strided(len(g), self.workers)
+        futures = [self._pool.submit(evaluate_chunk, g[idx], terrain, trials, cycles, seed) for idx in index_sets]
+        return merge_results([f.result() for f in futures], index_sets, len(g))
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskEvaluator:
+    """Sends the same chunks to a ``dask.distributed`` scheduler at ``address`` (one chunk per worker thread)."""
+
+    name = "dask"
+
+    def __init__(self, address: str, chunks: int | None = None, terrains: tuple[str, ...] = ()) -> None:
+        from distributed import Client
+
+        self._client = Client(address, timeout=30)
+        self._chunks = chunks
+        if terrains:
+            self._client.run(warm_worker, tuple(terrains))
+
+    def _n_chunks(self) -> int:
+        if self._chunks:
+            return self._chunks
+        threads = sum(self._client.nthreads().values())
+        return max(1, threads)
+
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+        g = np.asarray(genomes_q14, dtype=np.int16)
+        index_sets = split_strided(len(g), self._n_chunks())
+        futures = [self._client.submit(evaluate_chunk, g[idx], terrain, trials, cycles, seed, pure=False)
+                   for idx in index_sets]
+        return merge_results(self._client.gather(futures), index_sets, len(g))
+
+    def close(self) -> None:
+        self._client.close()
+
+
+def default_workers() -> int:
+    """All cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return os.cpu_count() or 1
+
+
+EvaluatorFactory = Callable[..., Evaluator]
+_FACTORIES: dict[str, EvaluatorFactory] = {}
+
+
+def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
+    """Make ``--evaluator NAME`` available; ``factory(**options)`` builds the evaluator."""
+    _FACTORIES[name] = factory
+
+
+def evaluator_names() -> tuple[str, ...]:
+    return tuple(_FACTORIES)
+
+
+def _fast_factory(workers: int = 1, scheduler: str | None = None, terrains: tuple[str, ...] = (),
+                  **_: Any) -> Evaluator:
+    if scheduler:
+        return DaskEvaluator(scheduler, terrains=terrains)
+    if workers <= 1:
+        return InProcessEvaluator()
+    return PoolEvaluator(workers, terrains=terrains)
+
+
+register_evaluator("fast", _fast_factory)
+
+
+def make_evaluator(kind: str = "fast", **options: Any) -> Evaluator:
+    """Build a registered evaluator: ``fast`` takes ``workers``, ``scheduler`` (Dask address), ``terrains``."""
+    if kind not in _FACTORIES:
+        raise ValueError(f"unknown evaluator {kind!r} (available: {', '.join(_FACTORIES)})")
+    return _FACTORIES[kind](**options)
+
+
+def fitness_of(result: Any) -> np.ndarray:
+    """Paper eq. 2 per genome: the mean over trials of the per-trial fitness."""
+    return np.asarray(result.fitness, dtype=np.float64).mean(axis=1)

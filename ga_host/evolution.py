@@ -1,0 +1,122 @@
+"""The evolution loop: GA + evaluator + run directory, generation by generation, resumable.
+
+Per generation ``g``: draw the generation's trial seed, evaluate the (quantized)
+population, record the row and the best genome, breed the next population, write the
+checkpoint. The next population is bred even after the last generation, so a finished
+run can be extended with ``--resume --generations MORE`` exactly as if it had been
+asked for more generations from the start.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.genome import quantize
+from firmware_model.spec import N_GENES
+from ga_host.evaluators import Evaluator, fitness_of
+from ga_host.ga import (
+    GAParams,
+    generation_stats,
+    initial_population,
+    make_generators,
+    next_generation,
+    next_trial_seed,
+    rank,
+)
+from ga_host.progress import NullProgress, Progress
+from ga_host.rundir import Checkpoint, RunDir, RunDirError, population_from_q14
+
+
+@dataclass
+class RunSummary:
+    """What ``rover evolve --json`` reports."""
+
+    out: str
+    generations: int
+    resumed_from: int | None
+    generations_run: int
+    best: float
+    mean: float
+    best_threshold: float
+    mean_threshold: float
+    best_genome: str
+    seconds: float
+    seconds_per_generation: float
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _restore(run: RunDir, params: GAParams) -> tuple[int, np.ndarray, np.random.Generator, np.random.Generator,
+                                                      list[dict]]:
+    """State to continue from: the checkpoint's, or a fresh start if none was written yet."""
+    rng_ga, rng_trials = make_generators(params.seed)
+    cp = run.read_checkpoint()
+    if cp is None:
+        return 0, initial_population(rng_ga, params.population), rng_ga, rng_trials, []
+    mine = {k: v for k, v in params.to_dict().items() if k != "generations"}
+    theirs = {k: v for k, v in cp.params.items() if k != "generations"}
+    if mine != theirs:
+        diff = sorted(k for k in mine if mine[k] != theirs.get(k))
+        raise RunDirError(f"{run.checkpoint_path} is from another config (differs in {', '.join(diff)})")
+    if cp.population_q14.shape != (params.population, N_GENES):
+        raise RunDirError(f"{run.checkpoint_path}: population shape {cp.population_q14.shape} does not match")
+    if cp.next_generation > params.generations:
+        raise RunDirError(f"{run.path} has already run {cp.next_generation} generations; "
+                          f"--generations {params.generations} would shrink it")
+    rng_ga.bit_generator.state = cp.rng_ga_state
+    rng_trials.bit_generator.state = cp.rng_trials_state
+    return cp.next_generation, population_from_q14(cp.population_q14), rng_ga, rng_trials, list(cp.rows)
+
+
+def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool = False,
+           evaluator_name: str = "fast", progress: Progress | None = None) -> RunSummary:
+    """Run (or continue) an evolution in ``run``; returns the final summary."""
+    progress = progress or NullProgress()
+    if resume:
+        start, pop, rng_ga, rng_trials, rows = _restore(run, params)
+        resumed_from: int | None = start
+        run.write_config(params, evaluator_name)  # may extend generations
+        run.write_rows(rows)
+    else:
+        run.create(params, evaluator_name)
+        rng_ga, rng_trials = make_generators(params.seed)
+        pop, start, rows, resumed_from = initial_population(rng_ga, params.population), 0, [], None
+    t_run = time.perf_counter()
+    progress.start(params.generations, min(start, params.generations))
+    try:
+        for g in range(start, params.generations):
+            t0 = time.perf_counter()
+            trial_seed = next_trial_seed(rng_trials)
+            result = evaluator.evaluate(quantize(pop), params.terrain, params.trials, params.cycles, trial_seed)
+            fit = fitness_of(result)
+            stats = generation_stats(g, pop, fit)
+            nxt = next_generation(pop, fit, rng_ga, params)
+            run.write_best_genome(g, pop[stats.best_index])
+            if g == params.generations - 1:
+                run.write_last_population(pop, fit, rank(fit))
+            row = {"generation": g, "best": stats.best, "mean": stats.mean, "std": stats.std,
+                   "best_threshold": stats.best_threshold, "mean_threshold": stats.mean_threshold,
+                   "seconds": time.perf_counter() - t0, "trial_seed": trial_seed, "best_index": stats.best_index}
+            rows.append(row)
+            run.append_row(row)
+            run.write_checkpoint(Checkpoint(params=params.to_dict(), next_generation=g + 1,
+                                            population_q14=quantize(nxt), rng_ga_state=rng_ga.bit_generator.state,
+                                            rng_trials_state=rng_trials.bit_generator.state, rows=rows))
+            pop = nxt
+            progress.update(row)
+    finally:
+        progress.close()
+    if not rows:
+        raise RunDirError(f"{run.path}: no generation was run")
+    last = rows[-1]
+    ran = params.generations - start if start < params.generations else 0
+    elapsed = time.perf_counter() - t_run
+    return RunSummary(out=str(run.path), generations=params.generations, resumed_from=resumed_from,
+                      generations_run=max(0, ran), best=last["best"], mean=last["mean"],
+                      best_threshold=last["best_threshold"], mean_threshold=last["mean_threshold"],
+                      best_genome=str(run.best_genome_path(int(last["generation"]))), seconds=elapsed,
+                      seconds_per_generation=elapsed / ran if ran else 0.0)

@@ -1,0 +1,91 @@
+"""Progress reporting of an evolution on stderr: a tqdm bar on a terminal, one line per generation in a log.
+
+Both show the generation, best and mean fitness, the best individual's threshold, the
+rate (seconds per generation) and the ETA. Nothing here goes to stdout.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Protocol, TextIO
+
+
+class Progress(Protocol):
+    """What the evolution loop reports to."""
+
+    def start(self, total: int, initial: int) -> None: ...
+
+    def update(self, row: dict) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class NullProgress:
+    """Reports nothing."""
+
+    def start(self, total: int, initial: int) -> None:
+        pass
+
+    def update(self, row: dict) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class BarProgress:
+    """tqdm bar over generations with best / mean / threshold in the postfix."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self._stream = stream or sys.stderr
+        self._bar = None
+
+    def start(self, total: int, initial: int) -> None:
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=total, initial=initial, file=self._stream, unit="gen", desc="evolve",
+                         dynamic_ncols=True, smoothing=0.3)
+
+    def update(self, row: dict) -> None:
+        assert self._bar is not None, "start() first"
+        self._bar.set_postfix_str(f"gen {int(row['generation'])} best {row['best']:.4f} mean {row['mean']:.4f} "
+                                  f"thr {row['best_threshold']:.3f}", refresh=False)
+        self._bar.update(1)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+class LogProgress:
+    """One plain line per generation (for logs and pipes, where a bar would be noise)."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self._stream = stream or sys.stderr
+        self._total = 0
+        self._done = 0
+        self._t0 = 0.0
+
+    def start(self, total: int, initial: int) -> None:
+        self._total, self._done, self._t0 = total, initial, time.perf_counter()
+        self._initial = initial
+
+    def update(self, row: dict) -> None:
+        self._done += 1
+        elapsed = time.perf_counter() - self._t0
+        rate = elapsed / max(1, self._done - self._initial)
+        eta = rate * (self._total - self._done)
+        print(f"evolve gen {int(row['generation'])} ({self._done}/{self._total}) best {row['best']:.4f} "
+              f"mean {row['mean']:.4f} thr {row['best_threshold']:.3f} mean-thr {row['mean_threshold']:.3f} "
+              f"{rate:.2f} s/gen eta {eta:.0f} s", file=self._stream, flush=True)
+
+    def close(self) -> None:
+        pass
+
+
+def make_progress(mode: str) -> Progress:
+    """``auto`` (bar on a terminal, lines otherwise), ``bar``, ``log`` or ``none``."""
+    if mode == "auto":
+        mode = "bar" if sys.stderr.isatty() else "log"
+    return {"bar": BarProgress, "log": LogProgress, "none": NullProgress}[mode]()

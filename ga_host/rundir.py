@@ -1,0 +1,235 @@
+"""The run directory of ``rover evolve``: its layout, config, per-generation records and atomic checkpoint.
+
+Layout::
+
+    DIR/config.json              every parameter (GAParams), evaluator, versions
+    DIR/generations.csv          generation,best,mean,std,best_threshold,mean_threshold,seconds
+    DIR/genomes/best_gen_NNN.json   best genome of each generation (JSON genome file)
+    DIR/last_population/ind_NNN.json  the whole last evaluated population, index order
+    DIR/last_population/fitness.csv   index,fitness,rank of that population
+    DIR/checkpoint.json          after every generation: next generation, population (Q14),
+                                 both generators' states, the rows so far (written atomically)
+
+Generations are numbered from 0 (the random initial population). Everything that
+decides the result is in the checkpoint; on resume generations.csv is rewritten from it,
+so a kill between writing a row and writing the checkpoint cannot leave a stray row.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model.genome import dequantize, load_file, quantize, save_file, to_json_obj
+from ga_host.ga import GAParams
+
+CSV_COLUMNS = ("generation", "best", "mean", "std", "best_threshold", "mean_threshold", "seconds")
+CHECKPOINT_FORMAT = "rover-checkpoint"
+CHECKPOINT_VERSION = 1
+#: parameters that may differ between a run and its resumption (they do not change results)
+RESUMABLE_CHANGES = ("generations",)
+
+
+class RunDirError(ValueError):
+    """A run directory that cannot be used as asked (exists, other config, corrupt)."""
+
+
+def versions() -> dict[str, str]:
+    """Versions of what decides the numbers: python, numpy, pymunk, this project."""
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    for dist in ("pymunk", "rover-hil"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "unknown"
+    return out
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file, fsync and ``os.replace`` (never a torn file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def format_row(row: dict) -> list[str]:
+    """A generations.csv row: floats with repr precision (exact round trip), ints as ints."""
+    return [str(int(row[c])) if c == "generation" else repr(float(row[c])) for c in CSV_COLUMNS]
+
+
+def rows_to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for r in rows:
+        w.writerow(format_row(r))
+    return buf.getvalue()
+
+
+@dataclass
+class Checkpoint:
+    """The state between two generations: enough to continue bit for bit."""
+
+    params: dict
+    next_generation: int
+    population_q14: np.ndarray  #: (P, 43) int16: the population about to be evaluated
+    rng_ga_state: dict
+    rng_trials_state: dict
+    rows: list[dict]
+
+
+class RunDir:
+    """One evolution's directory (see the module docstring for the layout)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    @property
+    def config_path(self) -> Path:
+        return self.path / "config.json"
+
+    @property
+    def csv_path(self) -> Path:
+        return self.path / "generations.csv"
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.path / "checkpoint.json"
+
+    @property
+    def genomes_dir(self) -> Path:
+        return self.path / "genomes"
+
+    @property
+    def last_population_dir(self) -> Path:
+        return self.path / "last_population"
+
+    def best_genome_path(self, generation: int) -> Path:
+        return self.genomes_dir / f"best_gen_{generation:03d}.json"
+
+    # --- creation and config -------------------------------------------------
+    def create(self, params: GAParams, evaluator: str) -> None:
+        """Start a new run: refuse a directory that already holds anything."""
+        if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
+            raise RunDirError(f"{self.path} already exists and is not empty (use --resume to continue it)")
+        self.genomes_dir.mkdir(parents=True, exist_ok=True)
+        self.write_config(params, evaluator)
+        atomic_write_text(self.csv_path, rows_to_csv([]))
+
+    def write_config(self, params: GAParams, evaluator: str) -> None:
+        cfg = {"format": "rover-run", "version": 1, "params": params.to_dict(), "evaluator": evaluator,
+               "versions": versions()}
+        atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
+
+    def read_config(self) -> dict:
+        if not self.config_path.is_file():
+            raise RunDirError(f"{self.path} is not a run directory (no config.json)")
+        try:
+            cfg = json.loads(self.config_path.read_text())
+            GAParams(**cfg["params"])
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise RunDirError(f"{self.config_path} is not a valid run config: {exc}") from exc
+        return cfg
+
+    def params(self) -> GAParams:
+        return GAParams(**self.read_config()["params"])
+
+    # --- per generation ------------------------------------------------------
+    def write_best_genome(self, generation: int, genes: np.ndarray) -> None:
+        self.genomes_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.best_genome_path(generation), json.dumps(to_json_obj(genes), indent=2) + "\n")
+
+    def append_row(self, row: dict) -> None:
+        with open(self.csv_path, "a", newline="") as fh:
+            csv.writer(fh, lineterminator="\n").writerow(format_row(row))
+
+    def write_rows(self, rows: list[dict]) -> None:
+        atomic_write_text(self.csv_path, rows_to_csv(rows))
+
+    def read_rows(self) -> list[dict]:
+        """generations.csv as dicts of floats (generation as int)."""
+        if not self.csv_path.is_file():
+            raise RunDirError(f"{self.path} has no generations.csv")
+        with open(self.csv_path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            if tuple(reader.fieldnames or ()) != CSV_COLUMNS:
+                raise RunDirError(f"{self.csv_path}: unexpected columns {reader.fieldnames}")
+            return [{k: (int(v) if k == "generation" else float(v)) for k, v in r.items()} for r in reader]
+
+    def write_last_population(self, population: np.ndarray, fitness: np.ndarray, order: np.ndarray) -> None:
+        d = self.last_population_dir
+        d.mkdir(parents=True, exist_ok=True)
+        for i, g in enumerate(population):
+            save_file(d / f"ind_{i:03d}.json", g)
+        ranks = np.empty(len(order), dtype=int)
+        ranks[order] = np.arange(len(order))
+        lines = ["index,fitness,rank"] + [f"{i},{float(f)!r},{int(r)}" for i, (f, r) in enumerate(zip(fitness, ranks,
+                                                                                                      strict=True))]
+        atomic_write_text(d / "fitness.csv", "\n".join(lines) + "\n")
+
+    def load_best_genome(self, generation: int) -> np.ndarray:
+        p = self.best_genome_path(generation)
+        if not p.is_file():
+            raise RunDirError(f"{self.path} has no best genome for generation {generation}")
+        return load_file(p)
+
+    def last_generation(self) -> int:
+        """The highest generation with a best genome on disk."""
+        files = sorted(self.genomes_dir.glob("best_gen_*.json"))
+        if not files:
+            raise RunDirError(f"{self.path} has no best genomes yet")
+        return int(files[-1].stem.rsplit("_", 1)[1])
+
+    # --- checkpoint ------------------------------------------------------------
+    def write_checkpoint(self, cp: Checkpoint) -> None:
+        obj = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "params": cp.params,
+               "next_generation": cp.next_generation,
+               "population_q14": np.asarray(cp.population_q14, dtype=np.int16).tolist(),
+               "rng_ga": cp.rng_ga_state, "rng_trials": cp.rng_trials_state, "rows": cp.rows}
+        atomic_write_text(self.checkpoint_path, json.dumps(obj) + "\n")
+
+    def read_checkpoint(self) -> Checkpoint | None:
+        """The checkpoint, or None if the run has not finished a generation yet."""
+        if not self.checkpoint_path.is_file():
+            return None
+        try:
+            obj = json.loads(self.checkpoint_path.read_text())
+            if obj.get("format") != CHECKPOINT_FORMAT or obj.get("version") != CHECKPOINT_VERSION:
+                raise RunDirError(f"{self.checkpoint_path}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} file")
+            return Checkpoint(params=obj["params"], next_generation=int(obj["next_generation"]),
+                              population_q14=np.array(obj["population_q14"], dtype=np.int16),
+                              rng_ga_state=obj["rng_ga"], rng_trials_state=obj["rng_trials"], rows=obj["rows"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, RunDirError):
+                raise
+            raise RunDirError(f"{self.checkpoint_path} is corrupt: {exc}") from exc
+
+
+def check_same_run(stored: GAParams, asked: dict, what: str) -> None:
+    """Raise RunDirError when an explicitly asked parameter differs from the stored run's (except resumables)."""
+    s = stored.to_dict()
+    for k, v in asked.items():
+        if v is None or k in RESUMABLE_CHANGES:
+            continue
+        if s.get(k) != v:
+            raise RunDirError(f"{what} was made with {k}={s.get(k)!r}, not {v!r} (a checkpoint from another config)")
+
+
+def population_from_q14(population_q14: np.ndarray) -> np.ndarray:
+    """Checkpointed Q14 population -> the float population (exact: it lives on the Q14 grid)."""
+    return dequantize(np.asarray(population_q14, dtype=np.int16))
+
+
+def population_to_q14(population: np.ndarray) -> np.ndarray:
+    return quantize(population)
