@@ -76,6 +76,19 @@ CYCLE_COUNTER_BITS = 16  #: sensory-motor cycle counter carried on the bus
 CYCLE_COUNTER_MOD = 1 << CYCLE_COUNTER_BITS
 SOFTWARE_VERSION = "rover-hil-fw 0.1.0"
 
+# --- UDS genome download (ISO 14229 on ISO-TP; CAN ids live in bus/rover.dbc) ---
+UDS_DOWNLOAD_ADDRESS = 0x00010000  #: RequestDownload memoryAddress of the staging slot
+UDS_SECURITY_LEVEL = 0x01  #: SecurityAccess level: requestSeed 0x01 / sendKey 0x02
+UDS_SECURITY_MAX_ATTEMPTS = 3  #: wrong keys before NRC 0x36 (exceededNumberOfAttempts)
+UDS_SECURITY_DELAY_S = 10.0  #: lock-out after too many wrong keys: NRC 0x37 until it passes
+UDS_S3_TIMEOUT_S = 5.0  #: S3server: a non-default session without requests falls back to default
+UDS_TRANSFER_TIMEOUT_S = 5.0  #: a download without TransferData / exit for this long is abandoned
+UDS_ROUTINE_ACTIVATE = 0xFF01  #: RoutineControl id: verify the staged image and make it active
+DID_SOFTWARE_VERSION = 0xF195  #: ASCII SOFTWARE_VERSION
+DID_ACTIVE_CRC = 0xF1A0  #: CRC32 of the active genome image, 4 bytes big-endian (0 = none)
+DID_ECU_STATE = 0xF1A1  #: EcuState, 1 byte
+DID_FAULTS = 0xF1A2  #: fault counters, 1 byte each (FaultCounters field order)
+
 # --- arena -------------------------------------------------------------------
 ARENA_SIZE_M = 60.0
 GRID_SQUARES = 20  #: exploration grid is 20 x 20 squares of 3 m
