@@ -13,8 +13,8 @@ x + 8 in steps of 1/16) and a Q14 fraction. Output, uint16 Q15 in [0, 32767]:
 Operations per evaluation: 2 compares (saturation), 1 add, 2 shifts, 1 mask,
 2 table reads, 1 subtract, 1 multiply, 1 rounding shift, 1 add. All intermediate
 values fit int32 (the difference of neighbours is <= 512, times 2**14 < 2**23).
-Maximum error against the float sigmoid over every Q26 input: see the tests
-(measured 1.6e-4 < 1/1024).
+Maximum error against the float sigmoid (tests sweep every distinct LUT input): 3.4e-4
+overall (the saturation at +-8 dominates), 6.7e-5 inside [-8, 8]; both < 1/1024.
 """
 
 from __future__ import annotations
