@@ -88,6 +88,7 @@ DID_SOFTWARE_VERSION = 0xF195  #: ASCII SOFTWARE_VERSION
 DID_ACTIVE_CRC = 0xF1A0  #: CRC32 of the active genome image, 4 bytes big-endian (0 = none)
 DID_ECU_STATE = 0xF1A1  #: EcuState, 1 byte
 DID_FAULTS = 0xF1A2  #: fault counters, 1 byte each (FaultCounters field order)
+DID_VERIFY_RESULT = 0xF1A3  #: result of the last image verification, 1 byte (0 = none / ok)
 
 # --- arena -------------------------------------------------------------------
 ARENA_SIZE_M = 60.0
