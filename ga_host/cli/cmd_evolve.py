@@ -1,0 +1,100 @@
+"""``rover evolve``: the paper's GA into a run directory, resumable, on local workers or a Dask cluster."""
+
+from __future__ import annotations
+
+import argparse
+
+from ga_host.cli.registry import Registry, UserError, print_json
+
+#: CLI flag -> GAParams field (every flag defaults to None: "the paper's value" or "the stored run's")
+PARAM_FLAGS = {
+    "population": int, "offspring": int, "mutation_rate": float, "mutation_size": float,
+    "generations": int, "trials": int, "cycles": int, "terrain": str, "seed": int,
+}
+
+
+def register(reg: Registry) -> None:
+    p = reg.command(None, "evolve", "the paper's GA (II.B) into a run directory; defaults are the paper's values",
+                    run_evolve)
+    p.add_argument("--out", required=True, metavar="DIR", help="run directory (must be new or empty unless --resume)")
+    p.add_argument("--generations", type=int, metavar="G", help="generations (default 100; may grow on --resume)")
+    p.add_argument("--population", type=int, metavar="P", help="population size (default 100)")
+    p.add_argument("--offspring", type=int, metavar="K",
+                   help="offspring per selected parent; the best P/K reproduce (default 5: best 20 of 100)")
+    p.add_argument("--mutation-rate", type=float, metavar="R", help="per-gene mutation probability (default 0.1)")
+    p.add_argument("--mutation-size", type=float, metavar="D", help="a mutation adds U[-D, D] (default 1.0)")
+    p.add_argument("--trials", type=int, metavar="N", help="trials per individual and generation (default 10)")
+    p.add_argument("--cycles", type=int, metavar="C", help="sensory-motor cycles per trial (default 3000)")
+    p.add_argument("--terrain", metavar="T", help="original | rough | obstacles (default original)")
+    p.add_argument("--seed", type=int, metavar="S", help="run seed (default 0)")
+    p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
+    p.add_argument("--evaluator", default="fast", metavar="KIND", help="evaluator (default: fast)")
+    p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
+    p.add_argument("--progress", choices=("auto", "bar", "log", "none"), default="auto",
+                   help="stderr progress: tqdm bar, one line per generation, or nothing (default: auto)")
+    p.add_argument("--json", action="store_true", help="print the final summary as one JSON object")
+
+
+def resolve_params(args: argparse.Namespace):
+    """The GAParams of this invocation: the paper's defaults, or the stored run's on --resume."""
+    from ga_host.ga import GAParams
+    from ga_host.rundir import RunDir, RunDirError, check_same_run
+
+    asked = {k: getattr(args, k) for k in PARAM_FLAGS}
+    if args.resume:
+        run = RunDir(args.out)
+        try:
+            stored = run.params()
+            check_same_run(stored, asked, str(args.out))
+        except RunDirError as exc:
+            raise UserError(str(exc)) from exc
+        merged = stored.to_dict()
+        if asked["generations"] is not None:
+            merged["generations"] = asked["generations"]
+        params = GAParams(**merged)
+    else:
+        params = GAParams(**{k: v for k, v in asked.items() if v is not None})
+    try:
+        params.validate()
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    return params
+
+
+def run_evolve(args: argparse.Namespace) -> int:
+    from ga_host.evaluators import default_workers, evaluator_names, make_evaluator
+    from ga_host.evolution import evolve
+    from ga_host.progress import make_progress
+    from ga_host.rundir import RunDir, RunDirError
+
+    params = resolve_params(args)
+    if args.evaluator not in evaluator_names():
+        raise UserError(f"unknown evaluator {args.evaluator!r} (available: {', '.join(evaluator_names())})")
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    run = RunDir(args.out)
+    if not args.resume and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
+        raise UserError(f"{run.path} already exists and is not empty (use --resume to continue it)")
+    try:
+        evaluator = make_evaluator(args.evaluator, workers=workers, scheduler=args.scheduler,
+                                   terrains=(params.terrain,))
+    except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
+        raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
+    try:
+        summary = evolve(run, params, evaluator, resume=args.resume, evaluator_name=args.evaluator,
+                         progress=make_progress(args.progress))
+    except RunDirError as exc:
+        raise UserError(str(exc)) from exc
+    finally:
+        evaluator.close()
+    out = summary.to_dict()
+    out["workers"] = None if args.scheduler else workers
+    out["scheduler"] = args.scheduler
+    if args.json:
+        print_json(out)
+    else:
+        print(f"{summary.out}: {summary.generations} generations, best {summary.best:.4f} mean {summary.mean:.4f} "
+              f"threshold {summary.best_threshold:.3f}; {summary.seconds_per_generation:.2f} s/generation")
+    return 0

@@ -1,0 +1,108 @@
+"""The paper's figures with matplotlib (Agg backend, PNG): Fig. 4 curves, Fig. 5 bars, Fig. 6 swap.
+
+Each function takes the dict an analysis in :mod:`ga_host.analyses` returned and writes
+one PNG. Nothing here computes results.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
+    """Fig. 4: max and mean fitness and the best's threshold by generation; several runs -> mean + band."""
+    plt = _pyplot()
+    a = res["aggregate"]
+    g = np.array(a["generation"])
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
+    several = len(res["runs"]) > 1
+    styles = {"best": ("max fitness", "0.15", "-"), "mean": ("mean fitness", "0.6", "-"),
+              "best_threshold": ("threshold (best individual)", "tab:blue", "--")}
+    for key, (label, color, ls) in styles.items():
+        m = np.array(a[key]["mean"])
+        ax.plot(g, m, ls, color=color, lw=2, label=label + (" (mean of runs)" if several else ""))
+        if several:
+            lo, hi = m - np.array(a[key]["std"]), m + np.array(a[key]["std"])
+            ax.fill_between(g, lo, hi, color=color, alpha=0.18, lw=0)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness / threshold")
+    ax.set_ylim(0, 1)
+    ax.set_xlim(g[0], max(g[-1], g[0] + 1))
+    ax.grid(alpha=0.3)
+    n = len(res["runs"])
+    ax.set_title(title or (f"Fitness and threshold by generation ({n} runs, band = ±1 sd)" if several
+                           else f"Fitness and threshold by generation ({Path(res['runs'][0]).name})"))
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def plot_robustness(res: dict, out: str | Path) -> None:
+    """Fig. 5: mean fitness (left) and exploration % (right) per terrain, sd over controllers, paper marks."""
+    plt = _pyplot()
+    terrains = list(res["terrains"])
+    x = np.arange(len(terrains))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4), dpi=120)
+    for ax, key, paper_key, ylabel in ((ax1, "fitness", "fitness", "mean fitness"),
+                                       (ax2, "exploration_pct", "exploration_pct", "explored terrain %")):
+        mean = [res["terrains"][t][f"{key}_mean"] for t in terrains]
+        std = [res["terrains"][t][f"{key}_std"] for t in terrains]
+        ax.bar(x, mean, yerr=std, color="0.55", capsize=4, label="ours")
+        for i, t in enumerate(terrains):
+            pts = [c[key] for c in res["terrains"][t]["controllers"].values()]
+            ax.plot(np.full(len(pts), x[i]) + np.linspace(-0.15, 0.15, len(pts)), pts, ".", color="k", ms=4)
+        paper = [res["paper"][paper_key].get(t, np.nan) for t in terrains]
+        ax.plot(x, paper, "D", color="tab:red", label="paper")
+        ax.set_xticks(x, terrains)
+        ax.set_ylabel(ylabel)
+        ax.grid(axis="y", alpha=0.3)
+    ax1.set_ylim(0, 1)
+    ax2.set_ylim(0, 100)
+    ax1.legend(fontsize=8)
+    fig.suptitle(f"Robustness: {len(res['controllers'])} controller(s), {res['trials']} trials x "
+                 f"{res['cycles']} cycles")
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def plot_threshold_swap(res: dict, curves: dict, out: str | Path) -> None:
+    """Fig. 6: (a) the run's best fitness and threshold by generation, (b) the swap test's bars."""
+    plt = _pyplot()
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), dpi=120, gridspec_kw={"width_ratios": [3, 2]})
+    run = curves["per_run"][next(iter(curves["per_run"]))]
+    g = np.arange(len(run["best"]))
+    ax1.plot(g, run["best"], "-", color="0.15", lw=2, label="max fitness")
+    ax1.plot(g, run["mean"], "-", color="0.6", lw=1.5, label="mean fitness")
+    ax1.plot(g, run["best_threshold"], "--", color="tab:blue", lw=1.5, label="threshold")
+    for gen in (res["gen"], res["threshold_of"]):
+        ax1.axvline(gen, color="tab:red", alpha=0.4, lw=1)
+    ax1.set_ylim(0, 1)
+    ax1.set_xlabel("generation")
+    ax1.set_title(f"(a) {Path(res['run']).name}")
+    ax1.legend(fontsize=8, loc="upper left")
+    ax1.grid(alpha=0.3)
+    labels = [f"{c['label']}\n(thr {c['threshold']:.2f})" for c in res["cases"]]
+    vals = [c["fitness"] for c in res["cases"]]
+    colors = ["0.3", "0.65", "0.3", "0.65"]
+    ax2.bar(np.arange(len(vals)), vals, color=colors[:len(vals)])
+    ax2.set_xticks(np.arange(len(vals)), labels, fontsize=7, rotation=15)
+    ax2.set_ylim(0, 1)
+    ax2.set_ylabel("mean fitness")
+    ax2.set_title(f"(b) threshold swap, {res['trials']} trials x {res['cycles']} cycles")
+    ax2.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
