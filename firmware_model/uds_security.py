@@ -1,0 +1,147 @@
+"""SecurityAccess 0x27 level 1: the seed -> key algorithm, the seed source and the attempt counter.
+
+Both sides use this module: the ECU (``firmware_model.uds_server``) to check a
+key, the tester (``ga_host.uds_client``) to compute it. The algorithm is
+deliberately simple and public -- it stands in for an OEM secret, it does not
+protect anything::
+
+    key = (rotl32(seed XOR 0x5EC0DE01, 7) + 0x1F2E3D4C) mod 2**32
+
+seed and key travel as 4 bytes, big-endian. Example: seed ``12 34 56 78`` ->
+key ``99 72 79 F2``.
+
+ISO 14229-1 behaviour of the ECU side (:class:`SecurityAccess`):
+
+- requestSeed (0x01) while locked sends a fresh non-zero seed; while unlocked
+  it sends the all-zero seed.
+- sendKey (0x02) must answer the last seed sent (else requestSequenceError
+  0x24); a seed is good for one key only.
+- a wrong key is invalidKey 0x35; the ``max_attempts``-th wrong key in a row is
+  exceededNumberOfAttempts 0x36 and starts the delay; during the delay every
+  requestSeed / sendKey is requiredTimeDelayNotExpired 0x37. When the delay has
+  passed one more attempt is allowed (a wrong key then restarts the delay); a
+  correct key clears the counter.
+- the attempt counter and the delay survive ECUReset and session changes (a
+  reset must not buy a tester fresh attempts); the unlocked state does not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from udsoncan.ResponseCode import ResponseCode
+
+from firmware_model.spec import UDS_SECURITY_DELAY_S, UDS_SECURITY_MAX_ATTEMPTS
+
+KEY_XOR = 0x5EC0DE01  #: seed is XORed with this first
+KEY_ROTATE = 7  #: then rotated left by this many bits
+KEY_ADD = 0x1F2E3D4C  #: then this is added modulo 2**32
+SEED_BYTES = 4
+MASK32 = 0xFFFFFFFF
+
+
+class NrcError(Exception):
+    """A request the ECU refuses with ISO 14229 negative response code ``code``."""
+
+    def __init__(self, code: int, reason: str = "") -> None:
+        super().__init__(reason or ResponseCode.get_name(code))
+        self.code = code
+        self.reason = reason
+
+
+def rotl32(x: int, n: int) -> int:
+    """Rotate a 32-bit word left by ``n`` bits."""
+    x &= MASK32
+    n %= 32
+    return ((x << n) | (x >> (32 - n))) & MASK32
+
+
+def compute_key(seed: int) -> int:
+    """The level-1 key for ``seed`` (both 32-bit unsigned integers)."""
+    return (rotl32(seed ^ KEY_XOR, KEY_ROTATE) + KEY_ADD) & MASK32
+
+
+def key_for_seed(seed: bytes) -> bytes:
+    """4-byte big-endian seed -> 4-byte big-endian key."""
+    if len(seed) != SEED_BYTES:
+        raise ValueError(f"a seed is {SEED_BYTES} bytes, got {len(seed)}")
+    return compute_key(int.from_bytes(seed, "big")).to_bytes(SEED_BYTES, "big")
+
+
+def udsoncan_security_algo(level: int, seed: bytes, params: object = None) -> bytes:
+    """The key function in the form udsoncan's ``security_algo`` client setting expects."""
+    return key_for_seed(bytes(seed))
+
+
+class XorShift32:
+    """Deterministic non-zero 32-bit seed source (Marsaglia xorshift32), as a small MCU would have.
+
+    Inject another callable returning ints (e.g. ``lambda: secrets.randbits(32)``) for unpredictable seeds.
+    """
+
+    def __init__(self, state: int = 0x2545F491) -> None:
+        self.state = (state & MASK32) or 1
+
+    def __call__(self) -> int:
+        x = self.state
+        x ^= (x << 13) & MASK32
+        x ^= x >> 17
+        x ^= (x << 5) & MASK32
+        self.state = x
+        return x
+
+
+class SecurityAccess:
+    """Level-1 SecurityAccess state of the ECU: locked/unlocked, pending seed, attempts, delay."""
+
+    def __init__(self, seed_source: Callable[[], int] | None = None, *, max_attempts: int = UDS_SECURITY_MAX_ATTEMPTS,
+                 delay_s: float = UDS_SECURITY_DELAY_S) -> None:
+        if max_attempts < 1:
+            raise ValueError("max_attempts must be >= 1")
+        self._seed_source: Callable[[], int] = seed_source if seed_source is not None else XorShift32()
+        self.max_attempts = max_attempts
+        self.delay_s = delay_s
+        self.unlocked = False
+        self.failed_attempts = 0
+        self.delay_until: float | None = None
+        self._pending_seed: int | None = None
+
+    def lock(self) -> None:
+        """Relock (session change, S3 timeout, reset); attempts and delay are kept."""
+        self.unlocked = False
+        self._pending_seed = None
+
+    def _check_delay(self, now: float) -> None:
+        if self.delay_until is None:
+            return
+        if now < self.delay_until:
+            raise NrcError(ResponseCode.RequiredTimeDelayNotExpired,
+                          f"security delay: {self.delay_until - now:.1f} s to go")
+        self.delay_until = None
+        self.failed_attempts = self.max_attempts - 1  # one more try after the delay
+
+    def request_seed(self, now: float) -> bytes:
+        """requestSeed: the 4-byte seed to send (zero when already unlocked)."""
+        self._check_delay(now)
+        if self.unlocked:
+            return bytes(SEED_BYTES)
+        seed = (int(self._seed_source()) & MASK32) or 1
+        self._pending_seed = seed
+        return seed.to_bytes(SEED_BYTES, "big")
+
+    def send_key(self, key: bytes, now: float) -> None:
+        """sendKey: unlock, or raise :class:`NrcError` (0x24, 0x35, 0x36, 0x37)."""
+        self._check_delay(now)
+        if self._pending_seed is None:
+            raise NrcError(ResponseCode.RequestSequenceError, "sendKey without a pending requestSeed")
+        seed, self._pending_seed = self._pending_seed, None
+        if int.from_bytes(key, "big") == compute_key(seed):
+            self.unlocked = True
+            self.failed_attempts = 0
+            return
+        self.failed_attempts += 1
+        if self.failed_attempts >= self.max_attempts:
+            self.delay_until = now + self.delay_s
+            raise NrcError(ResponseCode.ExceedNumberOfAttempts,
+                          f"{self.failed_attempts} wrong keys: locked out for {self.delay_s:g} s")
+        raise NrcError(ResponseCode.InvalidKey, f"wrong key ({self.failed_attempts} of {self.max_attempts})")
