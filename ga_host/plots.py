@@ -81,7 +81,7 @@ def plot_robustness(res: dict, out: str | Path) -> None:
 def plot_threshold_swap(res: dict, curves: dict, out: str | Path) -> None:
     """Fig. 6: (a) the run's best fitness and threshold by generation, (b) the swap test's bars."""
     plt = _pyplot()
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4), dpi=120, gridspec_kw={"width_ratios": [3, 2]})
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4), dpi=120, gridspec_kw={"width_ratios": [3, 2]})
     run = curves["per_run"][next(iter(curves["per_run"]))]
     g = np.arange(len(run["best"]))
     ax1.plot(g, run["best"], "-", color="0.15", lw=2, label="max fitness")
@@ -94,11 +94,12 @@ def plot_threshold_swap(res: dict, curves: dict, out: str | Path) -> None:
     ax1.set_title(f"(a) {Path(res['run']).name}")
     ax1.legend(fontsize=8, loc="upper left")
     ax1.grid(alpha=0.3)
-    labels = [f"{c['label']}\n(thr {c['threshold']:.2f})" for c in res["cases"]]
+    labels = [f"best of gen {c['individual_of']}\n"
+              + ("own" if i % 2 == 0 else "swapped") + f" thr {c['threshold']:.2f}" for i, c in enumerate(res["cases"])]
     vals = [c["fitness"] for c in res["cases"]]
     colors = ["0.3", "0.65", "0.3", "0.65"]
     ax2.bar(np.arange(len(vals)), vals, color=colors[:len(vals)])
-    ax2.set_xticks(np.arange(len(vals)), labels, fontsize=7, rotation=15)
+    ax2.set_xticks(np.arange(len(vals)), labels, fontsize=7)
     ax2.set_ylim(0, 1)
     ax2.set_ylabel("mean fitness")
     ax2.set_title(f"(b) threshold swap, {res['trials']} trials x {res['cycles']} cycles")

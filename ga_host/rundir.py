@@ -223,7 +223,7 @@ def check_same_run(stored: GAParams, asked: dict, what: str) -> None:
         if v is None or k in RESUMABLE_CHANGES:
             continue
         if s.get(k) != v:
-            raise RunDirError(f"{what} was made with {k}={s.get(k)!r}, not {v!r} (a checkpoint from another config)")
+            raise RunDirError(f"{what} was run with {k}={s.get(k)!r}; --resume cannot change it to {v!r}")
 
 
 def population_from_q14(population_q14: np.ndarray) -> np.ndarray:

@@ -1,0 +1,83 @@
+"""Benchmark: seconds per paper-scale GA generation (100 genomes x 10 trials x 3000 cycles on `original`).
+
+Measures the evaluation of one generation -- the only costly part of a GA step -- with
+the in-process evaluator (``--workers 1``) and with a persistent local process pool over
+all cores, after one warm-up generation (pool start, terrain build). Each repeat uses a
+fresh random population and trial seed, as a real run would. Prints every repeat, the
+medians and the ratio; goal <= 3 s per generation on a 2-core box, bar <= 12 s.
+
+    .venv/bin/python benchmarks/generation.py [--repeats 3] [--population 100] [--trials 10] [--cycles 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from firmware_model.genome import quantize
+from ga_host.evaluators import default_workers, fitness_of, make_evaluator
+from ga_host.ga import initial_population, make_generators
+
+
+def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float], float, list[float]]:
+    """(per-repeat seconds, warm-up seconds incl. pool start, best fitness of each repeat)."""
+    rng, _ = make_generators(args.seed)
+    t0 = time.perf_counter()
+    ev = make_evaluator("fast", workers=workers, terrains=(args.terrain,))
+    try:
+        ev.evaluate(quantize(initial_population(rng, args.population)), args.terrain, args.trials, args.cycles, 1)
+        warm = time.perf_counter() - t0
+        times, bests = [], []
+        for rep in range(args.repeats):
+            genomes = quantize(initial_population(rng, args.population))
+            t = time.perf_counter()
+            res = ev.evaluate(genomes, args.terrain, args.trials, args.cycles, 100 + rep)
+            times.append(time.perf_counter() - t)
+            bests.append(float(fitness_of(res).max()))
+            print(f"  workers={workers} repeat {rep}: {times[-1]:.2f} s "
+                  f"(mean cycles run {np.mean(res.cycles_run):.0f})", file=sys.stderr, flush=True)
+    finally:
+        ev.close()
+    return times, warm, bests
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--population", type=int, default=100)
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--cycles", type=int, default=3000)
+    p.add_argument("--terrain", default="original")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=default_workers(), help="the 'all cores' figure (default: all)")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    out = {"population": args.population, "trials": args.trials, "cycles": args.cycles, "terrain": args.terrain,
+           "repeats": args.repeats, "results": {}}
+    for w in sorted({1, args.workers}):
+        times, warm, _ = time_generations(w, args)
+        out["results"][str(w)] = {"median_s": statistics.median(times), "runs_s": times, "warmup_s": warm}
+    one = out["results"]["1"]["median_s"]
+    alln = out["results"][str(args.workers)]["median_s"]
+    out["speedup"] = one / alln
+    rover_cycles = args.population * args.trials * args.cycles
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"generation = {args.population} genomes x {args.trials} trials x {args.cycles} cycles "
+              f"({rover_cycles:,} rover-cycles max) on {args.terrain}")
+        for w, r in out["results"].items():
+            print(f"workers={w}: median {r['median_s']:.2f} s/generation over {args.repeats} "
+                  f"(runs {', '.join(f'{t:.2f}' for t in r['runs_s'])}; warm-up incl. start {r['warmup_s']:.2f} s)")
+        print(f"speedup workers={args.workers} vs 1: {out['speedup']:.2f}x; "
+              f"100 generations at workers={args.workers}: {100 * alln / 60:.1f} min (goal <= 3 s/gen, bar <= 12)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
