@@ -1,0 +1,144 @@
+"""Opening a python-can bus from a bus spec string (the contract's ``--bus SPEC``).
+
+==================================  ===============================================
+spec                                bus
+==================================  ===============================================
+``virtual[:CHANNEL]``               python-can ``virtual`` (one process), channel ``rover`` by default
+``socketcan:IFACE``                 Linux kernel SocketCAN (e.g. ``vcan0``)
+``socketcand://HOST:PORT/CHANNEL``  python-can's ``socketcand`` client, ``tcp_tune=True``; our broker or the daemon
+``INTERFACE:CHANNEL``               any python-can interface (``INTERFACE`` alone: no channel)
+``None``                            python-can's configuration (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``~/.canrc``),
+                                    else ``virtual``
+==================================  ===============================================
+
+Malformed specs, unknown interfaces, an unreachable broker or a kernel without
+AF_CAN raise :class:`BusSpecError` with one clear line.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import urllib.parse
+from typing import Any
+
+import can
+
+DEFAULT_VIRTUAL_CHANNEL = "rover"
+DEFAULT_SOCKETCAND_PORT = 29536
+DEFAULT_SOCKETCAND_CHANNEL = "can0"
+PROBE_TIMEOUT_S = 2.0
+
+
+class _PartialReadFilter(logging.Filter):
+    """python-can's socketcand client warns on every TCP read that ends mid-frame (normal under load)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Got incomplete message")
+
+
+_SOCKETCAND_LOG = logging.getLogger("can.interfaces.socketcand.socketcand")
+if not any(isinstance(f, _PartialReadFilter) for f in _SOCKETCAND_LOG.filters):
+    _SOCKETCAND_LOG.addFilter(_PartialReadFilter())
+
+
+class BusSpecError(ValueError):
+    """A bus spec that cannot be parsed or a bus that cannot be opened."""
+
+
+def parse_socketcand_url(spec: str) -> tuple[str, int, str]:
+    """``socketcand://HOST:PORT/CHANNEL`` -> (host, port, channel); port and channel have defaults."""
+    url = urllib.parse.urlsplit(spec)
+    if url.scheme != "socketcand" or not url.hostname:
+        raise BusSpecError(f"malformed socketcand spec {spec!r}: expected socketcand://HOST:PORT/CHANNEL")
+    try:
+        port = url.port or DEFAULT_SOCKETCAND_PORT
+    except ValueError as exc:
+        raise BusSpecError(f"malformed port in bus spec {spec!r}") from exc
+    channel = url.path.lstrip("/") or DEFAULT_SOCKETCAND_CHANNEL
+    if "/" in channel or len(channel) > 16 or any(c in channel for c in " <>"):
+        raise BusSpecError(f"bad socketcand channel {channel!r} (at most 16 characters, no spaces)")
+    return url.hostname, port, channel
+
+
+def probe_socketcand(host: str, port: int, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Connect once and expect ``< hi >``: python-can's client would otherwise retry for 10 s or hang."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as s:
+            s.settimeout(timeout)
+            hello = s.recv(64)
+    except OSError as exc:
+        raise BusSpecError(f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); "
+                           f"start one with 'rover bus serve --port {port}'") from exc
+    if hello != b"< hi >":
+        raise BusSpecError(f"{host}:{port} is not a socketcand server (greeting {hello[:32]!r})")
+
+
+def _interfaces() -> frozenset[str]:
+    return frozenset(can.interfaces.VALID_INTERFACES)
+
+
+def _bus(interface: str, channel: str | None, **kwargs: Any) -> can.BusABC:
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except (OSError, can.CanError, ImportError, AttributeError, NotImplementedError) as exc:
+        where = f"{interface}:{channel}" if channel else interface
+        raise BusSpecError(f"cannot open bus {where}: {exc}") from exc
+
+
+def socketcan_supported() -> bool:
+    """True when this kernel and Python offer AF_CAN raw sockets."""
+    if not hasattr(socket, "AF_CAN"):
+        return False
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError:
+        return False
+    return True
+
+
+def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
+    """Open the python-can bus that ``spec`` names (see the module table); ``kwargs`` go to ``can.Bus``."""
+    if spec is None:
+        try:
+            config = can.util.load_config()
+        except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
+            config = None
+        if config and config.get("interface"):
+            return _bus(config["interface"], config.get("channel"), **kwargs)
+        return _bus("virtual", DEFAULT_VIRTUAL_CHANNEL, **kwargs)
+    spec = spec.strip()
+    if not spec:
+        raise BusSpecError("empty bus spec")
+    if spec.startswith("socketcand:"):
+        host, port, channel = parse_socketcand_url(spec)
+        probe_socketcand(host, port)
+        kwargs.setdefault("tcp_tune", True)
+        return _bus("socketcand", channel, host=host, port=port, **kwargs)
+    interface, sep, channel = spec.partition(":")
+    if interface not in _interfaces():
+        raise BusSpecError(f"unknown bus interface {interface!r} in spec {spec!r}; expected virtual[:CH], "
+                           "socketcan:IFACE, socketcand://HOST:PORT/CH or a python-can INTERFACE:CHANNEL")
+    if sep and not channel:
+        raise BusSpecError(f"empty channel in bus spec {spec!r}")
+    if interface == "virtual":
+        return _bus("virtual", channel or DEFAULT_VIRTUAL_CHANNEL, **kwargs)
+    if interface == "socketcan":
+        if not channel:
+            raise BusSpecError("socketcan needs an interface: socketcan:IFACE (e.g. socketcan:vcan0)")
+        if not socketcan_supported():
+            raise BusSpecError("socketcan unavailable: this kernel has no AF_CAN support (no vcan/can module); "
+                               "use 'rover bus serve' and socketcand://127.0.0.1:29536/can0")
+    return _bus(interface, channel or None, **kwargs)
+
+
+__all__ = [
+    "DEFAULT_SOCKETCAND_CHANNEL",
+    "DEFAULT_SOCKETCAND_PORT",
+    "DEFAULT_VIRTUAL_CHANNEL",
+    "BusSpecError",
+    "open_bus",
+    "parse_socketcand_url",
+    "probe_socketcand",
+    "socketcan_supported",
+]
