@@ -1,0 +1,166 @@
+"""docs/results.md from real data: the run directories and the analyses' JSON, set beside the paper.
+
+Every number in the page is read from the runs (config.json, generations.csv) and from
+the JSON the analyses wrote next to their figures; nothing is typed in by hand except
+the paper's own figures (:data:`ga_host.analyses.PAPER`) and optional notes.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from ga_host.analyses import PAPER
+from ga_host.ga import TERRAINS
+from ga_host.rundir import RunDir
+
+
+def _fmt_range(values: list[float], digits: int = 2) -> str:
+    v = np.asarray(values, dtype=float)
+    if v.size == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} (range {v.min():.{digits}f}–{v.max():.{digits}f}, n = {v.size})"
+
+
+def _verdict(ours: float, lo: float, hi: float, tol: float = 0.0) -> str:
+    if lo - tol <= ours <= hi + tol:
+        return "within"
+    return "below" if ours < lo else "above"
+
+
+def run_table(dirs: list[str]) -> tuple[str, dict]:
+    """Per-run markdown table (seed, final best/mean, thresholds, best ever, seconds/generation) and its data."""
+    lines = ["| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
+             "best's threshold (gen 50) | best ever | s / generation |", "|---|---|---|---|---|---|---|---|---|"]
+    data = {"final_best": [], "final_mean": [], "final_threshold": [], "threshold_gen50": [], "sec_per_gen": [],
+            "gen50": []}
+    for d in dirs:
+        run = RunDir(d)
+        p = run.params()
+        rows = run.read_rows()
+        last = rows[-1]
+        g50 = rows[min(50, len(rows) - 1)]
+        spg = float(np.median([r["seconds"] for r in rows]))
+        data["final_best"].append(last["best"])
+        data["final_mean"].append(last["mean"])
+        data["final_threshold"].append(last["best_threshold"])
+        data["threshold_gen50"].append(g50["best_threshold"])
+        data["gen50"].append(int(g50["generation"]))
+        data["sec_per_gen"].append(spg)
+        lines.append(f"| {Path(d).name} | {p.seed} | {len(rows)} | {last['best']:.3f} | {last['mean']:.3f} | "
+                     f"{last['best_threshold']:.3f} | {g50['best_threshold']:.3f} (gen {int(g50['generation'])}) | "
+                     f"{max(r['best'] for r in rows):.3f} | {spg:.2f} |")
+    return "\n".join(lines) + "\n", data
+
+
+def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | None) -> str:
+    """The side-by-side table: the paper's figures and ours."""
+    lo, hi = PAPER["best_fitness_final"]
+    rows = ["| quantity | paper | ours | ours vs paper |", "|---|---|---|---|"]
+    fb = float(np.mean(data["final_best"]))
+    rows.append(f"| best fitness, final generation (mean of runs) | {lo:.2f}–{hi:.2f} | "
+                f"{_fmt_range(data['final_best'])} | {_verdict(fb, lo, hi)} |")
+    t50 = float(np.mean(data["threshold_gen50"]))
+    g50 = min(data["gen50"])
+    rows.append(f"| best individual's threshold at generation {g50} | ~{PAPER['threshold_by_gen50']:.1f} | "
+                f"{_fmt_range(data['threshold_gen50'])} | {_verdict(t50, 0.25, 0.35)} (±0.05) |")
+    tf = float(np.mean(data["final_threshold"]))
+    rows.append(f"| best individual's threshold, final generation | ~0.3 (0.23–0.37 in Fig. 6) | "
+                f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |")
+    if robust is not None:
+        for t in [t for t in TERRAINS if t in robust["terrains"]]:
+            r = robust["terrains"][t]
+            pf = PAPER["robustness_fitness"].get(t)
+            pe = PAPER["exploration_pct"].get(t)
+            if pf is not None:
+                rows.append(f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles) | "
+                            f"~{pf:.2f} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | "
+                            f"{_verdict(r['fitness_mean'], pf - 0.05, pf + 0.05)} (±0.05) |")
+            if pe is not None:
+                rows.append(f"| exploration on `{t}` (eq. 3) | {pe:.1f} % | {r['exploration_pct_mean']:.1f} ± "
+                            f"{r['exploration_pct_std']:.1f} % | "
+                            f"{_verdict(r['exploration_pct_mean'], pe - 5, pe + 5)} (±5 points) |")
+    if obstacle_squares:
+        for t, n in obstacle_squares.items():
+            rows.append(f"| obstacle squares of `{t}` (of 400) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |")
+    return "\n".join(rows) + "\n"
+
+
+def _obstacle_squares() -> dict | None:
+    """Obstacle squares per terrain from the plant, if it exposes them."""
+    try:
+        import plant.terrain as pt
+    except ImportError:
+        return None
+    fn = getattr(pt, "obstacle_squares", None)
+    if fn is None:
+        return None
+    out = {}
+    for t in PAPER["obstacle_squares"]:
+        try:
+            out[t] = int(fn(t))
+        except Exception:  # a plant without this terrain: leave the row out
+            continue
+    return out or None
+
+
+def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = "") -> str:
+    """The whole page; ``figures`` holds fig4_fitness.*, fig5_robustness.*, fig6_threshold_swap.*."""
+    figures = Path(figures)
+    robust = _load(figures / "fig5_robustness.json")
+    swap = _load(figures / "fig6_threshold_swap.json")
+    runs_md, data = run_table(dirs)
+    p0 = RunDir(dirs[0]).params()
+    cfg = RunDir(dirs[0]).read_config()
+    v = cfg.get("versions", {})
+    out = [
+        "# Results: the paper's experiment reproduced",
+        "",
+        f"Generated {datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')} on {platform.node() or 'this host'} by",
+        "",
+        f"    {command}",
+        "",
+        f"from {len(dirs)} evolutionary run(s) of {p0.generations} generations, population {p0.population} "
+        f"(best {p0.parents} x {p0.offspring} offspring, mutation {p0.mutation_rate:.0%} per gene, "
+        f"U[-{p0.mutation_size:g}, {p0.mutation_size:g}]), {p0.trials} trials x {p0.cycles} cycles on "
+        f"`{p0.terrain}`; versions: python {v.get('python')}, numpy {v.get('numpy')}, pymunk {v.get('pymunk')}, "
+        f"rover-hil {v.get('rover-hil')}. Generations are numbered from 0 (the random initial population).",
+        "",
+        "## Ours beside the paper",
+        "",
+        comparison_table(data, robust, _obstacle_squares()),
+        "## Fig. 4: fitness and threshold by generation",
+        "",
+        "![Fig. 4](fig4_fitness.png)",
+        "",
+        _read(figures / "fig4_fitness.md"),
+        "### Runs",
+        "",
+        runs_md,
+    ]
+    if robust is not None:
+        out += ["## Fig. 5: robustness and exploration on three terrains", "",
+                f"The best controller of each run's last generation, {robust['trials']} trials x {robust['cycles']} "
+                f"cycles from random poses (trial seed {robust['seed']}); mean ± sd over controllers.", "",
+                "![Fig. 5](fig5_robustness.png)", "", _read(figures / "fig5_robustness.md")]
+    if swap is not None:
+        out += ["## Fig. 6: threshold swap", "",
+                f"Run `{Path(swap['run']).name}`: the best of generation {swap['gen']} with its own threshold and "
+                f"with the best threshold of generation {swap['threshold_of']}, and the reverse; "
+                f"{swap['trials']} trials x {swap['cycles']} cycles on `{swap['terrain']}`.", "",
+                "![Fig. 6](fig6_threshold_swap.png)", "", _read(figures / "fig6_threshold_swap.md")]
+    if notes.strip():
+        out += ["## Where ours differs, and why", "", notes.strip(), ""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _read(path: Path) -> str:
+    return path.read_text() + "\n" if path.is_file() else ""

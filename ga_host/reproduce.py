@@ -1,0 +1,96 @@
+"""The paper's whole experiment, end to end: N runs, Fig. 4, Fig. 5, Fig. 6, then docs/results.md.
+
+    python -m ga_host.reproduce [--runs 10] [--generations 100] ... [--runs-dir runs/paper] [--docs docs]
+
+Defaults are the paper's scale. Interrupted? Run the same command again: finished runs
+are kept, unfinished ones resume from their checkpoints (same result as unbroken), and
+the analyses are recomputed. ``scripts/reproduce.sh`` wraps this module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from ga_host.cli.main import main as rover
+from ga_host.report import build_results_md
+from ga_host.rundir import RunDir
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m ga_host.reproduce", description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=10, help="evolutionary runs (seeds first-seed..)")
+    p.add_argument("--first-seed", type=int, default=1)
+    p.add_argument("--generations", type=int, default=100)
+    p.add_argument("--population", type=int, default=100)
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--cycles", type=int, default=3000)
+    p.add_argument("--robust-trials", type=int, default=100)
+    p.add_argument("--robust-cycles", type=int, default=10_000)
+    p.add_argument("--swap-trials", type=int, default=100)
+    p.add_argument("--analysis-seed", type=int, default=1000)
+    p.add_argument("--workers", type=int, help="local workers (default: all cores)")
+    p.add_argument("--scheduler", help="Dask scheduler address")
+    p.add_argument("--runs-dir", default="runs/paper")
+    p.add_argument("--docs", default="docs", help="where results.md and the figures go")
+    p.add_argument("--notes", help="markdown file appended as 'Where ours differs, and why'")
+    return p
+
+
+def _check(rc: int, what: str) -> None:
+    if rc != 0:
+        raise SystemExit(f"reproduce: {what} failed (exit {rc})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    command = "python -m ga_host.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
+    runs_dir, docs = Path(args.runs_dir), Path(args.docs)
+    docs.mkdir(parents=True, exist_ok=True)
+    ev = (["--scheduler", args.scheduler] if args.scheduler else []) + \
+         (["--workers", str(args.workers)] if args.workers else [])
+    dirs = []
+    t0 = time.perf_counter()
+    for i in range(args.runs):
+        seed = args.first_seed + i
+        d = runs_dir / f"seed_{seed:02d}"
+        dirs.append(str(d))
+        cp = RunDir(d).read_checkpoint() if (d / "config.json").is_file() else None
+        if cp is not None and cp.next_generation >= args.generations:
+            print(f"reproduce: {d} complete", file=sys.stderr)
+            continue
+        argv_run = ["evolve", "--out", str(d), "--generations", str(args.generations), *ev, "--progress", "log"]
+        if (d / "config.json").is_file():
+            argv_run.append("--resume")
+        else:
+            argv_run += ["--seed", str(seed), "--population", str(args.population), "--trials", str(args.trials),
+                         "--cycles", str(args.cycles)]
+        print(f"reproduce: run {i + 1}/{args.runs}: rover {shlex.join(argv_run)}", file=sys.stderr, flush=True)
+        _check(rover(argv_run), f"run {d}")
+    t_evolve = time.perf_counter() - t0
+    _check(rover(["plot", *dirs, "--out", str(docs / "fig4_fitness.png")]), "plot")
+    t1 = time.perf_counter()
+    _check(rover(["analyze", "robustness", *dirs, "--trials", str(args.robust_trials), "--cycles",
+                  str(args.robust_cycles), "--seed", str(args.analysis_seed), *ev,
+                  "--out", str(docs / "fig5_robustness.png")]), "robustness")
+    t_robust = time.perf_counter() - t1
+    best_dir = max(dirs, key=lambda d: RunDir(d).read_rows()[-1]["best"])
+    last = RunDir(best_dir).last_generation()
+    mid = min(49, last // 2)
+    t2 = time.perf_counter()
+    _check(rover(["analyze", "threshold-swap", best_dir, "--gen", str(last), "--threshold-of", str(mid),
+                  "--trials", str(args.swap_trials), "--seed", str(args.analysis_seed), *ev,
+                  "--out", str(docs / "fig6_threshold_swap.png")]), "threshold-swap")
+    t_swap = time.perf_counter() - t2
+    notes = Path(args.notes).read_text() if args.notes else ""
+    (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes))
+    print(f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
+          f"threshold swap {t_swap:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
