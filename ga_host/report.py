@@ -91,21 +91,12 @@ def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | N
 
 
 def _obstacle_squares() -> dict | None:
-    """Obstacle squares per terrain from the plant, if it exposes them."""
+    """Obstacle squares per terrain (paper eq. 3's S_obstacles) from the plant's arenas."""
     try:
-        import plant.terrain as pt
+        from plant.terrain import load_terrain
     except ImportError:
         return None
-    fn = getattr(pt, "obstacle_squares", None)
-    if fn is None:
-        return None
-    out = {}
-    for t in PAPER["obstacle_squares"]:
-        try:
-            out[t] = int(fn(t))
-        except Exception:  # a plant without this terrain: leave the row out
-            continue
-    return out or None
+    return {t: load_terrain(t).n_obstacle_squares for t in TERRAINS}
 
 
 def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = "") -> str:
