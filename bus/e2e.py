@@ -101,7 +101,7 @@ class E2ESender:
 
 def crc_ok(name: str, data: bytes) -> bool:
     """Stateless check: CRC matches and the counter is a valid Profile 1 value (not 15)."""
-    return p01.e2e_p01_check(data, protected_data_id(name), data_id_mode=_MODE)
+    return p01.e2e_p01_check(bytearray(data), protected_data_id(name), data_id_mode=_MODE)
 
 
 class E2EReceiver:
@@ -127,6 +127,8 @@ class E2EReceiver:
         if name not in self._data_ids:
             self._setup(name)
         cnt = self.counters[name]
+        if not isinstance(data, bytearray):
+            data = bytearray(data)  # the e2e extension wants a writable buffer even to check
         if len(data) != self._lengths[name]:
             cnt["malformed"] += 1
             return E2EStatus.MALFORMED

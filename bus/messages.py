@@ -18,6 +18,7 @@ import can
 
 from bus.dbc import BODY_FRAME, GROUND_FRAMES, MOTOR_FRAME, SENSOR_FRAMES, STATUS_FRAMES, codec
 from bus.e2e import E2EReceiver, E2ESender, E2EStatus
+from firmware_model.ecu import FAULT_COUNTER_MAX
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, N_GROUND, N_LATERAL
 
@@ -25,7 +26,6 @@ _GROUND_PER_FRAME = N_GROUND // len(GROUND_FRAMES)  # 4
 NIBBLE_MASK = 0x0F
 #: frames of the same cycle must arrive within this many sensor frames of each other (8 cycles of 4)
 ASSEMBLY_WINDOW_FRAMES = 32
-_FAULT_MAX = 255
 
 
 class MotorCommand(NamedTuple):
@@ -86,7 +86,7 @@ def encode_status(state: int, genome_crc: int, faults: EcuFaults, sender: E2ESen
                   last_cycle: int = 0) -> list[can.Message]:
     """The ECU heartbeat: ECU_STATUS (state, genome CRC32, last cycle) and ECU_FAULTS (saturated counters)."""
     status = _frame(sender, STATUS_FRAMES[0], int(state), genome_crc & 0xFFFFFFFF, last_cycle % CYCLE_COUNTER_MOD)
-    sat = [min(max(int(v), 0), _FAULT_MAX) for v in faults]
+    sat = [min(max(int(v), 0), FAULT_COUNTER_MAX) for v in faults]
     return [status, _frame(sender, STATUS_FRAMES[1], *sat)]
 
 
@@ -126,21 +126,16 @@ class MotorCommandReceiver:
         return dict(self.e2e.counters.get(MOTOR_FRAME, {}))
 
 
-def _cycle_after(a: int, b: int) -> bool:
-    """True when 16-bit cycle ``a`` comes after ``b`` (serial-number arithmetic)."""
-    d = (a - b) % CYCLE_COUNTER_MOD
-    return 0 < d < CYCLE_COUNTER_MOD // 2
-
-
 class SensorAssembler:
     """ECU side: feed received frames, get complete, E2E-valid sensor sets as (cycle, SensorWords).
 
     Ground frames carry only the cycle counter mod 16; a set is the three
     ground frames and the body frame with the same nibble that arrived within
     :data:`ASSEMBLY_WINDOW_FRAMES` sensor frames of each other (frames of
-    cycles 16 apart are 64 frames apart). A set older than the last one
-    delivered is stale and dropped. ``counters`` adds assembly counts
-    (``sets``, ``stale_sets``, ``incomplete_sets``) to the E2E counters.
+    cycles 16 apart are 64 frames apart). Sets come out in completion order;
+    judging a set older than the last one as stale is the ECU's policy
+    (:mod:`firmware_model.ecu`), not this one's. ``counters`` adds assembly
+    counts (``sets``, ``incomplete_sets``) to the E2E counters.
     """
 
     def __init__(self, receiver: E2EReceiver | None = None) -> None:
@@ -149,8 +144,7 @@ class SensorAssembler:
         # per nibble: [A, B, C, BODY] entries of (arrival seq, values) or None
         self._pending: list[list[tuple[int, tuple[int, ...]] | None]] = [[None] * 4 for _ in range(16)]
         self._seq = 0
-        self._last_cycle: int | None = None
-        self.assembly = {"sets": 0, "stale_sets": 0, "incomplete_sets": 0}
+        self.assembly = {"sets": 0, "incomplete_sets": 0}
 
     @property
     def counters(self) -> dict[str, int]:
@@ -185,10 +179,6 @@ class SensorAssembler:
         a, b, c, body = (e[1] for e in slot)  # type: ignore[index]
         self._pending[nibble] = [None] * 4
         cycle = body[2]
-        if self._last_cycle is not None and not _cycle_after(cycle, self._last_cycle):
-            self.assembly["stale_sets"] += 1
-            return None
-        self._last_cycle = cycle
         self.assembly["sets"] += 1
         words = SensorWords(ground=a[3:] + b[3:] + c[3:], lateral=body[3:3 + N_LATERAL],
                             speed=body[3 + N_LATERAL], wheel=body[4 + N_LATERAL])

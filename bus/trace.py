@@ -1,0 +1,165 @@
+"""Bus traces: recording every frame with python-can's Logger and decoding a trace with the DBC.
+
+Formats by file extension, as python-can writes and reads them: candump
+``.log`` (the default; ``cantools decode`` and ``can.player`` read it), Vector
+``.asc`` and ``.blf``. :func:`record` attaches a Logger to a bus (through a
+``can.Notifier``) or, with no bus, gives a recorder the caller feeds with
+:meth:`TraceRecorder.write` -- for a loop that reads the bus itself, since a
+Notifier would take its frames. A recorder on its own bus connection (a third
+broker client, or another ``virtual`` bus on the channel) sees every frame the
+others send. :func:`decode_trace` yields one :class:`TraceRecord` per frame:
+time, id, DBC message name, decoded signals, E2E status (checked in trace order
+with one receiver state per message).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+import cantools.database
+
+from bus.dbc import load_db
+from bus.e2e import E2EReceiver, protected_data_id
+
+DEFAULT_TRACE_SUFFIX = ".log"
+TRACE_SUFFIXES = (".log", ".asc", ".blf")
+
+
+def _check_suffix(path: str | Path) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in TRACE_SUFFIXES:
+        raise ValueError(f"trace {p}: unsupported extension {p.suffix!r} (use .log, .asc or .blf)")
+    return p
+
+
+class TraceRecorder:
+    """A python-can Logger writing one trace file; fed by a Notifier or by :meth:`write`."""
+
+    def __init__(self, path: str | Path, source: can.BusABC | can.Notifier | None = None) -> None:
+        self.path = _check_suffix(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._logger = can.Logger(str(self.path))
+        self._own_notifier: can.Notifier | None = None
+        self._notifier: can.Notifier | None = None
+        self.frames = 0
+        if isinstance(source, can.Notifier):
+            self._notifier = source
+            source.add_listener(self._logger)
+        elif source is not None:
+            self._own_notifier = can.Notifier(source, [self._logger], timeout=0.05)
+
+    def write(self, msg: can.Message, is_rx: bool | None = None) -> None:
+        """Log one frame (stamped with the wall clock if it has no timestamp)."""
+        if not msg.timestamp or is_rx is not None:
+            msg = can.Message(timestamp=msg.timestamp or time.time(), arbitration_id=msg.arbitration_id,
+                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                              is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc,
+                              data=msg.data, is_rx=msg.is_rx if is_rx is None else is_rx)
+        self.frames += 1
+        self._logger.on_message_received(msg)
+
+    def stop(self) -> None:
+        """Detach and close the file (everything written is flushed)."""
+        if self._own_notifier is not None:
+            self._own_notifier.stop()
+            self._own_notifier = None
+        if self._notifier is not None:
+            self._notifier.remove_listener(self._logger)
+            self._notifier = None
+        self._logger.stop()
+
+    def __enter__(self) -> TraceRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def record(source: can.BusABC | can.Notifier | None, path: str | Path) -> TraceRecorder:
+    """Start recording ``source`` (a bus, a running Notifier, or None = feed it yourself) into ``path``."""
+    return TraceRecorder(path, source)
+
+
+def read_trace(path: str | Path) -> Iterator[can.Message]:
+    """The frames of a trace file, in file order."""
+    p = _check_suffix(path)
+    if not p.exists():
+        raise FileNotFoundError(f"no such trace: {p}")
+    reader = can.LogReader(str(p))
+    try:
+        yield from reader
+    finally:
+        reader.stop()
+
+
+@dataclass(frozen=True)
+class TraceRecord:
+    """One decoded frame of a trace."""
+
+    timestamp: float
+    arbitration_id: int
+    is_extended_id: bool
+    data: bytes
+    name: str | None  #: DBC message name, None for an id the DBC does not know
+    signals: dict[str, object]  #: decoded signals (choices as names), empty when undecodable
+    e2e: str | None  #: E2E status of a protected message, None otherwise
+
+    def format(self) -> str:
+        """One line: time, id, name, E2E status, signals (like ``cantools decode``)."""
+        ident = f"{self.arbitration_id:08X}" if self.is_extended_id else f"{self.arbitration_id:03X}"
+        sig = " ".join(f"{k}={v}" for k, v in self.signals.items())
+        if self.name is None:
+            sig = f"data={self.data.hex().upper()}"
+        return f"{self.timestamp:.6f}  {ident:>8}  {self.name or '?':<13}  {self.e2e or '-':<14}  {sig}"
+
+
+def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iterator[TraceRecord]:
+    """Decode frames with the DBC and E2E-check the protected ones in order."""
+    db = load_db()
+    e2e = E2EReceiver()
+    for msg in messages:
+        if msg.is_error_frame or msg.is_remote_frame:
+            continue
+        data = bytes(msg.data)
+        try:
+            dbc_msg = db.get_message_by_frame_id(msg.arbitration_id) if not msg.is_extended_id else None
+        except KeyError:
+            dbc_msg = None
+        if dbc_msg is None:
+            yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, None, {}, None)
+            continue
+        status = None
+        try:
+            protected_data_id(dbc_msg.name)
+        except ValueError:
+            pass
+        else:
+            status = str(e2e.check(dbc_msg.name, data))
+        try:
+            decoded = dbc_msg.decode(data, decode_choices=True, allow_truncated=True, allow_excess=True)
+            signals = {k: (str(v) if not isinstance(v, int | float) else v) for k, v in decoded.items()}
+        except (cantools.database.DecodeError, ValueError):  # shown raw, not fatal
+            signals = {"data": data.hex().upper()}
+        yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, dbc_msg.name, signals,
+                          status)
+
+
+def decode_trace(path: str | Path) -> Iterator[TraceRecord]:
+    """Decoded records of every frame of the trace at ``path``."""
+    return decode_messages(read_trace(path))
+
+
+__all__ = [
+    "DEFAULT_TRACE_SUFFIX",
+    "TRACE_SUFFIXES",
+    "TraceRecord",
+    "TraceRecorder",
+    "decode_messages",
+    "decode_trace",
+    "read_trace",
+    "record",
+]

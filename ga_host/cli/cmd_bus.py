@@ -1,0 +1,50 @@
+"""``rover bus serve``: the socketcand-protocol broker that lets several processes share one CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ga_host.cli.registry import Registry, UserError
+
+GROUP_HELP = "the CAN bus: the socketcand broker"
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+
+    from bus.broker import Broker
+
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not 0 <= args.port <= 65535:
+        raise UserError(f"--port {args.port}: must be 0..65535")
+    if args.max_queue_kib < 1:
+        raise UserError("--max-queue-kib must be at least 1")
+    broker = Broker(args.host, args.port, max_queue_bytes=args.max_queue_kib * 1024)
+    try:
+        broker.bind()
+    except OSError as exc:
+        raise UserError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
+    signal.signal(signal.SIGTERM, lambda *_: broker.stop())
+    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr,
+          flush=True)
+    try:
+        broker.serve_forever()
+    except KeyboardInterrupt:
+        broker.stop()
+    print(f"rover bus: stopped; {broker.stats}", file=sys.stderr)
+    return 0
+
+
+def register(reg: Registry) -> None:
+    p = reg.command("bus", "serve", "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
+                    _serve, group_help=GROUP_HELP)
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
+    p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 = any free port)")
+    p.add_argument("--max-queue-kib", type=int, default=8192,
+                   help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)")
+    p.add_argument("-v", "--verbose", action="store_true", help="log every connect and disconnect")
