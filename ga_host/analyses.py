@@ -147,6 +147,7 @@ def runs_curves(dirs: list[str]) -> dict:
     runs = []
     for d in dirs:
         run = RunDir(d)
+        run.read_config()
         rows = run.read_rows()
         if not rows:
             raise ValueError(f"{d}: generations.csv has no rows yet")

@@ -1,0 +1,156 @@
+"""End to end with the real plant: determinism across workers and Dask, resume after SIGKILL, saved = evaluated."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_model.genome import load_file, quantize
+from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, fitness_of, make_evaluator
+from ga_host.evolution import evolve
+from ga_host.ga import GAParams
+from ga_host.rundir import RunDir
+
+pytest.importorskip("plant.evaluate", reason="the plant's fast path is not in this tree yet")
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = GAParams(population=10, offspring=5, generations=3, trials=2, cycles=120, seed=7)
+
+
+def _rover(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ga_host.cli.main", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def _csv_without_seconds(run: Path) -> list[list[str]]:
+    return [line.split(",")[:-1] for line in (run / "generations.csv").read_text().splitlines()]
+
+
+def _same_run(a: Path, b: Path) -> None:
+    assert _csv_without_seconds(a) == _csv_without_seconds(b)
+    names = sorted(p.name for p in (a / "genomes").iterdir())
+    assert names == sorted(p.name for p in (b / "genomes").iterdir())
+    for n in names:
+        assert (a / "genomes" / n).read_bytes() == (b / "genomes" / n).read_bytes(), n
+    for p in sorted((a / "last_population").iterdir()):
+        assert p.read_bytes() == (b / "last_population" / p.name).read_bytes(), p.name
+    ca, cb = (json.loads((x / "checkpoint.json").read_text()) for x in (a, b))
+    for ck in (ca, cb):
+        for r in ck["rows"]:
+            r.pop("seconds")
+    assert ca == cb
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An unbroken in-process run of SMALL."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    evolve(RunDir(out), SMALL, InProcessEvaluator())
+    return out
+
+
+def test_run_directory_contents(reference: Path):
+    cfg = json.loads((reference / "config.json").read_text())
+    assert cfg["params"] == SMALL.to_dict()
+    assert {"python", "numpy", "pymunk", "rover-hil"} <= set(cfg["versions"])
+    lines = (reference / "generations.csv").read_text().splitlines()
+    assert lines[0] == "generation,best,mean,std,best_threshold,mean_threshold,seconds"
+    assert [line.split(",")[0] for line in lines[1:]] == ["0", "1", "2"]
+    assert sorted(p.name for p in (reference / "genomes").iterdir()) == [f"best_gen_{g:03d}.json" for g in range(3)]
+    assert len(list((reference / "last_population").glob("ind_*.json"))) == SMALL.population
+
+
+def test_saved_best_genome_is_what_was_evaluated(reference: Path):
+    """Re-evaluating each generation's saved best on that generation's trials gives the recorded best fitness."""
+    rows = json.loads((reference / "checkpoint.json").read_text())["rows"]
+    ev = InProcessEvaluator()
+    for row in rows:
+        genes = load_file(reference / "genomes" / f"best_gen_{row['generation']:03d}.json")
+        res = ev.evaluate(quantize(genes)[None, :], SMALL.terrain, SMALL.trials, SMALL.cycles, row["trial_seed"])
+        assert fitness_of(res)[0] == row["best"]
+
+
+def test_pool_workers_give_identical_run(reference: Path, tmp_path: Path):
+    ev = PoolEvaluator(2, terrains=(SMALL.terrain,))
+    try:
+        evolve(RunDir(tmp_path / "run"), SMALL, ev)
+    finally:
+        ev.close()
+    _same_run(reference, tmp_path / "run")
+
+
+def test_dask_local_cluster_gives_identical_run(reference: Path, tmp_path: Path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True,
+                                  dashboard_address=None) as cluster:
+        ev = make_evaluator("fast", scheduler=cluster.scheduler_address, terrains=(SMALL.terrain,))
+        try:
+            evolve(RunDir(tmp_path / "run"), SMALL, ev)
+        finally:
+            ev.close()
+    _same_run(reference, tmp_path / "run")
+
+
+def test_cli_resume_after_sigkill_equals_unbroken_run(tmp_path: Path):
+    params = dict(population="10", trials="2", cycles="150", seed="3")
+    flags = [x for k, v in params.items() for x in (f"--{k}", v)]
+    gens = 8
+    # unbroken reference, in process (same code path as the CLI)
+    ref = tmp_path / "ref"
+    evolve(RunDir(ref), GAParams(population=10, trials=2, cycles=150, seed=3, generations=gens), InProcessEvaluator())
+
+    run = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "evolve", "--out", str(run), "--generations",
+                             str(gens), "--workers", "1", "--progress", "none", *flags], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cp = run / "checkpoint.json"
+    deadline = time.monotonic() + 90
+    done = 0
+    while time.monotonic() < deadline and proc.poll() is None:
+        if cp.is_file():
+            try:
+                done = json.loads(cp.read_text())["next_generation"]
+            except (json.JSONDecodeError, OSError):  # cannot happen with os.replace, but do not flake on it
+                done = 0
+            if done >= 2:
+                break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    assert 2 <= done < gens
+    r = _rover("evolve", "--out", str(run), "--resume", "--workers", "2", "--json", "--progress", "none")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["resumed_from"] >= 2 and summary["generations"] == gens
+    _same_run(ref, run)
+
+
+def test_extending_a_finished_run_equals_a_longer_run(reference: Path, tmp_path: Path):
+    short = tmp_path / "short"
+    evolve(RunDir(short), GAParams(**{**SMALL.to_dict(), "generations": 2}), InProcessEvaluator())
+    evolve(RunDir(short), SMALL, InProcessEvaluator(), resume=True)
+    _same_run(reference, short)
+
+
+def test_evaluators_agree_on_a_batch():
+    rng = np.random.default_rng(0)
+    from firmware_model.genome import random_genes
+
+    genomes = quantize(random_genes(rng, 5))
+    a = InProcessEvaluator().evaluate(genomes, "original", 2, 80, 11)
+    ev = PoolEvaluator(2, terrains=("original",))
+    try:
+        b = ev.evaluate(genomes, "original", 2, 80, 11)
+    finally:
+        ev.close()
+    for name in a.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
