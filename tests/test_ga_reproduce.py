@@ -1,0 +1,39 @@
+"""The reproduction pipeline at toy scale: runs -> Fig. 4/5/6 -> docs/results.md from the real data."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from ga_host.reproduce import main as reproduce
+
+pytest.importorskip("plant.evaluate", reason="the plant's fast path is not in this tree yet")
+
+
+def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
+    runs, docs = tmp_path / "runs", tmp_path / "docs"
+    notes = tmp_path / "notes.md"
+    notes.write_text("Toy scale: nothing to compare.\n")
+    argv = ["--runs", "2", "--generations", "2", "--population", "10", "--trials", "2", "--cycles", "50",
+            "--robust-trials", "2", "--robust-cycles", "50", "--swap-trials", "2", "--workers", "1",
+            "--runs-dir", str(runs), "--docs", str(docs), "--notes", str(notes)]
+    assert reproduce(argv) == 0
+    md = (docs / "results.md").read_text()
+    for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap"):
+        assert (docs / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"
+        assert f"]({fig}.png)" in md
+    # the numbers in the page are the runs' numbers
+    for seed in (1, 2):
+        with open(runs / f"seed_{seed:02d}" / "generations.csv") as fh:
+            last = list(csv.DictReader(fh))[-1]
+        assert f"| seed_{seed:02d} | {seed} | 2 | {float(last['best']):.3f} |" in md
+    rob = json.loads((docs / "fig5_robustness.json").read_text())
+    assert f"{rob['terrains']['obstacles']['fitness_mean']:.3f}" in md
+    assert "| 0.69–0.79 |" in md and "41.8 %" in md and "Toy scale" in md
+    # a second invocation keeps the finished runs (no re-evolution) and rewrites the page
+    before = (runs / "seed_01" / "generations.csv").read_text()
+    assert reproduce(argv) == 0
+    assert (runs / "seed_01" / "generations.csv").read_text() == before
