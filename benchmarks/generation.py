@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from firmware_model.genome import quantize
-from ga_host.evaluators import default_workers, fitness_of, make_evaluator
+from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, default_workers, fitness_of
 from ga_host.ga import initial_population, make_generators
 
 
@@ -28,7 +28,7 @@ def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float
     """(per-repeat seconds, warm-up seconds incl. pool start, best fitness of each repeat)."""
     rng, _ = make_generators(args.seed)
     t0 = time.perf_counter()
-    ev = make_evaluator("fast", workers=workers, terrains=(args.terrain,))
+    ev = InProcessEvaluator() if workers == 1 else PoolEvaluator(workers, (args.terrain,), args.start_method)
     try:
         ev.evaluate(quantize(initial_population(rng, args.population)), args.terrain, args.trials, args.cycles, 1)
         warm = time.perf_counter() - t0
@@ -55,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--terrain", default="original")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=default_workers(), help="the 'all cores' figure (default: all)")
+    p.add_argument("--start-method", choices=("forkserver", "spawn", "fork"), help="pool start method "
+                   "(default: the evaluator's, forkserver)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     out = {"population": args.population, "trials": args.trials, "cycles": args.cycles, "terrain": args.terrain,

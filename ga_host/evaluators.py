@@ -85,10 +85,11 @@ class InProcessEvaluator:
         pass
 
 
-def _pool_context() -> multiprocessing.context.BaseContext:
-    """forkserver where available (no inherited threads/locks from the parent), else spawn."""
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+def _pool_context(start_method: str | None = None) -> multiprocessing.context.BaseContext:
+    """``start_method``, or forkserver where available (no inherited threads/locks from the parent), else spawn."""
+    if start_method is None:
+        start_method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    return multiprocessing.get_context(start_method)
 
 
 class PoolEvaluator:
@@ -96,11 +97,11 @@ class PoolEvaluator:
 
     name = "process-pool"
 
-    def __init__(self, workers: int, terrains: tuple[str, ...] = ()) -> None:
+    def __init__(self, workers: int, terrains: tuple[str, ...] = (), start_method: str | None = None) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(),
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(start_method),
                                          initializer=warm_worker, initargs=(tuple(terrains),))
 
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
