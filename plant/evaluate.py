@@ -1,0 +1,100 @@
+"""The fast evaluation path: G genomes x T trials as one plant batch + the firmware's batch controller.
+
+``evaluate(genomes_q14, terrain, trials, cycles, seed)`` runs rover ``g * T + t`` = genome g on
+trial t (trial t of seed S: the same start pose and noise for every genome, batch size and
+process) and loops ``sense -> controller_step_batch -> step`` until every rover is done or
+``cycles`` have run. ``max_batch`` splits the rovers into several plants (same results, bit for
+bit: nothing couples rovers). The genomes are the integer images a rover would run
+(``firmware_model.genome.quantize`` output).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
+from firmware_model.spec import N_GENES
+from plant import TERMINATION_NAMES
+from plant.terrain import ARENA_SEED, TERRAIN_NAMES, Terrain, load_terrain
+from plant.world import BatchPlant, TrialResults
+
+DEFAULT_MAX_BATCH = 4000
+
+
+@dataclass
+class EvalResult:
+    """Per-genome, per-trial outcome; every field's first axis is the genome (G)."""
+
+    fitness: np.ndarray  #: (G, T) float64: sum over cycles of Sp*St / S; paper eq. 2 F = fitness.mean(axis=1)
+    termination: np.ndarray  #: (G, T) int8 codes into ``plant.TERMINATION_NAMES``
+    exploration: np.ndarray  #: (G, T) float64 eq. 3 fraction
+    final_pose: np.ndarray  #: (G, T, 3) float64 x, y, heading
+    cycles_run: np.ndarray  #: (G, T) int32
+
+    @property
+    def mean_fitness(self) -> np.ndarray:
+        """(G,) paper eq. 2 fitness: mean over trials."""
+        return self.fitness.mean(axis=1)
+
+    def termination_counts(self, g: int) -> dict[str, int]:
+        """Counts by cause over genome g's trials (every cause present, zeros included)."""
+        counts = np.bincount(self.termination[g].astype(np.int64), minlength=len(TERMINATION_NAMES))
+        return {name: int(counts[i]) for i, name in enumerate(TERMINATION_NAMES)}
+
+
+def prepare_terrain(name: str) -> Terrain:
+    """Build (and cache) a named terrain in this process -- for worker initialisers."""
+    return get_terrain(name)
+
+
+def get_terrain(name: str) -> Terrain:
+    """The named terrain (cached); ``ValueError`` naming the choices for an unknown name."""
+    if name not in TERRAIN_NAMES:
+        raise ValueError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    return load_terrain(name, ARENA_SEED)
+
+
+def run_batch(plant: BatchPlant, genomes_q14: np.ndarray, cycles: int) -> TrialResults:
+    """Drive ``plant`` with one genome per rover (N, 43) for up to ``cycles`` cycles."""
+    g = np.ascontiguousarray(genomes_q14, dtype=np.int16)
+    prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
+    for _ in range(cycles):
+        if plant.done.all():
+            break
+        plant.step(controller_step_batch(plant.sense(), g, prepared))
+    return plant.results()
+
+
+def evaluate(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int,
+             max_batch: int = DEFAULT_MAX_BATCH) -> EvalResult:
+    """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each (see the module docstring)."""
+    genomes = np.asarray(genomes_q14)
+    if genomes.ndim != 2 or genomes.shape[1] != N_GENES:
+        raise ValueError(f"genomes must be (G, {N_GENES}), got {genomes.shape}")
+    if trials < 1 or cycles < 1:
+        raise ValueError("trials and cycles must be >= 1")
+    terr = get_terrain(terrain)
+    n_gen = genomes.shape[0]
+    n = n_gen * trials
+    rover_genome = np.repeat(np.arange(n_gen), trials)
+    rover_trial = np.tile(np.arange(trials), n_gen)
+    fit = np.zeros(n)
+    term = np.zeros(n, dtype=np.int8)
+    expl = np.zeros(n)
+    pose = np.zeros((n, 3))
+    run = np.zeros(n, dtype=np.int32)
+    step = max(1, int(max_batch))
+    for lo in range(0, n, step):
+        sl = slice(lo, min(n, lo + step))
+        plant = BatchPlant(terr, seed, rover_trial[sl], cycles)
+        r = run_batch(plant, genomes[rover_genome[sl]], cycles)
+        fit[sl], term[sl], expl[sl], pose[sl], run[sl] = (r.fitness, r.termination, r.exploration,
+                                                          r.final_pose, r.cycles_run)
+    return EvalResult(fitness=fit.reshape(n_gen, trials), termination=term.reshape(n_gen, trials),
+                      exploration=expl.reshape(n_gen, trials), final_pose=pose.reshape(n_gen, trials, 3),
+                      cycles_run=run.reshape(n_gen, trials))
+
+
+__all__ = ["EvalResult", "evaluate", "get_terrain", "load_terrain", "prepare_terrain", "run_batch"]

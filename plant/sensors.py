@@ -1,0 +1,137 @@
+"""IR sensor models, vectorised over rovers: 12 ground rays against the heightmap, 6 lateral cones.
+
+Ground sensors (Sharp GP2Y0A700-like): each ray leaves the mast head and is marched
+against the heightmap at ``RAY_STEP_M`` horizontal steps over ``[RAY_U0_M, RAY_U1_M]``
+(nearest node, 0.1 m); the first step below the terrain brackets the hit, which is then
+placed by linear interpolation of the height gap. The down angle of ray j is
+``45 deg - pitch * cos(az_j) - roll * sin(az_j)`` (the mast tilts with the body). Slant
+distance d -> voltage ``V = 265 / d_cm + 0.10`` (the datasheet fit over 105..553 cm) ->
+reading ``r = (V - V(553)) / (V(105) - V(553))`` in [0, 1] (1 closer than 105 cm), plus
+noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). No hit within
+553 cm (holes, cliffs, beyond the march) = no return = count 0. Flat ground: d = 3.11 m,
+r = 0.18; a rock cutting d to 2.4 m: r = 0.31.
+
+Lateral sensors (Sharp GP2Y3A003-like, binary): each is a 3 m cone of 33 deg; it fires
+when any collision shape (rock or wall; holes are invisible to it) intrudes. The cone is
+covered by ``LATERAL_POINTS`` disks (2 rays x 4 ranges, radius ``LATERAL_DISK_M``) tested
+against the terrain's exact clearance field (distance to the same geometry that makes the
+pymunk shapes). One gather per disk: 48 per rover, no per-rover Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plant.rover import (
+    GROUND_AZIMUTH_DEG,
+    GROUND_DOWN_DEG,
+    GROUND_RANGE_MAX_CM,
+    GROUND_RANGE_MIN_CM,
+    LATERAL_AXIS_DEG,
+    LATERAL_MOUNT_XY,
+    LATERAL_OPENING_DEG,
+    LATERAL_RANGE_M,
+    MAST_HEIGHT_M,
+    MAST_X_M,
+    N_GROUND_RAYS,
+    N_LATERAL_SENSORS,
+)
+from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
+
+RAY_U0_M = 0.55  #: first march step (horizontal from the mast): the ray is 1.65 m above ground there
+RAY_STEP_M = 0.2
+RAY_STEPS = 18  #: last step 3.95 m: past the 5.53 m slant reach at 45 deg (3.91 m)
+_U = (RAY_U0_M + RAY_STEP_M * np.arange(RAY_STEPS)).astype(np.float32)
+_U_CELLS = (_U / CELL_M).astype(np.float32)
+_AZ = np.deg2rad(GROUND_AZIMUTH_DEG)
+_COS_AZ, _SIN_AZ = np.cos(_AZ), np.sin(_AZ)
+_DOWN = np.deg2rad(GROUND_DOWN_DEG)
+D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
+D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
+
+
+def volts_at(d_m: np.ndarray) -> np.ndarray:
+    """The GP2Y0A700 fit V = 265 / d_cm + 0.10 (valid 105..553 cm)."""
+    return 265.0 / (np.asarray(d_m) * 100.0) + 0.10
+
+
+V_FAR = float(volts_at(D_MAX_M))
+V_NEAR = float(volts_at(D_MIN_M))
+
+
+def reading_at(d_m: np.ndarray) -> np.ndarray:
+    """Slant distance (m) -> normalised reading in [0, 1] (noise-free); 1 when closer than 105 cm."""
+    d = np.maximum(np.asarray(d_m, dtype=np.float64), D_MIN_M)
+    return np.clip((volts_at(d) - V_FAR) / (V_NEAR - V_FAR), 0.0, 1.0)
+
+
+def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
+                  z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
+    n = x.shape[0]
+    mx = x + cos_h * MAST_X_M
+    my = y + sin_h * MAST_X_M
+    z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
+    dx = (cos_h[:, None] * _COS_AZ - sin_h[:, None] * _SIN_AZ).astype(np.float32)
+    dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32)
+    down = np.ascontiguousarray(_DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ)
+    slope = np.tan(down).astype(np.float32)
+    ox = ((mx - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)  # +0.5: truncation = nearest node
+    oy = ((my - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)
+    gx = dx[:, :, None] * _U_CELLS
+    gx += ox[:, None, None]
+    gy = dy[:, :, None] * _U_CELLS
+    gy += oy[:, None, None]
+    ix = gx.astype(np.int32)
+    iy = gy.astype(np.int32)
+    np.clip(ix, 0, N_NODES - 1, out=ix)
+    np.clip(iy, 0, N_NODES - 1, out=iy)
+    iy *= N_NODES
+    iy += ix
+    h = terrain.heights_flat.take(iy)
+    gap = slope[:, :, None] * (-_U)  # z_ray - z0
+    gap += z0[:, None, None]
+    gap -= h  # > 0 above ground
+    below = gap <= 0
+    first = below.argmax(axis=2)
+    hit = np.take_along_axis(below, first[:, :, None], axis=2)[:, :, 0]
+    prev = np.maximum(first - 1, 0)
+    g1 = np.take_along_axis(gap, first[:, :, None], axis=2)[:, :, 0].astype(np.float64)
+    g0 = np.take_along_axis(gap, prev[:, :, None], axis=2)[:, :, 0].astype(np.float64)
+    denom = g0 - g1
+    frac = np.where((first > 0) & (denom > 0), g0 / np.where(denom > 0, denom, 1.0), 0.0)
+    u_hit = _U[prev].astype(np.float64) + frac * np.where(first > 0, RAY_STEP_M, 0.0)
+    slant = u_hit / np.cos(down)
+    has_return = hit & (slant <= D_MAX_M)
+    return slant.reshape(n, N_GROUND_RAYS), has_return.reshape(n, N_GROUND_RAYS)
+
+
+# --- lateral cones as disks of the clearance field ------------------------------------------
+LATERAL_DISK_M = 0.45
+_RANGES = np.array([0.45, 1.15, 1.85, LATERAL_RANGE_M - LATERAL_DISK_M])
+_SPREAD = np.deg2rad(np.array([-LATERAL_OPENING_DEG / 4, LATERAL_OPENING_DEG / 4]))
+_ang = np.deg2rad(LATERAL_AXIS_DEG)[:, None, None] + _SPREAD[None, :, None]  # (6, 2, 1)
+_PX = (LATERAL_MOUNT_XY[:, 0, None, None] + _RANGES[None, None, :] * np.cos(_ang)).reshape(-1)
+_PY = (LATERAL_MOUNT_XY[:, 1, None, None] + _RANGES[None, None, :] * np.sin(_ang)).reshape(-1)
+LATERAL_POINTS = _PX.size // N_LATERAL_SENSORS  #: 8 disks per sensor
+LATERAL_POINTS_XY = np.stack([_PX, _PY], axis=1)  #: (48, 2) body-frame disk centres, sensor-major
+
+
+def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray,
+                 sin_h: np.ndarray) -> np.ndarray:
+    """(N, 6) int32 lateral bits: 1 when a rock or wall lies in the sensor's cone."""
+    n = x.shape[0]
+    gx = cos_h[:, None] * _PX - sin_h[:, None] * _PY
+    gx += x[:, None]
+    gy = sin_h[:, None] * _PX + cos_h[:, None] * _PY
+    gy += y[:, None]
+    gx -= ORIGIN_M - 0.5 * CELL_M
+    gy -= ORIGIN_M - 0.5 * CELL_M
+    gx *= 1.0 / CELL_M
+    gy *= 1.0 / CELL_M
+    ix = np.clip(gx.astype(np.int32), 0, N_NODES - 1)
+    iy = np.clip(gy.astype(np.int32), 0, N_NODES - 1)
+    iy *= N_NODES
+    iy += ix
+    near = terrain.obstacle_clearance.reshape(-1).take(iy) < LATERAL_DISK_M
+    return near.reshape(n, N_LATERAL_SENSORS, LATERAL_POINTS).any(axis=2).astype(np.int32)

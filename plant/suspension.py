@@ -1,0 +1,95 @@
+"""Analytic rocker-bogie: body height, pitch, roll and joint angles from the terrain under the six wheels.
+
+Closed form per side (side view, x forward, z up; wheel-centre heights z = terrain + r at the
+wheels' horizontal positions, which are taken as fixed in the body frame -- a small-angle
+simplification):
+
+* bogie (middle and rear wheel): ``beta = atan2(z_mid - z_rear, x_mid - x_rear)``; its pivot is
+  the rigid offset (rear wheel -> bogie pivot) rotated by ``beta``;
+* rocker (front wheel and bogie pivot): ``rho = atan2(z_front - z_bogie, x_front - x_bogie) - rho0``
+  (``rho0`` its nominal angle); the rocker-body pivot is the rigid offset (bogie pivot -> rocker
+  pivot) rotated by ``rho``;
+* differential: the two rockers turn equal and opposite relative to the body, so the body
+  pitch is their mean, ``pitch = (rho_L + rho_R) / 2``, and each rocker sits at
+  ``+-(rho_L - rho_R) / 2`` relative to the body;
+* roll from the two rocker-pivot heights ``atan2(z_pL - z_pR, 2 * 0.604)``; body height = mean
+  pivot height minus its nominal value (0 on flat ground at z = 0).
+
+Angles in radians, positive pitch = nose up, positive roll = left side up. Limits
+(:mod:`plant.rover`): tilt (from pitch and roll) over 45 deg, a bogie more than 35 deg off its
+rocker, or a rocker more than 25 deg off the body end the trial as ``tipover``; a wheel over
+terrain lower than -1 m (a hole or cliff) ends it as ``hole``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from plant.rover import (
+    BOGIE_LIMIT_DEG,
+    BOGIE_PIVOT_XZ,
+    FRONT_X_M,
+    HOLE_DEPTH_M,
+    MIDDLE_X_M,
+    REAR_X_M,
+    ROCKER_LIMIT_DEG,
+    ROCKER_PIVOT_XZ,
+    ROCKER_PIVOT_Y_M,
+    TIPOVER_TILT_DEG,
+    WHEEL_RADIUS_M,
+    WHEEL_Z_NOMINAL_M,
+)
+
+_RB_X = BOGIE_PIVOT_XZ[0] - REAR_X_M  #: rear wheel -> bogie pivot
+_RB_Z = BOGIE_PIVOT_XZ[1] - WHEEL_Z_NOMINAL_M
+_BP_X = ROCKER_PIVOT_XZ[0] - BOGIE_PIVOT_XZ[0]  #: bogie pivot -> rocker pivot
+_BP_Z = ROCKER_PIVOT_XZ[1] - BOGIE_PIVOT_XZ[1]
+_FB_X = FRONT_X_M - BOGIE_PIVOT_XZ[0]
+_RHO0 = float(np.arctan2(WHEEL_Z_NOMINAL_M - BOGIE_PIVOT_XZ[1], _FB_X))
+_PIVOT_Z_FLAT = WHEEL_RADIUS_M + _RB_Z + _BP_Z  #: rocker pivot height on flat ground at z = 0
+_COS_TILT_MIN = float(np.cos(np.deg2rad(TIPOVER_TILT_DEG)))
+_BOGIE_LIMIT = float(np.deg2rad(BOGIE_LIMIT_DEG))
+_ROCKER_LIMIT = float(np.deg2rad(ROCKER_LIMIT_DEG))
+
+
+class Suspension(NamedTuple):
+    """Rocker-bogie state of N rovers (radians, metres)."""
+
+    z_body: np.ndarray
+    pitch: np.ndarray
+    roll: np.ndarray
+    bogie: np.ndarray  #: (N, 2) left, right: bogie angle relative to its rocker
+    rocker: np.ndarray  #: (N, 2) left, right: rocker angle relative to the body
+    over_hole: np.ndarray  #: (N,) bool
+    over_limit: np.ndarray  #: (N,) bool: tipped over or a suspension limit exceeded
+
+
+def _side(zf: np.ndarray, zm: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    beta = np.arctan2(zm - zr, MIDDLE_X_M - REAR_X_M)
+    zb = zr + _RB_X * np.sin(beta) + _RB_Z * np.cos(beta)
+    rho = np.arctan2(zf - zb, _FB_X) - _RHO0
+    zp = zb + _BP_X * np.sin(rho) + _BP_Z * np.cos(rho)
+    return beta, rho, zp
+
+
+def solve(ground_z: np.ndarray) -> Suspension:
+    """(N, 6) terrain heights under the wheels (order of ``rover.WHEEL_XY``) -> :class:`Suspension`."""
+    g = np.ascontiguousarray(ground_z, dtype=np.float64)
+    wz = g + WHEEL_RADIUS_M
+    beta_l, rho_l, zp_l = _side(np.ascontiguousarray(wz[:, 0]), np.ascontiguousarray(wz[:, 1]),
+                                np.ascontiguousarray(wz[:, 2]))
+    beta_r, rho_r, zp_r = _side(np.ascontiguousarray(wz[:, 3]), np.ascontiguousarray(wz[:, 4]),
+                                np.ascontiguousarray(wz[:, 5]))
+    pitch = 0.5 * (rho_l + rho_r)
+    roll = np.arctan2(zp_l - zp_r, 2.0 * ROCKER_PIVOT_Y_M)
+    z_body = 0.5 * (zp_l + zp_r) - _PIVOT_Z_FLAT
+    rock = 0.5 * (rho_l - rho_r)
+    bogie = np.stack([beta_l - rho_l, beta_r - rho_r], axis=1)
+    rocker = np.stack([rock, -rock], axis=1)
+    tilt_cos = np.cos(pitch) * np.cos(roll)
+    over_limit = ((tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=1)
+                  | (np.abs(rock) > _ROCKER_LIMIT))
+    over_hole = (g < HOLE_DEPTH_M).any(axis=1)
+    return Suspension(z_body, pitch, roll, bogie, rocker, over_hole, over_limit)

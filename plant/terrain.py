@@ -1,0 +1,288 @@
+"""Arenas: seeded 60 x 60 m terrains (heightmap + obstacle lists), the obstacle-square count, cached loading.
+
+A terrain is a heightmap on a ``CELL_M`` = 0.1 m grid over the arena plus a ``PAD_M`` margin
+(nodes at ``ORIGIN_M + i * CELL_M``), and the obstacle lists the heightmap was built from:
+
+* ``rocks`` (K, 4): x, y, radius, height of the rocks bigger than the wheels can climb
+  (height > 0.5 m). They are in the heightmap (the ground sensors see them) *and* are
+  pymunk collision circles (touching one = ``crash``).
+* small rocks (height <= 0.35 m, MSL climbs about a wheel diameter) and roughness live only
+  in the heightmap: they shake the suspension and the ground-sensor readings.
+* ``holes`` (J, 3): x, y, radius disks, heightmap ``HOLE_FLOOR_M`` = -3 m (a wheel over one = ``hole``).
+* ``walls`` (M, 5): x0, y0, x1, y1, radius segments just outside the west and north edges
+  (pymunk collision segments); the east and south edges are cliffs (the ground ends).
+
+``obstacle_clearance`` is the exact distance (m, capped at 4 m) from each node to the nearest
+collision shape (rocks and walls -- what the lateral IR sensors can see; holes are invisible
+to them), computed from the same geometry that becomes the pymunk shapes.
+
+Named terrains (the paper's three tests). **Each name is one fixed arena** (arena seed
+``ARENA_SEED``), like the paper's single environment; a trial seed only picks start poses
+and noise. Obstacles are added in seeded order until the number of 3 m squares of the
+20 x 20 exploration grid they cover reaches the paper's figure (an obstacle that would
+overshoot is skipped), so the counts are exactly 37 / 37 / 91:
+
+* ``original``: undulating ground, light roughness (2 cm), rocks and holes.
+* ``rough``: the same obstacles, roughness x3 (6 cm) plus a finer 3 cm layer.
+* ``obstacles``: ``original`` plus extra rocks and holes up to 91 squares.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARE_M, GRID_SQUARES
+
+CELL_M = 0.1
+PAD_M = 6.0
+ORIGIN_M = -PAD_M
+N_NODES = round((ARENA_SIZE_M + 2 * PAD_M) / CELL_M) + 1  #: 721 nodes per side
+HOLE_FLOOR_M = -3.0
+WALL_HEIGHT_M = 1.5
+WALL_RADIUS_M = 0.25
+CLEARANCE_CAP_M = 4.0
+ARENA_SEED = 2011
+TERRAIN_NAMES = ("original", "rough", "obstacles")
+OBSTACLE_SQUARE_TARGET = {"original": 37, "rough": 37, "obstacles": 91}
+
+
+@dataclass(frozen=True, eq=False)
+class Terrain:
+    """One arena: heightmap, clearance field and obstacle lists (see the module docstring)."""
+
+    name: str
+    seed: int
+    heights: np.ndarray  #: (N_NODES, N_NODES) float32, [iy, ix]
+    obstacle_clearance: np.ndarray  #: (N_NODES, N_NODES) float32, metres, capped
+    rocks: np.ndarray  #: (K, 4) x, y, radius, height (collision rocks)
+    holes: np.ndarray  #: (J, 3) x, y, radius
+    walls: np.ndarray  #: (M, 5) x0, y0, x1, y1, radius
+    obstacle_squares: np.ndarray  #: (20, 20) bool [ix, iy]: square covered by a rock or hole
+
+    @property
+    def n_obstacle_squares(self) -> int:
+        """Squares of the 20 x 20 grid covered by obstacles (paper eq. 3's S_obstacles)."""
+        return int(self.obstacle_squares.sum())
+
+    @property
+    def heights_flat(self) -> np.ndarray:
+        """The heightmap raveled (for ``np.take`` with flat indices ``iy * N_NODES + ix``)."""
+        return self.heights.reshape(-1)
+
+    def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear terrain height (m) at world points (float64 out; points clipped to the map)."""
+        return bilinear(self.heights, np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+
+    def hazard_distance(self, x: float, y: float) -> float:
+        """Distance (m) from a point to the nearest collision shape, hole or cliff edge (for start poses)."""
+        d = min(ARENA_SIZE_M - float(x), float(y))  # east and south cliffs
+        for cx, cy, r, _h in self.rocks:
+            d = min(d, float(np.hypot(x - cx, y - cy) - r))
+        for cx, cy, r in self.holes:
+            d = min(d, float(np.hypot(x - cx, y - cy) - r))
+        for x0, y0, x1, y1, r in self.walls:
+            d = min(d, float(_segment_distance(np.array([x]), np.array([y]), x0, y0, x1, y1)[0] - r))
+        return d
+
+
+def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear sample of a node grid at world coordinates (clipped to the grid)."""
+    gx = np.clip((x - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    gy = np.clip((y - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    ix = gx.astype(np.int64)
+    iy = gy.astype(np.int64)
+    fx = gx - ix
+    fy = gy - iy
+    flat = grid.reshape(-1)
+    base = iy * N_NODES + ix
+    h00 = flat[base].astype(np.float64)
+    h01 = flat[base + 1].astype(np.float64)
+    h10 = flat[base + N_NODES].astype(np.float64)
+    h11 = flat[base + N_NODES + 1].astype(np.float64)
+    return (h00 * (1 - fx) + h01 * fx) * (1 - fy) + (h10 * (1 - fx) + h11 * fx) * fy
+
+
+def _segment_distance(px: np.ndarray, py: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    dx, dy = x1 - x0, y1 - y0
+    t = np.clip(((px - x0) * dx + (py - y0) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
+    return np.hypot(px - (x0 + t * dx), py - (y0 + t * dy))
+
+
+def _node_coords() -> np.ndarray:
+    return ORIGIN_M + CELL_M * np.arange(N_NODES)
+
+
+def _window(cx: float, cy: float, reach: float) -> tuple[slice, slice]:
+    lo_x = max(0, int(np.floor((cx - reach - ORIGIN_M) / CELL_M)))
+    hi_x = min(N_NODES, int(np.ceil((cx + reach - ORIGIN_M) / CELL_M)) + 1)
+    lo_y = max(0, int(np.floor((cy - reach - ORIGIN_M) / CELL_M)))
+    hi_y = min(N_NODES, int(np.ceil((cy + reach - ORIGIN_M) / CELL_M)) + 1)
+    return slice(lo_y, hi_y), slice(lo_x, hi_x)
+
+
+def _value_noise(rng: np.random.Generator, step_m: float) -> np.ndarray:
+    """Unit-variance-ish smooth noise on the node grid: normals every ``step_m``, bilinear in between."""
+    s = step_m / CELL_M
+    n_coarse = int(np.ceil(N_NODES / s)) + 2
+    coarse = rng.standard_normal((n_coarse, n_coarse))
+    g = np.arange(N_NODES) / s
+    i0 = g.astype(np.int64)
+    f = g - i0
+    rows = coarse[i0] * (1 - f)[:, None] + coarse[i0 + 1] * f[:, None]
+    return rows[:, i0] * (1 - f)[None, :] + rows[:, i0 + 1] * f[None, :]
+
+
+def disk_squares(cx: float, cy: float, r: float) -> set[tuple[int, int]]:
+    """Exploration squares (ix, iy) inside the arena that a disk overlaps."""
+    out = set()
+    lo_x, hi_x = int(np.floor((cx - r) / GRID_SQUARE_M)), int(np.floor((cx + r) / GRID_SQUARE_M))
+    lo_y, hi_y = int(np.floor((cy - r) / GRID_SQUARE_M)), int(np.floor((cy + r) / GRID_SQUARE_M))
+    for ix in range(max(0, lo_x), min(GRID_SQUARES - 1, hi_x) + 1):
+        for iy in range(max(0, lo_y), min(GRID_SQUARES - 1, hi_y) + 1):
+            nx = min(max(cx, ix * GRID_SQUARE_M), (ix + 1) * GRID_SQUARE_M)
+            ny = min(max(cy, iy * GRID_SQUARE_M), (iy + 1) * GRID_SQUARE_M)
+            if (nx - cx) ** 2 + (ny - cy) ** 2 < r * r:
+                out.add((ix, iy))
+    return out
+
+
+def _place_obstacles(rng: np.random.Generator, target: int, rocks: list, holes: list,
+                     covered: set[tuple[int, int]]) -> None:
+    """Add collision rocks and holes (seeded order) until ``target`` squares are covered."""
+    attempts = 0
+    while len(covered) < target and attempts < 20000:
+        attempts += 1
+        is_hole = rng.random() < 0.2
+        x, y = rng.uniform(3.0, ARENA_SIZE_M - 3.0, size=2)
+        if is_hole:
+            r = rng.uniform(1.0, 2.2)
+            parts = [(x, y, r)]
+            if rng.random() < 0.5:  # irregular: a second lobe
+                a = rng.uniform(0, 2 * np.pi)
+                parts.append((x + 0.8 * r * np.cos(a), y + 0.8 * r * np.sin(a), r * rng.uniform(0.5, 0.9)))
+        else:
+            r = rng.uniform(0.55, 1.2)
+            parts = [(x, y, r, rng.uniform(0.6, 1.4))]
+        new = set()
+        for p in parts:
+            new |= disk_squares(p[0], p[1], p[2])
+        if len(covered | new) > target:
+            continue
+        covered |= new
+        (holes if is_hole else rocks).extend(parts)
+
+
+def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
+    """Build the named arena from ``seed`` (same seed -> same bytes on every machine)."""
+    if name not in TERRAIN_NAMES:
+        raise ValueError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    # independent streams: ground, layout, roughness and extra obstacles never shift each other
+    ss = np.random.SeedSequence([seed, 0x7E77A1])
+    ground_ss, layout_ss, rough_ss, extra_ss = ss.spawn(4)
+    coords = _node_coords()
+    X, Y = np.meshgrid(coords, coords)  # [iy, ix]
+
+    g = np.random.default_rng(ground_ss)
+    h = np.zeros((N_NODES, N_NODES))
+    for _ in range(4):  # gentle undulation, 0.1-0.2 m over 15-40 m
+        k = 2 * np.pi / g.uniform(15.0, 40.0)
+        a = g.uniform(0, 2 * np.pi)
+        h += g.uniform(0.1, 0.2) * np.sin(k * (np.cos(a) * X + np.sin(a) * Y) + g.uniform(0, 2 * np.pi))
+    h += 0.02 * _value_noise(g, 0.5)
+    small = []
+    for _ in range(260):  # climbable rocks, heightmap only
+        small.append((*g.uniform(0.0, ARENA_SIZE_M, 2), g.uniform(0.2, 0.5), g.uniform(0.08, 0.35)))
+
+    rocks: list = []
+    holes: list = []
+    covered: set[tuple[int, int]] = set()
+    _place_obstacles(np.random.default_rng(layout_ss), OBSTACLE_SQUARE_TARGET["original"], rocks, holes, covered)
+    if name == "obstacles":
+        xr = np.random.default_rng(extra_ss)
+        _place_obstacles(xr, OBSTACLE_SQUARE_TARGET["obstacles"], rocks, holes, covered)
+        for _ in range(200):
+            small.append((*xr.uniform(0.0, ARENA_SIZE_M, 2), xr.uniform(0.2, 0.5), xr.uniform(0.08, 0.35)))
+    if name == "rough":
+        r = np.random.default_rng(rough_ss)
+        h += 0.04 * _value_noise(r, 0.5) + 0.03 * _value_noise(r, 0.2)
+
+    for cx, cy, r, hh in small + rocks:  # spherical-ish caps
+        sy, sx = _window(cx, cy, r)
+        d2 = ((X[sy, sx] - cx) ** 2 + (Y[sy, sx] - cy) ** 2) / (r * r)
+        cap = hh * np.sqrt(np.clip(1.0 - d2, 0.0, None))
+        h[sy, sx] = np.maximum(h[sy, sx], h[sy, sx] + cap)
+    for cx, cy, r in holes:
+        sy, sx = _window(cx, cy, r)
+        inside = (X[sy, sx] - cx) ** 2 + (Y[sy, sx] - cy) ** 2 < r * r
+        h[sy, sx][inside] = HOLE_FLOOR_M
+    walls = [(-0.3, -0.3, -0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M),
+             (-0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M)]
+    h[(X > ARENA_SIZE_M) | (Y < 0.0)] = HOLE_FLOOR_M  # cliffs east and south
+    clear = np.full((N_NODES, N_NODES), CLEARANCE_CAP_M)
+    for x0, y0, x1, y1, wr in walls:
+        d = _segment_distance(X, Y, x0, y0, x1, y1) - wr
+        h[(d < 0) & (-0.3 - wr <= Y)] = WALL_HEIGHT_M
+        np.minimum(clear, d, out=clear)
+    h[(X < -0.3 - WALL_RADIUS_M) | (Y > ARENA_SIZE_M + 0.3 + WALL_RADIUS_M)] = HOLE_FLOOR_M
+    for cx, cy, r, _hh in rocks:
+        sy, sx = _window(cx, cy, r + CLEARANCE_CAP_M)
+        d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) - r
+        np.minimum(clear[sy, sx], d, out=clear[sy, sx])
+    squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
+    for ix, iy in covered:
+        squares[ix, iy] = True
+    return Terrain(
+        name=name, seed=seed,
+        heights=np.ascontiguousarray(h, dtype=np.float32),
+        obstacle_clearance=np.ascontiguousarray(np.clip(clear, 0.0, CLEARANCE_CAP_M), dtype=np.float32),
+        rocks=np.array(rocks, dtype=np.float64).reshape(-1, 4),
+        holes=np.array(holes, dtype=np.float64).reshape(-1, 3),
+        walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
+        obstacle_squares=squares,
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def load_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
+    """The named arena, built once per process (cached)."""
+    return generate_terrain(name, seed)
+
+
+def flat_terrain(height_fn=None, rocks=(), holes=(), walls=(), name: str = "scene") -> Terrain:
+    """A hand-built scene: heights from ``height_fn(X, Y)`` (default flat 0) plus the given obstacles.
+
+    For tests and demos: rocks ``(x, y, r, h)``, holes ``(x, y, r)``, walls ``(x0, y0, x1, y1, r)``.
+    No cliffs: the map ends at ``-PAD_M`` / ``60 + PAD_M`` with flat ground.
+    """
+    coords = _node_coords()
+    X, Y = np.meshgrid(coords, coords)
+    h = np.zeros_like(X) if height_fn is None else np.asarray(height_fn(X, Y), dtype=np.float64) * np.ones_like(X)
+    clear = np.full((N_NODES, N_NODES), CLEARANCE_CAP_M)
+    for cx, cy, r, hh in rocks:
+        d2 = ((X - cx) ** 2 + (Y - cy) ** 2) / (r * r)
+        h = h + hh * np.sqrt(np.clip(1.0 - d2, 0.0, None))
+        np.minimum(clear, np.hypot(X - cx, Y - cy) - r, out=clear)
+    for cx, cy, r in holes:
+        h[(X - cx) ** 2 + (Y - cy) ** 2 < r * r] = HOLE_FLOOR_M
+    for x0, y0, x1, y1, wr in walls:
+        d = _segment_distance(X, Y, x0, y0, x1, y1) - wr
+        h[d < 0] = WALL_HEIGHT_M
+        np.minimum(clear, d, out=clear)
+    covered: set[tuple[int, int]] = set()
+    for o in list(rocks) + list(holes):
+        covered |= disk_squares(o[0], o[1], o[2])
+    squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
+    for ix, iy in covered:
+        squares[ix, iy] = True
+    return Terrain(
+        name=name, seed=0,
+        heights=np.ascontiguousarray(h, dtype=np.float32),
+        obstacle_clearance=np.ascontiguousarray(np.clip(clear, 0.0, CLEARANCE_CAP_M), dtype=np.float32),
+        rocks=np.array(rocks, dtype=np.float64).reshape(-1, 4),
+        holes=np.array(holes, dtype=np.float64).reshape(-1, 3),
+        walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
+        obstacle_squares=squares,
+    )

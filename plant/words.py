@@ -1,0 +1,77 @@
+"""Word <-> physical conversions at the plant's edge: the one place the plant turns integers into SI and back.
+
+The firmware sees only integer words (``firmware_model.spec``). This module owns
+their physical meaning on the plant side:
+
+* ground count (uint12): normalised sensor reading r in [0, 1] -> ``floor(r * 4095 + 0.5)``;
+  a real return is never 0 (clipped to >= 1), 0 means "no return" (hole, cliff, out of reach).
+* lateral bit: 0 / 1.
+* speed word (uint12): ``floor((v / VMAX_M_S + 1) / 2 * 4095 + 0.5)`` clipped to 0..4095.
+* wheel word (uint12): ``floor((angle / STEER_MAX_DEG + 1) / 2 * 4095 + 0.5)`` clipped.
+* motor words (uint16 Q15, 0..32767): speed command ``(2 * w / 32768 - 1) * VMAX_M_S``,
+  steering command ``(2 * w / 32768 - 1) * STEER_MAX_DEG`` (word 16384 = stop / straight).
+
+Rounding is half-up (``floor(x + 0.5)``), never banker's rounding, so the words are
+the same on every platform.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from firmware_model.spec import ADC_MAX, OUT_FRAC_BITS, OUT_MAX, STEER_MAX_DEG, VMAX_M_S
+
+_MOTOR_SCALE = 2.0 / (1 << OUT_FRAC_BITS)  #: 2 / 32768
+
+
+def _round_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    return np.clip(np.floor(x + 0.5), lo, hi).astype(np.int32)
+
+
+def ground_counts(reading: np.ndarray, has_return: np.ndarray) -> np.ndarray:
+    """Normalised ground readings in [0, 1] -> uint12 counts; 0 where there is no return."""
+    counts = _round_clip(np.asarray(reading, dtype=np.float64) * ADC_MAX, 1, ADC_MAX)
+    return np.where(has_return, counts, 0).astype(np.int32)
+
+
+def speed_word(v_m_s: np.ndarray) -> np.ndarray:
+    """Measured forward speed (m/s, signed) -> uint12 proprioceptive speed word."""
+    return _round_clip((np.asarray(v_m_s, dtype=np.float64) / VMAX_M_S + 1.0) * (0.5 * ADC_MAX), 0, ADC_MAX)
+
+
+def wheel_word(angle_deg: np.ndarray) -> np.ndarray:
+    """Measured corner-wheel steering angle (deg, signed, + = left) -> uint12 wheel-position word."""
+    a = np.asarray(angle_deg, dtype=np.float64)
+    return _round_clip((a / STEER_MAX_DEG + 1.0) * (0.5 * ADC_MAX), 0, ADC_MAX)
+
+
+def speed_from_word(word: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`speed_word` (to the word's resolution, ~0.24 mm/s)."""
+    return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * VMAX_M_S
+
+
+def wheel_from_word(word: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`wheel_word` (to the word's resolution, ~0.044 deg)."""
+    return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * STEER_MAX_DEG
+
+
+def speed_command(motor_word: np.ndarray) -> np.ndarray:
+    """Motor word 1 (uint16 Q15) -> speed command in [-VMAX_M_S, +VMAX_M_S) m/s."""
+    w = np.clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
+    return (w * _MOTOR_SCALE - 1.0) * VMAX_M_S
+
+
+def steering_command(motor_word: np.ndarray) -> np.ndarray:
+    """Motor word 2 (uint16 Q15) -> steering command in [-STEER_MAX_DEG, +STEER_MAX_DEG) degrees (+ = left)."""
+    w = np.clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
+    return (w * _MOTOR_SCALE - 1.0) * STEER_MAX_DEG
+
+
+def motor_word_for_speed(v_m_s: float) -> int:
+    """The motor word whose speed command is nearest ``v_m_s`` (for hand-built tests and tools)."""
+    return int(np.clip(np.floor((v_m_s / VMAX_M_S + 1.0) / _MOTOR_SCALE + 0.5), 0, OUT_MAX))
+
+
+def motor_word_for_steering(angle_deg: float) -> int:
+    """The motor word whose steering command is nearest ``angle_deg``."""
+    return int(np.clip(np.floor((angle_deg / STEER_MAX_DEG + 1.0) / _MOTOR_SCALE + 0.5), 0, OUT_MAX))

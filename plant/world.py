@@ -1,0 +1,287 @@
+"""The batch plant: N rovers in one pymunk Space on one terrain; sense() -> words, step(motor words).
+
+One cycle (``CYCLE_PERIOD_S``):
+
+1. :meth:`BatchPlant.sense` -- integer sensor words of all N rovers from the current state
+   (ground rays, lateral cones, measured speed and wheel position).
+2. (the controller runs: in-process batch firmware, or the ECU over the bus for N = 1)
+3. :meth:`BatchPlant.step` -- motor words -> commands -> first-order actuators -> body velocity
+   written with ``pymunk.batch.set_space_bodies``; ``space.step``; poses read back with
+   ``pymunk.batch.get_space_bodies``; rocker-bogie from the terrain under the six wheels;
+   termination (crash > hole > tipover); fitness term ``Sp * St``; exploration squares.
+
+No coupling between rovers: rover shapes only collide with obstacle shapes (shape filter
+categories), a contact is a ``crash`` reported by a ``begin`` callback (one Python call per
+event, the contact is not solved) and the rover is then removed from the Space; every body
+has zero gravity, damping 1 and no forces, so Chipmunk's position update is
+``p += v * dt``, ``angle += w * dt`` for each body alone. All other work is elementwise
+numpy on contiguous arrays; per-cycle noise is counter-based (:mod:`plant.noise`). Trial r's
+result therefore depends only on (terrain, seed, trial index, its motor words).
+
+Fitness (paper eq. 2): per cycle ``Sp * St`` with ``Sp = clip(forward speed / VMAX, 0, 1)``
+and ``St = clip(1 - |wheel angle| / 30 deg, 0, 1)``, added while the rover is alive at the
+end of the cycle; per-trial fitness = sum / S (S = the trial's planned cycles), so
+F = mean over trials. Exploration (eq. 3): 3 m squares visited by the rover centre /
+(400 - the terrain's obstacle squares).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from firmware_model.perceptron import SensorWordsBatch
+from firmware_model.spec import CYCLE_PERIOD_S, FITNESS_STEER_ZERO_DEG, GRID_SQUARE_M, GRID_SQUARES, VMAX_M_S
+from plant import TERMINATION_CODES, words
+from plant import noise as pnoise
+from plant.motion import actuate, body_rates
+from plant.rover import (
+    BODY_CENTER_X_M,
+    BODY_HALF_DIAGONAL_M,
+    BODY_LENGTH_M,
+    BODY_MASS_KG,
+    BODY_WIDTH_M,
+    GROUND_NOISE_SIGMA,
+    N_WHEELS,
+    WHEEL_XY,
+)
+from plant.sensors import ground_ranges, lateral_bits, reading_at
+from plant.suspension import solve
+from plant.terrain import Terrain
+
+ROVER_COLLISION_TYPE = 1
+OBSTACLE_COLLISION_TYPE = 2
+_ROVER_FILTER = pymunk.ShapeFilter(categories=0b01, mask=0b10)
+_OBSTACLE_FILTER = pymunk.ShapeFilter(categories=0b10, mask=0b01)
+START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
+_NOISE_STREAM_GROUND = 1
+_VEL_FIELDS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+_POSE_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.ANGLE | pb.BodyFields.POSITION
+_CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
+
+
+def start_pose(terrain: Terrain, key: int) -> tuple[float, float, float]:
+    """The start pose (x, y, heading rad) of the trial with ``key``: uniform, away from every hazard."""
+    rng = pnoise.trial_rng(key)
+    while True:
+        x, y = rng.uniform(START_CLEARANCE_M, 60.0 - START_CLEARANCE_M, size=2)
+        heading = rng.uniform(-np.pi, np.pi)
+        if terrain.hazard_distance(x, y) >= START_CLEARANCE_M:
+            return float(x), float(y), float(heading)
+
+
+@dataclass
+class TrialResults:
+    """Per-rover outcome of a batch (rover order)."""
+
+    fitness: np.ndarray  #: (N,) sum of Sp * St over alive cycles / S
+    termination: np.ndarray  #: (N,) int8 codes, ``plant.TERMINATION_NAMES``
+    exploration: np.ndarray  #: (N,) eq. 3 fraction
+    final_pose: np.ndarray  #: (N, 3) x, y, heading
+    cycles_run: np.ndarray  #: (N,) cycles stepped until termination or the end
+    visited: np.ndarray  #: (N, 400) bool exploration squares (ix * 20 + iy)
+
+
+class BatchPlant:
+    """N rovers on one terrain in one ``pymunk.Space``.
+
+    ``trials[r]`` is rover r's trial index under ``seed`` (its start pose and noise);
+    ``start_poses`` (N, 3) overrides the poses for hand-built scenes; ``cycles`` is the
+    S of eq. 2 (the per-trial fitness divisor).
+    """
+
+    def __init__(self, terrain: Terrain, seed: int, trials: np.ndarray, cycles: int,
+                 start_poses: np.ndarray | None = None) -> None:
+        self.terrain = terrain
+        self.trials = np.asarray(trials, dtype=np.int64).reshape(-1)
+        self.n = n = self.trials.size
+        self.cycles_planned = int(cycles)
+        uniq = np.unique(self.trials)
+        key_of = {int(t): pnoise.trial_key(terrain.name, seed, int(t)) for t in uniq}
+        self.keys = np.array([key_of[int(t)] for t in self.trials], dtype=np.uint64)
+        if start_poses is None:
+            pose_of = {t: start_pose(terrain, k) for t, k in key_of.items()}
+            start_poses = np.array([pose_of[int(t)] for t in self.trials], dtype=np.float64)
+        poses = np.asarray(start_poses, dtype=np.float64).reshape(n, 3)
+        self.x, self.y, self.heading = poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy()
+        self.cos_h, self.sin_h = np.cos(self.heading), np.sin(self.heading)
+        self.v = np.zeros(n)  #: wheel speed (m/s)
+        self.delta = np.zeros(n)  #: corner-wheel angle (deg, + = left)
+        self.forward = np.zeros(n)  #: body forward speed (m/s)
+        self.done = np.zeros(n, dtype=bool)
+        self.termination = np.zeros(n, dtype=np.int8)
+        self.cycles_run = np.zeros(n, dtype=np.int32)
+        self.fitness_sum = np.zeros(n)
+        self.visited = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)
+        self.cycle = 0
+        self._crashed = np.zeros(n, dtype=bool)
+        self._build_space(poses)
+        self._update_suspension()
+        self._visit(np.arange(n))
+
+    # --- pymunk ---------------------------------------------------------------------------
+    def _build_space(self, poses: np.ndarray) -> None:
+        space = self.space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        for x, y, r, _h in self.terrain.rocks:
+            s = pymunk.Circle(space.static_body, float(r), (float(x), float(y)))
+            s.collision_type, s.filter = OBSTACLE_COLLISION_TYPE, _OBSTACLE_FILTER
+            space.add(s)
+        for x0, y0, x1, y1, r in self.terrain.walls:
+            s = pymunk.Segment(space.static_body, (float(x0), float(y0)), (float(x1), float(y1)), float(r))
+            s.collision_type, s.filter = OBSTACLE_COLLISION_TYPE, _OBSTACLE_FILTER
+            space.add(s)
+        moment = pymunk.moment_for_box(BODY_MASS_KG, (BODY_LENGTH_M, BODY_WIDTH_M))
+        hx, hy = BODY_LENGTH_M / 2, BODY_WIDTH_M / 2
+        corners = [(BODY_CENTER_X_M + sx * hx, sy * hy) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        self._bodies: list[pymunk.Body] = []
+        self._shapes: list[pymunk.Shape] = []
+        for x, y, h in poses:
+            b = pymunk.Body(BODY_MASS_KG, moment)
+            b.position = (float(x), float(y))
+            b.angle = float(h)
+            s = pymunk.Poly(b, corners)
+            s.collision_type, s.filter = ROVER_COLLISION_TYPE, _ROVER_FILTER
+            space.add(b, s)
+            self._bodies.append(b)
+            self._shapes.append(s)
+        ids = np.array([b.id for b in self._bodies], dtype=np.uint64)
+        self._id_sort = np.argsort(ids, kind="stable")
+        self._ids_sorted = ids[self._id_sort]
+        self._index_of_body = {b.id: i for i, b in enumerate(self._bodies)}
+        space.on_collision(ROVER_COLLISION_TYPE, OBSTACLE_COLLISION_TYPE, begin=self._on_contact)
+        self._pose_buf = pb.Buffer()
+        self._vel_buf = pb.Buffer()
+        self._in_space = np.ones(self.n, dtype=bool)
+        self._refresh_order()
+
+    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        for s in arbiter.shapes:
+            i = self._index_of_body.get(s.body.id) if s.body is not None else None
+            if i is not None:
+                self._crashed[i] = True
+        arbiter.process_collision = False
+
+    def _native_rows(self, int_buf) -> np.ndarray:
+        """Rover index of each body record (-1: not a rover, e.g. the static body once it has shapes)."""
+        ids = np.frombuffer(int_buf, dtype=np.uintp).astype(np.uint64)
+        pos = np.minimum(np.searchsorted(self._ids_sorted, ids), self.n - 1)
+        return np.where(self._ids_sorted[pos] == ids, self._id_sort[pos], -1)
+
+    def _refresh_order(self) -> None:
+        """Rover index of each body in pymunk's native order (changes when bodies are removed)."""
+        self._pose_buf.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, self._pose_buf)
+        self._order = self._native_rows(self._pose_buf.int_buf())
+        self._order_rover = np.flatnonzero(self._order >= 0)  # record rows that are rovers
+        self._order_idx = self._order[self._order_rover]  # their rover indices
+        self._vel = np.zeros(3 * self._order.size)
+        if self._order.size:
+            self._vel_buf.set_float_buf(self._vel)
+
+    # --- one cycle ------------------------------------------------------------------------
+    def sense(self) -> SensorWordsBatch:
+        """Integer sensor words of this cycle for all N rovers (terminated rovers: still reported)."""
+        slant, has_return = ground_ranges(self.terrain, self.x, self.y, self.cos_h, self.sin_h,
+                                          self.z_body, self.pitch, self.roll)
+        r = reading_at(slant)
+        r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(self.keys, self.cycle, slant.shape[1], _NOISE_STREAM_GROUND)
+        np.clip(r, 0.0, 1.0, out=r)
+        return SensorWordsBatch(
+            ground=words.ground_counts(r, has_return),
+            lateral=lateral_bits(self.terrain, self.x, self.y, self.cos_h, self.sin_h),
+            speed=words.speed_word(self.forward),
+            wheel=words.wheel_word(self.delta),
+        )
+
+    def step(self, motor_words: np.ndarray) -> None:
+        """Apply (N, 2) motor words (speed, steering) for one cycle; terminated rovers ignore theirs."""
+        m = np.asarray(motor_words).reshape(self.n, 2)
+        live = ~self.done
+        actuate(self.v, self.delta, words.speed_command(m[:, 0]), words.steering_command(m[:, 1]))
+        self.v[~live] = 0.0
+        self.delta[~live] = 0.0
+        fwd, omega = body_rates(self.v, self.delta)
+        self.forward = fwd
+        if self._order.size:
+            vel = self._vel.reshape(-1, 3)
+            o, rows = self._order_idx, self._order_rover
+            vel[rows, 0] = fwd[o] * self.cos_h[o]
+            vel[rows, 1] = fwd[o] * self.sin_h[o]
+            vel[rows, 2] = omega[o]
+            pb.set_space_bodies(self.space, _VEL_FIELDS, self._vel_buf)
+        self.space.step(CYCLE_PERIOD_S)
+        self._read_poses()
+        self.cycle += 1
+        self._update_suspension()
+        self._terminate(live)
+        alive = ~self.done
+        sp = np.clip(fwd * (1.0 / VMAX_M_S), 0.0, 1.0)
+        st = np.clip(1.0 - np.abs(self.delta) * (1.0 / FITNESS_STEER_ZERO_DEG), 0.0, 1.0)
+        self.fitness_sum += np.where(alive, sp * st, 0.0)
+        self.cycles_run += live
+        self._visit(np.flatnonzero(alive))
+
+    def _read_poses(self) -> None:
+        self._pose_buf.clear()
+        pb.get_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
+        rows = self._native_rows(self._pose_buf.int_buf())
+        f = np.frombuffer(self._pose_buf.float_buf(), dtype=np.float64).reshape(-1, 3)
+        ok = rows >= 0
+        rows, f = rows[ok], f[ok]
+        self.heading[rows] = f[:, 0]
+        self.x[rows] = f[:, 1]
+        self.y[rows] = f[:, 2]
+        self.cos_h = np.cos(self.heading)
+        self.sin_h = np.sin(self.heading)
+
+    def _update_suspension(self) -> None:
+        wx = self.x[:, None] + self.cos_h[:, None] * WHEEL_XY[:, 0] - self.sin_h[:, None] * WHEEL_XY[:, 1]
+        wy = self.y[:, None] + self.sin_h[:, None] * WHEEL_XY[:, 0] + self.cos_h[:, None] * WHEEL_XY[:, 1]
+        self.wheel_ground = self.terrain.height_at(wx, wy).reshape(self.n, N_WHEELS)
+        self.suspension = s = solve(self.wheel_ground)
+        self.z_body, self.pitch, self.roll = s.z_body, s.pitch, s.roll
+
+    def _terminate(self, live: np.ndarray) -> None:
+        s = self.suspension
+        crash = live & self._crashed
+        hole = live & ~crash & s.over_hole
+        tip = live & ~crash & ~hole & s.over_limit
+        ended = crash | hole | tip
+        if not ended.any():
+            return
+        self.termination[crash] = _CRASH
+        self.termination[hole] = _HOLE
+        self.termination[tip] = _TIPOVER
+        self.done |= ended
+        for i in np.flatnonzero(ended & self._in_space):
+            self.space.remove(self._shapes[i], self._bodies[i])
+            self._in_space[i] = False
+        self._refresh_order()
+
+    def _visit(self, idx: np.ndarray) -> None:
+        sx = np.clip((self.x[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
+        sy = np.clip((self.y[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
+        self.visited[idx, sx * GRID_SQUARES + sy] = True
+
+    # --- outcome --------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """(N, 3) current x, y, heading."""
+        return np.stack([self.x, self.y, self.heading], axis=1)
+
+    def results(self) -> TrialResults:
+        """Per-rover outcome so far (timed-out / still running rovers: ``timeout``)."""
+        free = GRID_SQUARES * GRID_SQUARES - self.terrain.n_obstacle_squares
+        return TrialResults(
+            fitness=self.fitness_sum / max(1, self.cycles_planned),
+            termination=self.termination.copy(),
+            exploration=self.visited.sum(axis=1) / free,
+            final_pose=self.pose,
+            cycles_run=self.cycles_run.copy(),
+            visited=self.visited.copy(),
+        )
