@@ -1,0 +1,235 @@
+"""The ECU as a node on a CAN bus: sensor sets in, motor commands and heartbeat out, UDS on the side.
+
+One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus:
+
+* one ``can.Notifier`` reads the bus; its listener feeds every sensor frame to a
+  :class:`bus.messages.SensorAssembler` and answers each complete, E2E-valid set
+  of cycle k that the ECU accepts with exactly one ``MOTOR_CMD`` for cycle k
+  (sent from the notifier thread, no queueing). Frames that fail their E2E check
+  are counted in the ECU's fault counters (``e2e_crc`` / ``e2e_sequence``) and
+  never used. Unknown ids, remote and error frames are ignored; an exception in
+  the listener is counted and logged, never fatal (the node survives malformed
+  traffic).
+* the UDS endpoint (:class:`bus.isotp_link.UdsEcuEndpoint`) gets the ``DIAG_REQ``
+  frames through a thread-less relay notifier, so the ISO-TP thread is woken for
+  diagnostic frames only, not for the 5 cyclic frames of every cycle.
+* a timer thread on the runner's clock (``clock``, monotonic by default) ticks the
+  ECU's watchdog once per ``CYCLE_PERIOD_S`` (the ECU itself takes injected time)
+  and sends the heartbeat: ``ECU_STATUS`` (state, active genome CRC32, last cycle)
+  every ``GenMsgCycleTime`` of the DBC (100 ms) and ``ECU_FAULTS`` every 1000 ms.
+* one lock guards the Ecu: the notifier, the timer and the UDS threads all take it.
+
+Watchdog rule (``firmware_model.ecu``): K = ``WATCHDOG_CYCLES`` cycle periods
+without a valid sensor set while RUNNING -> SAFE_STOP (neutral motor words from
+then on, until a genome is activated again or the ECU is reset).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from bus import dbc
+from bus.e2e import E2EReceiver, E2ESender, E2EStatus
+from bus.isotp_link import UdsEcuEndpoint
+from bus.messages import EcuFaults, SensorAssembler, encode_motor_command, encode_status
+from firmware_model.ecu import Ecu
+from firmware_model.spec import CYCLE_PERIOD_S
+from firmware_model.uds_server import UdsServer
+
+log = logging.getLogger(__name__)
+
+STATUS_PERIOD_S = dbc.message(dbc.STATUS_FRAMES[0]).cycle_time / 1000.0  #: ECU_STATUS heartbeat, 0.1 s
+FAULTS_PERIOD_S = dbc.message(dbc.STATUS_FRAMES[1]).cycle_time / 1000.0  #: ECU_FAULTS, 1.0 s
+NOTIFIER_TIMEOUT_S = 0.05
+
+
+class _CountingReceiver(E2EReceiver):
+    """An E2E receiver that reports every refused frame to a callback (the ECU's fault counters)."""
+
+    def __init__(self, on_failure: Callable[[E2EStatus], None]) -> None:
+        super().__init__()
+        self._on_failure = on_failure
+
+    def check(self, name: str, data: bytes) -> E2EStatus:
+        status = super().check(name, data)
+        if status is not E2EStatus.OK and status is not E2EStatus.OK_SOME_LOST:
+            self._on_failure(status)
+        return status
+
+
+class _Listener(can.Listener):
+    """Notifier listener: forwards frames to the node and records a fatal bus error."""
+
+    def __init__(self, node: EcuNode) -> None:
+        self._node = node
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._node.on_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._node.bus_error = exc
+        self._node.failed.set()
+
+    def stop(self) -> None:  # the notifier calls it on stop: nothing to flush
+        pass
+
+
+class EcuNode:
+    """The ECU on ``bus``: :meth:`start` it, :meth:`stop` it (also a context manager)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        ecu: Ecu | None = None,
+        *,
+        uds: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+        cycle_period_s: float = CYCLE_PERIOD_S,
+        status_period_s: float = STATUS_PERIOD_S,
+        faults_period_s: float = FAULTS_PERIOD_S,
+        uds_options: dict[str, Any] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.ecu = ecu if ecu is not None else Ecu()
+        self.lock = threading.RLock()
+        self.clock = clock
+        self.cycle_period_s = cycle_period_s
+        self.status_period_s = status_period_s
+        self.faults_period_s = faults_period_s
+        self.assembler = SensorAssembler(_CountingReceiver(self._count_e2e_failure))
+        self.server: UdsServer | None = UdsServer(self.ecu, now=clock(), **(uds_options or {})) if uds else None
+        self.stats = {"frames": 0, "sets": 0, "commands": 0, "ignored": 0, "listener_errors": 0,
+                      "heartbeats": 0, "send_errors": 0}
+        self.failed = threading.Event()  #: set when the bus failed under the notifier (``bus_error``)
+        self.bus_error: Exception | None = None
+        self._motor_tx, self._status_tx, self._faults_tx = E2ESender(), E2ESender(), E2ESender()
+        self._send_lock = threading.Lock()
+        self._sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
+        self._diag_id = dbc.diag_ids()[0]
+        self._notifier: can.Notifier | None = None
+        self._relay: can.Notifier | None = None
+        self._endpoint: UdsEcuEndpoint | None = None
+        self._timer: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    # --- lifecycle ---------------------------------------------------------------------
+    def start(self) -> EcuNode:
+        """Start receiving, the UDS endpoint and the watchdog/heartbeat timer."""
+        if self._notifier is not None:
+            raise RuntimeError("ECU node already started")
+        self._stop.clear()
+        if self.server is not None:
+            self._relay = can.Notifier([], [])  # no reader thread: on_frame hands it the DIAG_REQ frames
+            self._endpoint = UdsEcuEndpoint(self.bus, self.server, notifier=self._relay, lock=self.lock,
+                                            clock=self.clock).start()
+        self._notifier = can.Notifier(self.bus, [_Listener(self)], timeout=NOTIFIER_TIMEOUT_S)
+        self._timer = threading.Thread(target=self._run_timer, name="ecu-timer", daemon=True)
+        self._timer.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop every thread the node started (idempotent); the bus stays open (the caller owns it)."""
+        self._stop.set()
+        if self._timer is not None:
+            self._timer.join(timeout=2.0)
+            self._timer = None
+        if self._notifier is not None:
+            self._notifier.stop(timeout=2.0)
+            self._notifier = None
+        if self._endpoint is not None:
+            self._endpoint.stop()
+            self._endpoint = None
+        if self._relay is not None:
+            self._relay.stop(timeout=0.1)
+            self._relay = None
+
+    def __enter__(self) -> EcuNode:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- receive path (notifier thread) ---------------------------------------------------
+    def on_frame(self, msg: can.Message) -> None:
+        """One received frame: a sensor frame may complete a set and trigger its MOTOR_CMD."""
+        self.stats["frames"] += 1
+        try:
+            aid = msg.arbitration_id
+            if aid in self._sensor_ids:
+                reply = None
+                with self.lock:
+                    done = self.assembler.feed(msg)
+                    if done is not None:
+                        self.stats["sets"] += 1
+                        cycle, words = done
+                        motor = self.ecu.step(cycle, words)
+                        if motor is not None:
+                            reply = encode_motor_command(cycle, motor[0], motor[1], self._motor_tx)
+                if reply is not None:
+                    self._send(reply)
+                    self.stats["commands"] += 1
+            elif aid == self._diag_id and self._relay is not None and not msg.is_extended_id:
+                for listener in self._relay.listeners:
+                    listener(msg)
+            else:
+                self.stats["ignored"] += 1
+        except Exception:  # a malformed frame must never stop the ECU
+            self.stats["listener_errors"] += 1
+            log.exception("ECU node: frame 0x%X %s dropped", msg.arbitration_id, bytes(msg.data).hex())
+
+    def _count_e2e_failure(self, status: E2EStatus) -> None:
+        kind = "crc" if status in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence"
+        self.ecu.count_e2e_failure(kind)  # called inside feed(), i.e. with self.lock held
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            with self._send_lock:
+                self.bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            self.stats["send_errors"] += 1
+            log.warning("ECU node: send failed: %s", exc)
+
+    # --- watchdog and heartbeat (timer thread) ---------------------------------------------
+    def heartbeat_frames(self, with_faults: bool = True) -> list[can.Message]:
+        """The heartbeat frames for the ECU's current state (advances their E2E counters)."""
+        with self.lock:
+            ecu = self.ecu
+            f = ecu.faults
+            state, crc, last = int(ecu.state), ecu.active_crc or 0, max(ecu.ram.last_cycle, 0)
+            faults = EcuFaults(e2e_errors=f.e2e_crc + f.e2e_sequence, watchdog_trips=f.watchdog_trips,
+                               stale_cycles=f.stale_cycles)
+        out = [encode_status(state, crc, faults, self._status_tx, last_cycle=last)[0]]
+        if with_faults:
+            out.append(encode_status(state, crc, faults, self._faults_tx, last_cycle=last)[1])
+        return out
+
+    def _run_timer(self) -> None:
+        now = self.clock()
+        next_tick = now + self.cycle_period_s
+        next_status = now  # a heartbeat right away: the bench sees the ECU is up
+        next_faults = now
+        while not self._stop.is_set():
+            now = self.clock()
+            if now >= next_tick:
+                missed = int((now - next_tick) // self.cycle_period_s) + 1
+                with self.lock:
+                    self.ecu.tick(missed)
+                next_tick += missed * self.cycle_period_s
+            if now >= next_status:
+                faults_due = now >= next_faults
+                for frame in self.heartbeat_frames(with_faults=faults_due):
+                    self._send(frame)
+                self.stats["heartbeats"] += 1
+                next_status += max(1, int((now - next_status) // self.status_period_s) + 1) * self.status_period_s
+                if faults_due:
+                    next_faults += max(1, int((now - next_faults) // self.faults_period_s) + 1) * self.faults_period_s
+            self._stop.wait(max(0.0, min(next_tick, next_status) - self.clock()))
+
+
+__all__ = ["FAULTS_PERIOD_S", "STATUS_PERIOD_S", "EcuNode"]
