@@ -34,6 +34,8 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29536
 DEFAULT_MAX_QUEUE_BYTES = 8 << 20  #: per client, ~170,000 frames
 RAW_GRACE_S = 0.010
+#: kernel send buffer per client (fixed, so the bounded queue above is the real bound, not TCP autotuning)
+CLIENT_SNDBUF_BYTES = 256 << 10
 MAX_COMMAND_BYTES = 128  #: the longest valid command is ~45 bytes
 _RECV_BYTES = 1 << 16
 _HEX = frozenset(b"0123456789abcdefABCDEF")
@@ -208,6 +210,7 @@ class Broker:
         except OSError:
             return
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF_BYTES)
         sock.setblocking(False)
         client = _Client(sock, f"{addr[0]}:{addr[1]}")
         self._clients[sock] = client

@@ -1,0 +1,301 @@
+"""The socketcand broker: protocol details, isolation of bad/slow/vanished clients, python-can across processes."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from bus.broker import RAW_GRACE_S, Broker, format_frame, parse_send
+from bus.spec import open_bus
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def broker() -> Iterator[Broker]:
+    b = Broker(port=0).start()
+    yield b
+    b.stop()
+
+
+class Raw:
+    """A hand-driven socketcand client speaking bytes."""
+
+    def __init__(self, broker: Broker, rcvbuf: int | None = None) -> None:
+        self.sock = socket.socket()
+        if rcvbuf:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        self.sock.settimeout(5)
+        self.sock.connect(broker.address)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buf = b""
+
+    def read_until(self, token: bytes, timeout: float = 5.0) -> bytes:
+        deadline = time.monotonic() + timeout
+        while token not in self.buf:
+            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise ConnectionError(f"closed; got {self.buf!r}")
+            self.buf += chunk
+        i = self.buf.index(token) + len(token)
+        out, self.buf = self.buf[:i], self.buf[i:]
+        return out
+
+    def cmd(self, line: bytes, reply: bytes) -> None:
+        self.sock.sendall(line)
+        assert self.read_until(b">") == reply
+
+    def raw_mode(self, channel: bytes = b"can0") -> Raw:
+        assert self.read_until(b">") == b"< hi >"
+        self.cmd(b"< open " + channel + b" >", b"< ok >")
+        self.cmd(b"< rawmode >", b"< ok >")
+        time.sleep(RAW_GRACE_S * 2)
+        return self
+
+    def closed(self, timeout: float = 5.0) -> bool:
+        self.sock.settimeout(timeout)
+        try:
+            while True:
+                chunk = self.sock.recv(65536)
+                if not chunk:
+                    return True
+                self.buf += chunk
+        except (ConnectionResetError, BrokenPipeError):
+            return True
+        except TimeoutError:
+            return False
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def test_handshake_replies_are_exact_and_separate(broker: Broker) -> None:
+    r = Raw(broker)
+    assert r.sock.recv(256) == b"< hi >"  # alone, as python-can's exact compare needs
+    r.sock.sendall(b"< open can0 >")
+    assert r.sock.recv(256) == b"< ok >"
+    r.sock.sendall(b"< rawmode >")
+    assert r.sock.recv(256) == b"< ok >"
+    r.cmd(b"< echo >", b"< echo >")
+    r.cmd(b"< frobnicate >", b"< error unknown command >")
+    r.cmd(b"< echo >", b"< echo >")  # an unknown command does not disconnect
+    r.close()
+
+
+def test_frame_format_and_no_echo_to_sender(broker: Broker) -> None:
+    a, b, c = Raw(broker).raw_mode(), Raw(broker).raw_mode(), Raw(broker).raw_mode(b"other")
+    a.sock.sendall(b"< send 123 3 1 a2 ff >< send 1ABCDEF0 0 >")
+    for peer in (b,):
+        line = peer.read_until(b">")
+        assert re.fullmatch(rb"< frame 123 \d+\.\d{6} 01A2FF >", line), line
+        assert re.fullmatch(rb"< frame 1ABCDEF0 \d+\.\d{6}  >", peer.read_until(b">"))
+    a.cmd(b"< echo >", b"< echo >")  # nothing of its own frames came back first
+    c.cmd(b"< echo >", b"< echo >")  # another channel saw nothing
+    for x in (a, b, c):
+        x.close()
+
+
+def test_parse_and_format_helpers() -> None:
+    assert parse_send([b"send", b"7E0", b"8", *[b"0"] * 8]) == (0x7E0, False, bytes(8))
+    assert parse_send([b"send", b"00000001", b"1", b"ff"]) == (1, True, b"\xff")
+    assert format_frame(0x7E8, False, b"\x02\x7e", 12.5) == b"< frame 7E8 12.500000 027E >"
+
+
+@pytest.mark.parametrize("garbage", [
+    b"hello there\n",
+    b"< send 123 9 1 2 3 4 5 6 7 8 9 >",
+    b"< send 800 1 0 >",
+    b"< send 123 2 1 >",
+    b"< send 12g 1 0 >",
+    b"< send 123 1 100 >",
+    b"<" + b"x" * 300,
+])
+def test_garbage_gets_an_error_and_a_disconnect_others_unaffected(broker: Broker, garbage: bytes) -> None:
+    good_tx, good_rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+    bad = Raw(broker).raw_mode()
+    bad.sock.sendall(garbage)
+    assert bad.closed()
+    assert re.search(rb"< error [^>]+ >", bad.buf), bad.buf
+    good_tx.sock.sendall(b"< send 100 1 7 >")
+    assert good_rx.read_until(b">").endswith(b" 07 >")
+    assert broker.stats["protocol_errors"] == 1
+    for x in (good_tx, good_rx, bad):
+        x.close()
+
+
+def test_slow_client_cannot_stall_the_others() -> None:
+    with Broker(port=0, max_queue_bytes=64 * 1024) as broker:
+        tx, rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+        slow = Raw(broker, rcvbuf=4096).raw_mode()  # and it never reads
+        n, batch = 40000, 500  # 1.4 MB: more than queue + kernel buffers of the slow client
+        got = 0
+        for start in range(0, n, batch):  # the reader keeps pace batch by batch; the slow one never reads
+            tx.sock.sendall(b"".join(b"< send 100 2 %x %x >" % (i >> 8, i & 0xFF) for i in range(start, start + batch)))
+            while got < start + batch:
+                line = rx.read_until(b">", timeout=10)
+                assert line.endswith(b" %04X >" % (got & 0xFFFF)), (got, line)
+                got += 1
+        assert broker.stats["dropped"] > 0  # the slow client's queue overflowed, counted
+        assert broker.stats["dropped"] == broker.stats["frames_in"] * 2 - broker.stats["frames_out"]
+        assert broker.client_count == 3
+        for x in (tx, rx, slow):
+            x.close()
+
+
+def test_vanished_client_is_dropped(broker: Broker) -> None:
+    a, b = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+    gone = Raw(broker).raw_mode()
+    gone.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
+    gone.close()  # RST
+    a.sock.sendall(b"< send 101 1 5 >")
+    assert b.read_until(b">").endswith(b" 05 >")
+    deadline = time.monotonic() + 5
+    while broker.client_count != 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert broker.client_count == 2
+    a.close()
+    b.close()
+
+
+SENDER = textwrap.dedent("""
+    import sys, can
+    from bus.spec import open_bus
+    bus = open_bus(sys.argv[1])
+    n = int(sys.argv[2])
+    print("ready", flush=True)
+    sys.stdin.readline()
+    for i in range(n):
+        bus.send(can.Message(arbitration_id=0x100 + (i % 7), data=i.to_bytes(4, "little"), is_extended_id=False))
+    print("sent", flush=True)
+    sys.stdin.readline()
+    bus.shutdown()
+""")
+
+RECEIVER = textwrap.dedent("""
+    import sys
+    from bus.spec import open_bus
+    bus = open_bus(sys.argv[1])
+    n = int(sys.argv[2])
+    print("ready", flush=True)
+    for i in range(n):
+        m = bus.recv(10)
+        if m is None:
+            print(f"timeout after {i}", flush=True); sys.exit(1)
+        if int.from_bytes(m.data, "little") != i or m.arbitration_id != 0x100 + (i % 7):
+            print(f"order broken at {i}: {m}", flush=True); sys.exit(1)
+    print(f"ok {n}", flush=True)
+    bus.shutdown()
+""")
+
+
+def _python(script: str, *args: str) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([sys.executable, "-c", script, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, env=env, cwd=ROOT)
+
+
+@pytest.mark.timeout(90)
+def test_two_processes_exchange_100000_frames_in_order(broker: Broker) -> None:
+    n = 100_000
+    rx = _python(RECEIVER, broker.url(), str(n))
+    tx = _python(SENDER, broker.url(), str(n))
+    try:
+        assert rx.stdout.readline().strip() == "ready"
+        assert tx.stdout.readline().strip() == "ready"
+        time.sleep(RAW_GRACE_S * 3)
+        t0 = time.perf_counter()
+        tx.stdin.write("go\n")
+        tx.stdin.flush()
+        assert tx.stdout.readline().strip() == "sent"
+        assert rx.stdout.readline().strip() == f"ok {n}"
+        elapsed = time.perf_counter() - t0
+        print(f"100k frames through the broker in {elapsed:.2f} s ({n / elapsed:.0f} frames/s)")
+        tx.stdin.write("done\n")
+        tx.stdin.flush()
+        assert rx.wait(10) == 0 and tx.wait(10) == 0
+        assert broker.stats["dropped"] == 0
+    finally:
+        for p in (rx, tx):
+            if p.poll() is None:
+                p.kill()
+
+
+@pytest.mark.timeout(60)
+def test_client_killed_mid_stream(broker: Broker) -> None:
+    n = 1_000_000
+    victim = _python(RECEIVER, broker.url(), str(n))
+    tx = _python(SENDER, broker.url(), str(n))
+    watcher = open_bus(broker.url())
+    try:
+        assert victim.stdout.readline().strip() == "ready"
+        assert tx.stdout.readline().strip() == "ready"
+        time.sleep(RAW_GRACE_S * 3)
+        tx.stdin.write("go\n")
+        tx.stdin.flush()
+        assert watcher.recv(5) is not None  # the stream is flowing
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(5)
+        tx.kill()  # the sender too, mid-stream
+        tx.wait(5)
+        deadline = time.monotonic() + 5
+        while broker.client_count > 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert broker.client_count == 1
+        other = open_bus(broker.url())
+        try:
+            while watcher.recv(0.2) is not None:
+                pass  # drain the killed sender's backlog
+            other.send(can.Message(arbitration_id=0x7E0, data=b"\x02\x10\x02", is_extended_id=False))
+            got = watcher.recv(5)
+            assert got is not None and got.arbitration_id == 0x7E0
+        finally:
+            other.shutdown()
+    finally:
+        watcher.shutdown()
+        for p in (victim, tx):
+            if p.poll() is None:
+                p.kill()
+
+
+def test_rover_bus_serve_as_a_subprocess() -> None:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        line = ""
+        while "serving" not in line:
+            line = proc.stderr.readline()
+            assert line, "broker exited"
+        port = int(re.search(r"127\.0\.0\.1:(\d+)/", line).group(1))
+        a, b = open_bus(f"socketcand://127.0.0.1:{port}/x"), open_bus(f"socketcand://127.0.0.1:{port}/x")
+        try:
+            time.sleep(RAW_GRACE_S * 2)
+            a.send(can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False))
+            got = b.recv(5)
+            assert got is not None and got.arbitration_id == 0x110 and not got.is_extended_id
+        finally:
+            a.shutdown()
+            b.shutdown()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_port_in_use_is_a_user_error(broker: Broker) -> None:
+    from ga_host.cli.main import main
+
+    assert main(["bus", "serve", "--port", str(broker.address[1])]) == 2

@@ -1,0 +1,144 @@
+"""Bus specs: every form opens the right python-can bus, and bad specs get one clear error."""
+
+from __future__ import annotations
+
+import socket
+import threading
+
+import can
+import pytest
+
+from bus.spec import BusSpecError, open_bus, parse_socketcand_url, socketcan_supported
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _exchange(a: can.BusABC, b: can.BusABC) -> can.Message | None:
+    a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
+    return b.recv(2.0)
+
+
+def test_virtual_with_and_without_channel() -> None:
+    a, b, other = open_bus("virtual:spec1"), open_bus("virtual:spec1"), open_bus("virtual")
+    try:
+        got = _exchange(a, b)
+        assert got is not None and got.data == b"\x01\x02"
+        assert other.recv(0.05) is None  # default channel is another bus
+        assert other.channel_info and "rover" in str(other.channel_info)
+    finally:
+        for bus in (a, b, other):
+            bus.shutdown()
+
+
+def test_generic_interface_channel_form() -> None:
+    bus = open_bus("virtual:generic", receive_own_messages=True)
+    try:
+        got = _exchange(bus, bus)
+        assert got is not None  # kwargs reach can.Bus
+    finally:
+        bus.shutdown()
+
+
+@pytest.mark.parametrize("spec, fragment", [
+    ("", "empty"),
+    ("nosuchiface:0", "unknown bus interface"),
+    ("virtual:", "empty channel"),
+    ("socketcand://", "malformed socketcand"),
+    ("socketcand://127.0.0.1:notaport/can0", "malformed port"),
+    ("socketcand://127.0.0.1:1/a/b", "bad socketcand channel"),
+    ("socketcan", "needs an interface"),
+])
+def test_malformed_specs(spec: str, fragment: str) -> None:
+    with pytest.raises(BusSpecError, match=fragment):
+        open_bus(spec)
+
+
+def test_socketcand_url_defaults() -> None:
+    assert parse_socketcand_url("socketcand://localhost") == ("localhost", 29536, "can0")
+    assert parse_socketcand_url("socketcand://127.0.0.1:1234/vcan3") == ("127.0.0.1", 1234, "vcan3")
+
+
+def test_unreachable_broker_is_a_quick_clear_error() -> None:
+    with pytest.raises(BusSpecError, match=r"unreachable.*rover bus serve"):
+        open_bus(f"socketcand://127.0.0.1:{_free_port()}/can0")
+
+
+def test_a_server_that_is_not_socketcand() -> None:
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+
+    def serve() -> None:
+        conn, _ = srv.accept()
+        conn.sendall(b"HTTP/1.0 400 nope\r\n\r\n")
+        conn.close()
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    try:
+        with pytest.raises(BusSpecError, match="not a socketcand server"):
+            open_bus(f"socketcand://127.0.0.1:{srv.getsockname()[1]}/can0")
+    finally:
+        t.join(2)
+        srv.close()
+
+
+def test_no_spec_uses_python_can_environment(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "fromenv")
+    bus, peer = open_bus(None), open_bus("virtual:fromenv")
+    try:
+        assert _exchange(peer, bus) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_no_spec_uses_canrc_file(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    (tmp_path / ".canrc").write_text("[default]\ninterface = virtual\nchannel = fromrc\n")
+    bus, peer = open_bus(None), open_bus("virtual:fromrc")
+    try:
+        assert _exchange(peer, bus) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+def test_no_spec_and_no_config_falls_back_to_virtual(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    bus, peer = open_bus(None), open_bus("virtual")
+    try:
+        assert _exchange(peer, bus) is not None
+    finally:
+        bus.shutdown()
+        peer.shutdown()
+
+
+@pytest.mark.skipif(socketcan_supported(), reason="this kernel has AF_CAN; the unsupported path cannot be seen")
+def test_socketcan_without_kernel_support_is_a_clear_error() -> None:
+    with pytest.raises(BusSpecError, match="no AF_CAN"):
+        open_bus("socketcan:vcan0")
+
+
+@pytest.mark.skipif(not socketcan_supported(), reason="kernel lacks AF_CAN (no can/vcan module): SocketCAN untestable")
+def test_socketcan_vcan0_exchange() -> None:
+    try:
+        a, b = open_bus("socketcan:vcan0"), open_bus("socketcan:vcan0")
+    except BusSpecError as exc:
+        pytest.skip(f"AF_CAN present but vcan0 not configured: {exc}")
+    try:
+        got = _exchange(a, b)
+        assert got is not None and got.arbitration_id == 0x123
+    finally:
+        a.shutdown()
+        b.shutdown()
