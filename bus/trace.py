@@ -36,7 +36,7 @@ def _check_suffix(path: str | Path) -> Path:
     return p
 
 
-class TraceRecorder:
+class TraceRecorder(can.Listener):
     """A python-can Logger writing one trace file; fed by a Notifier or by :meth:`write`."""
 
     def __init__(self, path: str | Path, source: can.BusABC | can.Notifier | None = None) -> None:
@@ -45,12 +45,18 @@ class TraceRecorder:
         self._logger = can.Logger(str(self.path))
         self._own_notifier: can.Notifier | None = None
         self._notifier: can.Notifier | None = None
-        self.frames = 0
+        self._stopped = False
+        self.frames = 0  #: frames written so far
         if isinstance(source, can.Notifier):
             self._notifier = source
-            source.add_listener(self._logger)
+            source.add_listener(self)
         elif source is not None:
-            self._own_notifier = can.Notifier(source, [self._logger], timeout=0.05)
+            self._own_notifier = can.Notifier(source, [self], timeout=0.05)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """Listener side (called by the Notifier's thread)."""
+        self.frames += 1
+        self._logger.on_message_received(msg)
 
     def write(self, msg: can.Message, is_rx: bool | None = None) -> None:
         """Log one frame (stamped with the wall clock if it has no timestamp)."""
@@ -59,18 +65,19 @@ class TraceRecorder:
                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                               is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc,
                               data=msg.data, is_rx=msg.is_rx if is_rx is None else is_rx)
-        self.frames += 1
-        self._logger.on_message_received(msg)
+        self.on_message_received(msg)
 
     def stop(self) -> None:
-        """Detach and close the file (everything written is flushed)."""
-        if self._own_notifier is not None:
-            self._own_notifier.stop()
-            self._own_notifier = None
-        if self._notifier is not None:
-            self._notifier.remove_listener(self._logger)
-            self._notifier = None
-        self._logger.stop()
+        """Detach and close the file (everything written is flushed); idempotent."""
+        own, self._own_notifier = self._own_notifier, None
+        if own is not None:
+            own.stop()  # joins its thread, then calls this stop() again as its listener
+        notifier, self._notifier = self._notifier, None
+        if notifier is not None and not notifier.stopped:  # a stopping Notifier is iterating its listeners
+            notifier.remove_listener(self)
+        if not self._stopped:
+            self._stopped = True
+            self._logger.stop()
 
     def __enter__(self) -> TraceRecorder:
         return self
