@@ -31,6 +31,11 @@ import isotp
 from bus import dbc
 
 log = logging.getLogger(__name__)
+#: can-isotp logs a warning for every malformed frame as well as calling the error handler; on the ECU side
+#: the endpoint counts them (``isotp_errors``) instead. Set this logger to DEBUG/WARNING to see them again.
+ECU_STACK_LOGGER = f"{__name__}.ecu_stack"
+if logging.getLogger(ECU_STACK_LOGGER).level == logging.NOTSET:
+    logging.getLogger(ECU_STACK_LOGGER).setLevel(logging.ERROR)
 
 ISOTP_PADDING = 0xCC
 #: can-isotp parameters of both ends (ms for timeouts, as can-isotp takes them)
@@ -129,7 +134,7 @@ class UdsEcuEndpoint:
             self._notifier = can.Notifier(self.bus, [], timeout=0.05)
         assert self._notifier is not None
         self._stack = make_stack(self.bus, self._notifier, txid=self.response_id, rxid=self.request_id,
-                                 error_handler=self._on_isotp_error)
+                                 error_handler=self._on_isotp_error, params={"logger_name": ECU_STACK_LOGGER})
         self._stack.start()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="uds-ecu", daemon=True)

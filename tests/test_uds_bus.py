@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import can
 import pytest
 import udsoncan
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_uds_server import GOOD, NEW, WORDS, bad_images
 from udsoncan.exceptions import NegativeResponseException
 
@@ -302,3 +304,33 @@ def test_generic_refusals(rig):
         c.conn.send(b"\x3e\x80")
         assert c.conn.wait_frame(timeout=0.3) is None  # suppressed positive response: nothing on the bus
     assert rig.crc() == genome.image_crc(GOOD)
+
+
+_SIDS = st.sampled_from([0x10, 0x11, 0x22, 0x27, 0x31, 0x34, 0x36, 0x37, 0x3E, 0x85])
+#: raw CAN payloads: anything, and ISO-TP-shaped single / first / consecutive / flow-control frames
+_FRAMES = st.one_of(
+    st.binary(max_size=8),
+    st.builds(lambda sid, rest: bytes([1 + len(rest), sid]) + rest, _SIDS, st.binary(max_size=6)),
+    st.builds(lambda n, sid, rest: bytes([0x10 | (n >> 8), n & 0xFF, sid]) + rest,
+              st.integers(0, 0xFFF), _SIDS, st.binary(min_size=5, max_size=5)),
+    st.builds(lambda k, rest: bytes([0x20 | k]) + rest, st.integers(0, 15), st.binary(max_size=7)),
+    st.builds(lambda fs, rest: bytes([0x30 | fs]) + rest, st.integers(0, 15), st.binary(max_size=7)),
+)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(frames=st.lists(_FRAMES, min_size=1, max_size=12),
+       payloads=st.lists(st.binary(min_size=1, max_size=200), max_size=2))
+def test_fuzz_raw_frames_and_isotp_payloads(rig, frames, payloads):
+    """Random CAN frames on the request id and random ISO-TP payloads: the ECU keeps its genome and keeps answering."""
+    req_id, _ = diag_ids()
+    with rig.client() as c:
+        for data in frames:
+            rig.tester_bus.send(can.Message(arbitration_id=req_id, data=data, is_extended_id=False))
+        for payload in payloads:
+            c.conn.send(payload)
+        time.sleep(0.1)  # let the ECU answer (or time out on) the junk before the real question
+        c.conn.empty_rxqueue()
+        value = c.read_data_by_identifier([DID_ACTIVE_CRC]).service_data.values[DID_ACTIVE_CRC][0]
+    assert value == genome.image_crc(GOOD) == rig.crc()
+    assert rig.ecu.flash.active_image == GOOD

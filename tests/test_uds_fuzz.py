@@ -1,0 +1,64 @@
+"""Hypothesis fuzz of the UDS server itself: random requests never raise, never change the genome, never wedge it."""
+
+from __future__ import annotations
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_uds_server import GOOD, NEW, Bench
+
+from firmware_model import genome
+from firmware_model.ecu import Ecu, Flash
+from firmware_model.uds_security import XorShift32
+from firmware_model.uds_server import UdsServer
+
+SIDS = [0x10, 0x11, 0x22, 0x27, 0x31, 0x34, 0x36, 0x37, 0x3E]
+SUBFUNCTION_SIDS = {0x10, 0x11, 0x27, 0x31, 0x3E}
+ISO_NRCS = {0x11, 0x12, 0x13, 0x22, 0x24, 0x31, 0x33, 0x35, 0x36, 0x37, 0x70, 0x71, 0x72, 0x73, 0x7F}
+
+payloads = st.one_of(
+    st.binary(max_size=12),
+    st.builds(lambda sid, rest: bytes([sid]) + rest, st.sampled_from(SIDS), st.binary(max_size=40)),
+    st.builds(lambda sid, sub, rest: bytes([sid, sub]) + rest, st.sampled_from(SIDS),
+              st.sampled_from([0x00, 0x01, 0x02, 0x03, 0x81, 0x82, 0xFF]), st.binary(max_size=6)),
+)
+steps = st.lists(st.tuples(payloads, st.sampled_from([0.0, 0.01, 0.5, 2.0, 6.0])), max_size=40)
+
+
+def check_response(request: bytes, response: bytes | None) -> None:
+    if response is None:
+        assert not request or (request[0] in SUBFUNCTION_SIDS and len(request) > 1 and request[1] & 0x80)
+        return
+    if response[0] == 0x7F:
+        assert len(response) == 3 and response[1] == request[0] and response[2] in ISO_NRCS
+    else:
+        assert response[0] == request[0] + 0x40
+
+
+def fuzz(start: str, seq: list[tuple[bytes, float]]) -> None:
+    ecu = Ecu(Flash(active_image=GOOD))
+    bench = Bench(UdsServer(ecu, seed_source=XorShift32(3)))
+    if start in ("unlocked", "downloading", "exited"):
+        bench.unlock()
+    if start in ("downloading", "exited"):
+        bench.request_download()
+        blocks = list(bench.blocks(NEW))
+        for b in blocks if start == "exited" else blocks[:2]:
+            bench.ok(b)
+        if start == "exited":
+            bench.ok("37")
+    for request, dt in seq:
+        response = bench.req(request, dt)
+        check_response(request, response)
+        if request[:4] == bytes.fromhex("3101FF01") and response == bytes.fromhex("7101FF01"):
+            assert start == "exited" and ecu.active_crc == genome.image_crc(NEW)  # the one valid sequence
+            return
+        assert ecu.flash.active_image == GOOD
+    # still answering: a valid request gets the right positive response
+    assert bench.req("22F1A0") == b"\x62\xf1\xa0" + genome.image_crc(GOOD).to_bytes(4, "big")
+    assert bench.req("3E00") == b"\x7e\x00"
+
+
+@settings(max_examples=500, deadline=None)
+@given(start=st.sampled_from(["default", "unlocked", "downloading", "exited"]), seq=steps)
+def test_fuzz_server_requests(start, seq):
+    fuzz(start, seq)
