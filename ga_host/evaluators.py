@@ -46,12 +46,10 @@ def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: i
 
 def warm_worker(terrains: tuple[str, ...]) -> None:
     """Worker initializer: import the plant and build the terrains once per process, not per chunk."""
-    import plant.evaluate  # noqa: F401  (the import itself is part of the warm-up)
-
-    from plant.terrain import load_terrain  # cached per process
+    from plant.evaluate import prepare_terrain  # cached per process
 
     for t in terrains:
-        load_terrain(t)
+        prepare_terrain(t)
 
 
 def split_strided(n_items: int, n_chunks: int) -> list[np.ndarray]:

@@ -93,10 +93,10 @@ def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | N
 def _obstacle_squares() -> dict | None:
     """Obstacle squares per terrain (paper eq. 3's S_obstacles) from the plant's arenas."""
     try:
-        from plant.terrain import load_terrain
+        from plant.evaluate import get_terrain
     except ImportError:
         return None
-    return {t: load_terrain(t).n_obstacle_squares for t in TERRAINS}
+    return {t: get_terrain(t).n_obstacle_squares for t in TERRAINS}
 
 
 def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = "") -> str:

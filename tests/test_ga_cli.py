@@ -29,7 +29,6 @@ def _user_error(r: subprocess.CompletedProcess, *needles: str) -> None:
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory) -> Path:
-    pytest.importorskip("plant.evaluate", reason="the plant's fast path is not in this tree yet")
     out = tmp_path_factory.mktemp("cli") / "run"
     r = _rover("evolve", "--out", out, "--generations", "3", "--seed", "5", *TINY, "--json")
     assert r.returncode == 0, r.stderr
@@ -95,7 +94,6 @@ def test_resume_of_a_finished_run_is_a_no_op(small_run: Path):
 
 
 def test_progress_goes_to_stderr(tmp_path: Path):
-    pytest.importorskip("plant.evaluate")
     r = _rover("evolve", "--out", tmp_path / "r", "--generations", "2", *TINY[:-2], "--progress", "log")
     assert r.returncode == 0, r.stderr
     assert "evolve gen 1 (2/2) best" in r.stderr and "eta" in r.stderr

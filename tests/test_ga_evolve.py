@@ -19,8 +19,6 @@ from ga_host.evolution import evolve
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir
 
-pytest.importorskip("plant.evaluate", reason="the plant's fast path is not in this tree yet")
-
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = GAParams(population=10, offspring=5, generations=3, trials=2, cycles=120, seed=7)
 
@@ -88,7 +86,7 @@ def test_pool_workers_give_identical_run(reference: Path, tmp_path: Path):
 
 
 def test_dask_local_cluster_gives_identical_run(reference: Path, tmp_path: Path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True,
                                   dashboard_address=None) as cluster:
         ev = make_evaluator("fast", scheduler=cluster.scheduler_address, terrains=(SMALL.terrain,))

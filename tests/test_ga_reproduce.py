@@ -6,11 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-import pytest
-
 from ga_host.reproduce import main as reproduce
-
-pytest.importorskip("plant.evaluate", reason="the plant's fast path is not in this tree yet")
 
 
 def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
