@@ -23,12 +23,15 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import isotp
 
 from bus import dbc
+
+if TYPE_CHECKING:
+    from firmware_model.uds_server import UdsServer
 
 log = logging.getLogger(__name__)
 #: can-isotp logs a warning for every malformed frame as well as calling the error handler; on the ECU side
@@ -95,7 +98,7 @@ class UdsEcuEndpoint:
     def __init__(
         self,
         bus: can.BusABC,
-        server: Any,
+        server: UdsServer,
         *,
         notifier: can.Notifier | None = None,
         lock: threading.Lock | threading.RLock | None = None,
