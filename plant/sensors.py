@@ -47,6 +47,7 @@ _AZ = np.deg2rad(GROUND_AZIMUTH_DEG)
 _COS_AZ, _SIN_AZ = np.cos(_AZ), np.sin(_AZ)
 _DOWN = np.deg2rad(GROUND_DOWN_DEG)
 D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
+_MARGIN_M = float(_U[-1]) + 0.3
 D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
 
 
@@ -76,16 +77,16 @@ def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndar
     dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32)
     down = np.ascontiguousarray(_DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ)
     slope = np.tan(down).astype(np.float32)
-    ox = ((mx - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)  # +0.5: truncation = nearest node
-    oy = ((my - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)
+    # origins clipped so that every march sample stays on the map (PAD_M > mast offset + last step)
+    lo, hi = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
+    ox = ((np.clip(mx, lo, hi) - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)  # +0.5: nearest node
+    oy = ((np.clip(my, lo, hi) - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)
     gx = dx[:, :, None] * _U_CELLS
     gx += ox[:, None, None]
     gy = dy[:, :, None] * _U_CELLS
     gy += oy[:, None, None]
     ix = gx.astype(np.int32)
     iy = gy.astype(np.int32)
-    np.clip(ix, 0, N_NODES - 1, out=ix)
-    np.clip(iy, 0, N_NODES - 1, out=iy)
     iy *= N_NODES
     iy += ix
     h = terrain.heights_flat.take(iy)
@@ -115,16 +116,30 @@ _PX = (LATERAL_MOUNT_XY[:, 0, None, None] + _RANGES[None, None, :] * np.cos(_ang
 _PY = (LATERAL_MOUNT_XY[:, 1, None, None] + _RANGES[None, None, :] * np.sin(_ang)).reshape(-1)
 LATERAL_POINTS = _PX.size // N_LATERAL_SENSORS  #: 8 disks per sensor
 LATERAL_POINTS_XY = np.stack([_PX, _PY], axis=1)  #: (48, 2) body-frame disk centres, sensor-major
+#: farthest any disk reaches from the rover centre (+ nearest-node rounding of both look-ups)
+LATERAL_REACH_M = float(np.max(np.hypot(_PX, _PY)) + LATERAL_DISK_M + 2 * CELL_M)
 
 
 def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray,
                  sin_h: np.ndarray) -> np.ndarray:
-    """(N, 6) int32 lateral bits: 1 when a rock or wall lies in the sensor's cone."""
+    """(N, 6) int32 lateral bits: 1 when a rock or wall lies in the sensor's cone.
+
+    Only rovers with a collision shape within ``LATERAL_REACH_M`` of their centre (one
+    clearance look-up each) have their 48 disks tested; the others read all zeros.
+    """
     n = x.shape[0]
-    gx = cos_h[:, None] * _PX - sin_h[:, None] * _PY
-    gx += x[:, None]
-    gy = sin_h[:, None] * _PX + cos_h[:, None] * _PY
-    gy += y[:, None]
+    clear = terrain.obstacle_clearance.reshape(-1)
+    out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
+    cx = np.clip(((x - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
+    cy = np.clip(((y - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
+    idx = np.flatnonzero(clear.take(cy * N_NODES + cx) < LATERAL_REACH_M)
+    if not idx.size:
+        return out
+    c, s, xi, yi = cos_h[idx], sin_h[idx], x[idx], y[idx]
+    gx = c[:, None] * _PX - s[:, None] * _PY
+    gx += xi[:, None]
+    gy = s[:, None] * _PX + c[:, None] * _PY
+    gy += yi[:, None]
     gx -= ORIGIN_M - 0.5 * CELL_M
     gy -= ORIGIN_M - 0.5 * CELL_M
     gx *= 1.0 / CELL_M
@@ -133,5 +148,6 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
     iy = np.clip(gy.astype(np.int32), 0, N_NODES - 1)
     iy *= N_NODES
     iy += ix
-    near = terrain.obstacle_clearance.reshape(-1).take(iy) < LATERAL_DISK_M
-    return near.reshape(n, N_LATERAL_SENSORS, LATERAL_POINTS).any(axis=2).astype(np.int32)
+    near = clear.take(iy) < LATERAL_DISK_M
+    out[idx] = near.reshape(idx.size, N_LATERAL_SENSORS, LATERAL_POINTS).any(axis=2)
+    return out

@@ -12,7 +12,7 @@ A terrain is a heightmap on a ``CELL_M`` = 0.1 m grid over the arena plus a ``PA
 * ``walls`` (M, 5): x0, y0, x1, y1, radius segments just outside the west and north edges
   (pymunk collision segments); the east and south edges are cliffs (the ground ends).
 
-``obstacle_clearance`` is the exact distance (m, capped at 4 m) from each node to the nearest
+``obstacle_clearance`` is the exact distance (m, capped at 5 m) from each node to the nearest
 collision shape (rocks and walls -- what the lateral IR sensors can see; holes are invisible
 to them), computed from the same geometry that becomes the pymunk shapes.
 
@@ -43,7 +43,7 @@ N_NODES = round((ARENA_SIZE_M + 2 * PAD_M) / CELL_M) + 1  #: 721 nodes per side
 HOLE_FLOOR_M = -3.0
 WALL_HEIGHT_M = 1.5
 WALL_RADIUS_M = 0.25
-CLEARANCE_CAP_M = 4.0
+CLEARANCE_CAP_M = 5.0
 ARENA_SEED = 2011
 TERRAIN_NAMES = ("original", "rough", "obstacles")
 OBSTACLE_SQUARE_TARGET = {"original": 37, "rough": 37, "obstacles": 91}

@@ -5,18 +5,23 @@ One cycle (``CYCLE_PERIOD_S``):
 1. :meth:`BatchPlant.sense` -- integer sensor words of all N rovers from the current state
    (ground rays, lateral cones, measured speed and wheel position).
 2. (the controller runs: in-process batch firmware, or the ECU over the bus for N = 1)
-3. :meth:`BatchPlant.step` -- motor words -> commands -> first-order actuators -> body velocity
-   written with ``pymunk.batch.set_space_bodies``; ``space.step``; poses read back with
-   ``pymunk.batch.get_space_bodies``; rocker-bogie from the terrain under the six wheels;
-   termination (crash > hole > tipover); fitness term ``Sp * St``; exploration squares.
+3. :meth:`BatchPlant.step` -- motor words -> commands -> first-order actuators -> body rates
+   (:mod:`plant.motion`) -> planar motion ``p += v dt, heading += omega dt``; the poses are
+   written to pymunk in one ``pymunk.batch.set_space_bodies`` call and ``space.step`` finds the
+   contacts; rocker-bogie from the terrain under the six wheels; termination
+   (crash > hole > tipover); fitness term ``Sp * St``; exploration squares.
 
-No coupling between rovers: rover shapes only collide with obstacle shapes (shape filter
-categories), a contact is a ``crash`` reported by a ``begin`` callback (one Python call per
-event, the contact is not solved) and the rover is then removed from the Space; every body
-has zero gravity, damping 1 and no forces, so Chipmunk's position update is
-``p += v * dt``, ``angle += w * dt`` for each body alone. All other work is elementwise
-numpy on contiguous arrays; per-cycle noise is counter-based (:mod:`plant.noise`). Trial r's
-result therefore depends only on (terrain, seed, trial index, its motor words).
+Pymunk layout, chosen by measurement: the rovers are *static* bodies placed by the batch
+setter (``reindex_static`` each cycle) and every rock and wall is a shape of one immovable
+dynamic body, with Chipmunk's spatial hash as index. Each step the hash queries the few
+obstacle shapes against the rovers; rover-rover pairs are never formed (a dynamic-rover
+Space formed ~5,000 filtered pairs per step for 100 genomes starting trial i from the same
+pose, 2.5 ms/step at N = 1000; this layout: ~0.5 ms). Crash = a ``begin`` callback (one
+Python call per contact event; the contact is not solved); the rover is then removed from
+the Space. Nothing couples rovers: no rover-rover shape pairs, no shared solver state, all
+per-rover work elementwise numpy on contiguous arrays, per-cycle noise counter-based
+(:mod:`plant.noise`). Trial r's result depends only on (terrain, seed, trial index, its
+motor words) -- the same alone, in any batch, in any process.
 
 Fitness (paper eq. 2): per cycle ``Sp * St`` with ``Sp = clip(forward speed / VMAX, 0, 1)``
 and ``St = clip(1 - |wheel angle| / 30 deg, 0, 1)``, added while the rover is alive at the
@@ -42,8 +47,7 @@ from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
     BODY_LENGTH_M,
-    BODY_MASS_KG,
-    BODY_WIDTH_M,
+        BODY_WIDTH_M,
     GROUND_NOISE_SIGMA,
     N_WHEELS,
     WHEEL_XY,
@@ -58,8 +62,10 @@ _ROVER_FILTER = pymunk.ShapeFilter(categories=0b01, mask=0b10)
 _OBSTACLE_FILTER = pymunk.ShapeFilter(categories=0b10, mask=0b01)
 START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
 _NOISE_STREAM_GROUND = 1
-_VEL_FIELDS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
-_POSE_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.ANGLE | pb.BodyFields.POSITION
+_POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
+SPATIAL_HASH_CELL_M = 4.0
+OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
+OBSTACLE_MOMENT = 1e15
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
 
 
@@ -127,21 +133,25 @@ class BatchPlant:
         space = self.space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = 1.0
+        # Spatial hash: each step it queries every dynamic-index shape (the obstacles) against the
+        # static index (the rovers); rover-rover pairs are never formed, however many share a pose.
+        space.use_spatial_hash(SPATIAL_HASH_CELL_M, max(2000, 4 * self.n))
+        self._obstacle_body = ob = pymunk.Body(OBSTACLE_MASS_KG, OBSTACLE_MOMENT)
+        space.add(ob)
         for x, y, r, _h in self.terrain.rocks:
-            s = pymunk.Circle(space.static_body, float(r), (float(x), float(y)))
+            s = pymunk.Circle(ob, float(r), (float(x), float(y)))
             s.collision_type, s.filter = OBSTACLE_COLLISION_TYPE, _OBSTACLE_FILTER
             space.add(s)
         for x0, y0, x1, y1, r in self.terrain.walls:
-            s = pymunk.Segment(space.static_body, (float(x0), float(y0)), (float(x1), float(y1)), float(r))
+            s = pymunk.Segment(ob, (float(x0), float(y0)), (float(x1), float(y1)), float(r))
             s.collision_type, s.filter = OBSTACLE_COLLISION_TYPE, _OBSTACLE_FILTER
             space.add(s)
-        moment = pymunk.moment_for_box(BODY_MASS_KG, (BODY_LENGTH_M, BODY_WIDTH_M))
         hx, hy = BODY_LENGTH_M / 2, BODY_WIDTH_M / 2
         corners = [(BODY_CENTER_X_M + sx * hx, sy * hy) for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
         self._bodies: list[pymunk.Body] = []
         self._shapes: list[pymunk.Shape] = []
         for x, y, h in poses:
-            b = pymunk.Body(BODY_MASS_KG, moment)
+            b = pymunk.Body(body_type=pymunk.Body.STATIC)
             b.position = (float(x), float(y))
             b.angle = float(h)
             s = pymunk.Poly(b, corners)
@@ -154,8 +164,8 @@ class BatchPlant:
         self._ids_sorted = ids[self._id_sort]
         self._index_of_body = {b.id: i for i, b in enumerate(self._bodies)}
         space.on_collision(ROVER_COLLISION_TYPE, OBSTACLE_COLLISION_TYPE, begin=self._on_contact)
+        self._ids_buf = pb.Buffer()
         self._pose_buf = pb.Buffer()
-        self._vel_buf = pb.Buffer()
         self._in_space = np.ones(self.n, dtype=bool)
         self._refresh_order()
 
@@ -167,21 +177,34 @@ class BatchPlant:
         arbiter.process_collision = False
 
     def _native_rows(self, int_buf) -> np.ndarray:
-        """Rover index of each body record (-1: not a rover, e.g. the static body once it has shapes)."""
+        """Rover index of each body record (-1: not a rover -- the obstacle body, the static body)."""
         ids = np.frombuffer(int_buf, dtype=np.uintp).astype(np.uint64)
         pos = np.minimum(np.searchsorted(self._ids_sorted, ids), self.n - 1)
         return np.where(self._ids_sorted[pos] == ids, self._id_sort[pos], -1)
 
     def _refresh_order(self) -> None:
-        """Rover index of each body in pymunk's native order (changes when bodies are removed)."""
-        self._pose_buf.clear()
-        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, self._pose_buf)
-        self._order = self._native_rows(self._pose_buf.int_buf())
-        self._order_rover = np.flatnonzero(self._order >= 0)  # record rows that are rovers
-        self._order_idx = self._order[self._order_rover]  # their rover indices
-        self._vel = np.zeros(3 * self._order.size)
-        if self._order.size:
-            self._vel_buf.set_float_buf(self._vel)
+        """Pose records in pymunk's native body order (changes when bodies are removed)."""
+        self._ids_buf.clear()
+        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID | _POSE_FIELDS, self._ids_buf)
+        order = self._native_rows(self._ids_buf.int_buf())
+        self._order_rover = np.flatnonzero(order >= 0)  # record rows that are rovers
+        self._order_idx = order[self._order_rover]  # their rover indices
+        # other bodies keep their own pose (the obstacle body never moves)
+        self._pose = np.frombuffer(self._ids_buf.float_buf(), dtype=np.float64).copy()
+        if self._pose.size:
+            self._pose_buf.set_float_buf(self._pose)
+
+    def _write_poses(self) -> None:
+        """Rover poses -> pymunk (one batch call), then rebuild the static index."""
+        if not self._order_idx.size:
+            return
+        rec = self._pose.reshape(-1, 3)
+        o, rows = self._order_idx, self._order_rover
+        rec[rows, 0] = self.heading[o]
+        rec[rows, 1] = self.x[o]
+        rec[rows, 2] = self.y[o]
+        pb.set_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
+        self.space.reindex_static()
 
     # --- one cycle ------------------------------------------------------------------------
     def sense(self) -> SensorWordsBatch:
@@ -207,15 +230,14 @@ class BatchPlant:
         self.delta[~live] = 0.0
         fwd, omega = body_rates(self.v, self.delta)
         self.forward = fwd
-        if self._order.size:
-            vel = self._vel.reshape(-1, 3)
-            o, rows = self._order_idx, self._order_rover
-            vel[rows, 0] = fwd[o] * self.cos_h[o]
-            vel[rows, 1] = fwd[o] * self.sin_h[o]
-            vel[rows, 2] = omega[o]
-            pb.set_space_bodies(self.space, _VEL_FIELDS, self._vel_buf)
+        # planar motion (what Chipmunk's integrator would do for a free body: p += v dt, a += w dt)
+        self.x += fwd * self.cos_h * CYCLE_PERIOD_S
+        self.y += fwd * self.sin_h * CYCLE_PERIOD_S
+        self.heading += omega * CYCLE_PERIOD_S
+        self.cos_h = np.cos(self.heading)
+        self.sin_h = np.sin(self.heading)
+        self._write_poses()
         self.space.step(CYCLE_PERIOD_S)
-        self._read_poses()
         self.cycle += 1
         self._update_suspension()
         self._terminate(live)
@@ -225,19 +247,6 @@ class BatchPlant:
         self.fitness_sum += np.where(alive, sp * st, 0.0)
         self.cycles_run += live
         self._visit(np.flatnonzero(alive))
-
-    def _read_poses(self) -> None:
-        self._pose_buf.clear()
-        pb.get_space_bodies(self.space, _POSE_FIELDS, self._pose_buf)
-        rows = self._native_rows(self._pose_buf.int_buf())
-        f = np.frombuffer(self._pose_buf.float_buf(), dtype=np.float64).reshape(-1, 3)
-        ok = rows >= 0
-        rows, f = rows[ok], f[ok]
-        self.heading[rows] = f[:, 0]
-        self.x[rows] = f[:, 1]
-        self.y[rows] = f[:, 2]
-        self.cos_h = np.cos(self.heading)
-        self.sin_h = np.sin(self.heading)
 
     def _update_suspension(self) -> None:
         wx = self.x[:, None] + self.cos_h[:, None] * WHEEL_XY[:, 0] - self.sin_h[:, None] * WHEEL_XY[:, 1]

@@ -1,0 +1,342 @@
+"""The plant as a node on a CAN bus: N = 1 rover of the fast path's plant, closed through the ECU.
+
+Trials run one after the other, trial ``i`` of seed ``S`` exactly as ``rover eval``
+runs it (a :class:`plant.world.BatchPlant` holding that one trial). Per cycle:
+
+1. ``sense()`` -> the four E2E-protected sensor frames of cycle k (``bus.messages``), sent;
+2. wait for the ``MOTOR_CMD`` answering cycle k (E2E-checked; commands for other cycles
+   are counted and ignored);
+3. ``step()`` with its motor words; k += 1. The cycle counter runs on across trials (the
+   ECU discards old counters), starting at ``start_cycle``.
+
+Pacing: lock-step by default (the next cycle starts as soon as the command is applied);
+``realtime`` starts cycle k at ``t0 + k * CYCLE_PERIOD_S``.
+
+Timeouts (documented defaults):
+
+* the ECU is **lost** when no valid frame of it (``MOTOR_CMD`` or heartbeat) arrived for
+  ``timeout_s`` (default ``WATCHDOG_CYCLES * CYCLE_PERIOD_S`` = 0.3 s, i.e. 3 cycle
+  periods): the rover gets neutral motor words (zero speed, straight wheels) for the
+  cycle in flight, the run stops and :class:`EcuLostError` says where, in one line.
+* a command that has not come when the cycle's wait ends (lock-step: ``timeout_s``
+  after the frames went out, or earlier if the ECU is lost; realtime: the end of the
+  cycle period) is **missed**: the actuators hold the last command (neutral at the start
+  of a trial) and the cycle is stepped with it.
+* before the first cycle the node waits ``startup_timeout_s`` (5 s) for an ECU heartbeat
+  and refuses to run an ECU without an active genome.
+
+Fault injection (seeded by ``fault_seed``, one draw per frame in send order): with
+probability ``drop_rate`` a sensor frame is not sent, with ``corrupt_rate`` one random bit
+of it is flipped (CRC-8 catches every single-bit error: the ECU must refuse the frame).
+A cycle with an injected fault cannot be answered; the node does not wait for it, and a
+command that still comes for such a cycle is counted as ``commands_for_faulted_cycles``
+(the ECU used a frame it must have refused: always 0 for a correct ECU).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from bus.dbc import STATUS_FRAMES, codec
+from bus.e2e import E2EReceiver, E2ESender
+from bus.messages import EcuStatus, MotorCommandReceiver, decode_status, encode_sensor_frames
+from firmware_model.perceptron import SensorWords
+from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
+from plant.evaluate import EvalResult, get_terrain
+from plant.world import BatchPlant
+
+DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
+DEFAULT_STARTUP_TIMEOUT_S = 5.0
+ECU_STATES = ("BOOT", "WAIT_GENOME", "READY", "RUNNING", "SAFE_STOP")  #: firmware_model.ecu.EcuState order
+_NO_GENOME_STATES = (0, 1)
+_SAFE_STOP = 4
+
+
+class EcuLostError(RuntimeError):
+    """The ECU stopped answering (no command, no heartbeat for the timeout); the message is one line."""
+
+
+class EcuNotReadyError(RuntimeError):
+    """No ECU heartbeat at start, or the ECU has no active genome."""
+
+
+@dataclass
+class PlantFaults:
+    """What the plant injected and what it saw of the ECU's answers."""
+
+    frames_sent: int = 0
+    frames_dropped: int = 0  #: injected drops
+    frames_corrupted: int = 0  #: injected bit flips
+    faulted_cycles: int = 0  #: cycles with at least one injected fault
+    missed_commands: int = 0  #: cycles stepped without their command (the last command held)
+    stale_commands: int = 0  #: valid commands for another cycle than the one awaited
+    commands_for_faulted_cycles: int = 0  #: answers to sets the ECU must have refused (must be 0)
+    command_e2e_errors: int = 0  #: MOTOR_CMD frames refused by the plant's E2E check
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class PlantRun:
+    """Outcome of :meth:`PlantNode.run`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
+
+    result: EvalResult
+    faults: PlantFaults
+    cycles: int  #: cycles run (all trials)
+    next_cycle: int  #: the cycle counter after the last cycle (mod 2**16)
+    elapsed_s: float
+    latencies_s: list[float] = field(default_factory=list)  #: first sensor frame sent -> command received
+    ecu_state: str | None = None  #: from the last heartbeat
+    ecu_faults: dict[str, int] | None = None  #: the last ECU_FAULTS heartbeat
+    safe_stop_seen: bool = False  #: a heartbeat reported SAFE_STOP during the run
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
+        lat = sorted(self.latencies_s)
+
+        def pct(q: float) -> float | None:
+            return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
+
+        return {
+            "cycles": self.cycles, "elapsed_s": self.elapsed_s,
+            "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
+            "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
+            "faults": self.faults.as_dict(), "ecu_state": self.ecu_state, "ecu_faults": self.ecu_faults,
+            "safe_stop_seen": self.safe_stop_seen, "next_cycle": self.next_cycle,
+        }
+
+
+class PlantNode:
+    """The plant on ``bus``; :meth:`run` runs every trial and returns a :class:`PlantRun`."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        terrain: str,
+        seed: int,
+        trials: int,
+        cycles: int,
+        *,
+        realtime: bool = False,
+        timeout_s: float = DEFAULT_TIMEOUT_S,
+        startup_timeout_s: float = DEFAULT_STARTUP_TIMEOUT_S,
+        drop_rate: float = 0.0,
+        corrupt_rate: float = 0.0,
+        fault_seed: int = 0,
+        start_cycle: int = 0,
+        trial_indices: list[int] | None = None,
+        stop: threading.Event | None = None,
+    ) -> None:
+        if trials < 1 or cycles < 1:
+            raise ValueError("trials and cycles must be >= 1")
+        if timeout_s <= 0:
+            raise ValueError("timeout must be > 0")
+        if not (0.0 <= drop_rate <= 1.0 and 0.0 <= corrupt_rate <= 1.0 and drop_rate + corrupt_rate <= 1.0):
+            raise ValueError("drop and corrupt rates must be in [0, 1] and sum to at most 1")
+        self.bus = bus
+        self.terrain = get_terrain(terrain)
+        self.seed, self.cycles, self.realtime = seed, cycles, realtime
+        self.trial_indices = list(range(trials)) if trial_indices is None else list(trial_indices)
+        self.timeout_s, self.startup_timeout_s = timeout_s, startup_timeout_s
+        self.drop_rate, self.corrupt_rate = drop_rate, corrupt_rate
+        self._inject = drop_rate > 0 or corrupt_rate > 0
+        self._rng = np.random.default_rng([fault_seed, 0x504C4E54])  # "PLNT"
+        self.cycle = start_cycle % CYCLE_COUNTER_MOD
+        self.stop_event = stop or threading.Event()
+        self.faults = PlantFaults()
+        self._tx = E2ESender()
+        self._commands = MotorCommandReceiver()
+        self._status_rx = E2EReceiver()
+        self._motor_id = codec("MOTOR_CMD").frame_id
+        self._status_ids = frozenset(codec(n).frame_id for n in STATUS_FRAMES)
+        self._faulted: set[int] = set()
+        self._last_alive = time.monotonic()
+        self.ecu_state: int | None = None
+        self.ecu_faults: dict[str, int] | None = None
+        self.safe_stop_seen = False
+        self.lost_plant: BatchPlant | None = None  #: the trial in flight when the ECU was lost
+        self._next_start = 0.0
+
+    # --- receiving --------------------------------------------------------------------------
+    def _handle(self, msg: can.Message, now: float) -> tuple[int, int, int] | None:
+        """Process one received frame; returns (cycle, speed, steer) of a valid command."""
+        aid = msg.arbitration_id
+        if aid == self._motor_id:
+            cmd = self._commands.feed(msg)
+            if cmd is None:
+                self.faults.command_e2e_errors += 1
+                return None
+            self._last_alive = now
+            return cmd
+        if aid in self._status_ids:
+            st = decode_status(msg, self._status_rx)
+            if st is None:
+                return None
+            self._last_alive = now
+            if isinstance(st, EcuStatus):
+                self.ecu_state = st.state
+                if st.state == _SAFE_STOP:
+                    self.safe_stop_seen = True
+            else:
+                self.ecu_faults = st._asdict()
+        return None
+
+    def wait_for_ecu(self) -> int:
+        """Wait for a heartbeat; returns the ECU state, raises :class:`EcuNotReadyError`."""
+        deadline = time.monotonic() + self.startup_timeout_s
+        while self.ecu_state is None:
+            left = deadline - time.monotonic()
+            if left <= 0 or self.stop_event.is_set():
+                raise EcuNotReadyError(f"no ECU heartbeat within {self.startup_timeout_s:g} s "
+                                       "(is 'rover firmware run' up on this bus?)")
+            msg = self.bus.recv(min(left, 0.05))
+            if msg is not None:
+                self._handle(msg, time.monotonic())
+        if self.ecu_state in _NO_GENOME_STATES:
+            raise EcuNotReadyError(f"ECU is in {ECU_STATES[self.ecu_state]}: no active genome "
+                                   "(upload one with 'rover upload GENOME --bus SPEC')")
+        self._last_alive = time.monotonic()
+        return self.ecu_state
+
+    def _await_command(self, k: int, wait_until: float) -> tuple[int, int] | None:
+        """The motor words answering cycle ``k``, or None when the wait ends first; EcuLostError if lost."""
+        recv, handle = self.bus.recv, self._handle
+        while True:
+            now = time.monotonic()
+            lost_at = self._last_alive + self.timeout_s
+            if now >= lost_at:
+                raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
+            left = min(wait_until, lost_at) - now
+            if left <= 0:
+                return None
+            msg = recv(left)
+            if msg is None:
+                continue
+            cmd = handle(msg, time.monotonic())
+            if cmd is None:
+                continue
+            if cmd[0] == k:
+                return cmd[1], cmd[2]
+            if cmd[0] in self._faulted:
+                self.faults.commands_for_faulted_cycles += 1
+            else:
+                self.faults.stale_commands += 1
+
+    # --- sending ----------------------------------------------------------------------------
+    def _send_set(self, k: int, words: SensorWords) -> bool:
+        """Send cycle k's frames (with injected faults); True when the set went out intact."""
+        intact = True
+        send = self.bus.send
+        for frame in encode_sensor_frames(k, words, self._tx):
+            if self._inject:
+                u = self._rng.random()
+                if u < self.drop_rate:
+                    self.faults.frames_dropped += 1
+                    intact = False
+                    continue
+                if u < self.drop_rate + self.corrupt_rate:
+                    bit = int(self._rng.integers(0, 8 * len(frame.data)))
+                    frame.data[bit // 8] ^= 1 << (bit % 8)
+                    self.faults.frames_corrupted += 1
+                    intact = False
+            send(frame)
+            self.faults.frames_sent += 1
+        if not intact:
+            self.faults.faulted_cycles += 1
+            self._faulted.add(k)
+            self._faulted.discard((k - 64) % CYCLE_COUNTER_MOD)  # keep a bounded window
+        return intact
+
+    # --- the loop ---------------------------------------------------------------------------
+    def _idle_until(self, t: float) -> None:
+        """Realtime pacing: read (and account) frames until ``t``; EcuLostError if the ECU goes quiet."""
+        while True:
+            now = time.monotonic()
+            lost_at = self._last_alive + self.timeout_s
+            if now >= lost_at:
+                raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
+            if now >= t:
+                return
+            msg = self.bus.recv(min(t, lost_at) - now)
+            if msg is not None:
+                cmd = self._handle(msg, time.monotonic())
+                if cmd is not None:
+                    self.faults.stale_commands += 1
+
+    def _run_trial(self, trial: int, latencies: list[float]) -> tuple[BatchPlant, int]:
+        plant = BatchPlant(self.terrain, self.seed, np.array([trial]), self.cycles)
+        held = (MOTOR_NEUTRAL, MOTOR_NEUTRAL)
+        motor = np.empty((1, 2), dtype=np.int64)
+        period = CYCLE_PERIOD_S
+        n = 0
+        for c in range(self.cycles):
+            if plant.done[0] or self.stop_event.is_set():
+                break
+            k = self.cycle
+            try:
+                if self.realtime:
+                    self._idle_until(self._next_start)
+                    deadline = self._next_start + period
+                    self._next_start = max(deadline, time.monotonic())  # behind schedule: no catch-up burst
+                s = plant.sense()
+                words = SensorWords(tuple(s.ground[0].tolist()), tuple(s.lateral[0].tolist()),
+                                    int(s.speed[0]), int(s.wheel[0]))
+                t_sent = time.monotonic()
+                intact = self._send_set(k, words)
+                if not intact:
+                    wait_end = t_sent  # cannot be answered: do not wait (a late answer is still counted)
+                else:
+                    wait_end = deadline if self.realtime else t_sent + self.timeout_s
+                cmd = self._await_command(k, wait_end)
+            except EcuLostError as exc:
+                motor[0] = (MOTOR_NEUTRAL, MOTOR_NEUTRAL)  # safe state: zero speed, straight wheels
+                plant.step(motor)
+                self.lost_plant = plant
+                raise EcuLostError(f"{exc} at cycle counter {k} (trial {trial}, cycle {c}); rover stopped "
+                                   "with neutral motor words") from None
+            if cmd is None:
+                self.faults.missed_commands += 1
+                cmd = held
+            else:
+                latencies.append(time.monotonic() - t_sent)
+            held = cmd
+            motor[0] = cmd
+            plant.step(motor)
+            self.cycle = (k + 1) % CYCLE_COUNTER_MOD
+            n += 1
+        return plant, n
+
+    def run(self) -> PlantRun:
+        """Run every trial (see the module docstring); raises EcuLostError / EcuNotReadyError."""
+        self.wait_for_ecu()
+        n = len(self.trial_indices)
+        fit, expl, run = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)
+        term, pose = np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+        latencies: list[float] = []
+        total = 0
+        t_start = self._next_start = time.monotonic()
+        for j, trial in enumerate(self.trial_indices):
+            plant, cycles_run = self._run_trial(trial, latencies)
+            total += cycles_run
+            r = plant.results()
+            fit[j], term[j], expl[j], pose[j], run[j] = (r.fitness[0], r.termination[0], r.exploration[0],
+                                                         r.final_pose[0], r.cycles_run[0])
+            if self.stop_event.is_set():
+                break
+        result = EvalResult(fitness=fit[None], termination=term[None], exploration=expl[None],
+                            final_pose=pose[None], cycles_run=run[None])
+        return PlantRun(result=result, faults=self.faults, cycles=total, next_cycle=self.cycle,
+                        elapsed_s=time.monotonic() - t_start, latencies_s=latencies,
+                        ecu_state=None if self.ecu_state is None else ECU_STATES[self.ecu_state],
+                        ecu_faults=self.ecu_faults, safe_stop_seen=self.safe_stop_seen)
+
+
+__all__ = ["DEFAULT_STARTUP_TIMEOUT_S", "DEFAULT_TIMEOUT_S", "EcuLostError", "EcuNotReadyError", "PlantFaults",
+           "PlantNode", "PlantRun"]
