@@ -82,12 +82,20 @@ def encode_motor_command(cycle: int, speed_word: int, steer_word: int, sender: E
     return _frame(sender, MOTOR_FRAME, cycle % CYCLE_COUNTER_MOD, speed_word, steer_word)
 
 
+def encode_ecu_status(state: int, genome_crc: int, sender: E2ESender, last_cycle: int = 0) -> can.Message:
+    """ECU_STATUS alone (sent every 100 ms): state, active genome CRC32, last cycle answered."""
+    return _frame(sender, STATUS_FRAMES[0], int(state), genome_crc & 0xFFFFFFFF, last_cycle % CYCLE_COUNTER_MOD)
+
+
+def encode_ecu_faults(faults: EcuFaults, sender: E2ESender) -> can.Message:
+    """ECU_FAULTS alone (sent every 1000 ms): the fault counters saturated to 8 bit."""
+    return _frame(sender, STATUS_FRAMES[1], *(min(max(int(v), 0), FAULT_COUNTER_MAX) for v in faults))
+
+
 def encode_status(state: int, genome_crc: int, faults: EcuFaults, sender: E2ESender,
                   last_cycle: int = 0) -> list[can.Message]:
-    """The ECU heartbeat: ECU_STATUS (state, genome CRC32, last cycle) and ECU_FAULTS (saturated counters)."""
-    status = _frame(sender, STATUS_FRAMES[0], int(state), genome_crc & 0xFFFFFFFF, last_cycle % CYCLE_COUNTER_MOD)
-    sat = [min(max(int(v), 0), FAULT_COUNTER_MAX) for v in faults]
-    return [status, _frame(sender, STATUS_FRAMES[1], *sat)]
+    """The whole heartbeat: [ECU_STATUS, ECU_FAULTS] (both E2E counters of ``sender`` advance)."""
+    return [encode_ecu_status(state, genome_crc, sender, last_cycle), encode_ecu_faults(faults, sender)]
 
 
 def decode_motor_command(msg: can.Message, receiver: E2EReceiver) -> MotorCommand | None:
@@ -194,6 +202,8 @@ __all__ = [
     "SensorAssembler",
     "decode_motor_command",
     "decode_status",
+    "encode_ecu_faults",
+    "encode_ecu_status",
     "encode_motor_command",
     "encode_sensor_frames",
     "encode_status",

@@ -17,6 +17,8 @@ from bus.messages import (
     MotorCommandReceiver,
     SensorAssembler,
     decode_status,
+    encode_ecu_faults,
+    encode_ecu_status,
     encode_motor_command,
     encode_sensor_frames,
     encode_status,
@@ -69,6 +71,15 @@ def test_status_round_trip(state: EcuState, crc: int, last: int, faults: tuple[i
     status, fault_frame = encode_status(state, crc, EcuFaults(*faults), E2ESender(), last_cycle=last)
     assert decode_status(status, rx) == EcuStatus(int(state), crc, last)
     assert decode_status(fault_frame, rx) == EcuFaults(*faults)
+
+
+def test_status_and_faults_frames_have_their_own_counters() -> None:
+    tx, rx = E2ESender(), E2EReceiver()
+    for i in range(20):  # status ten times as often as faults, as the ECU sends them
+        assert decode_status(encode_ecu_status(EcuState.READY, 7, tx, last_cycle=i), rx) == EcuStatus(2, 7, i)
+        if i % 10 == 0:
+            assert decode_status(encode_ecu_faults(EcuFaults(i, 0, 1), tx), rx) == EcuFaults(i, 0, 1)
+    assert rx.counters["ECU_STATUS"]["ok"] == 20 and rx.counters["ECU_FAULTS"]["lost"] == 0
 
 
 def test_fault_counters_saturate_at_8_bits() -> None:
