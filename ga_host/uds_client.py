@@ -55,6 +55,7 @@ from firmware_model.uds_security import udsoncan_security_algo
 from firmware_model.uds_server import DID_ACTIVE_SESSION, VERIFY_RESULTS
 
 DEFAULT_TIMEOUT_S = 2.0
+NO_RESPONSE = "no response from the ECU (timeout)"
 
 
 class _RemainingAscii(udsoncan.DidCodec):
@@ -203,7 +204,7 @@ def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None
                 report.failed_step = name
                 raise _StepFailedError from exc
             except (TimeoutException, InvalidResponseException, UnexpectedResponseException) as exc:
-                report.error = "no response from the ECU (timeout)" if isinstance(exc, TimeoutException) else str(exc)
+                report.error = NO_RESPONSE if isinstance(exc, TimeoutException) else str(exc)
                 report.steps.append(UploadStep(name, False, report.error))
                 report.failed_step = name
                 raise _StepFailedError from exc
@@ -224,6 +225,9 @@ def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None
                 where, dfi=udsoncan.DataFormatIdentifier(compression=0, encryption=0)),
                 f"address 0x{UDS_DOWNLOAD_ADDRESS:08X}, {len(image)} bytes")
             report.block_size = block = resp.service_data.max_length - 2
+            if block < 1:
+                report.failed_step, report.error = "RequestDownload", f"ECU offers blocks of {block} data bytes"
+                raise _StepFailedError
             for i, offset in enumerate(range(0, len(image), block)):
                 counter = (i + 1) & 0xFF
                 chunk = image[offset:offset + block]
@@ -244,7 +248,7 @@ def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None
                 report.error = f"ECU reports CRC32 {report.crc_after:08X}, image has {_hex(report.image_crc)}"
         except _StepFailedError:
             pass
-        if report.error is None or report.nrc is not None:  # the ECU is there: leave it in the default session
+        if report.error != NO_RESPONSE:  # the ECU is there: leave it in the default session
             with contextlib.suppress(Exception):
                 client.change_session(0x01)
     report.elapsed_s = time.monotonic() - t0
