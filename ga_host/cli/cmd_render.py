@@ -1,0 +1,41 @@
+"""``rover render``: arena map with one trial's trajectory and visited squares, as a PNG."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ga_host.cli.registry import Registry, UserError
+
+
+def register(reg: Registry) -> None:
+    p = reg.command(None, "render", "arena map, trajectory and visited squares of one trial (PNG)", _render)
+    p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary genome image")
+    p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
+    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
+    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
+    p.add_argument("--cycles", type=int, default=3000, help="cycles to run (default 3000)")
+    p.add_argument("--out", required=True, metavar="PNG", help="output image")
+
+
+def _render(args: argparse.Namespace) -> int:
+    from ga_host.cli.cmd_eval import check_run_args, load_genome
+
+    args.trials = 1
+    check_run_args(args)
+    if args.trial < 0:
+        raise UserError(f"--trial must be >= 0, got {args.trial}")
+    genes = load_genome(args.genome)
+    from plant import TERMINATION_NAMES
+    from plant.evaluate import get_terrain
+    from plant.render import render_png, trajectory
+
+    terr = get_terrain(args.terrain)
+    poses, res = trajectory(genes, terr, args.seed, args.trial, args.cycles)
+    try:
+        render_png(terr, poses, res, args.out)
+    except OSError as exc:
+        raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
+    print(f"wrote {args.out}: trial {args.trial} of seed {args.seed} on {args.terrain}, fitness {res.fitness[0]:.4f}, "
+          f"{TERMINATION_NAMES[int(res.termination[0])]} after {res.cycles_run[0]} cycles", file=sys.stderr)
+    return 0
