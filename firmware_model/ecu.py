@@ -215,7 +215,9 @@ class Ecu:
             missed = ahead - 1
             if missed:
                 ram.faults.bump("missed_cycles", missed)
-                ram.idle_cycles = min(0xFF, ram.idle_cycles + missed)
+                # ticks and the counter gap measure the same idle time: the larger one, never their sum
+                # (a sum tripped the watchdog on a single lost set under real-time pacing)
+                ram.idle_cycles = min(0xFF, max(ram.idle_cycles, missed))
                 self._check_watchdog()
         if ram.state in (EcuState.WAIT_GENOME, EcuState.BOOT):
             ram.faults.bump("no_genome")
