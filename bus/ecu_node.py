@@ -39,7 +39,14 @@ import can
 from bus import dbc
 from bus.e2e import E2EReceiver, E2ESender, E2EStatus
 from bus.isotp_link import UdsEcuEndpoint
-from bus.messages import EcuFaults, MotorCommandReceiver, SensorAssembler, encode_motor_command, encode_status
+from bus.messages import (
+    EcuFaults,
+    MotorCommandReceiver,
+    SensorAssembler,
+    encode_ecu_faults,
+    encode_ecu_status,
+    encode_motor_command,
+)
 from firmware_model.ecu import Ecu
 from firmware_model.spec import CYCLE_PERIOD_S
 from firmware_model.uds_server import UdsServer
@@ -110,7 +117,7 @@ class EcuNode:
                       "heartbeats": 0, "send_errors": 0}
         self.failed = threading.Event()  #: set when the bus failed under the notifier (``bus_error``)
         self.bus_error: Exception | None = None
-        self._motor_tx, self._status_tx, self._faults_tx = E2ESender(), E2ESender(), E2ESender()
+        self._motor_tx, self._status_tx = E2ESender(), E2ESender()
         self._send_lock = threading.Lock()
         self._sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
         self._diag_id = dbc.diag_ids()[0]
@@ -206,9 +213,9 @@ class EcuNode:
             state, crc, last = int(ecu.state), ecu.active_crc or 0, max(ecu.ram.last_cycle, 0)
             faults = EcuFaults(e2e_errors=f.e2e_crc + f.e2e_sequence, watchdog_trips=f.watchdog_trips,
                                stale_cycles=f.stale_cycles)
-        out = [encode_status(state, crc, faults, self._status_tx, last_cycle=last)[0]]
+        out = [encode_ecu_status(state, crc, self._status_tx, last_cycle=last)]
         if with_faults:
-            out.append(encode_status(state, crc, faults, self._faults_tx, last_cycle=last)[1])
+            out.append(encode_ecu_faults(faults, self._status_tx))
         return out
 
     def _run_timer(self) -> None:

@@ -91,22 +91,24 @@ def listening(host: str, port: int, timeout: float = 0.5) -> bool:
         return False
 
 
-def eval_json(result: Any, g: int = 0) -> dict[str, Any]:
-    """The ``rover eval`` JSON keys of genome ``g`` of an EvalResult (contract: fitness, trials, exploration,
-    terminations; plus termination causes and final poses per trial)."""
+def eval_json(result: Any, g: int = 0, **meta: Any) -> dict[str, Any]:
+    """The ``rover eval --json`` object of genome ``g`` of an EvalResult; ``meta`` adds/overrides keys
+    (``rover eval`` adds genome, terrain, seed, cycles, n_trials, obstacle_squares, threshold_q14)."""
     from plant import TERMINATION_NAMES
 
     trials = [float(x) for x in np.asarray(result.fitness[g], dtype=np.float64)]
-    return {
-        "fitness": float(np.mean(trials)),
+    out = {
+        "fitness": float(np.asarray(result.fitness[g], dtype=np.float64).mean()),
         "trials": trials,
-        "exploration": float(np.mean(result.exploration[g])),
+        "exploration": float(np.asarray(result.exploration[g]).mean()),
         "exploration_trials": [float(x) for x in result.exploration[g]],
         "terminations": result.termination_counts(g),
-        "termination_trials": [TERMINATION_NAMES[int(c)] for c in result.termination[g]],
-        "final_poses": [[float(v) for v in p] for p in result.final_pose[g]],
+        "causes": [TERMINATION_NAMES[int(c)] for c in result.termination[g]],
         "cycles_run": [int(c) for c in result.cycles_run[g]],
+        "final_poses": [[float(v) for v in p] for p in result.final_pose[g]],
     }
+    out.update(meta)
+    return out
 
 
 def result_from_json(obj: dict[str, Any]) -> Any:
@@ -116,7 +118,7 @@ def result_from_json(obj: dict[str, Any]) -> Any:
 
     return EvalResult(
         fitness=np.array([obj["trials"]], dtype=np.float64),
-        termination=np.array([[TERMINATION_CODES[t] for t in obj["termination_trials"]]], dtype=np.int8),
+        termination=np.array([[TERMINATION_CODES[t] for t in obj["causes"]]], dtype=np.int8),
         exploration=np.array([obj["exploration_trials"]], dtype=np.float64),
         final_pose=np.array([obj["final_poses"]], dtype=np.float64).reshape(1, -1, 3),
         cycles_run=np.array([obj["cycles_run"]], dtype=np.int32),
@@ -327,7 +329,7 @@ class HilBench:
 
 def run_hil(genome_q14: np.ndarray, bus_spec: str, terrain: str, trials: int, cycles: int, seed: int, *,
             trace: str | Path | None = None, plant_process: bool | None = None,
-            plant_options: dict[str, Any] | None = None) -> HilRun:
+            plant_options: dict[str, Any] | None = None, start_cycle: int = 0) -> HilRun:
     """The one-command bench: start, upload, run the trials, read the ECU, stop everything."""
     from firmware_model import genome
     from plant.node import PlantRun
@@ -336,6 +338,7 @@ def run_hil(genome_q14: np.ndarray, bus_spec: str, terrain: str, trials: int, cy
     opts = dict(plant_options or {})
     with HilBench(bus_spec, trace=trace) as bench:
         in_process = bench.virtual if plant_process is None else not plant_process
+        bench.next_cycle = start_cycle
         upload = bench.upload(image)
         if in_process:
             run: PlantRun = bench.run_plant(terrain, trials, cycles, seed, **opts)

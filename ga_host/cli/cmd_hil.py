@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 
+from ga_host.cli.cmd_eval import check_run_args, load_genome
 from ga_host.cli.registry import Registry, UserError, print_json
 
 EXIT_ECU_LOST = 3
@@ -48,16 +49,11 @@ def _open(spec: str | None):  # -> can.BusABC
         raise UserError(str(exc)) from exc
 
 
-def _check_terrain(name: str) -> None:
-    from plant.terrain import TERRAIN_NAMES
-
-    if name not in TERRAIN_NAMES:
-        raise UserError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
-
-
-def _check_counts(args: argparse.Namespace) -> None:
-    if args.trials < 1 or args.cycles < 1:
-        raise UserError("--trials and --cycles must be at least 1")
+def _check_args(args: argparse.Namespace) -> None:
+    """``rover eval``'s checks of terrain / trials / cycles / seed, plus the plant's own flags."""
+    check_run_args(args)
+    if args.start_cycle < 0:
+        raise UserError("--start-cycle must be >= 0")
     for name in ("drop_rate", "corrupt_rate"):
         v = getattr(args, name, 0.0)
         if not 0.0 <= v <= 1.0:
@@ -99,8 +95,7 @@ def _plant_run(args: argparse.Namespace) -> int:
     from plant.node import EcuLostError, EcuNotReadyError, PlantNode
 
     _terminate_as_interrupt()
-    _check_terrain(args.terrain)
-    _check_counts(args)
+    _check_args(args)
     bus = _open(args.bus)
     try:
         node = PlantNode(bus, args.terrain, args.seed, args.trials, args.cycles, realtime=args.realtime,
@@ -113,7 +108,8 @@ def _plant_run(args: argparse.Namespace) -> int:
             return EXIT_ECU_LOST
     finally:
         bus.shutdown()
-    out = eval_json(run.result)
+    out = eval_json(run.result, seed=args.seed, terrain=args.terrain, cycles=args.cycles, n_trials=args.trials,
+                    obstacle_squares=node.terrain.n_obstacle_squares)
     summary = run.summary()
     out["faults"] = {"plant": summary.pop("faults"), "ecu": summary.get("ecu_faults") or {}}
     out["ecu_state"] = summary.get("ecu_state")
@@ -128,7 +124,7 @@ def _plant_run(args: argparse.Namespace) -> int:
 def _print_result(out: dict) -> None:
     print(f"fitness {out['fitness']:.6f}  exploration {100 * out['exploration']:.2f} %  "
           f"terminations {out['terminations']}")
-    for i, (f, t) in enumerate(zip(out["trials"], out["termination_trials"], strict=True)):
+    for i, (f, t) in enumerate(zip(out["trials"], out["causes"], strict=True)):
         print(f"  trial {i:>3}: fitness {f:.6f}  {t}")
     h = out.get("hil") or {}
     lat = h.get("latency_s") or {}
@@ -140,41 +136,41 @@ def _print_result(out: dict) -> None:
     print(f"faults: plant {faults.get('plant')}; ECU {faults.get('ecu')}; ECU state {out.get('ecu_state')}")
 
 
+def _eval_meta(args: argparse.Namespace, genes) -> dict:
+    """The keys ``rover eval --json`` adds around the results."""
+    from plant.evaluate import get_terrain
+
+    return {"genome": args.genome, "terrain": args.terrain, "seed": args.seed, "cycles": args.cycles,
+            "n_trials": args.trials, "obstacle_squares": get_terrain(args.terrain).n_obstacle_squares,
+            "threshold_q14": int(genes[-1])}
+
+
 # --- rover hil ----------------------------------------------------------------------------------
-def _load_genome(path: str):  # -> np.ndarray int16 Q14
-    from firmware_model import genome
-
-    try:
-        return genome.load_any_q14(path)
-    except genome.GenomeError as exc:
-        raise UserError(f"{path}: {exc}") from exc
-
-
 def _hil(args: argparse.Namespace) -> int:
     from bus.spec import BusSpecError
     from ga_host.hil import HilError, run_hil
 
     _terminate_as_interrupt()
     _quiet_uds_logs()
-    _check_terrain(args.terrain)
-    _check_counts(args)
+    _check_args(args)
     if args.trace is not None:
         from bus.trace import TRACE_SUFFIXES
 
         if not args.trace.lower().endswith(TRACE_SUFFIXES):
             raise UserError(f"--trace {args.trace}: use one of {', '.join(TRACE_SUFFIXES)}")
-    genes = _load_genome(args.genome)
+    genes = load_genome(args.genome)
     options = {"realtime": args.realtime, "timeout_s": args.timeout, "drop_rate": args.drop_rate,
                "corrupt_rate": args.corrupt_rate, "fault_seed": args.fault_seed}
     try:
         run = run_hil(genes, args.bus, args.terrain, args.trials, args.cycles, args.seed, trace=args.trace,
-                      plant_options=options)
+                      plant_options=options, start_cycle=args.start_cycle)
     except BusSpecError as exc:
         raise UserError(str(exc)) from exc
     except HilError as exc:
         print(f"rover: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
     out = run.to_json()
+    out.update(_eval_meta(args, genes))
     if args.trace:
         out["trace"] = args.trace
     if args.json:
@@ -190,7 +186,7 @@ def _replay(args: argparse.Namespace) -> int:
     from ga_host.cli.cmd_trace import _check_file
 
     _check_file(args.file)
-    genes = _load_genome(args.genome)
+    genes = load_genome(args.genome)
     try:
         rep = replay_trace(args.file, genes)
     except (ValueError, OSError) as exc:
@@ -217,7 +213,7 @@ def _bus_arg(p: argparse.ArgumentParser) -> None:
 
 def _trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
-    p.add_argument("--trials", type=int, default=1, help="number of trials (default 1)")
+    p.add_argument("--trials", type=int, default=10, help="number of trials (default 10, as rover eval)")
     p.add_argument("--cycles", type=int, default=3000, help="cycles per trial (default 3000)")
     p.add_argument("--seed", type=int, default=0, help="trial seed: trial i of seed S is the same everywhere")
     p.add_argument("--realtime", action="store_true", help="pace cycles at the cycle period (0.1 s)")
@@ -226,6 +222,7 @@ def _trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drop-rate", type=float, default=0.0, help="probability of dropping each sensor frame")
     p.add_argument("--corrupt-rate", type=float, default=0.0, help="probability of a bit flip in each sensor frame")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injection")
+    p.add_argument("--start-cycle", type=int, default=0, help="first cycle counter value (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -238,7 +235,6 @@ def register(reg: Registry) -> None:
                     _plant_run, group_help="the plant (world and rover) on a bus")
     _bus_arg(p)
     _trial_args(p)
-    p.add_argument("--start-cycle", type=int, default=0, help="first cycle counter value (default 0)")
     p = reg.command(None, "hil", "the same trials as 'rover eval', firmware and plant talking over the bus", _hil)
     p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary image")
     _bus_arg(p)
