@@ -12,8 +12,12 @@ simplification):
 * differential: the two rockers turn equal and opposite relative to the body, so the body
   pitch is their mean, ``pitch = (rho_L + rho_R) / 2``, and each rocker sits at
   ``+-(rho_L - rho_R) / 2`` relative to the body;
-* roll from the two rocker-pivot heights ``atan2(z_pL - z_pR, 2 * 0.604)``; body height = mean
-  pivot height minus its nominal value (0 on flat ground at z = 0).
+* roll from the two rocker-pivot heights over the mean wheel track, ``atan2(z_pL - z_pR, 2 * 1.107)``
+  (each side's pivot height follows its wheels); body height = mean pivot height minus its
+  nominal value (0 on flat ground at z = 0).
+
+Accuracy of the small-angle form: on a uniform slope the pitch is exact at 0 deg and reads
+~0.4 deg high at 10 deg, ~1.8 deg high at 20 deg (the wheels' horizontal spacing does not shrink).
 
 Angles in radians, positive pitch = nose up, positive roll = left side up. Limits
 (:mod:`plant.rover`): tilt (from pitch and roll) over 45 deg, a bogie more than 35 deg off its
@@ -36,9 +40,9 @@ from plant.rover import (
     REAR_X_M,
     ROCKER_LIMIT_DEG,
     ROCKER_PIVOT_XZ,
-    ROCKER_PIVOT_Y_M,
     TIPOVER_TILT_DEG,
     WHEEL_RADIUS_M,
+    WHEEL_XY,
     WHEEL_Z_NOMINAL_M,
 )
 
@@ -49,6 +53,7 @@ _BP_Z = ROCKER_PIVOT_XZ[1] - BOGIE_PIVOT_XZ[1]
 _FB_X = FRONT_X_M - BOGIE_PIVOT_XZ[0]
 _RHO0 = float(np.arctan2(WHEEL_Z_NOMINAL_M - BOGIE_PIVOT_XZ[1], _FB_X))
 _PIVOT_Z_FLAT = WHEEL_RADIUS_M + _RB_Z + _BP_Z  #: rocker pivot height on flat ground at z = 0
+_TRACK_HALF_M = float(np.mean(np.abs(WHEEL_XY[:, 1])))  #: 1.107 m
 _COS_TILT_MIN = float(np.cos(np.deg2rad(TIPOVER_TILT_DEG)))
 _BOGIE_LIMIT = float(np.deg2rad(BOGIE_LIMIT_DEG))
 _ROCKER_LIMIT = float(np.deg2rad(ROCKER_LIMIT_DEG))
@@ -83,7 +88,7 @@ def solve(ground_z: np.ndarray) -> Suspension:
     beta_r, rho_r, zp_r = _side(np.ascontiguousarray(wz[:, 3]), np.ascontiguousarray(wz[:, 4]),
                                 np.ascontiguousarray(wz[:, 5]))
     pitch = 0.5 * (rho_l + rho_r)
-    roll = np.arctan2(zp_l - zp_r, 2.0 * ROCKER_PIVOT_Y_M)
+    roll = np.arctan2(zp_l - zp_r, 2.0 * _TRACK_HALF_M)
     z_body = 0.5 * (zp_l + zp_r) - _PIVOT_Z_FLAT
     rock = 0.5 * (rho_l - rho_r)
     bogie = np.stack([beta_l - rho_l, beta_r - rho_r], axis=1)
