@@ -334,3 +334,33 @@ def test_fuzz_raw_frames_and_isotp_payloads(rig, frames, payloads):
         value = c.read_data_by_identifier([DID_ACTIVE_CRC]).service_data.values[DID_ACTIVE_CRC][0]
     assert value == genome.image_crc(GOOD) == rig.crc()
     assert rig.ecu.flash.active_image == GOOD
+
+
+def test_a_users_own_tool_with_udsoncan_defaults(rig):
+    """A tester written from the README alone: plain isotp.CanStack (no padding), udsoncan's default client
+    configuration (server timing from the session response), the key algorithm re-implemented from its text."""
+    import isotp
+    from udsoncan.client import Client
+    from udsoncan.connections import PythonIsoTpConnection
+
+    def documented_key(level: int, seed: bytes, params=None) -> bytes:
+        x = int.from_bytes(seed, "big") ^ 0x5EC0DE01
+        x = ((x << 7) | (x >> 25)) & 0xFFFFFFFF
+        return ((x + 0x1F2E3D4C) & 0xFFFFFFFF).to_bytes(4, "big")
+
+    stack = isotp.CanStack(rig.tester_bus, address=isotp.Address(isotp.AddressingMode.Normal_11bits,
+                                                                   txid=0x7E0, rxid=0x7E8))
+    config = dict(udsoncan.configs.default_client_config)
+    config.update(security_algo=documented_key, data_identifiers={0xF1A0: ">I"})
+    with Client(PythonIsoTpConnection(stack), config=config) as client:
+        client.change_session(2)
+        assert client.get_session_timing().p2_server_max == 0.25
+        client.unlock_security_access(1)
+        max_length = client.request_download(location()).service_data.max_length
+        for i, part in enumerate(blocks(NEW, max_length - 2)):
+            client.transfer_data(i + 1, part)
+        client.request_transfer_exit()
+        client.start_routine(0xFF01)
+        assert client.read_data_by_identifier(0xF1A0).service_data.values[0xF1A0][0] == genome.image_crc(NEW)
+        client.ecu_reset(1)
+    assert rig.crc() == genome.image_crc(NEW) and rig.ecu.state is EcuState.READY
