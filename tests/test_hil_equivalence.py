@@ -1,0 +1,134 @@
+"""The central promise: the HIL loop over a bus gives bit-identical trials to the fast path (``rover eval``).
+
+Per-trial fitness, termination causes, final poses, exploration and cycles run are
+compared with ``==`` (no tolerance) against ``plant.evaluate.evaluate``, for random
+genomes (some crash, fall into holes or tip over within the cycles run), several
+seeds and all three terrains: over ``virtual`` (ECU in threads), over the broker
+(firmware and plant as separate processes) and -- where the kernel has AF_CAN --
+over kernel SocketCAN.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bus.broker import Broker
+from bus.spec import socketcan_supported
+from firmware_model import genome
+from ga_host.hil import HilEvaluator, eval_json, run_hil
+from plant.evaluate import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+#: genome seeds: 0 and 3 and 10 drive into crashes / holes / tip-overs in 300 cycles, 5 barely moves
+GENOME_SEEDS = (0, 3, 10, 5)
+
+
+def _genome(seed: int) -> np.ndarray:
+    return genome.quantize(genome.random_genes(np.random.default_rng(seed)))
+
+
+def _assert_same(hil_result, fast_result, g: int = 0) -> None:
+    for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
+        a, b = np.asarray(getattr(hil_result, name))[0], np.asarray(getattr(fast_result, name))[g]
+        assert a.dtype == b.dtype or name == "termination", name
+        assert np.array_equal(a, b), f"{name}: hil {a} != fast {b}"
+
+
+def _children() -> list[int]:
+    """Live child processes of this test process (psutil-free: /proc)."""
+    me, out = os.getpid(), []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == me and fields[0] != "Z":
+                out.append(int(d))
+    return out
+
+
+@pytest.fixture()
+def broker():
+    with Broker("127.0.0.1", 0) as b:
+        yield b
+
+
+@pytest.mark.parametrize(("gseed", "terrain", "seed"), [
+    (0, "original", 11), (3, "rough", 12), (10, "obstacles", 13), (5, "original", 14),
+])
+def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
+    g = _genome(gseed)
+    run = run_hil(g, f"virtual:eq{gseed}{seed}", terrain, 2, 250, seed)
+    _assert_same(run.result, evaluate(g[None], terrain, 2, 250, seed))
+    assert run.loop["faults"]["missed_commands"] == 0 and run.loop["safe_stop_seen"] is False
+    assert run.ecu["state"] == "RUNNING" and run.ecu["faults"]["watchdog_trips"] == 0
+
+
+def test_broker_processes_equal_fast_path(broker):
+    """Firmware and plant as separate processes through the socketcand broker."""
+    g = _genome(3)
+    run = run_hil(g, broker.url("eq"), "obstacles", 3, 200, 21)
+    _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21))
+    assert run.loop["faults"]["frames_sent"] == 4 * int(run.result.cycles_run.sum())
+    assert broker.stats["dropped"] == 0
+    assert _children() == []
+
+
+def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
+    """``rover hil --json`` over the broker (own broker check: one already listens) vs ``rover eval --json``."""
+    gfile = tmp_path / "g.json"
+    genome.save_file(gfile, genome.random_genes(np.random.default_rng(10)))
+    common = ["--terrain", "rough", "--trials", "2", "--cycles", "150", "--seed", "4", "--json"]
+    cmd = [sys.executable, "-m", "ga_host.cli.main"]
+    hil = subprocess.run([*cmd, "hil", str(gfile), "--bus", broker.url("cli"), *common],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert hil.returncode == 0, hil.stderr
+    fast = subprocess.run([*cmd, "eval", str(gfile), *common], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    a, b = json.loads(hil.stdout), json.loads(fast.stdout)
+    assert {k: a[k] for k in b} == b
+    assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] == "RUNNING"
+
+
+def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
+    """No broker listening: ``run_hil`` starts one, then firmware and plant, and stops all three."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    g = _genome(0)
+    run = run_hil(g, f"socketcand://127.0.0.1:{port}/own", "original", 1, 120, 5)
+    _assert_same(run.result, evaluate(g[None], "original", 1, 120, 5))
+    assert _children() == []
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+
+
+def test_hil_evaluator_matches_fast_evaluator():
+    """The GA's --evaluator hil: several genomes, uploaded one after the other (ECUReset in between)."""
+    gs = np.stack([_genome(s) for s in (0, 3, 10)])
+    ev = HilEvaluator("virtual:heval")
+    try:
+        got = ev.evaluate(gs, "original", 2, 120, 8)
+    finally:
+        ev.close()
+    want = evaluate(gs, "original", 2, 120, 8)
+    for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    assert eval_json(got, 1) == eval_json(want, 1)
+
+
+@pytest.mark.skipif(not socketcan_supported(), reason="kernel SocketCAN (AF_CAN / vcan) not available here")
+def test_kernel_socketcan_equals_fast_path():
+    g = _genome(10)
+    run = run_hil(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), "original", 2, 200, 31)
+    _assert_same(run.result, evaluate(g[None], "original", 2, 200, 31))
