@@ -90,8 +90,16 @@ def _pool_context(start_method: str | None = None) -> multiprocessing.context.Ba
     return multiprocessing.get_context(start_method)
 
 
+#: one BLAS/OpenMP thread per worker process (as Dask's nanny does): W workers on W cores, no oversubscription
+SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 class PoolEvaluator:
-    """A persistent pool of ``workers`` local processes; each generation is split in ``workers`` chunks."""
+    """A persistent pool of ``workers`` local processes; each generation is split in ``workers`` chunks.
+
+    Workers start with one BLAS thread each (``SINGLE_THREAD_ENV`` set in this process's
+    environment unless the user set them).
+    """
 
     name = "process-pool"
 
@@ -99,6 +107,8 @@ class PoolEvaluator:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
+        for k in SINGLE_THREAD_ENV:
+            os.environ.setdefault(k, "1")
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(start_method),
                                          initializer=warm_worker, initargs=(tuple(terrains),))
 
