@@ -151,6 +151,10 @@ def test_cli_decode_and_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main(["trace", "decode", str(path), "--name", "MOTOR_CMD"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 4 and all("MOTOR_CMD" in ln for ln in lines)
+    assert main(["trace", "decode", str(path), "--json"]) == 0
+    frames = json.loads(capsys.readouterr().out)["frames"]
+    assert len(frames) == 4 * 5 + 2 and frames[4]["name"] == "MOTOR_CMD" and frames[4]["e2e"] == "ok"
+    assert frames[-2]["signals"]["State"] == "RUNNING"
     assert main(["trace", "stats", str(path), "--json"]) == 0
     st = json.loads(capsys.readouterr().out)
     assert st["cycles"]["sensor_sets"] == 4 and st["cycles"]["unanswered_cycles"] == 0

@@ -30,16 +30,23 @@ def _decode(args: argparse.Namespace) -> int:
 
     _check_file(args.file)
     wanted = set(args.name or ())
+    frames = []
     try:
         for rec in decode_trace(args.file):
             if wanted and rec.name not in wanted:
                 continue
-            sys.stdout.write(rec.format() + "\n")
+            if args.json:
+                frames.append({"time": rec.timestamp, "id": rec.arbitration_id, "extended": rec.is_extended_id,
+                               "name": rec.name, "e2e": rec.e2e, "signals": rec.signals, "data": rec.data.hex()})
+            else:
+                sys.stdout.write(rec.format() + "\n")
     except BrokenPipeError:  # e.g. piped into head
         sys.stderr.close()
         return 0
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+    if args.json:
+        print_json({"file": args.file, "frames": frames})
     return 0
 
 
@@ -85,6 +92,7 @@ def register(reg: Registry) -> None:
                     _decode, group_help=GROUP_HELP)
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
+    p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
     p = reg.command("trace", "stats", "per message count/rate/max gap, E2E errors, per-cycle latency, missing cycles",
                     _stats, group_help=GROUP_HELP)
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
