@@ -1,0 +1,118 @@
+"""BatchPlant on hand-built scenes: termination causes, motion, fitness, exploration, words."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_model.spec import CYCLE_PERIOD_S, MOTOR_NEUTRAL, OUT_MAX, VMAX_M_S
+from plant import TERMINATION_CODES, TERMINATION_NAMES
+from plant import words as pw
+from plant.terrain import flat_terrain
+from plant.world import BatchPlant
+
+X0, Y0 = 30.0, 30.0
+
+
+def _drive(terrain, speed_word, steer_word, cycles, heading=0.0, n=1):
+    plant = BatchPlant(terrain, 0, np.arange(n), cycles, start_poses=np.tile([X0, Y0, heading], (n, 1)))
+    m = np.tile([speed_word, steer_word], (n, 1))
+    for _ in range(cycles):
+        plant.sense()
+        plant.step(m)
+    return plant
+
+
+def test_termination_names():
+    assert TERMINATION_NAMES == ("timeout", "crash", "hole", "tipover")
+
+
+def test_straight_run_is_a_timeout_with_high_fitness():
+    p = _drive(flat_terrain(), OUT_MAX, MOTOR_NEUTRAL, 200)
+    r = p.results()
+    assert r.termination[0] == TERMINATION_CODES["timeout"] and r.cycles_run[0] == 200
+    assert 0.85 < r.fitness[0] < 1.0  # full speed after the first-order lag
+    assert r.final_pose[0, 0] == pytest.approx(X0 + 200 * CYCLE_PERIOD_S * VMAX_M_S * r.fitness[0], rel=0.01)
+    assert r.final_pose[0, 1] == pytest.approx(Y0, abs=1e-9)
+    assert p.sense().speed[0] > 4000  # the measured speed word is near full scale
+
+
+def test_reverse_and_hard_steering_score_zero():
+    assert _drive(flat_terrain(), 0, MOTOR_NEUTRAL, 50).results().fitness[0] == 0.0  # backwards
+    p = _drive(flat_terrain(), OUT_MAX, pw.motor_word_for_steering(60.0), 80)
+    assert p.delta[0] > 30.0
+    assert p.results().fitness[0] < 0.2  # St = 0 once the wheels pass 30 deg
+
+
+def test_point_turn_spins_in_place():
+    p = _drive(flat_terrain(), OUT_MAX, OUT_MAX, 150)
+    r = p.results()
+    assert np.hypot(r.final_pose[0, 0] - X0, r.final_pose[0, 1] - Y0) < 1.5
+    assert abs(p.heading[0]) > np.pi  # more than half a turn in 15 s
+    assert p.sense().wheel[0] > 4000
+
+
+def test_crash_into_a_rock():
+    r = _drive(flat_terrain(rocks=[(X0 + 5.0, Y0, 0.8, 1.0)]), OUT_MAX, MOTOR_NEUTRAL, 200).results()
+    assert r.termination[0] == TERMINATION_CODES["crash"]
+    assert r.cycles_run[0] < 120
+    assert X0 + 2.0 < r.final_pose[0, 0] < X0 + 5.0 - 0.8 - 1.3  # stopped at the rock's face
+
+
+def test_crash_into_a_wall():
+    wall = flat_terrain(walls=[(X0 + 4.0, Y0 - 10, X0 + 4.0, Y0 + 10, 0.25)])
+    assert _drive(wall, OUT_MAX, MOTOR_NEUTRAL, 200).results().termination[0] == TERMINATION_CODES["crash"]
+
+
+def test_fall_into_a_hole():
+    r = _drive(flat_terrain(holes=[(X0 + 5.0, Y0, 2.0)]), OUT_MAX, MOTOR_NEUTRAL, 200).results()
+    assert r.termination[0] == TERMINATION_CODES["hole"]
+    assert r.final_pose[0, 0] < X0 + 5.0 - 2.0  # the front wheels went over the edge first
+
+
+def test_tip_over_on_a_steep_ramp():
+    ramp = flat_terrain(lambda X, Y: np.clip((X - (X0 + 3.0)) * 1.5, 0.0, None))  # 56 deg
+    r = _drive(ramp, OUT_MAX, MOTOR_NEUTRAL, 200).results()
+    assert r.termination[0] == TERMINATION_CODES["tipover"]
+
+
+def test_small_rock_is_climbed_not_crashed():
+    bump = flat_terrain(lambda X, Y: 0.25 * np.exp(-((X - (X0 + 5.0)) ** 2 + (Y - Y0 - 1.1) ** 2) / 0.05))
+    p = BatchPlant(bump, 0, np.arange(1), 200, start_poses=np.array([[X0, Y0, 0.0]]))
+    pitches = []
+    for _ in range(200):
+        p.step(np.array([[OUT_MAX, MOTOR_NEUTRAL]]))
+        pitches.append(p.pitch[0])
+    assert p.results().termination[0] == TERMINATION_CODES["timeout"]
+    assert max(np.abs(pitches)) > np.deg2rad(2)  # the suspension felt it
+
+
+def test_terminated_rovers_ignore_motor_words_and_others_continue():
+    scene = flat_terrain(rocks=[(X0 + 5.0, Y0, 0.8, 1.0)])
+    p = BatchPlant(scene, 0, np.arange(2), 300, start_poses=np.array([[X0, Y0, 0.0], [X0, Y0, np.pi]]))
+    for _ in range(300):
+        p.step(np.array([[OUT_MAX, MOTOR_NEUTRAL]] * 2))
+    r = p.results()
+    assert list(r.termination) == [TERMINATION_CODES["crash"], TERMINATION_CODES["timeout"]]
+    assert r.cycles_run[1] == 300 and r.cycles_run[0] < 300
+
+
+def test_exploration_counts_visited_squares():
+    p = _drive(flat_terrain(), OUT_MAX, MOTOR_NEUTRAL, 300)  # ~14 m east along y = 30
+    r = p.results()
+    squares = r.visited[0].sum()
+    assert 5 <= squares <= 7
+    assert r.exploration[0] == pytest.approx(squares / 400)
+
+
+def test_words_roundtrip_and_endpoints():
+    assert pw.speed_command(np.array([0]))[0] == -VMAX_M_S
+    assert pw.speed_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert pw.steering_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert pw.speed_word(np.array([VMAX_M_S, -VMAX_M_S, 0.0, 10.0])).tolist() == [4095, 0, 2048, 4095]
+    assert pw.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
+    assert pw.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
+    v = np.linspace(-0.5, 0.5, 101)
+    np.testing.assert_allclose(pw.speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
+    for a in (-90.0, -12.5, 0.0, 33.0):
+        assert pw.steering_command(np.array([pw.motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
