@@ -272,8 +272,8 @@ def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: flo
 
     The watchdog ticks on the trace's timestamps (one per ``cycle_period_s`` from the first
     frame). Expected = what the fresh ECU answers for that cycle (``None`` when it would
-    discard the set); got = the recorded command's (speed, steer) words, only E2E-valid
-    recorded commands are checked.
+    discard the set); got = the recorded command's (speed, steer) words. A recorded command
+    that fails its E2E check (CRC, alive counter) is a mismatch too.
     """
     from firmware_model import genome as genome_image
 
@@ -284,7 +284,8 @@ def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: flo
         lambda st: ecu.count_e2e_failure("crc" if st in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence")))
     commands = MotorCommandReceiver()
     sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
-    motor_id = dbc.frame_id(dbc.MOTOR_FRAME)
+    motor_codec = dbc.codec(dbc.MOTOR_FRAME)
+    motor_id = motor_codec.frame_id
     expected: dict[int, tuple[int, int] | None] = {}
     rep = ReplayReport()
     next_tick: float | None = None
@@ -306,17 +307,20 @@ def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: flo
                 rep.sensor_sets += 1
                 expected[done[0]] = ecu.step(done[0], done[1])
         elif aid == motor_id:
-            cmd = commands.feed(msg)
-            if cmd is None:
+            data = bytes(msg.data)
+            status = commands.e2e.check(dbc.MOTOR_FRAME, data)
+            if status is E2EStatus.MALFORMED:
+                rep.mismatches.append({"cycle": None, "expected": None, "got": data.hex(), "e2e": str(status)})
                 continue
+            _, _, cycle, speed, steer = motor_codec.unpack(data)
             rep.commands_checked += 1
-            want = expected.pop(cmd.cycle, None)
-            got = (cmd.speed_word, cmd.steer_word)
-            if want == got:
+            want = expected.pop(cycle, None)
+            got = (speed, steer)
+            if want == got and status.usable:
                 rep.matched += 1
-            else:
-                rep.mismatches.append({"cycle": cmd.cycle, "expected": None if want is None else list(want),
-                                       "got": list(got)})
+            else:  # a wrong answer, an answer to a set the ECU must discard, or a frame failing its E2E check
+                rep.mismatches.append({"cycle": cycle, "expected": None if want is None else list(want),
+                                       "got": list(got), "e2e": str(status)})
     rep.unanswered_sets = sum(1 for v in expected.values() if v is not None)
     rep.ecu_state = ecu.state.name
     rep.ecu_faults = ecu.faults.as_dict()
