@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -24,26 +26,41 @@ from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, default_worker
 from ga_host.ga import initial_population, make_generators
 
 
+def _cpu_seconds(ev: object) -> float:
+    """CPU seconds (user + system) of this process and of the evaluator's pool workers (Linux /proc)."""
+    total = time.process_time()
+    pool = getattr(ev, "_pool", None)
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in getattr(pool, "_processes", {}) or {}:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+        except OSError:
+            pass
+    return total
+
+
 def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float], float, list[float]]:
-    """(per-repeat seconds, warm-up seconds incl. pool start, best fitness of each repeat)."""
+    """(per-repeat wall seconds, warm-up seconds incl. pool start, per-repeat CPU seconds of all processes)."""
     rng, _ = make_generators(args.seed)
     t0 = time.perf_counter()
     ev = InProcessEvaluator() if workers == 1 else PoolEvaluator(workers, (args.terrain,), args.start_method)
     try:
         ev.evaluate(quantize(initial_population(rng, args.population)), args.terrain, args.trials, args.cycles, 1)
         warm = time.perf_counter() - t0
-        times, bests = [], []
+        times, cpus = [], []
         for rep in range(args.repeats):
             genomes = quantize(initial_population(rng, args.population))
-            t = time.perf_counter()
+            c, t = _cpu_seconds(ev), time.perf_counter()
             res = ev.evaluate(genomes, args.terrain, args.trials, args.cycles, 100 + rep)
             times.append(time.perf_counter() - t)
-            bests.append(float(fitness_of(res).max()))
-            print(f"  workers={workers} repeat {rep}: {times[-1]:.2f} s "
-                  f"(mean cycles run {np.mean(res.cycles_run):.0f})", file=sys.stderr, flush=True)
+            cpus.append(_cpu_seconds(ev) - c)
+            print(f"  workers={workers} repeat {rep}: {times[-1]:.2f} s wall, {cpus[-1]:.2f} s CPU "
+                  f"(mean cycles run {np.mean(res.cycles_run):.0f}, best {fitness_of(res).max():.3f}, "
+                  f"load {os.getloadavg()[0]:.1f})", file=sys.stderr, flush=True)
     finally:
         ev.close()
-    return times, warm, bests
+    return times, warm, cpus
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -62,11 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     out = {"population": args.population, "trials": args.trials, "cycles": args.cycles, "terrain": args.terrain,
            "repeats": args.repeats, "results": {}}
     for w in sorted({1, args.workers}):
-        times, warm, _ = time_generations(w, args)
-        out["results"][str(w)] = {"median_s": statistics.median(times), "runs_s": times, "warmup_s": warm}
+        times, warm, cpus = time_generations(w, args)
+        out["results"][str(w)] = {"median_s": statistics.median(times), "runs_s": times, "warmup_s": warm,
+                                  "median_cpu_s": statistics.median(cpus), "cpu_s": cpus}
     one = out["results"]["1"]["median_s"]
     alln = out["results"][str(args.workers)]["median_s"]
     out["speedup"] = one / alln
+    out["load_average_1min_end"] = os.getloadavg()[0]
     rover_cycles = args.population * args.trials * args.cycles
     if args.json:
         print(json.dumps(out, indent=2))
@@ -75,9 +94,11 @@ def main(argv: list[str] | None = None) -> int:
               f"({rover_cycles:,} rover-cycles max) on {args.terrain}")
         for w, r in out["results"].items():
             print(f"workers={w}: median {r['median_s']:.2f} s/generation over {args.repeats} "
-                  f"(runs {', '.join(f'{t:.2f}' for t in r['runs_s'])}; warm-up incl. start {r['warmup_s']:.2f} s)")
+                  f"(runs {', '.join(f'{t:.2f}' for t in r['runs_s'])}; warm-up incl. start {r['warmup_s']:.2f} s); "
+                  f"CPU {r['median_cpu_s']:.2f} s/generation")
         print(f"speedup workers={args.workers} vs 1: {out['speedup']:.2f}x; "
-              f"100 generations at workers={args.workers}: {100 * alln / 60:.1f} min (goal <= 3 s/gen, bar <= 12)")
+              f"100 generations at workers={args.workers}: {100 * alln / 60:.1f} min (goal <= 3 s/gen, bar <= 12); "
+              f"load average {out['load_average_1min_end']:.1f} (wall figures assume an otherwise idle box)")
     return 0
 
 
