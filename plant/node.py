@@ -28,9 +28,12 @@ Timeouts (documented defaults):
 Fault injection (seeded by ``fault_seed``, one draw per frame in send order): with
 probability ``drop_rate`` a sensor frame is not sent, with ``corrupt_rate`` one random bit
 of it is flipped (CRC-8 catches every single-bit error: the ECU must refuse the frame).
-A cycle with an injected fault cannot be answered; the node does not wait for it, and a
-command that still comes for such a cycle is counted as ``commands_for_faulted_cycles``
-(the ECU used a frame it must have refused: always 0 for a correct ECU).
+A mirror of the ECU's receiver (same assembler, same E2E rules) tells which sets cannot be
+assembled (an injected fault in this cycle, or an alive-counter error it causes later); the
+node does not wait for those, and a command that still comes for one is counted as
+``commands_for_faulted_cycles`` (the ECU used a frame it must have refused: always 0 for a
+correct ECU). So a faulted run is as deterministic as a clean one: the ECU never waits out
+its watchdog on the bench's wall clock because of a set the plant knows is lost.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ import numpy as np
 
 from bus.dbc import STATUS_FRAMES, codec
 from bus.e2e import E2EReceiver, E2ESender
-from bus.messages import EcuStatus, MotorCommandReceiver, decode_status, encode_sensor_frames
+from bus.messages import EcuStatus, MotorCommandReceiver, SensorAssembler, decode_status, encode_sensor_frames
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from plant.evaluate import EvalResult, get_terrain
@@ -156,7 +159,8 @@ class PlantNode:
         self._status_rx = E2EReceiver()
         self._motor_id = codec("MOTOR_CMD").frame_id
         self._status_ids = frozenset(codec(n).frame_id for n in STATUS_FRAMES)
-        self._faulted: set[int] = set()
+        self._faulted: set[int] = set()  #: recent cycles whose set the ECU cannot assemble
+        self._mirror = SensorAssembler()
         self._last_alive = time.monotonic()
         self.ecu_state: int | None = None
         self.ecu_faults: dict[str, int] | None = None
@@ -231,28 +235,42 @@ class PlantNode:
 
     # --- sending ----------------------------------------------------------------------------
     def _send_set(self, k: int, words: SensorWords) -> bool:
-        """Send cycle k's frames (with injected faults); True when the set went out intact."""
-        intact = True
+        """Send cycle k's frames (with injected faults); True when the ECU's receiver can assemble the set.
+
+        With fault injection on, every frame that goes out is also fed to a mirror of the
+        ECU's receiver (:class:`bus.messages.SensorAssembler`, same E2E rules), so a set
+        spoiled by a fault in an earlier cycle (e.g. two drops in a row of one message: the
+        next one fails the alive-counter check) is known to be unanswerable too.
+        """
         send = self.bus.send
+        if not self._inject:
+            for frame in encode_sensor_frames(k, words, self._tx):
+                send(frame)
+            self.faults.frames_sent += 4
+            return True
+        injected = False
+        complete = False
         for frame in encode_sensor_frames(k, words, self._tx):
-            if self._inject:
-                u = self._rng.random()
-                if u < self.drop_rate:
-                    self.faults.frames_dropped += 1
-                    intact = False
-                    continue
-                if u < self.drop_rate + self.corrupt_rate:
-                    bit = int(self._rng.integers(0, 8 * len(frame.data)))
-                    frame.data[bit // 8] ^= 1 << (bit % 8)
-                    self.faults.frames_corrupted += 1
-                    intact = False
+            u = self._rng.random()
+            if u < self.drop_rate:
+                self.faults.frames_dropped += 1
+                injected = True
+                continue
+            if u < self.drop_rate + self.corrupt_rate:
+                bit = int(self._rng.integers(0, 8 * len(frame.data)))
+                frame.data[bit // 8] ^= 1 << (bit % 8)
+                self.faults.frames_corrupted += 1
+                injected = True
             send(frame)
             self.faults.frames_sent += 1
-        if not intact:
+            done = self._mirror.feed(frame)
+            complete = complete or (done is not None and done[0] == k)
+        if injected:
             self.faults.faulted_cycles += 1
+        if not complete:
             self._faulted.add(k)
-            self._faulted.discard((k - 64) % CYCLE_COUNTER_MOD)  # keep a bounded window
-        return intact
+        self._faulted.discard((k - 64) % CYCLE_COUNTER_MOD)  # a bounded window of recent cycles
+        return complete
 
     # --- the loop ---------------------------------------------------------------------------
     def _idle_until(self, t: float) -> None:
@@ -291,7 +309,7 @@ class PlantNode:
                 t_sent = time.monotonic()
                 intact = self._send_set(k, words)
                 if not intact:
-                    wait_end = t_sent  # cannot be answered: do not wait (a late answer is still counted)
+                    wait_end = t_sent  # cannot be answered: no wait (an answer that still comes is counted)
                 else:
                     wait_end = deadline if self.realtime else t_sent + self.timeout_s
                 cmd = self._await_command(k, wait_end)

@@ -1,0 +1,172 @@
+"""Faults on the HIL bench: plant-side drop/corrupt injection, the firmware killed, the plant killed.
+
+The kill tests run the real processes (``rover firmware run``, ``rover plant run``) through
+a broker in this test process and stop every process they start in ``finally``.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bus.broker import Broker
+from bus.e2e import E2EReceiver
+from bus.ecu_node import replay_trace
+from bus.messages import EcuStatus, decode_status
+from bus.spec import open_bus
+from bus.trace import decode_trace, record
+from bus.trace_stats import trace_stats
+from firmware_model import genome
+from firmware_model.spec import CYCLE_PERIOD_S, DID_ECU_STATE, DID_FAULTS, MOTOR_NEUTRAL
+from ga_host.hil import run_hil, spawn, stop_process
+from ga_host.uds_client import open_client, upload_image
+
+ROOT = Path(__file__).resolve().parents[1]
+ROVER = [sys.executable, "-m", "ga_host.cli.main"]
+G = genome.quantize(genome.random_genes(np.random.default_rng(0)))
+
+
+def _wait_heartbeat(bus, want_state: int | None = None, timeout: float = 20.0) -> EcuStatus:
+    rx = E2EReceiver()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = bus.recv(0.1)
+        st = decode_status(msg, rx) if msg is not None else None
+        if isinstance(st, EcuStatus) and (want_state is None or st.state == want_state):
+            return st
+    raise AssertionError(f"no heartbeat with state {want_state} within {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def faulted(tmp_path_factory):
+    trace = tmp_path_factory.mktemp("faults") / "faults.log"
+    opts = {"drop_rate": 0.04, "corrupt_rate": 0.04, "fault_seed": 7}
+    run = run_hil(G, "virtual:faults", "original", 1, 300, 3, trace=trace, plant_options=opts)
+    return run, trace, opts
+
+
+def test_injected_faults_are_counted_and_never_used(faulted):
+    run, _, _ = faulted
+    pf, ef = run.loop["faults"], run.ecu["faults"]
+    assert pf["frames_dropped"] > 0 and pf["frames_corrupted"] > 0 and pf["faulted_cycles"] > 0
+    assert pf["commands_for_faulted_cycles"] == 0  # no answer to a set with a refused frame
+    assert ef["e2e_crc"] == pf["frames_corrupted"]  # every bit flip caught by the CRC
+    assert ef["e2e_sequence"] > 0 and ef["missed_cycles"] > 0
+    out = run.to_json()
+    assert out["faults"]["plant"] == pf and out["faults"]["ecu"] == ef
+
+
+def test_consecutive_lost_sets_trip_the_watchdog_to_safe_stop(faulted):
+    run, trace, _ = faulted
+    assert run.ecu["state"] == "SAFE_STOP" and run.ecu["faults"]["watchdog_trips"] == 1
+    assert run.loop["safe_stop_seen"]  # the heartbeat said so during the run
+    motors = [r.signals for r in decode_trace(trace) if r.name == "MOTOR_CMD"]
+    tail = motors[-20:]
+    assert all((m["Speed"], m["Steer"]) == (MOTOR_NEUTRAL, MOTOR_NEUTRAL) for m in tail)
+
+
+def test_faulted_trace_stats_and_replay(faulted):
+    run, trace, _ = faulted
+    st = trace_stats(trace)
+    assert st["e2e"]["wrong_crc"] == run.loop["faults"]["frames_corrupted"]
+    assert st["cycles"]["missing_sensor_cycles"] > 0 and st["cycles"]["unsolicited_commands"] == 0
+    cli = subprocess.run([*ROVER, "trace", "stats", str(trace), "--json"], capture_output=True, text=True,
+                         timeout=60, cwd=ROOT)
+    assert cli.returncode == 0 and json.loads(cli.stdout)["e2e"] == st["e2e"]
+    rep = replay_trace(trace, G)  # the fresh ECU refuses the same frames and trips at the same cycle
+    assert rep.mismatches == [] and rep.ecu_state == "SAFE_STOP"
+    assert rep.ecu_faults["e2e_crc"] == run.ecu["faults"]["e2e_crc"]
+
+
+def test_faulted_runs_are_deterministic(faulted):
+    run, _, opts = faulted
+    again = run_hil(G, "virtual:faults2", "original", 1, 300, 3, plant_options=opts)
+    assert np.array_equal(again.result.final_pose, run.result.final_pose)
+    assert again.loop["faults"] == run.loop["faults"] and again.ecu == run.ecu
+
+
+def _bench(broker_url: str, tmp_path: Path):
+    """Firmware process on the broker, genome uploaded, recorder running; returns (firmware, recorder, rec_bus)."""
+    fw = spawn([*ROVER, "firmware", "run", "--bus", broker_url], stderr=subprocess.DEVNULL)
+    host = open_bus(broker_url)
+    try:
+        _wait_heartbeat(host)
+        assert upload_image(host, genome.pack(G)).ok
+    finally:
+        host.shutdown()
+    rec_bus = open_bus(broker_url)
+    return fw, record(rec_bus, tmp_path / "run.log"), rec_bus
+
+
+def test_firmware_killed_mid_run_plant_notices_within_three_cycles(tmp_path):
+    with Broker("127.0.0.1", 0) as broker:
+        url = broker.url("kill-fw")
+        fw, rec, rec_bus = _bench(url, tmp_path)
+        plant = None
+        try:
+            plant = spawn([*ROVER, "plant", "run", "--bus", url, "--terrain", "original", "--trials", "1",
+                           "--cycles", "300", "--seed", "2", "--realtime"], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 30
+            while rec.frames < 100 and time.monotonic() < deadline:  # ~15 realtime cycles on the bus
+                time.sleep(0.05)
+            assert plant.poll() is None, plant.stderr.read() if plant.stderr else ""
+            fw.send_signal(signal.SIGKILL)
+            killed = time.monotonic()
+            err = plant.stderr.readline()  # the plant's one line, flushed when it notices
+            noticed = time.monotonic() - killed
+            assert plant.wait(10) == 3
+            assert "ECU lost" in err and "rover stopped" in err
+            assert noticed <= 3 * CYCLE_PERIOD_S + 0.1, noticed  # timeout 3 periods (+ pipe/scheduling slack)
+            assert plant.stderr.read().strip() == ""  # one clear line, no traceback
+        finally:
+            stop_process(plant)
+            stop_process(fw)
+            rec.stop()
+            rec_bus.shutdown()
+    st = trace_stats(tmp_path / "run.log")  # complete and readable up to the kill
+    c = st["cycles"]
+    # unanswered: only the sets the plant sent after the kill, until it noticed (at most 3 periods, +1 in flight)
+    assert c["sensor_sets"] >= 15 and c["unanswered_cycles"] <= 4 and c["missing_sensor_cycles"] == 0
+    rep = replay_trace(tmp_path / "run.log", G)
+    assert rep.mismatches == [] and rep.commands_checked == c["sensor_sets"] - c["unanswered_cycles"]
+
+
+def test_plant_killed_mid_run_ecu_watchdog_safe_stop(tmp_path):
+    with Broker("127.0.0.1", 0) as broker:
+        url = broker.url("kill-plant")
+        fw, rec, rec_bus = _bench(url, tmp_path)
+        plant = None
+        watch = open_bus(url)
+        try:
+            plant = spawn([*ROVER, "plant", "run", "--bus", url, "--terrain", "original", "--trials", "5",
+                           "--cycles", "3000", "--seed", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            _wait_heartbeat(watch, want_state=3)  # RUNNING
+            plant.send_signal(signal.SIGKILL)
+            plant.wait(5)
+            killed = time.monotonic()
+            st = _wait_heartbeat(watch, want_state=4, timeout=5.0)  # SAFE_STOP
+            assert time.monotonic() - killed < 1.0
+            assert st.genome_crc == genome.image_crc(genome.pack(G))
+        finally:
+            watch.shutdown()
+            stop_process(plant)
+            rec.stop()
+            rec_bus.shutdown()
+            host = open_bus(url)
+            try:
+                with open_client(host) as client:
+                    vals = client.read_data_by_identifier([DID_ECU_STATE, DID_FAULTS]).service_data.values
+            finally:
+                host.shutdown()
+                stop_process(fw)
+    state = vals[DID_ECU_STATE]
+    assert (state[0] if isinstance(state, tuple) else state) == 4
+    assert bytes(vals[DID_FAULTS])[4] == 1  # watchdog_trips (FaultCounters order)
