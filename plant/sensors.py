@@ -68,43 +68,49 @@ def reading_at(d_m: np.ndarray) -> np.ndarray:
 
 def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
                   z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool).
+
+    The march arrays are laid out (step, ray) so every elementwise pass runs over N x 12
+    contiguous values.
+    """
     n = x.shape[0]
-    mx = x + cos_h * MAST_X_M
-    my = y + sin_h * MAST_X_M
-    z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
-    dx = (cos_h[:, None] * _COS_AZ - sin_h[:, None] * _SIN_AZ).astype(np.float32)
-    dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32)
-    down = np.ascontiguousarray(_DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ)
-    slope = np.tan(down).astype(np.float32)
+    m = n * N_GROUND_RAYS
     # origins clipped so that every march sample stays on the map (PAD_M > mast offset + last step)
     lo, hi = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
-    ox = ((np.clip(mx, lo, hi) - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)  # +0.5: nearest node
-    oy = ((np.clip(my, lo, hi) - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32)
-    gx = dx[:, :, None] * _U_CELLS
-    gx += ox[:, None, None]
-    gy = dy[:, :, None] * _U_CELLS
-    gy += oy[:, None, None]
-    ix = gx.astype(np.int32)
-    iy = gy.astype(np.int32)
+    mx = np.clip(x + cos_h * MAST_X_M, lo, hi)
+    my = np.clip(y + sin_h * MAST_X_M, lo, hi)
+    z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
+    dx = (cos_h[:, None] * _COS_AZ - sin_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
+    dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
+    down = np.ascontiguousarray(_DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ)
+    slope = np.tan(down).astype(np.float32).reshape(m)
+    ox = np.repeat(((mx - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)  # +0.5: nearest
+    oy = np.repeat(((my - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)
+    g = np.multiply.outer(_U_CELLS, dx)
+    g += ox
+    ix = g.astype(np.int32)
+    np.multiply.outer(_U_CELLS, dy, out=g)
+    g += oy
+    iy = g.astype(np.int32)
     iy *= N_NODES
     iy += ix
-    h = terrain.heights_flat.take(iy)
-    gap = slope[:, :, None] * (-_U)  # z_ray - z0
-    gap += z0[:, None, None]
-    gap -= h  # > 0 above ground
+    gap = terrain.heights_flat.take(iy)  # (K, M) terrain heights ...
+    np.subtract(np.repeat(z0, N_GROUND_RAYS), gap, out=gap)
+    gap -= np.multiply.outer(_U, slope)  # ... -> ray height above the terrain
     below = gap <= 0
-    first = below.argmax(axis=2)
-    hit = np.take_along_axis(below, first[:, :, None], axis=2)[:, :, 0]
+    first = below.argmax(axis=0)
+    cols = np.arange(m)
+    hit = below[first, cols]
     prev = np.maximum(first - 1, 0)
-    g1 = np.take_along_axis(gap, first[:, :, None], axis=2)[:, :, 0].astype(np.float64)
-    g0 = np.take_along_axis(gap, prev[:, :, None], axis=2)[:, :, 0].astype(np.float64)
+    g1 = gap[first, cols].astype(np.float64)
+    g0 = gap[prev, cols].astype(np.float64)
     denom = g0 - g1
-    frac = np.where((first > 0) & (denom > 0), g0 / np.where(denom > 0, denom, 1.0), 0.0)
-    u_hit = _U[prev].astype(np.float64) + frac * np.where(first > 0, RAY_STEP_M, 0.0)
-    slant = u_hit / np.cos(down)
-    has_return = hit & (slant <= D_MAX_M)
-    return slant.reshape(n, N_GROUND_RAYS), has_return.reshape(n, N_GROUND_RAYS)
+    inside = (first > 0) & (denom > 0)
+    u_hit = _U[prev].astype(np.float64)
+    u_hit[inside] += RAY_STEP_M * (g0[inside] / denom[inside])
+    slant = u_hit.reshape(n, N_GROUND_RAYS) / np.cos(down)
+    has_return = hit.reshape(n, N_GROUND_RAYS) & (slant <= D_MAX_M)
+    return slant, has_return
 
 
 # --- lateral cones as disks of the clearance field ------------------------------------------

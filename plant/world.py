@@ -63,7 +63,7 @@ _OBSTACLE_FILTER = pymunk.ShapeFilter(categories=0b10, mask=0b01)
 START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
 _NOISE_STREAM_GROUND = 1
 _POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
-SPATIAL_HASH_CELL_M = 4.0
+SPATIAL_HASH_CELL_M = 8.0
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
 OBSTACLE_MOMENT = 1e15
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
@@ -208,18 +208,29 @@ class BatchPlant:
 
     # --- one cycle ------------------------------------------------------------------------
     def sense(self) -> SensorWordsBatch:
-        """Integer sensor words of this cycle for all N rovers (terminated rovers: still reported)."""
-        slant, has_return = ground_ranges(self.terrain, self.x, self.y, self.cos_h, self.sin_h,
-                                          self.z_body, self.pitch, self.roll)
+        """Integer sensor words of this cycle for all N rovers.
+
+        Only live rovers are sensed; a terminated rover reads zeros on its IR sensors (its
+        words are never used: the plant ignores its motor words).
+        """
+        live = None if not self.done.any() else np.flatnonzero(~self.done)
+        sel = (lambda a: a) if live is None else (lambda a: a[live])
+        slant, has_return = ground_ranges(self.terrain, sel(self.x), sel(self.y), sel(self.cos_h), sel(self.sin_h),
+                                          sel(self.z_body), sel(self.pitch), sel(self.roll))
         r = reading_at(slant)
-        r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(self.keys, self.cycle, slant.shape[1], _NOISE_STREAM_GROUND)
+        r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(sel(self.keys), self.cycle, slant.shape[1],
+                                                       _NOISE_STREAM_GROUND)
         np.clip(r, 0.0, 1.0, out=r)
-        return SensorWordsBatch(
-            ground=words.ground_counts(r, has_return),
-            lateral=lateral_bits(self.terrain, self.x, self.y, self.cos_h, self.sin_h),
-            speed=words.speed_word(self.forward),
-            wheel=words.wheel_word(self.delta),
-        )
+        ground = words.ground_counts(r, has_return)
+        lateral = lateral_bits(self.terrain, sel(self.x), sel(self.y), sel(self.cos_h), sel(self.sin_h))
+        if live is not None:
+            ground_all = np.zeros((self.n, ground.shape[1]), dtype=ground.dtype)
+            ground_all[live] = ground
+            lateral_all = np.zeros((self.n, lateral.shape[1]), dtype=lateral.dtype)
+            lateral_all[live] = lateral
+            ground, lateral = ground_all, lateral_all
+        return SensorWordsBatch(ground=ground, lateral=lateral, speed=words.speed_word(self.forward),
+                                wheel=words.wheel_word(self.delta))
 
     def step(self, motor_words: np.ndarray) -> None:
         """Apply (N, 2) motor words (speed, steering) for one cycle; terminated rovers ignore theirs."""
@@ -249,17 +260,30 @@ class BatchPlant:
         self._visit(np.flatnonzero(alive))
 
     def _update_suspension(self) -> None:
-        wx = self.x[:, None] + self.cos_h[:, None] * WHEEL_XY[:, 0] - self.sin_h[:, None] * WHEEL_XY[:, 1]
-        wy = self.y[:, None] + self.sin_h[:, None] * WHEEL_XY[:, 0] + self.cos_h[:, None] * WHEEL_XY[:, 1]
-        self.wheel_ground = self.terrain.height_at(wx, wy).reshape(self.n, N_WHEELS)
-        self.suspension = s = solve(self.wheel_ground)
-        self.z_body, self.pitch, self.roll = s.z_body, s.pitch, s.roll
+        """Rocker-bogie of the live rovers (terminated rovers keep their last state)."""
+        if self.done.any():
+            idx = np.flatnonzero(~self.done)
+            x, y, c, s = self.x[idx], self.y[idx], self.cos_h[idx], self.sin_h[idx]
+        else:
+            idx, x, y, c, s = None, self.x, self.y, self.cos_h, self.sin_h
+        wx = x[:, None] + c[:, None] * WHEEL_XY[:, 0] - s[:, None] * WHEEL_XY[:, 1]
+        wy = y[:, None] + s[:, None] * WHEEL_XY[:, 0] + c[:, None] * WHEEL_XY[:, 1]
+        ground = self.terrain.height_at(wx, wy).reshape(-1, N_WHEELS)
+        sus = solve(ground)
+        if idx is None:
+            self.wheel_ground, self.z_body, self.pitch, self.roll = ground, sus.z_body, sus.pitch, sus.roll
+            self.over_hole, self.over_limit = sus.over_hole, sus.over_limit
+            return
+        self.wheel_ground[idx] = ground
+        self.z_body[idx], self.pitch[idx], self.roll[idx] = sus.z_body, sus.pitch, sus.roll
+        self.over_hole = np.zeros(self.n, dtype=bool)
+        self.over_limit = np.zeros(self.n, dtype=bool)
+        self.over_hole[idx], self.over_limit[idx] = sus.over_hole, sus.over_limit
 
     def _terminate(self, live: np.ndarray) -> None:
-        s = self.suspension
         crash = live & self._crashed
-        hole = live & ~crash & s.over_hole
-        tip = live & ~crash & ~hole & s.over_limit
+        hole = live & ~crash & self.over_hole
+        tip = live & ~crash & ~hole & self.over_limit
         ended = crash | hole | tip
         if not ended.any():
             return
