@@ -162,19 +162,44 @@ def default_workers() -> int:
 
 EvaluatorFactory = Callable[..., Evaluator]
 _FACTORIES: dict[str, EvaluatorFactory] = {}
+_discovered = False
 
 
 def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
-    """Make ``--evaluator NAME`` available; ``factory(**options)`` builds the evaluator."""
+    """Make ``--evaluator NAME`` available; ``factory(**options)`` builds the evaluator.
+
+    Options passed by the CLI: ``workers``, ``scheduler``, ``terrains`` and ``bus`` (a bus
+    spec, for evaluators that run over CAN); a factory takes what it needs and ignores the rest.
+    """
     _FACTORIES[name] = factory
 
 
+def _discover() -> None:
+    """Import every ``ga_host/evaluator_*.py`` module once: each registers itself (e.g. the HIL loop)."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    import importlib
+    import pkgutil
+
+    import ga_host
+
+    for m in pkgutil.iter_modules(ga_host.__path__):
+        if m.name.startswith("evaluator_"):
+            importlib.import_module(f"ga_host.{m.name}")
+
+
 def evaluator_names() -> tuple[str, ...]:
+    """Every registered evaluator kind (``fast`` and any plug-in)."""
+    _discover()
     return tuple(_FACTORIES)
 
 
 def _fast_factory(workers: int = 1, scheduler: str | None = None, terrains: tuple[str, ...] = (),
-                  **_: Any) -> Evaluator:
+                  bus: str | None = None, **_: Any) -> Evaluator:
+    if bus is not None:
+        raise ValueError("--bus is for an evaluator that runs over CAN (e.g. --evaluator hil), not the fast path")
     if scheduler:
         return DaskEvaluator(scheduler, terrains=terrains)
     if workers <= 1:
@@ -187,7 +212,7 @@ register_evaluator("fast", _fast_factory)
 
 def make_evaluator(kind: str = "fast", **options: Any) -> Evaluator:
     """Build a registered evaluator: ``fast`` takes ``workers``, ``scheduler`` (Dask address), ``terrains``."""
-    if kind not in _FACTORIES:
+    if kind not in evaluator_names():
         raise ValueError(f"unknown evaluator {kind!r} (available: {', '.join(_FACTORIES)})")
     return _FACTORIES[kind](**options)
 

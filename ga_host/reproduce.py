@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 from ga_host.cli.main import main as rover
+from ga_host.evaluators import default_workers
 from ga_host.report import build_results_md
 from ga_host.rundir import RunDir
 
@@ -32,7 +34,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--robust-cycles", type=int, default=10_000)
     p.add_argument("--swap-trials", type=int, default=100)
     p.add_argument("--analysis-seed", type=int, default=1000)
-    p.add_argument("--workers", type=int, help="local workers (default: all cores)")
+    p.add_argument("--workers", type=int, help="local workers in all (default: all cores)")
+    p.add_argument("--parallel-runs", type=int, help="evolutions at once, each with workers/K processes "
+                   "(default: as many as workers; 1 with --scheduler). Whole runs in parallel scale better "
+                   "than splitting one generation, and the results are the same either way.")
     p.add_argument("--scheduler", help="Dask scheduler address")
     p.add_argument("--runs-dir", default="runs/paper")
     p.add_argument("--docs", default="docs", help="where results.md and the figures go")
@@ -45,15 +50,49 @@ def _check(rc: int, what: str) -> None:
         raise SystemExit(f"reproduce: {what} failed (exit {rc})")
 
 
+def _run_evolutions(jobs: list[tuple[Path, list[str]]], args: argparse.Namespace) -> None:
+    """Run the evolutions: one after another in this process, or K at a time as subprocesses (logs beside)."""
+    workers = args.workers or default_workers()
+    k = args.parallel_runs or (1 if args.scheduler else workers)
+    k = max(1, min(k, len(jobs) or 1))
+    ev = ["--scheduler", args.scheduler] if args.scheduler else ["--workers", str(max(1, workers // k))]
+    if k == 1:
+        for n, (d, argv_run) in enumerate(jobs, 1):
+            print(f"reproduce: run {n}/{len(jobs)}: rover {shlex.join(argv_run + ev)}", file=sys.stderr, flush=True)
+            _check(rover(argv_run + ev), f"run {d}")
+        return
+    pending, running = list(jobs), []
+    while pending or running:
+        while pending and len(running) < k:
+            d, argv_run = pending.pop(0)
+            d.parent.mkdir(parents=True, exist_ok=True)
+            log = open(d.parent / f"{d.name}.log", "a")  # noqa: SIM115 (closed when the process ends)
+            print(f"reproduce: start rover {shlex.join(argv_run + ev)} (log {log.name})", file=sys.stderr, flush=True)
+            proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", *argv_run, *ev],
+                                    stdout=log, stderr=subprocess.STDOUT)
+            running.append((d, proc, log))
+        time.sleep(0.5)
+        for item in list(running):
+            d, proc, log = item
+            if proc.poll() is not None:
+                log.close()
+                running.remove(item)
+                if proc.returncode != 0:
+                    for _d, other, _log in running:  # the others resume on the next invocation
+                        other.terminate()
+                        other.wait()
+                    _check(proc.returncode, f"run {d} (see {log.name})")
+                print(f"reproduce: {d} done", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = "python -m ga_host.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
     runs_dir, docs = Path(args.runs_dir), Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
     ev = (["--scheduler", args.scheduler] if args.scheduler else []) + \
-         (["--workers", str(args.workers)] if args.workers else [])
-    dirs = []
-    t0 = time.perf_counter()
+         (["--workers", str(args.workers)] if args.workers else [])  # for the analyses
+    dirs, jobs = [], []
     for i in range(args.runs):
         seed = args.first_seed + i
         d = runs_dir / f"seed_{seed:02d}"
@@ -62,14 +101,15 @@ def main(argv: list[str] | None = None) -> int:
         if cp is not None and cp.next_generation >= args.generations:
             print(f"reproduce: {d} complete", file=sys.stderr)
             continue
-        argv_run = ["evolve", "--out", str(d), "--generations", str(args.generations), *ev, "--progress", "log"]
+        argv_run = ["evolve", "--out", str(d), "--generations", str(args.generations), "--progress", "log"]
         if (d / "config.json").is_file():
             argv_run.append("--resume")
         else:
             argv_run += ["--seed", str(seed), "--population", str(args.population), "--trials", str(args.trials),
                          "--cycles", str(args.cycles)]
-        print(f"reproduce: run {i + 1}/{args.runs}: rover {shlex.join(argv_run)}", file=sys.stderr, flush=True)
-        _check(rover(argv_run), f"run {d}")
+        jobs.append((d, argv_run))
+    t0 = time.perf_counter()
+    _run_evolutions(jobs, args)
     t_evolve = time.perf_counter() - t0
     _check(rover(["plot", *dirs, "--out", str(docs / "fig4_fitness.png")]), "plot")
     t1 = time.perf_counter()

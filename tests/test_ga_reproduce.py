@@ -14,9 +14,11 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     notes = tmp_path / "notes.md"
     notes.write_text("Toy scale: nothing to compare.\n")
     argv = ["--runs", "2", "--generations", "2", "--population", "10", "--trials", "2", "--cycles", "50",
-            "--robust-trials", "2", "--robust-cycles", "50", "--swap-trials", "2", "--workers", "1",
+            "--robust-trials", "2", "--robust-cycles", "50", "--swap-trials", "2",
+            "--workers", "1", "--parallel-runs", "2",
             "--runs-dir", str(runs), "--docs", str(docs), "--notes", str(notes)]
     assert reproduce(argv) == 0
+    assert "evolve gen 1 (2/2)" in (runs / "seed_02.log").read_text()  # the two runs ran as subprocesses
     md = (docs / "results.md").read_text()
     for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap"):
         assert (docs / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"

@@ -29,7 +29,9 @@ def register(reg: Registry) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="run seed (default 0)")
     p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
-    p.add_argument("--evaluator", default="fast", metavar="KIND", help="evaluator (default: fast)")
+    p.add_argument("--evaluator", default="fast", metavar="KIND",
+                   help="fast (batched plant, default) or a plug-in evaluator (ga_host/evaluator_*.py)")
+    p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
     p.add_argument("--progress", choices=("auto", "bar", "log", "none"), default="auto",
                    help="stderr progress: tqdm bar, one line per generation, or nothing (default: auto)")
@@ -79,7 +81,9 @@ def run_evolve(args: argparse.Namespace) -> int:
         raise UserError(f"{run.path} already exists and is not empty (use --resume to continue it)")
     try:
         evaluator = make_evaluator(args.evaluator, workers=workers, scheduler=args.scheduler,
-                                   terrains=(params.terrain,))
+                                   terrains=(params.terrain,), bus=args.bus)
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
     except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
     try:
