@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.genome import dequantize, load_file, quantize, save_file, to_json_obj
+from firmware_model.genome import dequantize, load_file, save_file, to_json_obj
 from ga_host.ga import GAParams
 
 CSV_COLUMNS = ("generation", "best", "mean", "std", "best_threshold", "mean_threshold", "seconds")
@@ -230,6 +230,3 @@ def population_from_q14(population_q14: np.ndarray) -> np.ndarray:
     """Checkpointed Q14 population -> the float population (exact: it lives on the Q14 grid)."""
     return dequantize(np.asarray(population_q14, dtype=np.int16))
 
-
-def population_to_q14(population: np.ndarray) -> np.ndarray:
-    return quantize(population)

@@ -152,3 +152,15 @@ def test_evaluators_agree_on_a_batch():
         ev.close()
     for name in a.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_hil_evaluator_plug_in_gives_the_fast_path_run(tmp_path: Path):
+    """``--evaluator hil``: every genome uploaded by UDS and run over a (virtual) bus, same run bit for bit."""
+    params = GAParams(population=5, offspring=5, generations=2, trials=1, cycles=30, seed=4)
+    evolve(RunDir(tmp_path / "fast"), params, InProcessEvaluator())
+    ev = make_evaluator("hil", bus="virtual:ga-test")
+    try:
+        evolve(RunDir(tmp_path / "hil"), params, ev, evaluator_name="hil")
+    finally:
+        ev.close()
+    _same_run(tmp_path / "fast", tmp_path / "hil")

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from ga_host.cli.registry import Registry, UserError, print_json
+
+if TYPE_CHECKING:
+    from ga_host.ga import GAParams
 
 #: CLI flag -> GAParams field (every flag defaults to None: "the paper's value" or "the stored run's")
 PARAM_FLAGS = {
@@ -38,7 +42,7 @@ def register(reg: Registry) -> None:
     p.add_argument("--json", action="store_true", help="print the final summary as one JSON object")
 
 
-def resolve_params(args: argparse.Namespace):
+def resolve_params(args: argparse.Namespace) -> GAParams:
     """The GAParams of this invocation: the paper's defaults, or the stored run's on --resume."""
     from ga_host.ga import GAParams
     from ga_host.rundir import RunDir, RunDirError, check_same_run
