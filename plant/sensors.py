@@ -1,10 +1,12 @@
 """IR sensor models, vectorised over rovers: 12 ground rays against the heightmap, 6 lateral cones.
 
 Ground sensors (Sharp GP2Y0A700-like): each ray leaves the mast head and is marched
-against the heightmap at ``RAY_STEP_M`` horizontal steps over ``[RAY_U0_M, RAY_U1_M]``
-(nearest node, 0.1 m); the first step below the terrain brackets the hit, which is then
-placed by linear interpolation of the height gap. The down angle of ray j is
-``45 deg - pitch * cos(az_j) - roll * sin(az_j)`` (the mast tilts with the body). Slant
+against the heightmap in ``RAY_STEPS`` = 14 horizontal steps of ``RAY_STEP_M`` = 0.25 m from
+``RAY_U0_M`` = 0.7 m to 3.95 m (nearest node, 0.1 m); the first step below the terrain brackets
+the hit, which is then placed by linear interpolation of the height gap (features shorter than
+a step along the ray can slip between samples; collision rocks are >= 1.1 m across). The
+down angle of ray j is ``45 deg - pitch * cos(az_j) - roll * sin(az_j)`` (the mast tilts with
+the body). Slant
 distance d -> voltage ``V = 265 / d_cm + 0.10`` (the datasheet fit over 105..553 cm) ->
 reading ``r = (V - V(553)) / (V(105) - V(553))`` in [0, 1] (1 closer than 105 cm), plus
 noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). No hit within
@@ -15,7 +17,8 @@ Lateral sensors (Sharp GP2Y3A003-like, binary): each is a 3 m cone of 33 deg; it
 when any collision shape (rock or wall; holes are invisible to it) intrudes. The cone is
 covered by ``LATERAL_POINTS`` disks (2 rays x 4 ranges, radius ``LATERAL_DISK_M``) tested
 against the terrain's exact clearance field (distance to the same geometry that makes the
-pymunk shapes). One gather per disk: 48 per rover, no per-rover Python.
+pymunk shapes). One gather per disk, 48 per rover, only for rovers with a shape within
+reach of their centre (one look-up each); no per-rover Python.
 """
 
 from __future__ import annotations
@@ -38,9 +41,9 @@ from plant.rover import (
 )
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
 
-RAY_U0_M = 0.55  #: first march step (horizontal from the mast): the ray is 1.65 m above ground there
-RAY_STEP_M = 0.2
-RAY_STEPS = 18  #: last step 3.95 m: past the 5.53 m slant reach at 45 deg (3.91 m)
+RAY_U0_M = 0.7  #: first march step (horizontal from the mast): the ray is 1.5 m above ground there
+RAY_STEP_M = 0.25
+RAY_STEPS = 14  #: last step 3.95 m: past the 5.53 m slant reach at 45 deg (3.91 m)
 _U = (RAY_U0_M + RAY_STEP_M * np.arange(RAY_STEPS)).astype(np.float32)
 _U_CELLS = (_U / CELL_M).astype(np.float32)
 _AZ = np.deg2rad(GROUND_AZIMUTH_DEG)
