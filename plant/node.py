@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -99,6 +100,7 @@ class PlantRun:
     ecu_state: str | None = None  #: from the last heartbeat
     ecu_faults: dict[str, int] | None = None  #: the last ECU_FAULTS heartbeat
     safe_stop_seen: bool = False  #: a heartbeat reported SAFE_STOP during the run
+    time_split: dict[str, float] = field(default_factory=dict)  #: plant_s (sense + step), bus_s (send + wait)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
@@ -112,8 +114,37 @@ class PlantRun:
             "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
             "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
             "faults": self.faults.as_dict(), "ecu_state": self.ecu_state, "ecu_faults": self.ecu_faults,
-            "safe_stop_seen": self.safe_stop_seen, "next_cycle": self.next_cycle,
+            "safe_stop_seen": self.safe_stop_seen, "next_cycle": self.next_cycle, "time_split_s": self.time_split,
         }
+
+
+def frame_sender(bus: can.BusABC) -> Callable[[list[can.Message]], None]:
+    """A function sending a cycle's frames in order, in one write where the interface allows it.
+
+    python-can's socketcand client writes every frame as its own TCP segment (with
+    TCP_NODELAY each ``sendall`` costs ~150 us on loopback, 4 per cycle); the protocol is
+    a byte stream, so the same ``< send ... >`` commands go out in one write: the bytes on
+    the wire are those of four ``bus.send`` calls. Other interfaces: ``bus.send`` per frame.
+    """
+    try:
+        from can.interfaces.socketcand import socketcand as scd
+    except ImportError:  # pragma: no cover - python-can without the socketcand interface
+        scd = None
+    tcp_send = getattr(bus, "_tcp_send", None) if scd is not None else None
+    if scd is not None and isinstance(bus, scd.SocketCanDaemonBus) and callable(tcp_send):
+        to_ascii = scd.convert_can_message_to_ascii_message
+
+        def send_joined(frames: list[can.Message]) -> None:
+            tcp_send("".join([to_ascii(f) for f in frames]))
+
+        return send_joined
+    send = bus.send
+
+    def send_each(frames: list[can.Message]) -> None:
+        for f in frames:
+            send(f)
+
+    return send_each
 
 
 class PlantNode:
@@ -161,12 +192,15 @@ class PlantNode:
         self._status_ids = frozenset(codec(n).frame_id for n in STATUS_FRAMES)
         self._faulted: set[int] = set()  #: recent cycles whose set the ECU cannot assemble
         self._mirror = SensorAssembler()
+        self._send_frames = frame_sender(bus)
         self._last_alive = time.monotonic()
         self.ecu_state: int | None = None
         self.ecu_faults: dict[str, int] | None = None
         self.safe_stop_seen = False
         self.lost_plant: BatchPlant | None = None  #: the trial in flight when the ECU was lost
         self._next_start = 0.0
+        #: where the loop's time goes: sense + step (plant_s) vs encode + send + wait for the command (bus_s)
+        self.time_split = {"plant_s": 0.0, "bus_s": 0.0}
 
     # --- receiving --------------------------------------------------------------------------
     def _handle(self, msg: can.Message, now: float) -> tuple[int, int, int] | None:
@@ -242,14 +276,13 @@ class PlantNode:
         spoiled by a fault in an earlier cycle (e.g. two drops in a row of one message: the
         next one fails the alive-counter check) is known to be unanswerable too.
         """
-        send = self.bus.send
         if not self._inject:
-            for frame in encode_sensor_frames(k, words, self._tx):
-                send(frame)
+            self._send_frames(encode_sensor_frames(k, words, self._tx))
             self.faults.frames_sent += 4
             return True
         injected = False
         complete = False
+        out = []
         for frame in encode_sensor_frames(k, words, self._tx):
             u = self._rng.random()
             if u < self.drop_rate:
@@ -261,10 +294,12 @@ class PlantNode:
                 frame.data[bit // 8] ^= 1 << (bit % 8)
                 self.faults.frames_corrupted += 1
                 injected = True
-            send(frame)
+            out.append(frame)
             self.faults.frames_sent += 1
             done = self._mirror.feed(frame)
             complete = complete or (done is not None and done[0] == k)
+        if out:
+            self._send_frames(out)
         if injected:
             self.faults.faulted_cycles += 1
         if not complete:
@@ -303,6 +338,7 @@ class PlantNode:
                     self._idle_until(self._next_start)
                     deadline = self._next_start + period
                     self._next_start = max(deadline, time.monotonic())  # behind schedule: no catch-up burst
+                t0 = time.monotonic()
                 s = plant.sense()
                 words = SensorWords(tuple(s.ground[0].tolist()), tuple(s.lateral[0].tolist()),
                                     int(s.speed[0]), int(s.wheel[0]))
@@ -319,16 +355,19 @@ class PlantNode:
                 self.lost_plant = plant
                 raise EcuLostError(f"{exc} at cycle counter {k} (trial {trial}, cycle {c}); rover stopped "
                                    "with neutral motor words") from None
+            t_cmd = time.monotonic()
             if cmd is None:
                 self.faults.missed_commands += 1
                 cmd = held
             else:
-                latencies.append(time.monotonic() - t_sent)
+                latencies.append(t_cmd - t_sent)
             held = cmd
             motor[0] = cmd
             plant.step(motor)
             self.cycle = (k + 1) % CYCLE_COUNTER_MOD
             n += 1
+            self.time_split["plant_s"] += time.monotonic() - t_cmd + t_sent - t0
+            self.time_split["bus_s"] += t_cmd - t_sent
         return plant, n
 
     def run(self) -> PlantRun:
@@ -353,7 +392,8 @@ class PlantNode:
         return PlantRun(result=result, faults=self.faults, cycles=total, next_cycle=self.cycle,
                         elapsed_s=time.monotonic() - t_start, latencies_s=latencies,
                         ecu_state=None if self.ecu_state is None else ECU_STATES[self.ecu_state],
-                        ecu_faults=self.ecu_faults, safe_stop_seen=self.safe_stop_seen)
+                        ecu_faults=self.ecu_faults, safe_stop_seen=self.safe_stop_seen,
+                        time_split=dict(self.time_split))
 
 
 __all__ = ["DEFAULT_STARTUP_TIMEOUT_S", "DEFAULT_TIMEOUT_S", "EcuLostError", "EcuNotReadyError", "PlantFaults",
