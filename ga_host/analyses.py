@@ -14,7 +14,7 @@ import numpy as np
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
-from ga_host.evaluators import Evaluator
+from ga_host.evaluators import Evaluator, evaluate_many
 from ga_host.ga import TERRAINS
 from ga_host.rundir import RunDir, RunDirError
 
@@ -75,8 +75,9 @@ def robustness(controllers: list[tuple[str, np.ndarray]], evaluator: Evaluator, 
     genomes_q14 = quantize(np.stack([c[1] for c in controllers]))
     names = termination_names()
     per_terrain = {}
-    for terrain in terrains:
-        rows = _per_genome(evaluator.evaluate(genomes_q14, terrain, trials, cycles, seed), names)
+    results = evaluate_many(evaluator, [(genomes_q14, t, trials, cycles, seed) for t in terrains])
+    for terrain, result in zip(terrains, results, strict=True):
+        rows = _per_genome(result, names)
         fit = np.array([r["fitness"] for r in rows])
         ex = np.array([r["exploration_pct"] for r in rows])
         per_terrain[terrain] = {

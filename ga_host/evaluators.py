@@ -71,6 +71,31 @@ def merge_results(parts: list[Any], index_sets: list[np.ndarray], n_items: int) 
     return type(first)(**merged)
 
 
+#: one evaluation: (genomes_q14, terrain, trials, cycles, seed)
+Job = tuple[np.ndarray, str, int, int, int]
+
+
+def _run_jobs(jobs: list[Job], n_chunks: int, submit: Callable[..., Any],
+              gather: Callable[[list[Any]], list[Any]]) -> list[Any]:
+    """Split every job in strided chunks, submit them all, gather, and reassemble each job's result."""
+    plan, futures = [], []
+    for genomes, terrain, trials, cycles, seed in jobs:
+        g = np.asarray(genomes, dtype=np.int16)
+        index_sets = split_strided(len(g), n_chunks)
+        plan.append((len(g), index_sets, len(futures)))
+        futures += [submit(g[idx], terrain, trials, cycles, seed) for idx in index_sets]
+    parts = gather(futures)
+    return [merge_results(parts[start:start + len(idx)], idx, n) for n, idx, start in plan]
+
+
+def evaluate_many(evaluator: Evaluator, jobs: list[Job]) -> list[Any]:
+    """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another."""
+    many = getattr(evaluator, "evaluate_many", None)
+    if many is not None:
+        return many(jobs)
+    return [evaluator.evaluate(*job) for job in jobs]
+
+
 class InProcessEvaluator:
     """The whole batch in this process: one plant batch of G x trials rovers."""
 
@@ -113,10 +138,12 @@ class PoolEvaluator:
                                          initializer=warm_worker, initargs=(tuple(terrains),))
 
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
-        g = np.asarray(genomes_q14, dtype=np.int16)
-        index_sets = split_strided(len(g), self.workers)
-        futures = [self._pool.submit(evaluate_chunk, g[idx], terrain, trials, cycles, seed) for idx in index_sets]
-        return merge_results([f.result() for f in futures], index_sets, len(g))
+        return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
+
+    def evaluate_many(self, jobs: list[Job]) -> list[Any]:
+        """Several evaluations at once: all their chunks queue on the pool together (no idle tail between)."""
+        return _run_jobs(jobs, self.workers, lambda *a: self._pool.submit(evaluate_chunk, *a),
+                         lambda futures: [f.result() for f in futures])
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -142,11 +169,12 @@ class DaskEvaluator:
         return max(1, threads)
 
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
-        g = np.asarray(genomes_q14, dtype=np.int16)
-        index_sets = split_strided(len(g), self._n_chunks())
-        futures = [self._client.submit(evaluate_chunk, g[idx], terrain, trials, cycles, seed, pure=False)
-                   for idx in index_sets]
-        return merge_results(self._client.gather(futures), index_sets, len(g))
+        return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
+
+    def evaluate_many(self, jobs: list[Job]) -> list[Any]:
+        """Several evaluations at once: all their chunks go to the cluster together."""
+        return _run_jobs(jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False),
+                         self._client.gather)
 
     def close(self) -> None:
         self._client.close()

@@ -28,11 +28,13 @@ def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
     several = len(res["runs"]) > 1
     styles = {"best": ("max fitness", "0.15", "-"), "mean": ("mean fitness", "0.6", "-"),
-              "best_threshold": ("threshold (best individual)", "tab:blue", "--")}
+              "best_threshold": ("threshold (best individual)", "tab:blue", "--"),
+              "mean_threshold": ("threshold (population mean)", "tab:blue", ":")}
     for key, (label, color, ls) in styles.items():
         m = np.array(a[key]["mean"])
-        ax.plot(g, m, ls, color=color, lw=2, label=label + (" (mean of runs)" if several else ""))
-        if several:
+        ax.plot(g, m, ls, color=color, lw=2 if key != "mean_threshold" else 1.2,
+                label=label + (" (mean of runs)" if several else ""))
+        if several and key != "mean_threshold":
             lo, hi = m - np.array(a[key]["std"]), m + np.array(a[key]["std"])
             ax.fill_between(g, lo, hi, color=color, alpha=0.18, lw=0)
     ax.set_xlabel("generation")

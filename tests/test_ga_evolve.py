@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from firmware_model.genome import load_file, quantize
-from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, fitness_of, make_evaluator
+from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, evaluate_many, fitness_of, make_evaluator
 from ga_host.evolution import evolve
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir
@@ -139,19 +139,20 @@ def test_extending_a_finished_run_equals_a_longer_run(reference: Path, tmp_path:
     _same_run(reference, short)
 
 
-def test_evaluators_agree_on_a_batch():
-    rng = np.random.default_rng(0)
+def test_evaluators_agree_on_a_batch_and_on_concurrent_jobs():
     from firmware_model.genome import random_genes
 
-    genomes = quantize(random_genes(rng, 5))
-    a = InProcessEvaluator().evaluate(genomes, "original", 2, 80, 11)
+    genomes = quantize(random_genes(np.random.default_rng(0), 5))
+    jobs = [(genomes, "original", 2, 80, 11), (genomes[:1], "rough", 2, 60, 12), (genomes[2:], "obstacles", 3, 50, 13)]
+    ref = [InProcessEvaluator().evaluate(*job) for job in jobs]
     ev = PoolEvaluator(2, terrains=("original",))
     try:
-        b = ev.evaluate(genomes, "original", 2, 80, 11)
+        got = [ev.evaluate(*jobs[0]), *evaluate_many(ev, jobs)]
     finally:
         ev.close()
-    for name in a.__dataclass_fields__:
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for a, b in zip([ref[0], *ref], got, strict=True):
+        for name in a.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 def test_hil_evaluator_plug_in_gives_the_fast_path_run(tmp_path: Path):
