@@ -115,7 +115,9 @@ class EcuNode:
         self.server: UdsServer | None = UdsServer(self.ecu, now=clock(), **(uds_options or {})) if uds else None
         self.stats = {"frames": 0, "sets": 0, "commands": 0, "ignored": 0, "listener_errors": 0,
                       "heartbeats": 0, "send_errors": 0}
-        self.failed = threading.Event()  #: set when the bus failed under the notifier (``bus_error``)
+        #: set when the bus failed: the notifier's receive raised or a send failed (``bus_error``); python-can's
+        #: socketcand client does not raise on a closed connection, a heartbeat send finds it within ~0.2 s
+        self.failed = threading.Event()
         self.bus_error: Exception | None = None
         self._motor_tx, self._status_tx = E2ESender(), E2ESender()
         self._send_lock = threading.Lock()
@@ -200,9 +202,11 @@ class EcuNode:
         try:
             with self._send_lock:
                 self.bus.send(msg)
-        except (can.CanError, OSError) as exc:
+        except (can.CanError, OSError) as exc:  # e.g. the broker went away (EPIPE / ECONNRESET)
             self.stats["send_errors"] += 1
             log.warning("ECU node: send failed: %s", exc)
+            self.bus_error = exc
+            self.failed.set()
 
     # --- watchdog and heartbeat (timer thread) ---------------------------------------------
     def heartbeat_frames(self, with_faults: bool = True) -> list[can.Message]:

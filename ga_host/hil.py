@@ -176,12 +176,9 @@ class HilBench:
 
     def open_bus(self) -> can.BusABC:
         """A new client of the bench's bus (closed by :meth:`close` if the caller does not)."""
-        from bus.spec import BusSpecError, open_bus
+        from bus.spec import open_bus
 
-        try:
-            bus = open_bus(self.spec)
-        except BusSpecError as exc:
-            raise HilError(str(exc)) from exc
+        bus = open_bus(self.spec)  # BusSpecError (a ValueError) for a bad spec or an unreachable bus
         self._buses.append(bus)
         return bus
 
@@ -213,6 +210,7 @@ class HilBench:
                     if self.broker.poll() is not None or time.monotonic() > deadline:
                         raise HilError(f"could not start a broker on {host}:{port}")
                     time.sleep(0.05)
+        self._close_bus(self.open_bus())  # a bad spec fails here, before any process is started
         if self.trace is not None:
             from bus.trace import record
 

@@ -54,6 +54,8 @@ def _check_args(args: argparse.Namespace) -> None:
     check_run_args(args)
     if args.start_cycle < 0:
         raise UserError("--start-cycle must be >= 0")
+    if getattr(args, "wait_ecu", 1.0) <= 0:
+        raise UserError("--wait-ecu must be positive")
     for name in ("drop_rate", "corrupt_rate"):
         v = getattr(args, name, 0.0)
         if not 0.0 <= v <= 1.0:
@@ -100,7 +102,8 @@ def _plant_run(args: argparse.Namespace) -> int:
     try:
         node = PlantNode(bus, args.terrain, args.seed, args.trials, args.cycles, realtime=args.realtime,
                          timeout_s=args.timeout, drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate,
-                         fault_seed=args.fault_seed, start_cycle=args.start_cycle)
+                         fault_seed=args.fault_seed, start_cycle=args.start_cycle,
+                         startup_timeout_s=args.wait_ecu)
         try:
             run = node.run()
         except (EcuLostError, EcuNotReadyError) as exc:
@@ -235,6 +238,8 @@ def register(reg: Registry) -> None:
                     _plant_run, group_help="the plant (world and rover) on a bus")
     _bus_arg(p)
     _trial_args(p)
+    p.add_argument("--wait-ecu", type=float, default=5.0, metavar="S",
+                   help="seconds to wait for the ECU's first heartbeat (default 5)")
     p = reg.command(None, "hil", "the same trials as 'rover eval', firmware and plant talking over the bus", _hil)
     p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary image")
     _bus_arg(p)
