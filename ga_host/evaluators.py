@@ -44,8 +44,16 @@ def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: i
     return evaluate(np.ascontiguousarray(genomes_q14, dtype=np.int16), terrain, trials, cycles, seed)
 
 
-def warm_worker(terrains: tuple[str, ...]) -> None:
-    """Worker initializer: import the plant and build the terrains once per process, not per chunk."""
+def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False) -> None:
+    """Worker initializer: import the plant and build the terrains once per process, not per chunk.
+
+    Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
+    alone handles it (shuts the pool down, exits 130) -- no traceback per worker.
+    """
+    if ignore_sigint:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     from plant.evaluate import prepare_terrain  # cached per process
 
     for t in terrains:
@@ -135,7 +143,7 @@ class PoolEvaluator:
         for k in SINGLE_THREAD_ENV:
             os.environ.setdefault(k, "1")
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(start_method),
-                                         initializer=warm_worker, initargs=(tuple(terrains),))
+                                         initializer=warm_worker, initargs=(tuple(terrains), True))
 
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
         return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
@@ -149,6 +157,10 @@ class PoolEvaluator:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+#: seconds to wait for a Dask scheduler before giving up
+CONNECT_TIMEOUT_S = 10
+
+
 class DaskEvaluator:
     """Sends the same chunks to a ``dask.distributed`` scheduler at ``address`` (one chunk per worker thread)."""
 
@@ -157,7 +169,7 @@ class DaskEvaluator:
     def __init__(self, address: str, chunks: int | None = None, terrains: tuple[str, ...] = ()) -> None:
         from distributed import Client
 
-        self._client = Client(address, timeout=30)
+        self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
         self._chunks = chunks
         if terrains:
             self._client.run(warm_worker, tuple(terrains))
