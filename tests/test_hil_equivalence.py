@@ -132,3 +132,13 @@ def test_kernel_socketcan_equals_fast_path():
     g = _genome(10)
     run = run_hil(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), "original", 2, 200, 31)
     _assert_same(run.result, evaluate(g[None], "original", 2, 200, 31))
+
+
+def test_realtime_pacing_keeps_the_cycle_period_and_the_results():
+    from firmware_model.spec import CYCLE_PERIOD_S
+
+    g = _genome(10)
+    run = run_hil(g, "virtual:realtime", "original", 1, 25, 13, plant_options={"realtime": True})
+    _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
+    n = run.loop["cycles"]
+    assert abs(run.loop["elapsed_s"] - n * CYCLE_PERIOD_S) < 3 * CYCLE_PERIOD_S

@@ -1,0 +1,151 @@
+"""The ECU as a bus node (bus.ecu_node) on a virtual bus: one command per valid set, heartbeat periods,
+watchdog ticks from the node's clock, malformed traffic survived, UDS served concurrently with the cycle."""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+
+import can
+import numpy as np
+import pytest
+
+from bus.dbc import frame_id
+from bus.e2e import E2EReceiver, E2ESender
+from bus.ecu_node import FAULTS_PERIOD_S, STATUS_PERIOD_S, EcuNode
+from bus.messages import EcuFaults, EcuStatus, MotorCommandReceiver, decode_status, encode_sensor_frames
+from firmware_model import genome
+from firmware_model.ecu import Ecu, EcuState
+from firmware_model.perceptron import SensorWords, controller_step
+from firmware_model.spec import DID_ECU_STATE, MOTOR_NEUTRAL
+from ga_host.uds_client import open_client, upload_image
+
+G = genome.quantize(genome.random_genes(np.random.default_rng(4)))
+WORDS = SensorWords((900, 0, 4095, 1200) * 3, (1, 0, 0, 1, 0, 1), 2100, 1900)
+
+
+@pytest.fixture()
+def bench(request):
+    ch = f"node-{request.node.name}"
+    ecu = Ecu()
+    ecu.stage(genome.pack(G))
+    ecu.activate_staged()
+    ebus, pbus = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch)
+    node = EcuNode(ebus, ecu).start()
+    try:
+        yield node, pbus, ch
+    finally:
+        node.stop()
+        ebus.shutdown()
+        pbus.shutdown()
+
+
+def _commands(bus: can.BusABC, rx: MotorCommandReceiver, seconds: float, until: int = 10**9) -> list:
+    out, end = [], time.monotonic() + seconds
+    while time.monotonic() < end and len(out) < until:
+        m = bus.recv(0.02)
+        if m is not None and (c := rx.feed(m)) is not None:
+            out.append(c)
+    return out
+
+
+def test_one_command_per_valid_set_and_none_for_a_repeat(bench):
+    node, pbus, _ = bench
+    tx, rx = E2ESender(), MotorCommandReceiver()
+    want = controller_step(WORDS, tuple(int(g) for g in G))
+    for k in (5, 6, 7):
+        for f in encode_sensor_frames(k, WORDS, tx):
+            pbus.send(f)
+    for f in encode_sensor_frames(6, WORDS, tx):  # an old cycle counter: stale, never answered
+        pbus.send(f)
+    got = _commands(pbus, rx, 0.2, until=3)
+    assert [(c.cycle, c.speed_word, c.steer_word) for c in got] == [(k, *want) for k in (5, 6, 7)]
+    assert _commands(pbus, rx, 0.05) == []
+    assert node.ecu.faults.stale_cycles == 1 and node.ecu.state is EcuState.RUNNING
+
+
+def test_malformed_traffic_is_survived(bench):
+    node, pbus, _ = bench
+    rnd = random.Random(1)
+    ids = [frame_id(n) for n in ("SENS_GROUND_A", "SENS_GROUND_B", "SENS_GROUND_C", "SENS_BODY", "MOTOR_CMD")]
+    for _ in range(400):
+        kind = rnd.randrange(4)
+        if kind == 0:  # random payloads of any length on the sensor ids
+            pbus.send(can.Message(arbitration_id=rnd.choice(ids), is_extended_id=False,
+                                  data=bytes(rnd.randrange(256) for _ in range(rnd.randrange(9)))))
+        elif kind == 1:  # extended / remote frames on the same ids
+            pbus.send(can.Message(arbitration_id=rnd.choice(ids), is_extended_id=True, data=b"\0" * 8))
+            pbus.send(can.Message(arbitration_id=rnd.choice(ids), is_extended_id=False, is_remote_frame=True, dlc=8))
+        elif kind == 2:  # unknown ids
+            pbus.send(can.Message(arbitration_id=rnd.randrange(0x7FF), is_extended_id=False, data=b"\x55" * 8))
+        else:  # ISO-TP garbage at the diagnostic id
+            pbus.send(can.Message(arbitration_id=0x7E0, is_extended_id=False,
+                                  data=bytes(rnd.randrange(256) for _ in range(8))))
+    time.sleep(0.3)
+    assert node.stats["listener_errors"] == 0 and not node.failed.is_set()
+    assert node.ecu.faults.e2e_crc + node.ecu.faults.e2e_sequence > 0
+    tx, rx = E2ESender(), MotorCommandReceiver()  # a fresh sender: a new alive-counter sequence
+    for k in range(100, 104):
+        for f in encode_sensor_frames(k, WORDS, tx):
+            pbus.send(f)
+    got = _commands(pbus, rx, 0.3)
+    assert [c.cycle for c in got][-2:] == [102, 103]  # after re-synchronising, valid sets are answered again
+
+
+def test_heartbeat_periods_and_watchdog_by_ticks(bench):
+    node, pbus, _ = bench
+    tx = E2ESender()
+    for f in encode_sensor_frames(1, WORDS, tx):
+        pbus.send(f)
+    rx = E2EReceiver()
+    status_t, faults_t, states = [], [], []
+    end = time.monotonic() + 2.2
+    while time.monotonic() < end:
+        m = pbus.recv(0.02)
+        st = decode_status(m, rx) if m is not None else None
+        if isinstance(st, EcuStatus):
+            status_t.append(time.monotonic())
+            states.append(st.state)
+        elif isinstance(st, EcuFaults):
+            faults_t.append(time.monotonic())
+    gaps = np.diff(status_t)
+    assert abs(float(np.median(gaps)) - STATUS_PERIOD_S) < 0.02
+    assert len(faults_t) >= 2 and abs(float(np.median(np.diff(faults_t))) - FAULTS_PERIOD_S) < 0.1
+    # no sets after cycle 1: 3 ticks (0.3 s) later the watchdog trips; neutral words from then on
+    assert EcuState.RUNNING in states and states[-1] == EcuState.SAFE_STOP
+    assert node.ecu.faults.watchdog_trips == 1
+    rxm = MotorCommandReceiver()
+    for f in encode_sensor_frames(2, WORDS, tx):
+        pbus.send(f)
+    got = _commands(pbus, rxm, 0.2)
+    assert [(c.speed_word, c.steer_word) for c in got] == [(MOTOR_NEUTRAL, MOTOR_NEUTRAL)]
+
+
+def test_uds_is_served_while_the_loop_runs(bench):
+    node, pbus, ch = bench
+    stop = threading.Event()
+
+    def loop() -> None:
+        tx, k = E2ESender(), 0
+        while not stop.is_set():
+            for f in encode_sensor_frames(k, WORDS, tx):
+                pbus.send(f)
+            k += 1
+            time.sleep(0.002)
+
+    t = threading.Thread(target=loop)
+    t.start()
+    host = can.Bus(interface="virtual", channel=ch)
+    try:
+        with open_client(host) as client:
+            for _ in range(5):
+                v = client.read_data_by_identifier([DID_ECU_STATE]).service_data.values[DID_ECU_STATE]
+                assert (v[0] if isinstance(v, tuple) else v) == EcuState.RUNNING
+        report = upload_image(host, genome.pack(G))
+        assert not report.ok and report.nrc == 0x22  # download refused while the rover runs
+    finally:
+        stop.set()
+        t.join()
+        host.shutdown()
+    assert node.stats["listener_errors"] == 0 and node.stats["commands"] > 10
