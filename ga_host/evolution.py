@@ -9,6 +9,7 @@ asked for more generations from the start.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 
@@ -79,7 +80,10 @@ def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool 
     if resume:
         start, pop, rng_ga, rng_trials, rows = _restore(run, params)
         resumed_from: int | None = start
-        run.write_config(params, evaluator_name)  # may extend generations
+        changed = run.record_resume(params, evaluator_name, start)  # may extend generations
+        if changed:
+            print(f"rover: warning: {run.path} was created with other versions of {', '.join(changed)}; "
+                  "the resumed generations may differ from an unbroken run", file=sys.stderr)
         run.write_rows(rows)
     else:
         run.create(params, evaluator_name)

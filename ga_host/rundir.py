@@ -129,8 +129,23 @@ class RunDir:
 
     def write_config(self, params: GAParams, evaluator: str) -> None:
         cfg = {"format": "rover-run", "version": 1, "params": params.to_dict(), "evaluator": evaluator,
-               "versions": versions()}
+               "versions": versions(), "resumes": []}
         atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
+
+    def record_resume(self, params: GAParams, evaluator: str, at_generation: int) -> list[str]:
+        """Note a resumption in config.json (params may have more generations; versions of this process).
+
+        Returns the names of packages whose versions differ from the run's creation (results
+        may then differ from an unbroken run).
+        """
+        cfg = self.read_config()
+        now = versions()
+        changed = sorted(k for k, v in now.items() if cfg.get("versions", {}).get(k) != v)
+        cfg["params"] = params.to_dict()
+        cfg.setdefault("resumes", []).append({"at_generation": at_generation, "evaluator": evaluator,
+                                              "versions": now})
+        atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
+        return changed
 
     def read_config(self) -> dict:
         if not self.config_path.is_file():

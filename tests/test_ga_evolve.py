@@ -129,6 +129,8 @@ def test_cli_resume_after_sigkill_equals_unbroken_run(tmp_path: Path):
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["resumed_from"] >= 2 and summary["generations"] == gens
+    resumes = json.loads((run / "config.json").read_text())["resumes"]
+    assert [r["at_generation"] for r in resumes] == [summary["resumed_from"]]
     _same_run(ref, run)
 
 
