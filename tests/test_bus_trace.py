@@ -162,6 +162,13 @@ def test_cli_decode_and_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "sensor->command latency" in capsys.readouterr().out
 
 
+def test_cli_bus_dbc_path(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bus", "dbc"]) == 0
+    assert capsys.readouterr().out.strip() == dbc_path()
+    assert main(["bus", "dbc", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["messages"]["MOTOR_CMD"]["id"] == 0x110
+
+
 def test_cli_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["trace", "decode", str(tmp_path / "missing.log")]) == 2
     (tmp_path / "x.txt").write_text("hello")

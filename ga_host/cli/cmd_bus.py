@@ -1,13 +1,13 @@
-"""``rover bus serve``: the socketcand-protocol broker that lets several processes share one CAN bus."""
+"""``rover bus serve`` (the socketcand-protocol broker that lets processes share a bus) and ``rover bus dbc``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from ga_host.cli.registry import Registry, UserError
+from ga_host.cli.registry import Registry, UserError, print_json
 
-GROUP_HELP = "the CAN bus: the socketcand broker"
+GROUP_HELP = "the CAN bus: the socketcand broker, the DBC"
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -40,7 +40,22 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dbc(args: argparse.Namespace) -> int:
+    from bus.dbc import dbc_path, load_db
+
+    if args.json:
+        print_json({"path": dbc_path(), "messages": {m.name: {"id": m.frame_id, "length": m.length,
+                                                               "cycle_time_ms": m.cycle_time}
+                                                      for m in load_db().messages}})
+    else:
+        print(dbc_path())
+    return 0
+
+
 def register(reg: Registry) -> None:
+    p = reg.command("bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc,
+                    group_help=GROUP_HELP)
+    p.add_argument("--json", action="store_true", help="print one JSON object: path and messages")
     p = reg.command("bus", "serve", "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
                     _serve, group_help=GROUP_HELP)
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
