@@ -18,6 +18,9 @@ One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus
   and sends the heartbeat: ``ECU_STATUS`` (state, active genome CRC32, last cycle)
   every ``GenMsgCycleTime`` of the DBC (100 ms) and ``ECU_FAULTS`` every 1000 ms.
 * one lock guards the Ecu: the notifier, the timer and the UDS threads all take it.
+* the control loop's E2E state (sensor receiver, MOTOR_CMD alive counter) counts as ECU RAM:
+  an ECUReset or a genome activation starts it afresh, so a new plant process after a new
+  upload is in sequence from its first frame.
 
 Watchdog rule (``firmware_model.ecu``): K = ``WATCHDOG_CYCLES`` cycle periods
 without a valid sensor set while RUNNING -> SAFE_STOP (neutral motor words from
@@ -120,6 +123,7 @@ class EcuNode:
         self.failed = threading.Event()
         self.bus_error: Exception | None = None
         self._motor_tx, self._status_tx = E2ESender(), E2ESender()
+        self._epoch = self._control_epoch()
         self._send_lock = threading.Lock()
         self._sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
         self._diag_id = dbc.diag_ids()[0]
@@ -175,6 +179,8 @@ class EcuNode:
             if aid in self._sensor_ids:
                 reply = None
                 with self.lock:
+                    if self._epoch_changed():
+                        self._restart_control_comms()
                     done = self.assembler.feed(msg)
                     if done is not None:
                         self.stats["sets"] += 1
@@ -193,6 +199,22 @@ class EcuNode:
         except Exception:  # a malformed frame must never stop the ECU
             self.stats["listener_errors"] += 1
             log.exception("ECU node: frame 0x%X %s dropped", msg.arbitration_id, bytes(msg.data).hex())
+
+    def _control_epoch(self) -> tuple[object, int]:
+        """(RAM object, activations): changes on an ECU reset (new RAM) and on every genome activation."""
+        return self.ecu.ram, self.server.counters.activations if self.server is not None else 0
+
+    def _epoch_changed(self) -> bool:
+        ram, activations = self._epoch
+        return self.ecu.ram is not ram or (self.server is not None and self.server.counters.activations != activations)
+
+    def _restart_control_comms(self) -> None:
+        """E2E state of the control loop is ECU RAM: a reset or a newly activated genome starts it afresh
+        (sensor receiver and MOTOR_CMD alive counter), so a new plant's first set is not refused as a
+        wrong sequence against the previous plant's counters."""
+        self.assembler = SensorAssembler(_CountingReceiver(self._count_e2e_failure))
+        self._motor_tx = E2ESender()
+        self._epoch = self._control_epoch()
 
     def _count_e2e_failure(self, status: E2EStatus) -> None:
         kind = "crc" if status in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence"

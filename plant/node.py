@@ -23,7 +23,8 @@ Timeouts (documented defaults):
   cycle period) is **missed**: the actuators hold the last command (neutral at the start
   of a trial) and the cycle is stepped with it.
 * before the first cycle the node waits ``startup_timeout_s`` (5 s) for an ECU heartbeat
-  and refuses to run an ECU without an active genome.
+  and starts only on an ECU in READY (a genome active, no other run going on): after a run
+  the ECU's watchdog takes it to SAFE_STOP, and a new upload (or ECUReset) makes it READY.
 
 Fault injection (seeded by ``fault_seed``, one draw per frame in send order): with
 probability ``drop_rate`` a sensor frame is not sent, with ``corrupt_rate`` one random bit
@@ -59,7 +60,7 @@ DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this lon
 DEFAULT_STARTUP_TIMEOUT_S = 5.0
 ECU_STATES = ("BOOT", "WAIT_GENOME", "READY", "RUNNING", "SAFE_STOP")  #: firmware_model.ecu.EcuState order
 _NO_GENOME_STATES = (0, 1)
-_SAFE_STOP = 4
+_RUNNING, _SAFE_STOP = 3, 4
 
 
 class EcuLostError(RuntimeError):
@@ -240,6 +241,12 @@ class PlantNode:
         if self.ecu_state in _NO_GENOME_STATES:
             raise EcuNotReadyError(f"ECU is in {ECU_STATES[self.ecu_state]}: no active genome "
                                    "(upload one with 'rover upload GENOME --bus SPEC')")
+        if self.ecu_state == _RUNNING:
+            raise EcuNotReadyError("ECU is RUNNING: another plant drives it, or the last run ended less than "
+                                   f"{WATCHDOG_CYCLES} cycles ago (wait for its watchdog, or upload the genome again)")
+        if self.ecu_state == _SAFE_STOP:
+            raise EcuNotReadyError("ECU is in SAFE_STOP (its watchdog stopped the last run): upload the genome "
+                                   "again ('rover upload') or reset the ECU (UDS ECUReset) to start a new run")
         self._last_alive = time.monotonic()
         return self.ecu_state
 

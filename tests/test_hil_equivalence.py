@@ -142,3 +142,25 @@ def test_realtime_pacing_keeps_the_cycle_period_and_the_results():
     _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
     n = run.loop["cycles"]
     assert abs(run.loop["elapsed_s"] - n * CYCLE_PERIOD_S) < 3 * CYCLE_PERIOD_S
+
+
+def test_consecutive_runs_on_one_bench_stay_exact():
+    """Run, watchdog -> SAFE_STOP (a new run is refused), upload again, run: exact again, whatever the
+    previous run left in the E2E alive counters (37 cycles: 148 frames, not a multiple of 15)."""
+    import time
+
+    from firmware_model.spec import CYCLE_PERIOD_S, WATCHDOG_CYCLES
+    from ga_host.hil import HilBench, HilError
+
+    g = _genome(0)
+    with HilBench("virtual:consecutive") as bench:
+        bench.upload(genome.pack(g))
+        first = bench.run_plant("original", 1, 37, 3)
+        time.sleep((WATCHDOG_CYCLES + 2) * CYCLE_PERIOD_S)
+        with pytest.raises(HilError, match="SAFE_STOP"):
+            bench.run_plant("original", 1, 10, 3)
+        bench.upload(genome.pack(g))
+        second = bench.run_plant("rough", 2, 50, 4)
+        assert bench.read_ecu()["faults"]["e2e_sequence"] == 0
+    _assert_same(first.result, evaluate(g[None], "original", 1, 37, 3))
+    _assert_same(second.result, evaluate(g[None], "rough", 2, 50, 4))
