@@ -116,3 +116,22 @@ def test_words_roundtrip_and_endpoints():
     np.testing.assert_allclose(pw.speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
     for a in (-90.0, -12.5, 0.0, 33.0):
         assert pw.steering_command(np.array([pw.motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
+
+
+def test_word_conversions_stay_in_range_and_are_monotone():
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    @given(st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=20),
+           st.lists(st.floats(-200.0, 200.0), min_size=2, max_size=20),
+           st.lists(st.integers(-10, 40000), min_size=1, max_size=20))
+    def check(speeds, angles, motor):
+        sw = pw.speed_word(np.sort(speeds))
+        ww = pw.wheel_word(np.sort(angles))
+        assert sw.min() >= 0 and sw.max() <= 4095 and np.all(np.diff(sw) >= 0)
+        assert ww.min() >= 0 and ww.max() <= 4095 and np.all(np.diff(ww) >= 0)
+        v = pw.speed_command(np.array(motor))
+        a = pw.steering_command(np.array(motor))
+        assert np.all(np.abs(v) <= VMAX_M_S) and np.all(np.abs(a) <= 90.0)
+
+    check()
