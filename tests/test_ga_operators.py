@@ -6,11 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from firmware_model.genome import dequantize, quantize
 from firmware_model.spec import N_GENES, THRESHOLD_GENE
 from ga_host.evaluators import merge_results, split_strided
 from ga_host.ga import (
+    GENE_HIGH,
+    GENE_LOW,
     GAParams,
     generation_stats,
     initial_population,
@@ -190,3 +194,22 @@ def test_strided_split_and_merge_restore_genome_order(n, chunks):
     merged = merge_results(parts, idx, n)
     np.testing.assert_array_equal(merged.a, full.a)
     np.testing.assert_array_equal(merged.b, full.b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), offspring=st.sampled_from([1, 2, 5]), parents=st.integers(1, 8),
+       rate=st.floats(0.0, 1.0), ties=st.booleans())
+def test_generation_invariants(seed, offspring, parents, rate, ties):
+    """Any population/fitness: row 0 is the best unmutated; row r*K+k descends from rank r; ranges and grid hold."""
+    params = dataclasses.replace(PAPER, population=parents * offspring, offspring=offspring, mutation_rate=rate)
+    rng = np.random.default_rng(seed)
+    pop = initial_population(rng, params.population)
+    fitness = rng.integers(0, 3, params.population).astype(float) if ties else rng.random(params.population)
+    nxt = next_generation(pop, fitness, np.random.default_rng(seed + 1), params)
+    order = rank(fitness)
+    np.testing.assert_array_equal(nxt[0], pop[order[0]])
+    assert nxt.shape == pop.shape
+    np.testing.assert_array_equal(snap_to_q14(nxt), nxt)
+    assert np.all(nxt >= GENE_LOW) and np.all(nxt <= GENE_HIGH)
+    if rate == 0.0:
+        np.testing.assert_array_equal(nxt, np.repeat(pop[order[:parents]], offspring, axis=0))
