@@ -51,6 +51,7 @@ import numpy as np
 from bus.dbc import STATUS_FRAMES, codec
 from bus.e2e import E2EReceiver, E2ESender
 from bus.messages import EcuStatus, MotorCommandReceiver, SensorAssembler, decode_status, encode_sensor_frames
+from firmware_model.ecu import EcuState
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from plant.evaluate import EvalResult, get_terrain
@@ -58,9 +59,11 @@ from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
 DEFAULT_STARTUP_TIMEOUT_S = 5.0
-ECU_STATES = ("BOOT", "WAIT_GENOME", "READY", "RUNNING", "SAFE_STOP")  #: firmware_model.ecu.EcuState order
-_NO_GENOME_STATES = (0, 1)
-_RUNNING, _SAFE_STOP = 3, 4
+_NO_GENOME_STATES = (EcuState.BOOT, EcuState.WAIT_GENOME)
+
+
+def _state_name(state: int) -> str:
+    return EcuState(state).name if state in EcuState._value2member_map_ else f"state {state}"
 
 
 class EcuLostError(RuntimeError):
@@ -221,7 +224,7 @@ class PlantNode:
             self._last_alive = now
             if isinstance(st, EcuStatus):
                 self.ecu_state = st.state
-                if st.state == _SAFE_STOP:
+                if st.state == EcuState.SAFE_STOP:
                     self.safe_stop_seen = True
             else:
                 self.ecu_faults = st._asdict()
@@ -239,12 +242,12 @@ class PlantNode:
             if msg is not None:
                 self._handle(msg, time.monotonic())
         if self.ecu_state in _NO_GENOME_STATES:
-            raise EcuNotReadyError(f"ECU is in {ECU_STATES[self.ecu_state]}: no active genome "
+            raise EcuNotReadyError(f"ECU is in {_state_name(self.ecu_state)}: no active genome "
                                    "(upload one with 'rover upload GENOME --bus SPEC')")
-        if self.ecu_state == _RUNNING:
+        if self.ecu_state == EcuState.RUNNING:
             raise EcuNotReadyError("ECU is RUNNING: another plant drives it, or the last run ended less than "
                                    f"{WATCHDOG_CYCLES} cycles ago (wait for its watchdog, or upload the genome again)")
-        if self.ecu_state == _SAFE_STOP:
+        if self.ecu_state == EcuState.SAFE_STOP:
             raise EcuNotReadyError("ECU is in SAFE_STOP (its watchdog stopped the last run): upload the genome "
                                    "again ('rover upload') or reset the ECU (UDS ECUReset) to start a new run")
         self._last_alive = time.monotonic()
@@ -398,7 +401,7 @@ class PlantNode:
                             final_pose=pose[None], cycles_run=run[None])
         return PlantRun(result=result, faults=self.faults, cycles=total, next_cycle=self.cycle,
                         elapsed_s=time.monotonic() - t_start, latencies_s=latencies,
-                        ecu_state=None if self.ecu_state is None else ECU_STATES[self.ecu_state],
+                        ecu_state=None if self.ecu_state is None else _state_name(self.ecu_state),
                         ecu_faults=self.ecu_faults, safe_stop_seen=self.safe_stop_seen,
                         time_split=dict(self.time_split))
 
