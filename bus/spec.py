@@ -6,6 +6,7 @@ spec                                bus
 ``virtual[:CHANNEL]``               python-can ``virtual`` (one process), channel ``rover`` by default
 ``socketcan:IFACE``                 Linux kernel SocketCAN (e.g. ``vcan0``)
 ``socketcand://HOST:PORT/CHANNEL``  python-can's ``socketcand`` client, ``tcp_tune=True``; our broker or the daemon
+                                    (:class:`bus.socketcand_client.SocketcandBus`: raises when the server goes away)
 ``INTERFACE:CHANNEL``               any python-can interface (``INTERFACE`` alone: no channel)
 ``None``                            python-can's configuration (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``~/.canrc``),
                                     else ``virtual``
@@ -114,7 +115,12 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
         host, port, channel = parse_socketcand_url(spec)
         probe_socketcand(host, port)
         kwargs.setdefault("tcp_tune", True)
-        return _bus("socketcand", channel, host=host, port=port, **kwargs)
+        from bus.socketcand_client import SocketcandBus
+
+        try:
+            return SocketcandBus(channel=channel, host=host, port=port, **kwargs)
+        except (OSError, can.CanError) as exc:
+            raise BusSpecError(f"cannot open bus {spec}: {exc}") from exc
     interface, sep, channel = spec.partition(":")
     if interface not in _interfaces():
         raise BusSpecError(f"unknown bus interface {interface!r} in spec {spec!r}; expected virtual[:CH], "

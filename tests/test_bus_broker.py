@@ -295,6 +295,20 @@ def test_rover_bus_serve_as_a_subprocess() -> None:
             proc.kill()
 
 
+def test_client_gets_an_error_not_a_busy_loop_when_the_broker_goes() -> None:
+    b = Broker(port=0).start()
+    bus = open_bus(b.url())
+    try:
+        b.stop()
+        t = time.process_time()
+        with pytest.raises(can.CanOperationError, match="closed the connection"):
+            for _ in range(1000):
+                bus.recv(0.5)
+        assert time.process_time() - t < 0.5  # no spinning before the error
+    finally:
+        bus.shutdown()
+
+
 def test_port_in_use_is_a_user_error(broker: Broker) -> None:
     from ga_host.cli.main import main
 
