@@ -91,6 +91,22 @@ def listening(host: str, port: int, timeout: float = 0.5) -> bool:
         return False
 
 
+def resolve_spec(spec: str | None) -> str | None:
+    """``--bus`` as given; with none, python-can's configuration (``CAN_INTERFACE``, ``~/.canrc``): None to
+    let every process read it, or ``virtual[:CH]`` when it names the virtual interface or nothing at all."""
+    if spec is not None:
+        return spec.strip()
+    try:
+        config = can.util.load_config()
+    except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
+        config = {}
+    interface = config.get("interface") if config else None
+    if interface in (None, "virtual"):
+        channel = config.get("channel") if config else None
+        return f"virtual:{channel}" if channel else "virtual"
+    return None
+
+
 def eval_json(result: Any, g: int = 0, **meta: Any) -> dict[str, Any]:
     """The ``rover eval --json`` object of genome ``g`` of an EvalResult; ``meta`` adds/overrides keys
     (``rover eval`` adds genome, terrain, seed, cycles, n_trials, obstacle_squares, threshold_q14)."""
@@ -146,10 +162,10 @@ class HilRun:
 class HilBench:
     """Broker, firmware, recorder and UDS host access for one bus spec (see the module docstring)."""
 
-    def __init__(self, bus_spec: str, *, trace: str | Path | None = None, firmware_process: bool | None = None,
+    def __init__(self, bus_spec: str | None, *, trace: str | Path | None = None, firmware_process: bool | None = None,
                  start_timeout_s: float = FIRMWARE_START_TIMEOUT_S) -> None:
-        self.spec = bus_spec.strip()
-        self.virtual = self.spec == "virtual" or self.spec.startswith("virtual:")
+        self.spec = resolve_spec(bus_spec)  #: None: python-can's configuration, which the children read too
+        self.virtual = self.spec is not None and (self.spec == "virtual" or self.spec.startswith("virtual:"))
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
         if self.virtual and self.firmware_process:
             raise HilError("a virtual bus lives inside one process: the firmware must run in threads here")
@@ -182,6 +198,9 @@ class HilBench:
         self._buses.append(bus)
         return bus
 
+    def _bus_args(self) -> list[str]:
+        return [] if self.spec is None else ["--bus", self.spec]
+
     def _close_bus(self, bus: can.BusABC) -> None:
         with contextlib.suppress(Exception):
             bus.shutdown()
@@ -201,7 +220,7 @@ class HilBench:
         """Broker (if needed), recorder, firmware; returns when the ECU's heartbeat is on the bus."""
         from bus.spec import parse_socketcand_url
 
-        if self.spec.startswith("socketcand:"):
+        if self.spec is not None and self.spec.startswith("socketcand:"):
             host, port, _ = parse_socketcand_url(self.spec)
             if not listening(host, port):
                 self.broker = spawn(rover_command("bus", "serve", "--host", host, "--port", str(port)))
@@ -216,7 +235,7 @@ class HilBench:
 
             self.recorder = record(self.open_bus(), self.trace)
         if self.firmware_process:
-            self.firmware = spawn(rover_command("firmware", "run", "--bus", self.spec))
+            self.firmware = spawn(rover_command("firmware", "run", *self._bus_args()))
         else:
             from bus.ecu_node import EcuNode
 
@@ -255,7 +274,7 @@ class HilBench:
                 st = decode_status(msg, rx) if msg is not None else None
                 if isinstance(st, EcuStatus):
                     return st.state
-        raise HilError(f"no ECU heartbeat on {self.spec} within {timeout_s:g} s")
+        raise HilError(f"no ECU heartbeat on {self.spec or 'the configured bus'} within {timeout_s:g} s")
 
     # --- UDS ---------------------------------------------------------------------------------
     def upload(self, image: bytes, *, reset_first: bool = False) -> dict[str, Any]:
@@ -307,7 +326,7 @@ class HilBench:
     def run_plant_process(self, terrain: str, trials: int, cycles: int, seed: int,
                           extra: list[str] | None = None) -> dict[str, Any]:
         """``rover plant run --json`` as a child process; returns its JSON object."""
-        args = rover_command("plant", "run", "--bus", self.spec, "--terrain", terrain, "--trials", str(trials),
+        args = rover_command("plant", "run", *self._bus_args(), "--terrain", terrain, "--trials", str(trials),
                              "--cycles", str(cycles), "--seed", str(seed), "--start-cycle", str(self.next_cycle),
                              "--json", *(extra or []))
         proc = spawn(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -325,7 +344,7 @@ class HilBench:
         return obj
 
 
-def run_hil(genome_q14: np.ndarray, bus_spec: str, terrain: str, trials: int, cycles: int, seed: int, *,
+def run_hil(genome_q14: np.ndarray, bus_spec: str | None, terrain: str, trials: int, cycles: int, seed: int, *,
             trace: str | Path | None = None, plant_process: bool | None = None,
             plant_options: dict[str, Any] | None = None, start_cycle: int = 0) -> HilRun:
     """The one-command bench: start, upload, run the trials, read the ECU, stop everything."""
