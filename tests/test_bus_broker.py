@@ -135,6 +135,21 @@ def test_garbage_gets_an_error_and_a_disconnect_others_unaffected(broker: Broker
         x.close()
 
 
+def test_many_clients_each_get_everyone_elses_frames(broker: Broker) -> None:
+    clients = [Raw(broker).raw_mode() for _ in range(8)]
+    for k, c in enumerate(clients):
+        c.sock.sendall(b"".join(b"< send %03X 1 %x >" % (0x100 + k, i) for i in range(50)))
+    for k, c in enumerate(clients):
+        seen: dict[int, list[int]] = {}
+        for _ in range(7 * 50):
+            m = re.fullmatch(rb"< frame ([0-9A-F]{3}) \d+\.\d{6} ([0-9A-F]{2}) >", c.read_until(b">"))
+            assert m is not None
+            seen.setdefault(int(m.group(1), 16), []).append(int(m.group(2), 16))
+        assert seen == {0x100 + j: list(range(50)) for j in range(8) if j != k}  # per sender in order, no echo
+    for c in clients:
+        c.close()
+
+
 def test_slow_client_cannot_stall_the_others() -> None:
     with Broker(port=0, max_queue_bytes=64 * 1024) as broker:
         tx, rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
