@@ -105,9 +105,14 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
             config = can.util.load_config()
         except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
             config = None
-        if config and config.get("interface"):
-            return _bus(config["interface"], config.get("channel"), **kwargs)
-        return _bus("virtual", DEFAULT_VIRTUAL_CHANNEL, **kwargs)
+        if not config or not config.get("interface"):
+            return _bus("virtual", DEFAULT_VIRTUAL_CHANNEL, **kwargs)
+        if config["interface"] == "socketcand":  # same client as a socketcand:// spec (probe, tcp_tune, EOF fix)
+            host, port = config.get("host") or "127.0.0.1", int(config.get("port") or DEFAULT_SOCKETCAND_PORT)
+            return open_bus(f"socketcand://{host}:{port}/{config.get('channel') or DEFAULT_SOCKETCAND_CHANNEL}",
+                            **kwargs)
+        settings = {k: v for k, v in config.items() if v is not None and k not in ("interface", "channel")}
+        return _bus(config["interface"], config.get("channel"), **{**settings, **kwargs})
     spec = spec.strip()
     if not spec:
         raise BusSpecError("empty bus spec")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import socket
 import threading
+import time
 
 import can
 import pytest
@@ -110,6 +111,25 @@ def test_no_spec_uses_canrc_file(monkeypatch: pytest.MonkeyPatch, tmp_path) -> N
     finally:
         bus.shutdown()
         peer.shutdown()
+
+
+def test_no_spec_canrc_socketcand_uses_host_and_port(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    from bus.broker import Broker
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.delenv("CAN_CHANNEL", raising=False)
+    with Broker(port=0) as broker:
+        host, port = broker.address
+        (tmp_path / ".canrc").write_text(f"[default]\ninterface = socketcand\nchannel = rc\nhost = {host}\n"
+                                         f"port = {port}\n")
+        bus, peer = open_bus(None), open_bus(broker.url("rc"))
+        try:
+            time.sleep(0.03)
+            assert _exchange(peer, bus) is not None
+        finally:
+            bus.shutdown()
+            peer.shutdown()
 
 
 def test_no_spec_and_no_config_falls_back_to_virtual(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
