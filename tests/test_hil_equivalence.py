@@ -41,9 +41,10 @@ def _assert_same(hil_result, fast_result, g: int = 0) -> None:
         assert np.array_equal(a, b), f"{name}: hil {a} != fast {b}"
 
 
-def _children() -> list[int]:
-    """Live child processes of this test process (psutil-free: /proc)."""
-    me, out = os.getpid(), []
+def _children() -> set[int]:
+    """Live child processes of this test process (psutil-free: /proc); compare before/after a test, since
+    other tests in the session may leave long-lived helpers (e.g. a forkserver)."""
+    me, out = os.getpid(), set()
     for d in os.listdir("/proc"):
         if d.isdigit():
             try:
@@ -52,7 +53,7 @@ def _children() -> list[int]:
                 continue
             fields = stat.rsplit(")", 1)[1].split()
             if int(fields[1]) == me and fields[0] != "Z":
-                out.append(int(d))
+                out.add(int(d))
     return out
 
 
@@ -76,11 +77,12 @@ def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
 def test_broker_processes_equal_fast_path(broker):
     """Firmware and plant as separate processes through the socketcand broker."""
     g = _genome(3)
+    before = _children()
     run = run_hil(g, broker.url("eq"), "obstacles", 3, 200, 21)
     _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21))
     assert run.loop["faults"]["frames_sent"] == 4 * int(run.result.cycles_run.sum())
     assert broker.stats["dropped"] == 0
-    assert _children() == []
+    assert _children() <= before
 
 
 def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
@@ -106,9 +108,10 @@ def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     g = _genome(0)
+    before = _children()
     run = run_hil(g, f"socketcand://127.0.0.1:{port}/own", "original", 1, 120, 5)
     _assert_same(run.result, evaluate(g[None], "original", 1, 120, 5))
-    assert _children() == []
+    assert _children() <= before
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
 
