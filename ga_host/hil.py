@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import json
-import logging
+import os
 import signal
 import socket
 import subprocess
@@ -37,8 +37,6 @@ from typing import Any
 
 import can
 import numpy as np
-
-log = logging.getLogger(__name__)
 
 BROKER_START_TIMEOUT_S = 10.0
 FIRMWARE_START_TIMEOUT_S = 20.0  #: interpreter start + imports on a loaded 2-core box
@@ -61,7 +59,8 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
 
 
 def spawn(args: list[str], **kwargs: Any) -> subprocess.Popen:
-    """Start a child process in its own process group that gets SIGTERM when this process dies."""
+    """Start a child in its own process group that gets SIGTERM when its parent dies (Linux
+    ``PR_SET_PDEATHSIG``: strictly, when the spawning *thread* ends -- spawn from a long-lived thread)."""
     return subprocess.Popen(args, start_new_session=True, preexec_fn=_die_with_parent, **kwargs)
 
 
@@ -76,7 +75,6 @@ def stop_process(proc: subprocess.Popen | None, timeout: float = CHILD_STOP_TIME
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
             with contextlib.suppress(ProcessLookupError):
-                import os
                 os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout)
     return proc.returncode
