@@ -170,3 +170,20 @@ def test_plant_killed_mid_run_ecu_watchdog_safe_stop(tmp_path):
     state = vals[DID_ECU_STATE]
     assert (state[0] if isinstance(state, tuple) else state) == 4
     assert bytes(vals[DID_FAULTS])[4] == 1  # watchdog_trips (FaultCounters order)
+
+
+def test_faulted_run_is_the_same_over_virtual_and_over_the_broker_processes(faulted, tmp_path):
+    """``rover hil --drop-rate --corrupt-rate --fault-seed`` (plant and firmware as processes) reproduces the
+    in-process faulted run: same injected faults, same ECU counters, same trajectory."""
+    run, _, opts = faulted
+    gfile = tmp_path / "g.json"
+    genome.save_file(gfile, genome.dequantize(G))
+    with Broker("127.0.0.1", 0) as broker:
+        p = subprocess.run([*ROVER, "hil", str(gfile), "--bus", broker.url("faults"), "--terrain", "original",
+                            "--trials", "1", "--cycles", "300", "--seed", "3", "--drop-rate", str(opts["drop_rate"]),
+                            "--corrupt-rate", str(opts["corrupt_rate"]), "--fault-seed", str(opts["fault_seed"]),
+                            "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["faults"]["plant"] == run.loop["faults"] and out["faults"]["ecu"] == run.ecu["faults"]
+    assert out["final_poses"] == run.result.final_pose[0].tolist() and out["ecu_state"] == "SAFE_STOP"
