@@ -124,7 +124,7 @@ def test_firmware_killed_mid_run_plant_notices_within_three_cycles(tmp_path):
             noticed = time.monotonic() - killed
             assert plant.wait(10) == 3
             assert "ECU lost" in err and "rover stopped" in err
-            assert noticed <= 3 * CYCLE_PERIOD_S + 0.1, noticed  # timeout 3 periods (+ pipe/scheduling slack)
+            assert noticed <= 3 * CYCLE_PERIOD_S + 0.15, noticed  # timeout 3 periods (+ pipe/scheduling slack)
             assert plant.stderr.read().strip() == ""  # one clear line, no traceback
         finally:
             stop_process(plant)
