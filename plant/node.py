@@ -119,7 +119,15 @@ class PlantRun:
             "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
             "faults": self.faults.as_dict(), "ecu_state": self.ecu_state, "ecu_faults": self.ecu_faults,
             "safe_stop_seen": self.safe_stop_seen, "next_cycle": self.next_cycle, "time_split_s": self.time_split,
+            "clean": self.clean,
         }
+
+    @property
+    def clean(self) -> bool:
+        """Every cycle got its own command from a running ECU, nothing injected: the trials are the fast path's."""
+        f = self.faults
+        return not (f.frames_dropped or f.frames_corrupted or f.missed_commands or f.stale_commands
+                    or f.command_e2e_errors or self.safe_stop_seen)
 
 
 def frame_sender(bus: can.BusABC) -> Callable[[list[can.Message]], None]:

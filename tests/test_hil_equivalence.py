@@ -71,6 +71,7 @@ def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
     run = run_hil(g, f"virtual:eq{gseed}{seed}", terrain, 2, 250, seed)
     _assert_same(run.result, evaluate(g[None], terrain, 2, 250, seed))
     assert run.loop["faults"]["missed_commands"] == 0 and run.loop["safe_stop_seen"] is False
+    assert run.loop["clean"] is True
     assert run.ecu["state"] == "RUNNING" and run.ecu["faults"]["watchdog_trips"] == 0
 
 

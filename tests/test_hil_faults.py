@@ -61,6 +61,7 @@ def test_injected_faults_are_counted_and_never_used(faulted):
     assert ef["e2e_sequence"] > 0 and ef["missed_cycles"] > 0
     out = run.to_json()
     assert out["faults"]["plant"] == pf and out["faults"]["ecu"] == ef
+    assert out["hil"]["clean"] is False
 
 
 def test_consecutive_lost_sets_trip_the_watchdog_to_safe_stop(faulted):

@@ -177,6 +177,10 @@ def _hil(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     out = run.to_json()
     out.update(_eval_meta(args, genes))
+    injected = args.drop_rate > 0 or args.corrupt_rate > 0
+    if not injected and not out["hil"].get("clean", True):
+        print("rover hil: warning: the loop was not clean (missed or stale commands, or the ECU's watchdog "
+              "tripped: a stalled bench?); these trials may differ from 'rover eval'", file=sys.stderr)
     if args.trace:
         out["trace"] = args.trace
     if args.json:
