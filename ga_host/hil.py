@@ -332,11 +332,14 @@ class HilBench:
             out, err = proc.communicate()
         finally:
             stop_process(proc)
-        if err:
-            sys.stderr.write(err)
+        lines = err.splitlines()
+        errors = [line for line in lines if line.startswith("rover: error: ")]
+        for line in lines:  # the plant's log; its error line comes back once, as this bench's error
+            if line not in errors:
+                sys.stderr.write(line + "\n")
         if proc.returncode != 0:
-            last = err.strip().splitlines()[-1] if err.strip() else f"exit code {proc.returncode}"
-            raise HilError(last.removeprefix("rover: error: "))
+            why = errors[-1] if errors else (lines[-1] if lines else f"exit code {proc.returncode}")
+            raise HilError(why.removeprefix("rover: error: "))
         obj = json.loads(out)
         self.next_cycle = int(obj["hil"]["next_cycle"])
         return obj

@@ -138,3 +138,38 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path)
     from bus.trace import decode_trace
 
     assert sum(1 for r in decode_trace(trace) if r.name == "MOTOR_CMD") > 100  # the recorder was stopped cleanly
+
+
+def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
+    """The bench fails (its firmware process is killed): exit 1, one 'ECU lost' line, broker and plant stopped."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    hil = spawn([*ROVER, "hil", str(gfile), "--bus", f"socketcand://127.0.0.1:{port}/fail", "--trials", "3",
+                 "--cycles", "3000", "--seed", "1", "--realtime"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                text=True)
+    try:
+        deadline, firmware, kids = time.monotonic() + 60, None, set()
+        while time.monotonic() < deadline and firmware is None:
+            kids = _descendants(hil.pid)
+            for k in kids:
+                try:
+                    cmd = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
+                except OSError:
+                    continue
+                if b"plant" in cmd and len(kids) >= 3:
+                    firmware = next((j for j in kids if b"firmware" in Path(f"/proc/{j}/cmdline").read_bytes()),
+                                    None)
+            time.sleep(0.2)
+        assert firmware is not None, kids
+        time.sleep(1.0)  # ten realtime cycles
+        os.kill(firmware, signal.SIGKILL)
+        out, err = hil.communicate(timeout=30)
+        assert hil.returncode == 1 and out == ""
+        errors = [line for line in err.splitlines() if line.startswith("rover: error:")]
+        assert len(errors) == 1 and "ECU lost" in errors[0]
+        assert not [k for k in kids if _alive(k)]
+    finally:
+        stop_process(hil)
