@@ -17,6 +17,16 @@ from typing import Any
 
 Handler = Callable[[argparse.Namespace], int | None]
 
+#: the one description of each command group (several modules add commands to one group)
+GROUP_HELPS: dict[str, str] = {
+    "analyze": "the paper's analyses: robustness on three terrains (Fig. 5), threshold swap (Fig. 6)",
+    "bus": "the CAN bus: socketcand broker, the packaged DBC",
+    "firmware": "the ECU firmware model: footprint, and running it on a bus",
+    "genome": "genome files (JSON) and firmware images (binary)",
+    "plant": "the plant (world and rover) on a bus",
+    "trace": "CAN traces: decode, statistics, replay against a fresh ECU",
+}
+
 
 class UserError(Exception):
     """Bad input from the user: reported as one clear line, exit code 2."""
@@ -49,7 +59,8 @@ class Registry:
         group_help: str = "",
     ) -> argparse.ArgumentParser:
         """Add ``rover [GROUP] NAME``; returns its parser for the caller's arguments."""
-        sub = self._sub if group is None else self.group(group, group_help or f"{group} commands")
+        help_text = GROUP_HELPS.get(group or "", group_help or f"{group} commands")
+        sub = self._sub if group is None else self.group(group, help_text)
         p = sub.add_parser(name, help=help, description=help)
         p.set_defaults(_handler=handler)
         return p
