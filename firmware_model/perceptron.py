@@ -16,12 +16,12 @@ int arrays, N rovers with N genomes).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from firmware_model.fixedpoint import shr_round, shr_round_array
+from firmware_model.opcount import OpCounter
 from firmware_model.sigmoid import sigmoid_q26_to_q15, sigmoid_q26_to_q15_batch
 from firmware_model.spec import (
     ADC_MAX,
@@ -56,16 +56,6 @@ class SensorWordsBatch(NamedTuple):
     wheel: np.ndarray
 
 
-@dataclass
-class OpCounter:
-    """Counts the primitive operations one control cycle performs (for ``rover firmware info``)."""
-
-    counts: dict[str, int] = field(default_factory=dict)
-
-    def add(self, kind: str, n: int = 1) -> None:
-        self.counts[kind] = self.counts.get(kind, 0) + n
-
-
 def threshold_counts(threshold_q14: int) -> int:
     """The threshold gene (Q14, [0, 1]) as an ADC count: round(t * 4095). Computed once per activation."""
     return shr_round(threshold_q14 * ADC_MAX, WEIGHT_FRAC_BITS)
@@ -80,13 +70,17 @@ def inputs_q12(words: SensorWords, thr_counts: int, ops: OpCounter | None = None
     """The 20 Q12 network inputs of one cycle (ground thresholded, lateral bits, proprio)."""
     out = []
     for c in words.ground:
-        out.append(INPUT_ONE if (c == 0 or c >= thr_counts) else 0)
+        hole = c == 0
+        active = hole or c >= thr_counts  # C: short-circuit ||, the second compare only without a hole
+        if ops is not None:
+            ops.add("compare", 1 if hole else 2)
+        out.append(INPUT_ONE if active else 0)
     for b in words.lateral:
+        if ops is not None:
+            ops.add("compare")
         out.append(INPUT_ONE if b else 0)
     out.append(proprio_to_q12(words.speed))
     out.append(proprio_to_q12(words.wheel))
-    if ops is not None:
-        ops.add("compare", 2 * N_GROUND + N_LATERAL)
     return out
 
 
@@ -100,15 +94,9 @@ def forward_q12(inputs: list[int], genome_q14: tuple[int, ...] | list[int],
         for i in range(N_INPUTS):
             acc += genome_q14[base + i] * inputs[i]
         acc -= genome_q14[base + N_INPUTS] * INPUT_ONE  # bias: weight on the constant -1 input
-        motors.append(sigmoid_q26_to_q15(acc))
-    if ops is not None:
-        ops.add("mac", N_OUTPUTS * (N_INPUTS + 1))
-        # per sigmoid: 2 saturation compares + 1 end-of-table compare, 2 shifts + 1 rounding shift,
-        # 2 table reads, 1 multiply (interpolation)
-        ops.add("compare", 3 * N_OUTPUTS)
-        ops.add("shift", 3 * N_OUTPUTS)
-        ops.add("lut_read", 2 * N_OUTPUTS)
-        ops.add("mul", N_OUTPUTS)
+        if ops is not None:
+            ops.add("mac", N_INPUTS + 1)  # one multiply-accumulate per loop iteration above
+        motors.append(sigmoid_q26_to_q15(acc, ops))
     return motors[0], motors[1]
 
 

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from firmware_model.fixedpoint import shr_round, shr_round_array
+from firmware_model.opcount import OpCounter
 from firmware_model.spec import ACC_FRAC_BITS, OUT_FRAC_BITS, OUT_MAX
 
 LUT_X_MIN = -8  #: table starts at x = -8
@@ -51,16 +52,27 @@ SIGMOID_LUT_Q15: tuple[int, ...] = _make_table()
 _LUT_NP = np.array(SIGMOID_LUT_Q15, dtype=np.int32)
 
 
-def sigmoid_q26_to_q15(x_q26: int) -> int:
-    """Scalar LUT sigmoid: int32 Q26 in, uint16 Q15 out."""
+def sigmoid_q26_to_q15(x_q26: int, ops: OpCounter | None = None) -> int:
+    """Scalar LUT sigmoid: int32 Q26 in, uint16 Q15 out; counts its operations into ``ops`` if given."""
     x = X_MIN_Q26 if x_q26 < X_MIN_Q26 else X_MAX_Q26 if x_q26 > X_MAX_Q26 else x_q26
     u = x - X_MIN_Q26
     i = u >> _INDEX_SHIFT
-    if i >= LUT_SIZE - 1:  # exactly x = +8: last entry, nothing to interpolate
+    last = i >= LUT_SIZE - 1
+    if ops is not None:
+        ops.add("compare", 3 if x_q26 >= X_MIN_Q26 else 2)  # saturation (short-circuit) + end of table
+        ops.add("shift")
+    if last:  # exactly x = +8: last entry, nothing to interpolate
+        if ops is not None:
+            ops.add("lut_read")
         return SIGMOID_LUT_Q15[LUT_SIZE - 1]
     frac_q14 = (u & ((1 << _INDEX_SHIFT) - 1)) >> _FRAC_SHIFT
     lo = SIGMOID_LUT_Q15[i]
-    return lo + shr_round((SIGMOID_LUT_Q15[i + 1] - lo) * frac_q14, FRAC_BITS)
+    y = lo + shr_round((SIGMOID_LUT_Q15[i + 1] - lo) * frac_q14, FRAC_BITS)
+    if ops is not None:
+        ops.add("shift", 2)  # fraction shift, rounding shift
+        ops.add("lut_read", 2)
+        ops.add("mul")
+    return y
 
 
 def sigmoid_q26_to_q15_batch(x_q26: np.ndarray) -> np.ndarray:

@@ -110,3 +110,19 @@ def test_batch_rejects_wrong_genome_shape():
     with pytest.raises(ValueError):
         perceptron.controller_step_batch(as_batch([SensorWords((0,) * 12, (0,) * 6, 0, 0)]),
                                          np.zeros((1, 42), dtype=np.int16))
+
+
+def test_operation_counts_follow_execution():
+    from firmware_model.opcount import OpCounter
+
+    genome0 = (0,) * spec.N_GENES
+    no_holes, holes = OpCounter(), OpCounter()
+    perceptron.controller_step(SensorWords((2000,) * 12, (0,) * 6, 0, 0), genome0, ops=no_holes)
+    perceptron.controller_step(SensorWords((0,) * 12, (0,) * 6, 0, 0), genome0, ops=holes)
+    assert no_holes.counts["mac"] == holes.counts["mac"] == 42
+    assert no_holes.counts["compare"] - holes.counts["compare"] == 12  # || short-circuits on a hole
+    assert no_holes.counts["lut_read"] == 4 and no_holes.counts["mul"] == 2
+    saturated = OpCounter()
+    perceptron.controller_step(SensorWords((4095,) * 12, (1,) * 6, 4095, 4095), (-spec.WEIGHT_ONE,) * 42 + (0,),
+                               ops=saturated)
+    assert saturated.counts["compare"] == no_holes.counts["compare"] - 2  # x < -8: one saturation compare each
