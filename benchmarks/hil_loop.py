@@ -12,8 +12,9 @@ Reported per path (median over ``--repeat`` runs): cycles/s as the plant measure
 latency p50/p99 (sensor set ready -> motor command received), where the loop's time goes
 (``plant_s``: sense + step of the N = 1 plant; ``bus_s``: encode + send + wait for the
 command), and frames lost (must be 0: missed commands, ECU-side missed cycles and E2E
-errors, stale or refused commands). Baselines: the N = 1 plant alone (sense + step) and the
-ECU's per-cycle work on the same frames without a bus. ``--profile`` adds a cProfile of a
+errors, stale or refused commands). Baselines: the same loop with a zero-cost plant (fixed
+sensor words: what bus + ECU allow), the N = 1 plant alone (sense + step) and the ECU's
+per-cycle work on the same frames without a bus. ``--profile`` adds a cProfile of a
 virtual run (top functions by own time) on stderr.
 
     .venv/bin/python benchmarks/hil_loop.py [--cycles 10000] [--repeat 3] [--profile] [--json]
@@ -65,6 +66,37 @@ def one_run(spec: str, cycles: int) -> dict:
             "plant_ms_per_cycle": 1e3 * loop["time_split_s"]["plant_s"] / loop["cycles"],
             "bus_ms_per_cycle": 1e3 * loop["time_split_s"]["bus_s"] / loop["cycles"],
             "frames_sent": loop["faults"]["frames_sent"], "frames_lost": frames_lost(run)}
+
+
+def bus_and_ecu_only(spec: str, cycles: int) -> dict:
+    """The same loop with a zero-cost plant (fixed sensor words): the ceiling the bus + ECU allow."""
+    from bus.e2e import E2ESender
+    from bus.messages import MotorCommandReceiver, encode_sensor_frames
+    from firmware_model.perceptron import SensorWords
+    from ga_host.hil import HilBench
+    from plant.node import frame_sender
+
+    words = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
+    with HilBench(spec) as bench:
+        bench.upload(genome.pack(_genes()))
+        bus = bench.open_bus()
+        send, tx, rx, lat = frame_sender(bus), E2ESender(), MotorCommandReceiver(), []
+        t0 = time.perf_counter()
+        for k in range(cycles):
+            t = time.perf_counter()
+            send(encode_sensor_frames(k, words, tx))
+            while True:
+                msg = bus.recv(1.0)
+                if msg is None:
+                    raise RuntimeError(f"no MOTOR_CMD for cycle {k}")
+                cmd = rx.feed(msg)
+                if cmd is not None and cmd.cycle == k:
+                    break
+            lat.append(time.perf_counter() - t)
+        elapsed = time.perf_counter() - t0
+    lat.sort()
+    return {"cycles_per_s": cycles / elapsed, "p50_ms": 1e3 * lat[len(lat) // 2],
+            "p99_ms": 1e3 * lat[int(0.99 * len(lat))]}
 
 
 def plant_alone(cycles: int) -> float:
@@ -148,6 +180,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"p99 {r['p99_ms']:.3f} ms  lost {r['frames_lost']}", file=sys.stderr)
         out[name] = _median(runs)
         out[name]["frames_lost_max"] = max(r["frames_lost"] for r in runs)
+    for name, spec in paths.items():
+        out[f"{name}_bus_and_ecu_only"] = _median([bus_and_ecu_only(spec(100 + i), args.cycles)
+                                                   for i in range(args.repeat)])
     out["plant_alone_cycles_per_s"] = statistics.median(plant_alone(args.cycles) for _ in range(args.repeat))
     out["ecu_work"] = ecu_work_us()
     if args.profile:
@@ -162,6 +197,10 @@ def main(argv: list[str] | None = None) -> int:
         r = out[name]
         print(f"{name:8s} {r['cycles_per_s']:9.0f} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} "
               f"{r['plant_ms_per_cycle']:9.3f} {r['bus_ms_per_cycle']:8.3f} {r['frames_lost_max']:5d}")
+    for name in paths:
+        r = out[f"{name}_bus_and_ecu_only"]
+        print(f"{name:8s} bus + ECU only (zero-cost plant): {r['cycles_per_s']:.0f} cycles/s, "
+              f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms")
     print(f"N = 1 plant alone (sense + step): {out['plant_alone_cycles_per_s']:.0f} cycles/s")
     print("per-cycle frame/ECU work without a bus: " + ", ".join(f"{k} {v:.1f}" for k, v in out["ecu_work"].items()))
     return 0
