@@ -1,0 +1,155 @@
+"""Golden digests of the plant: every output bit of ``evaluate`` and of per-cycle sensing stays as it was.
+
+The digests were generated once from the plant as committed before any speed work
+(commit 44e53cf) and hard-coded here, so a change that alters a single bit of a fitness,
+a final pose, a termination, a sensor word or the live rovers' float state fails. A
+10-run evolution ran on that plant: its genomes and results stay valid only while this
+holds. Regenerate (only for an intended physics change) with
+``.venv/bin/python tests/test_plant_golden.py``.
+
+Covered: random genomes from fixed seeds plus hand-made ones (forward avoider, straight
+full speed, hard left turn, reverse) on all three terrains, two seeds, 500 cycles (crashes,
+holes and timeouts occur); per-cycle traces of N = 1 and N = 7 plants (sensor words, raw
+ground ranges, the live rovers' state) on the named terrains and on a hand-built scene
+where rovers tip over on a ramp, crash into a rock and a wall, fall into a hole and pass
+walls and rocks sideways (lateral bits).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from firmware_model.genome import quantize, random_genes
+from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
+from plant.evaluate import evaluate, get_terrain
+from plant.sensors import ground_ranges
+from plant.terrain import TERRAIN_NAMES, flat_terrain
+from plant.world import BatchPlant
+
+CYCLES = 500
+TRIALS = 6
+SEEDS = (3, 11)
+SCENE_CYCLES = 260
+
+
+def _genomes() -> np.ndarray:
+    hand = np.zeros((4, 43))
+    hand[0, 20], hand[0, 21:39], hand[0, 42] = -1.0, 0.5, 0.3  # forward avoider
+    hand[1, 20], hand[1, 42] = -1.0, 0.5  # straight, full speed (sigmoid(1)), no steering
+    hand[2, 20], hand[2, 41], hand[2, 42] = -0.6, -1.0, 0.2  # forward, hard left
+    hand[3, 20], hand[3, 41], hand[3, 42] = 1.0, 1.0, 0.4  # reverse, turning right
+    rnd = np.concatenate([random_genes(np.random.default_rng(s), 2) for s in (0, 1, 2)])
+    return quantize(np.concatenate([hand, rnd]))
+
+
+def eval_digest(terrain: str, seed: int) -> tuple[str, np.ndarray]:
+    r = evaluate(_genomes(), terrain, TRIALS, CYCLES, seed)
+    h = hashlib.sha256()
+    for name in ("fitness", "termination", "exploration", "final_pose", "cycles_run"):
+        a = np.ascontiguousarray(getattr(r, name))
+        h.update(name.encode() + str(a.dtype).encode() + str(a.shape).encode() + a.tobytes())
+    return h.hexdigest(), r.termination
+
+
+def _scene():
+    """Ramp (56 deg) east of x = 44, a collision rock, a hole, a wall, a bump; poses heading into each."""
+    terrain = flat_terrain(lambda X, Y: np.clip((X - 44.0) * 1.5, 0.0, None)
+                           + 0.25 * np.exp(-((X - 25.0) ** 2 + (Y - 31.0) ** 2) / 0.05),
+                           rocks=[(30.0, 40.0, 1.0, 1.0)], holes=[(30.0, 20.0, 1.5)],
+                           walls=[(10.0, 20.0, 10.0, 45.0, 0.25)])
+    poses = np.array([[38.0, 30.0, 0.0], [30.0, 34.0, np.pi / 2], [30.0, 26.0, -np.pi / 2],
+                      [16.0, 30.0, np.pi], [12.5, 25.0, np.pi / 2], [20.0, 31.0, 0.0], [27.5, 36.0, 0.3]])
+    return terrain, poses
+
+
+def trace_digest(terrain: str, n: int, seed: int, cycles: int = 150) -> str:
+    """Per-cycle words, raw ground ranges and the live rovers' state of an n-rover plant."""
+    if terrain == "scene":
+        terr, poses = _scene()
+        g = _genomes()[[1, 1, 1, 1, 1, 4, 0]]
+        cycles = SCENE_CYCLES
+        plant = BatchPlant(terr, seed, np.arange(n), cycles, start_poses=poses)
+    else:
+        g = _genomes()[np.arange(n) % 10]
+        plant = BatchPlant(get_terrain(terrain), seed, np.arange(n) % 5, cycles)
+    prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
+    h = hashlib.sha256()
+    for _ in range(cycles):
+        w = plant.sense()
+        for a in w:
+            h.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
+        live = ~plant.done
+        slant, ret = ground_ranges(plant.terrain, plant.x[live], plant.y[live], plant.cos_h[live],
+                                   plant.sin_h[live], plant.z_body[live], plant.pitch[live], plant.roll[live])
+        h.update(slant.tobytes() + ret.tobytes())
+        for name in ("x", "y", "heading", "cos_h", "sin_h", "v", "delta", "forward", "z_body", "pitch", "roll",
+                     "fitness_sum"):
+            h.update(np.ascontiguousarray(getattr(plant, name)[live], dtype=np.float64).tobytes())
+        h.update(plant.done.tobytes() + plant.termination.tobytes() + plant.visited.tobytes())
+        plant.step(controller_step_batch(w, g, prepared))
+    return h.hexdigest()
+
+
+EVAL_GOLDEN = {
+    ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
+    ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
+    ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
+    ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
+    ("obstacles", 3): "61e7bbfe90e9e3d2bc054faa61451426080b5873e4854179b2f4b9ddec3cd9f7",
+    ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
+}
+TRACE_GOLDEN = {
+    ("original", 1, 5): "ff54bab9813ca2461f133d1256eed693c2168a2c9316e80f98462a521f9440ac",
+    ("rough", 1, 2): "3eec4797fc23aa3d8e4d93b164bfc3ede4a97fc3979de4c49f921b1fe0ebacc8",
+    ("obstacles", 7, 4): "9353f685e6d27f3f58adb20611d415ebdfa0304441b1a6fbdffc1b9124fc6ccf",
+    ("original", 7, 9): "a3026851771b623aa197bb39a861cdc81729e35e9adffb8d084590fe76512bac",
+    ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
+}
+TRACE_CASES = [("original", 1, 5), ("rough", 1, 2), ("obstacles", 7, 4), ("original", 7, 9), ("scene", 7, 1)]
+
+
+@pytest.mark.parametrize("terrain", TERRAIN_NAMES)
+@pytest.mark.parametrize("seed", SEEDS)
+def test_evaluate_is_bit_identical_to_the_golden_run(terrain, seed):
+    digest, _ = eval_digest(terrain, seed)
+    assert digest == EVAL_GOLDEN[terrain, seed]
+
+
+def test_golden_runs_exercise_every_termination_cause():
+    causes = set()
+    for terrain in TERRAIN_NAMES:
+        causes |= set(eval_digest(terrain, SEEDS[0])[1].ravel().tolist())
+    assert {0, 1, 2} <= causes
+    terr, poses = _scene()
+    plant = BatchPlant(terr, 1, np.arange(7), SCENE_CYCLES, start_poses=poses)
+    g = _genomes()[[1, 1, 1, 1, 1, 4, 0]]
+    prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
+    lateral = 0
+    for _ in range(SCENE_CYCLES):
+        w = plant.sense()
+        lateral += int(w.lateral.sum())
+        plant.step(controller_step_batch(w, g, prepared))
+    assert plant.termination[:4].tolist() == [3, 1, 2, 1] and lateral > 0
+
+
+@pytest.mark.parametrize(("terrain", "n", "seed"), TRACE_CASES)
+def test_sensing_trace_is_bit_identical_to_the_golden_run(terrain, n, seed):
+    assert trace_digest(terrain, n, seed) == TRACE_GOLDEN[terrain, n, seed]
+
+
+if __name__ == "__main__":
+    print("EVAL_GOLDEN = {")
+    allc = set()
+    for terrain in TERRAIN_NAMES:
+        for seed in SEEDS:
+            d, term = eval_digest(terrain, seed)
+            allc |= set(term.ravel().tolist())
+            print(f"    ({terrain!r}, {seed}): {d!r},  # causes {np.bincount(term.ravel(), minlength=4).tolist()}")
+    print("}")
+    print("TRACE_GOLDEN = {")
+    for terrain, n, seed in TRACE_CASES:
+        print(f"    ({terrain!r}, {n}, {seed}): {trace_digest(terrain, n, seed)!r},")
+    print("}")
