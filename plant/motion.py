@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.spec import CYCLE_PERIOD_S
+from plant import clip
 from plant.rover import D_FRONT_M, POINT_TURN_RADIUS_M, POINT_TURN_START_DEG, SPEED_TAU_S, STEER_TAU_S
 
 SPEED_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / SPEED_TAU_S))
@@ -37,7 +38,7 @@ def body_rates(v: np.ndarray, delta_deg: np.ndarray) -> tuple[np.ndarray, np.nda
     """Wheel speed and corner angle -> (forward speed m/s, yaw rate rad/s) of the body."""
     d = np.deg2rad(np.abs(delta_deg))
     sign = np.sign(delta_deg)
-    f = np.clip((np.pi / 2 - d) / (np.pi / 2 - _PT), 0.0, 1.0)
+    f = clip((np.pi / 2 - d) / (np.pi / 2 - _PT), 0.0, 1.0)
     ack = np.tan(np.minimum(d, _PT)) / D_FRONT_M
     k = np.where(d <= _PT, ack, f * (_TAN_PT / D_FRONT_M) + (1.0 - f) / POINT_TURN_RADIUS_M)
     forward = v * np.where(d <= _PT, 1.0, f)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from plant import clip
 from plant.rover import (
     GROUND_AZIMUTH_DEG,
     GROUND_DOWN_DEG,
@@ -66,7 +67,7 @@ V_NEAR = float(volts_at(D_MIN_M))
 def reading_at(d_m: np.ndarray) -> np.ndarray:
     """Slant distance (m) -> normalised reading in [0, 1] (noise-free); 1 when closer than 105 cm."""
     d = np.maximum(np.asarray(d_m, dtype=np.float64), D_MIN_M)
-    return np.clip((volts_at(d) - V_FAR) / (V_NEAR - V_FAR), 0.0, 1.0)
+    return clip((volts_at(d) - V_FAR) / (V_NEAR - V_FAR), 0.0, 1.0)
 
 
 def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
@@ -80,8 +81,8 @@ def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndar
     m = n * N_GROUND_RAYS
     # origins clipped so that every march sample stays on the map (PAD_M > mast offset + last step)
     lo, hi = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
-    mx = np.clip(x + cos_h * MAST_X_M, lo, hi)
-    my = np.clip(y + sin_h * MAST_X_M, lo, hi)
+    mx = clip(x + cos_h * MAST_X_M, lo, hi)
+    my = clip(y + sin_h * MAST_X_M, lo, hi)
     z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
     dx = (cos_h[:, None] * _COS_AZ - sin_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
     dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
@@ -139,8 +140,8 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
     n = x.shape[0]
     clear = terrain.obstacle_clearance.reshape(-1)
     out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
-    cx = np.clip(((x - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
-    cy = np.clip(((y - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
+    cx = clip(((x - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
+    cy = clip(((y - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
     idx = np.flatnonzero(clear.take(cy * N_NODES + cx) < LATERAL_REACH_M)
     if not idx.size:
         return out
@@ -153,8 +154,8 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
     gy -= ORIGIN_M - 0.5 * CELL_M
     gx *= 1.0 / CELL_M
     gy *= 1.0 / CELL_M
-    ix = np.clip(gx.astype(np.int32), 0, N_NODES - 1)
-    iy = np.clip(gy.astype(np.int32), 0, N_NODES - 1)
+    ix = clip(gx.astype(np.int32), 0, N_NODES - 1)
+    iy = clip(gy.astype(np.int32), 0, N_NODES - 1)
     iy *= N_NODES
     iy += ix
     near = clear.take(iy) < LATERAL_DISK_M

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARE_M, GRID_SQUARES
+from plant import clip
 
 CELL_M = 0.1
 PAD_M = 6.0
@@ -90,8 +91,8 @@ class Terrain:
 
 def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear sample of a node grid at world coordinates (clipped to the grid)."""
-    gx = np.clip((x - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
-    gy = np.clip((y - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    gx = clip((x - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    gy = clip((y - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
     ix = gx.astype(np.int64)
     iy = gy.astype(np.int64)
     fx = gx - ix

@@ -20,12 +20,13 @@ from __future__ import annotations
 import numpy as np
 
 from firmware_model.spec import ADC_MAX, OUT_FRAC_BITS, OUT_MAX, STEER_MAX_DEG, VMAX_M_S
+from plant import clip
 
 _MOTOR_SCALE = 2.0 / (1 << OUT_FRAC_BITS)  #: 2 / 32768
 
 
 def _round_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
-    return np.clip(np.floor(x + 0.5), lo, hi).astype(np.int32)
+    return clip(np.floor(x + 0.5), lo, hi).astype(np.int32)
 
 
 def ground_counts(reading: np.ndarray, has_return: np.ndarray) -> np.ndarray:
@@ -57,13 +58,13 @@ def wheel_from_word(word: np.ndarray) -> np.ndarray:
 
 def speed_command(motor_word: np.ndarray) -> np.ndarray:
     """Motor word 1 (uint16 Q15) -> speed command in [-VMAX_M_S, +VMAX_M_S) m/s."""
-    w = np.clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
+    w = clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
     return (w * _MOTOR_SCALE - 1.0) * VMAX_M_S
 
 
 def steering_command(motor_word: np.ndarray) -> np.ndarray:
     """Motor word 2 (uint16 Q15) -> steering command in [-STEER_MAX_DEG, +STEER_MAX_DEG) degrees (+ = left)."""
-    w = np.clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
+    w = clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
     return (w * _MOTOR_SCALE - 1.0) * STEER_MAX_DEG
 
 

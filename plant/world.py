@@ -40,7 +40,7 @@ import pymunk.batch as pb
 
 from firmware_model.perceptron import SensorWordsBatch
 from firmware_model.spec import CYCLE_PERIOD_S, FITNESS_STEER_ZERO_DEG, GRID_SQUARE_M, GRID_SQUARES, VMAX_M_S
-from plant import TERMINATION_CODES, words
+from plant import TERMINATION_CODES, clip, words
 from plant import noise as pnoise
 from plant.motion import actuate, body_rates
 from plant.rover import (
@@ -220,7 +220,7 @@ class BatchPlant:
         r = reading_at(slant)
         r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(sel(self.keys), self.cycle, slant.shape[1],
                                                        _NOISE_STREAM_GROUND)
-        np.clip(r, 0.0, 1.0, out=r)
+        clip(r, 0.0, 1.0, out=r)
         ground = words.ground_counts(r, has_return)
         lateral = lateral_bits(self.terrain, sel(self.x), sel(self.y), sel(self.cos_h), sel(self.sin_h))
         if live is not None:
@@ -253,8 +253,8 @@ class BatchPlant:
         self._update_suspension()
         self._terminate(live)
         alive = ~self.done
-        sp = np.clip(fwd * (1.0 / VMAX_M_S), 0.0, 1.0)
-        st = np.clip(1.0 - np.abs(self.delta) * (1.0 / FITNESS_STEER_ZERO_DEG), 0.0, 1.0)
+        sp = clip(fwd * (1.0 / VMAX_M_S), 0.0, 1.0)
+        st = clip(1.0 - np.abs(self.delta) * (1.0 / FITNESS_STEER_ZERO_DEG), 0.0, 1.0)
         self.fitness_sum += np.where(alive, sp * st, 0.0)
         self.cycles_run += live
         self._visit(np.flatnonzero(alive))
@@ -297,8 +297,8 @@ class BatchPlant:
         self._refresh_order()
 
     def _visit(self, idx: np.ndarray) -> None:
-        sx = np.clip((self.x[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
-        sy = np.clip((self.y[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
+        sx = clip((self.x[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
+        sy = clip((self.y[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
         self.visited[idx, sx * GRID_SQUARES + sy] = True
 
     # --- outcome --------------------------------------------------------------------------
