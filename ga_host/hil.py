@@ -157,6 +157,18 @@ class HilRun:
         return out
 
 
+def _is_loopback(host: str) -> bool:
+    """True for localhost / 127.0.0.0/8 / ::1: the only places ``rover hil`` starts a broker."""
+    import ipaddress
+
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class HilBench:
     """Broker, firmware, recorder and UDS host access for one bus spec (see the module docstring)."""
 
@@ -221,6 +233,9 @@ class HilBench:
         if self.spec is not None and self.spec.startswith("socketcand:"):
             host, port, _ = parse_socketcand_url(self.spec)
             if not listening(host, port):
+                if not _is_loopback(host):
+                    raise HilError(f"no socketcand server at {host}:{port} (rover hil starts its own broker "
+                                   "only on a loopback address)")
                 self.broker = spawn(rover_command("bus", "serve", "--host", host, "--port", str(port)))
                 deadline = time.monotonic() + BROKER_START_TIMEOUT_S
                 while not listening(host, port, 0.2):

@@ -173,3 +173,12 @@ def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
         assert not [k for k in kids if _alive(k)]
     finally:
         stop_process(hil)
+
+
+
+def test_hil_starts_a_broker_only_on_loopback():
+    """Off loopback ``rover hil`` never starts a server (checked without sending anything anywhere)."""
+    from ga_host.hil import _is_loopback
+
+    assert all(_is_loopback(h) for h in ("127.0.0.1", "127.3.4.5", "localhost", "::1"))
+    assert not any(_is_loopback(h) for h in ("0.0.0.0", "192.0.2.1", "example.invalid", "::", "10.0.0.1"))
