@@ -22,11 +22,7 @@ Results come back as the fast path's :class:`plant.evaluate.EvalResult`, so
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import json
-import os
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -38,55 +34,14 @@ from typing import Any
 import can
 import numpy as np
 
+from ga_host.processes import is_loopback, listening, rover_command, spawn, stop_process
+
 BROKER_START_TIMEOUT_S = 10.0
 FIRMWARE_START_TIMEOUT_S = 20.0  #: interpreter start + imports on a loaded 2-core box
-CHILD_STOP_TIMEOUT_S = 3.0
-_PR_SET_PDEATHSIG = 1
 
 
 class HilError(RuntimeError):
     """The bench could not run (upload refused, ECU lost, a process failed); the message is one line."""
-
-
-def rover_command(*args: str) -> list[str]:
-    """argv running ``rover ARGS`` with this interpreter (no reliance on PATH)."""
-    return [sys.executable, "-m", "ga_host.cli.main", *args]
-
-
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    with contextlib.suppress(Exception):
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-
-
-def spawn(args: list[str], **kwargs: Any) -> subprocess.Popen:
-    """Start a child in its own process group that gets SIGTERM when its parent dies (Linux
-    ``PR_SET_PDEATHSIG``: strictly, when the spawning *thread* ends -- spawn from a long-lived thread)."""
-    return subprocess.Popen(args, start_new_session=True, preexec_fn=_die_with_parent, **kwargs)
-
-
-def stop_process(proc: subprocess.Popen | None, timeout: float = CHILD_STOP_TIMEOUT_S) -> int | None:
-    """SIGTERM, wait, then SIGKILL (the whole process group); returns the exit code."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.terminate()
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout)
-    return proc.returncode
-
-
-def listening(host: str, port: int, timeout: float = 0.5) -> bool:
-    """True when something accepts TCP connections at host:port."""
-    try:
-        with socket.create_connection((host, port), timeout=timeout):
-            return True
-    except OSError:
-        return False
 
 
 def resolve_spec(spec: str | None) -> str | None:
@@ -157,18 +112,6 @@ class HilRun:
         return out
 
 
-def _is_loopback(host: str) -> bool:
-    """True for localhost / 127.0.0.0/8 / ::1: the only places ``rover hil`` starts a broker."""
-    import ipaddress
-
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 class HilBench:
     """Broker, firmware, recorder and UDS host access for one bus spec (see the module docstring)."""
 
@@ -233,7 +176,7 @@ class HilBench:
         if self.spec is not None and self.spec.startswith("socketcand:"):
             host, port, _ = parse_socketcand_url(self.spec)
             if not listening(host, port):
-                if not _is_loopback(host):
+                if not is_loopback(host):
                     raise HilError(f"no socketcand server at {host}:{port} (rover hil starts its own broker "
                                    "only on a loopback address)")
                 self.broker = spawn(rover_command("bus", "serve", "--host", host, "--port", str(port)))

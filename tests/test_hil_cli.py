@@ -16,7 +16,7 @@ import pytest
 from bus.broker import Broker
 from firmware_model import genome
 from ga_host.cli.main import main
-from ga_host.hil import spawn, stop_process
+from ga_host.processes import spawn, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 ROVER = [sys.executable, "-m", "ga_host.cli.main"]
@@ -178,7 +178,7 @@ def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
 
 def test_hil_starts_a_broker_only_on_loopback():
     """Off loopback ``rover hil`` never starts a server (checked without sending anything anywhere)."""
-    from ga_host.hil import _is_loopback
+    from ga_host.processes import is_loopback
 
-    assert all(_is_loopback(h) for h in ("127.0.0.1", "127.3.4.5", "localhost", "::1"))
-    assert not any(_is_loopback(h) for h in ("0.0.0.0", "192.0.2.1", "example.invalid", "::", "10.0.0.1"))
+    assert all(is_loopback(h) for h in ("127.0.0.1", "127.3.4.5", "localhost", "::1"))
+    assert not any(is_loopback(h) for h in ("0.0.0.0", "192.0.2.1", "example.invalid", "::", "10.0.0.1"))

@@ -25,7 +25,8 @@ from bus.trace import decode_trace, record
 from bus.trace_stats import trace_stats
 from firmware_model import genome
 from firmware_model.spec import CYCLE_PERIOD_S, DID_ECU_STATE, DID_FAULTS, MOTOR_NEUTRAL
-from ga_host.hil import run_hil, spawn, stop_process
+from ga_host.hil import run_hil
+from ga_host.processes import spawn, stop_process
 from ga_host.uds_client import open_client, upload_image
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,0 +1,73 @@
+"""Child processes of the bench: start ``rover`` subcommands that die with their parent, stop them for sure.
+
+Every process the bench starts runs in its own process group and gets SIGTERM when its
+parent dies (Linux ``PR_SET_PDEATHSIG``); :func:`stop_process` escalates SIGTERM -> SIGKILL
+of the group. :func:`listening` probes a TCP port; :func:`is_loopback` says where the bench
+may start a server (loopback only).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ipaddress
+import os
+import signal
+import socket
+import subprocess
+import sys
+from typing import Any
+
+CHILD_STOP_TIMEOUT_S = 3.0
+_PR_SET_PDEATHSIG = 1
+
+
+def rover_command(*args: str) -> list[str]:
+    """argv running ``rover ARGS`` with this interpreter (no reliance on PATH)."""
+    return [sys.executable, "-m", "ga_host.cli.main", *args]
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    with contextlib.suppress(Exception):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def spawn(args: list[str], **kwargs: Any) -> subprocess.Popen:
+    """Start a child in its own process group that gets SIGTERM when its parent dies (Linux
+    ``PR_SET_PDEATHSIG``: strictly, when the spawning *thread* ends -- spawn from a long-lived thread)."""
+    return subprocess.Popen(args, start_new_session=True, preexec_fn=_die_with_parent, **kwargs)
+
+
+def stop_process(proc: subprocess.Popen | None, timeout: float = CHILD_STOP_TIMEOUT_S) -> int | None:
+    """SIGTERM, wait, then SIGKILL (the whole process group); returns the exit code."""
+    if proc is None:
+        return None
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.terminate()
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout)
+    return proc.returncode
+
+
+def listening(host: str, port: int, timeout: float = 0.5) -> bool:
+    """True when something accepts TCP connections at host:port."""
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def is_loopback(host: str) -> bool:
+    """True for localhost / 127.0.0.0/8 / ::1: the only places ``rover hil`` starts a broker."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
