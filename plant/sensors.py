@@ -52,6 +52,11 @@ _COS_AZ, _SIN_AZ = np.cos(_AZ), np.sin(_AZ)
 _DOWN = np.deg2rad(GROUND_DOWN_DEG)
 D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
 _MARGIN_M = float(_U[-1]) + 0.3
+_MAST_LO, _MAST_HI = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
+_U64 = _U.astype(np.float64)
+_POW2_F32 = (2.0 ** np.arange(RAY_STEPS)).astype(np.float32)
+_LOWEST_BIT = np.array([0] + [(v & -v).bit_length() - 1 for v in range(1, 1 << RAY_STEPS)], dtype=np.intp)
+_BITS_SEARCH_MIN_RAYS = 256  #: from this many rays on, _first_below uses the bit form instead of argmax
 D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
 
 
@@ -70,6 +75,22 @@ def reading_at(d_m: np.ndarray) -> np.ndarray:
     return clip((volts_at(d) - V_FAR) / (V_NEAR - V_FAR), 0.0, 1.0)
 
 
+def _first_below(below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First march step below the terrain of each ray, and whether there is one, from (K, M) flags.
+
+    Exactly ``below.argmax(axis=0)`` (0 when no step is below) and ``below.any(axis=0)``.
+    For many rays the K <= 14 flags of a ray become one integer ``sum_k flag_k * 2**k``
+    (a float32 matrix-vector product: every partial sum is an integer < 2**14, exact in any
+    order) and the index is a table look-up of its lowest set bit -- argmax over axis 0
+    loops per ray and cost ~5x more at N = 1000.
+    """
+    if below.shape[1] < _BITS_SEARCH_MIN_RAYS:
+        first = below.argmax(axis=0)
+        return first, below.take(first * below.shape[1] + np.arange(below.shape[1]))
+    bits = (_POW2_F32 @ below.astype(np.float32)).astype(np.int32)
+    return _LOWEST_BIT.take(bits), bits > 0
+
+
 def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
                   z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool).
@@ -80,13 +101,13 @@ def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndar
     n = x.shape[0]
     m = n * N_GROUND_RAYS
     # origins clipped so that every march sample stays on the map (PAD_M > mast offset + last step)
-    lo, hi = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
-    mx = clip(x + cos_h * MAST_X_M, lo, hi)
-    my = clip(y + sin_h * MAST_X_M, lo, hi)
+    mx = clip(x + cos_h * MAST_X_M, _MAST_LO, _MAST_HI)
+    my = clip(y + sin_h * MAST_X_M, _MAST_LO, _MAST_HI)
     z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
-    dx = (cos_h[:, None] * _COS_AZ - sin_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
-    dy = (sin_h[:, None] * _COS_AZ + cos_h[:, None] * _SIN_AZ).astype(np.float32).reshape(m)
-    down = np.ascontiguousarray(_DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ)
+    c, s = cos_h[:, None], sin_h[:, None]
+    dx = (c * _COS_AZ - s * _SIN_AZ).astype(np.float32).reshape(m)
+    dy = (s * _COS_AZ + c * _SIN_AZ).astype(np.float32).reshape(m)
+    down = _DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ  # (N, 12), contiguous
     slope = np.tan(down).astype(np.float32).reshape(m)
     ox = np.repeat(((mx - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)  # +0.5: nearest
     oy = np.repeat(((my - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)
@@ -100,17 +121,19 @@ def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndar
     iy += ix
     gap = terrain.heights_flat.take(iy)  # (K, M) terrain heights ...
     np.subtract(np.repeat(z0, N_GROUND_RAYS), gap, out=gap)
-    gap -= np.multiply.outer(_U, slope)  # ... -> ray height above the terrain
-    below = gap <= 0
-    first = below.argmax(axis=0)
-    cols = np.arange(m)
-    hit = below[first, cols]
-    prev = np.maximum(first - 1, 0)
-    g1 = gap[first, cols].astype(np.float64)
-    g0 = gap[prev, cols].astype(np.float64)
+    np.multiply.outer(_U, slope, out=g)
+    gap -= g  # ... -> ray height above the terrain
+    first, hit = _first_below(gap <= 0)
+    after = first > 0
+    prev = first - after  # the step before the first (step 0 itself when that is the first)
+    at = np.arange(m)
+    flat = gap.reshape(-1)
+    g1 = flat.take(first * m + at).astype(np.float64)
+    at += prev * m
+    g0 = flat.take(at).astype(np.float64)
     denom = g0 - g1
-    inside = (first > 0) & (denom > 0)
-    u_hit = _U[prev].astype(np.float64)
+    inside = after & (denom > 0)
+    u_hit = _U64.take(prev)
     u_hit[inside] += RAY_STEP_M * (g0[inside] / denom[inside])
     slant = u_hit.reshape(n, N_GROUND_RAYS) / np.cos(down)
     has_return = hit.reshape(n, N_GROUND_RAYS) & (slant <= D_MAX_M)
