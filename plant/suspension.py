@@ -57,6 +57,7 @@ _TRACK_HALF_M = float(np.mean(np.abs(WHEEL_XY[:, 1])))  #: 1.107 m
 _COS_TILT_MIN = float(np.cos(np.deg2rad(TIPOVER_TILT_DEG)))
 _BOGIE_LIMIT = float(np.deg2rad(BOGIE_LIMIT_DEG))
 _ROCKER_LIMIT = float(np.deg2rad(ROCKER_LIMIT_DEG))
+_ROCKER_SIGNS = np.array([1.0, -1.0])  #: left, right rocker = +-rock (exact: a product by +-1)
 
 
 class Suspension(NamedTuple):
@@ -71,7 +72,8 @@ class Suspension(NamedTuple):
     over_limit: np.ndarray  #: (N,) bool: tipped over or a suspension limit exceeded
 
 
-def _side(zf: np.ndarray, zm: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sides(zf: np.ndarray, zm: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both sides at once: (2, N) wheel-centre heights (row 0 left, 1 right) -> beta, rho, pivot height."""
     beta = np.arctan2(zm - zr, MIDDLE_X_M - REAR_X_M)
     zb = zr + _RB_X * np.sin(beta) + _RB_Z * np.cos(beta)
     rho = np.arctan2(zf - zb, _FB_X) - _RHO0
@@ -83,18 +85,16 @@ def solve(ground_z: np.ndarray) -> Suspension:
     """(N, 6) terrain heights under the wheels (order of ``rover.WHEEL_XY``) -> :class:`Suspension`."""
     g = np.ascontiguousarray(ground_z, dtype=np.float64)
     wz = g + WHEEL_RADIUS_M
-    beta_l, rho_l, zp_l = _side(np.ascontiguousarray(wz[:, 0]), np.ascontiguousarray(wz[:, 1]),
-                                np.ascontiguousarray(wz[:, 2]))
-    beta_r, rho_r, zp_r = _side(np.ascontiguousarray(wz[:, 3]), np.ascontiguousarray(wz[:, 4]),
-                                np.ascontiguousarray(wz[:, 5]))
-    pitch = 0.5 * (rho_l + rho_r)
-    roll = np.arctan2(zp_l - zp_r, 2.0 * _TRACK_HALF_M)
-    z_body = 0.5 * (zp_l + zp_r) - _PIVOT_Z_FLAT
-    rock = 0.5 * (rho_l - rho_r)
-    bogie = np.stack([beta_l - rho_l, beta_r - rho_r], axis=1)
-    rocker = np.stack([rock, -rock], axis=1)
+    # (3, 2, N): front / middle / rear x left / right x rover, each (2, N) block contiguous
+    w = np.ascontiguousarray(wz.reshape(-1, 2, 3).transpose(2, 1, 0))
+    beta, rho, zp = _sides(w[0], w[1], w[2])
+    pitch = 0.5 * (rho[0] + rho[1])
+    roll = np.arctan2(zp[0] - zp[1], 2.0 * _TRACK_HALF_M)
+    z_body = 0.5 * (zp[0] + zp[1]) - _PIVOT_Z_FLAT
+    rock = 0.5 * (rho[0] - rho[1])
+    bogie = beta - rho  # (2, N)
     tilt_cos = np.cos(pitch) * np.cos(roll)
-    over_limit = ((tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=1)
+    over_limit = ((tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=0)
                   | (np.abs(rock) > _ROCKER_LIMIT))
     over_hole = (g < HOLE_DEPTH_M).any(axis=1)
-    return Suspension(z_body, pitch, roll, bogie, rocker, over_hole, over_limit)
+    return Suspension(z_body, pitch, roll, bogie.T, np.multiply.outer(rock, _ROCKER_SIGNS), over_hole, over_limit)

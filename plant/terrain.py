@@ -46,6 +46,7 @@ WALL_HEIGHT_M = 1.5
 WALL_RADIUS_M = 0.25
 CLEARANCE_CAP_M = 5.0
 ARENA_SEED = 2011
+_CORNERS = np.array([0, 1, N_NODES, N_NODES + 1])  #: flat offsets of a cell's 4 nodes (bilinear)
 TERRAIN_NAMES = ("original", "rough", "obstacles")
 OBSTACLE_SQUARE_TARGET = {"original": 37, "rough": 37, "obstacles": 91}
 
@@ -75,7 +76,11 @@ class Terrain:
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bilinear terrain height (m) at world points (float64 out; points clipped to the map)."""
-        return bilinear(self.heights, np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        return bilinear(self.heights, x, y)
+
+    def height_at_xy(self, xy: np.ndarray) -> np.ndarray:
+        """:meth:`height_at` of points given as one (2, ...) float64 array (x row, y row)."""
+        return bilinear_xy(self.heights, xy)
 
     def hazard_distance(self, x: float, y: float) -> float:
         """Distance (m) from a point to the nearest collision shape, hole or cliff edge (for start poses)."""
@@ -91,19 +96,20 @@ class Terrain:
 
 def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear sample of a node grid at world coordinates (clipped to the grid)."""
-    gx = clip((x - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
-    gy = clip((y - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
-    ix = gx.astype(np.int64)
-    iy = gy.astype(np.int64)
-    fx = gx - ix
-    fy = gy - iy
-    flat = grid.reshape(-1)
-    base = iy * N_NODES + ix
-    h00 = flat[base].astype(np.float64)
-    h01 = flat[base + 1].astype(np.float64)
-    h10 = flat[base + N_NODES].astype(np.float64)
-    h11 = flat[base + N_NODES + 1].astype(np.float64)
-    return (h00 * (1 - fx) + h01 * fx) * (1 - fy) + (h10 * (1 - fx) + h11 * fx) * fy
+    return bilinear_xy(grid, np.stack([np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)]))
+
+
+def bilinear_xy(grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """:func:`bilinear` at points given as one (2, ...) float64 array (x row, y row): x and y in one pass each."""
+    gxy = clip((xy - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    ixy = gxy.astype(np.int64)
+    fxy = gxy - ixy
+    base = ixy[1] * N_NODES
+    base += ixy[0]
+    h = grid.reshape(-1).take(base + _CORNERS.reshape((4,) + (1,) * base.ndim)).astype(np.float64)  # h00 h01 h10 h11
+    one_minus = 1 - fxy
+    rows = h[0::2] * one_minus[0] + h[1::2] * fxy[0]  # (h00, h10) * (1 - fx) + (h01, h11) * fx
+    return rows[0] * one_minus[1] + rows[1] * fxy[1]
 
 
 def _segment_distance(px: np.ndarray, py: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> np.ndarray:

@@ -66,6 +66,7 @@ _POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 SPATIAL_HASH_CELL_M = 8.0
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
 OBSTACLE_MOMENT = 1e15
+_WHEEL_X, _WHEEL_Y = WHEEL_XY[:, 0].copy(), WHEEL_XY[:, 1].copy()
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
 
 
@@ -266,9 +267,13 @@ class BatchPlant:
             x, y, c, s = self.x[idx], self.y[idx], self.cos_h[idx], self.sin_h[idx]
         else:
             idx, x, y, c, s = None, self.x, self.y, self.cos_h, self.sin_h
-        wx = x[:, None] + c[:, None] * WHEEL_XY[:, 0] - s[:, None] * WHEEL_XY[:, 1]
-        wy = y[:, None] + s[:, None] * WHEEL_XY[:, 0] + c[:, None] * WHEEL_XY[:, 1]
-        ground = self.terrain.height_at(wx, wy).reshape(-1, N_WHEELS)
+        c, s = c[:, None], s[:, None]
+        w = np.empty((2, x.shape[0], N_WHEELS))  # wheel points: x = x + c wx - s wy, y = y + s wx + c wy
+        np.add(x[:, None], c * _WHEEL_X, out=w[0])
+        w[0] -= s * _WHEEL_Y
+        np.add(y[:, None], s * _WHEEL_X, out=w[1])
+        w[1] += c * _WHEEL_Y
+        ground = self.terrain.height_at_xy(w)
         sus = solve(ground)
         if idx is None:
             self.wheel_ground, self.z_body, self.pitch, self.roll = ground, sus.z_body, sus.pitch, sus.roll
