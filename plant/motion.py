@@ -34,6 +34,14 @@ def actuate(v: np.ndarray, delta_deg: np.ndarray, v_cmd: np.ndarray, delta_cmd_d
     delta_deg += (delta_cmd_deg - delta_deg) * STEER_ALPHA
 
 
+_ALPHAS = np.array([[SPEED_ALPHA], [STEER_ALPHA]])
+
+
+def actuate_both(v_delta: np.ndarray, cmd: np.ndarray) -> None:
+    """:func:`actuate` on a (2, N) array of rows (v, delta) with (2, N) commands (v_cmd, delta_cmd): one pass."""
+    v_delta += (cmd - v_delta) * _ALPHAS
+
+
 def body_rates(v: np.ndarray, delta_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Wheel speed and corner angle -> (forward speed m/s, yaw rate rad/s) of the body."""
     d = np.deg2rad(np.abs(delta_deg))

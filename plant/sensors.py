@@ -49,6 +49,7 @@ _U = (RAY_U0_M + RAY_STEP_M * np.arange(RAY_STEPS)).astype(np.float32)
 _U_CELLS = (_U / CELL_M).astype(np.float32)
 _AZ = np.deg2rad(GROUND_AZIMUTH_DEG)
 _COS_AZ, _SIN_AZ = np.cos(_AZ), np.sin(_AZ)
+_SIN_AZ_SIGNED = np.stack([-_SIN_AZ, _SIN_AZ])[:, None, :]  #: (2, 1, 12): -sa for x, +sa for y
 _DOWN = np.deg2rad(GROUND_DOWN_DEG)
 D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
 _MARGIN_M = float(_U[-1]) + 0.3
@@ -93,36 +94,37 @@ def _first_below(below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
                   z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool).
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
+    return ground_ranges_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]), z_body, pitch, roll)
 
-    The march arrays are laid out (step, ray) so every elementwise pass runs over N x 12
-    contiguous values.
+
+def ground_ranges_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: np.ndarray, pitch: np.ndarray,
+                     roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`ground_ranges` with positions ``xy`` = (x, y) and headings ``cs`` = (cos, sin) as (2, N) arrays.
+
+    x and y go through each step as one array. The march arrays are laid out (step, ray) so
+    every elementwise pass runs over N x 12 contiguous values.
     """
-    n = x.shape[0]
+    n = xy.shape[1]
     m = n * N_GROUND_RAYS
     # origins clipped so that every march sample stays on the map (PAD_M > mast offset + last step)
-    mx = clip(x + cos_h * MAST_X_M, _MAST_LO, _MAST_HI)
-    my = clip(y + sin_h * MAST_X_M, _MAST_LO, _MAST_HI)
+    mxy = clip(xy + cs * MAST_X_M, _MAST_LO, _MAST_HI)
     z0 = (z_body + MAST_HEIGHT_M + MAST_X_M * np.sin(pitch)).astype(np.float32)
-    c, s = cos_h[:, None], sin_h[:, None]
-    dx = (c * _COS_AZ - s * _SIN_AZ).astype(np.float32).reshape(m)
-    dy = (s * _COS_AZ + c * _SIN_AZ).astype(np.float32).reshape(m)
+    # ray directions (c ca - s sa, s ca + c sa), written as sums: a - b is a + (-b) exactly
+    dxy = cs[:, :, None] * _COS_AZ
+    dxy += cs[::-1, :, None] * _SIN_AZ_SIGNED
+    dxy = dxy.astype(np.float32).reshape(2, m)
     down = _DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ  # (N, 12), contiguous
     slope = np.tan(down).astype(np.float32).reshape(m)
-    ox = np.repeat(((mx - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)  # +0.5: nearest
-    oy = np.repeat(((my - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS)
-    g = np.multiply.outer(_U_CELLS, dx)
-    g += ox
-    ix = g.astype(np.int32)
-    np.multiply.outer(_U_CELLS, dy, out=g)
-    g += oy
-    iy = g.astype(np.int32)
-    iy *= N_NODES
-    iy += ix
-    gap = terrain.heights_flat.take(iy)  # (K, M) terrain heights ...
+    oxy = np.repeat(((mxy - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS, axis=1)  # nearest
+    g = np.multiply.outer(_U_CELLS, dxy)  # (K, 2, M)
+    g += oxy
+    ixy = g.astype(np.int32)
+    idx = ixy[:, 1] * N_NODES
+    idx += ixy[:, 0]
+    gap = terrain.heights_flat.take(idx)  # (K, M) terrain heights ...
     np.subtract(np.repeat(z0, N_GROUND_RAYS), gap, out=gap)
-    np.multiply.outer(_U, slope, out=g)
-    gap -= g  # ... -> ray height above the terrain
+    gap -= np.multiply.outer(_U, slope)  # ... -> ray height above the terrain
     first, hit = _first_below(gap <= 0)
     after = first > 0
     prev = first - after  # the step before the first (step 0 itself when that is the first)
@@ -133,8 +135,10 @@ def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndar
     g0 = flat.take(at).astype(np.float64)
     denom = g0 - g1
     inside = after & (denom > 0)
+    frac = np.divide(g0, denom, out=np.zeros(m), where=inside)
+    frac *= RAY_STEP_M
     u_hit = _U64.take(prev)
-    u_hit[inside] += RAY_STEP_M * (g0[inside] / denom[inside])
+    u_hit += frac  # + 0.0 where not inside (exact)
     slant = u_hit.reshape(n, N_GROUND_RAYS) / np.cos(down)
     has_return = hit.reshape(n, N_GROUND_RAYS) & (slant <= D_MAX_M)
     return slant, has_return
@@ -149,6 +153,7 @@ _PX = (LATERAL_MOUNT_XY[:, 0, None, None] + _RANGES[None, None, :] * np.cos(_ang
 _PY = (LATERAL_MOUNT_XY[:, 1, None, None] + _RANGES[None, None, :] * np.sin(_ang)).reshape(-1)
 LATERAL_POINTS = _PX.size // N_LATERAL_SENSORS  #: 8 disks per sensor
 LATERAL_POINTS_XY = np.stack([_PX, _PY], axis=1)  #: (48, 2) body-frame disk centres, sensor-major
+_PY_SIGNED = np.stack([-_PY, _PY])[:, None, :]  #: (2, 1, 48): -py for x, +py for y
 #: farthest any disk reaches from the rover centre (+ nearest-node rounding of both look-ups)
 LATERAL_REACH_M = float(np.max(np.hypot(_PX, _PY)) + LATERAL_DISK_M + 2 * CELL_M)
 
@@ -160,27 +165,29 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
     Only rovers with a collision shape within ``LATERAL_REACH_M`` of their centre (one
     clearance look-up each) have their 48 disks tested; the others read all zeros.
     """
-    n = x.shape[0]
+    return lateral_bits_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]))
+
+
+def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndarray:
+    """:func:`lateral_bits` with (2, N) positions ``xy`` and headings ``cs`` = (cos, sin)."""
+    n = xy.shape[1]
     clear = terrain.obstacle_clearance.reshape(-1)
     out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
-    cx = clip(((x - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
-    cy = clip(((y - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
-    idx = np.flatnonzero(clear.take(cy * N_NODES + cx) < LATERAL_REACH_M)
+    cxy = clip(((xy - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.int64), 0, N_NODES - 1)
+    cell = cxy[1] * N_NODES
+    cell += cxy[0]
+    idx = np.flatnonzero(clear.take(cell) < LATERAL_REACH_M)
     if not idx.size:
         return out
-    c, s, xi, yi = cos_h[idx], sin_h[idx], x[idx], y[idx]
-    gx = c[:, None] * _PX - s[:, None] * _PY
-    gx += xi[:, None]
-    gy = s[:, None] * _PX + c[:, None] * _PY
-    gy += yi[:, None]
-    gx -= ORIGIN_M - 0.5 * CELL_M
-    gy -= ORIGIN_M - 0.5 * CELL_M
-    gx *= 1.0 / CELL_M
-    gy *= 1.0 / CELL_M
-    ix = clip(gx.astype(np.int32), 0, N_NODES - 1)
-    iy = clip(gy.astype(np.int32), 0, N_NODES - 1)
-    iy *= N_NODES
-    iy += ix
-    near = clear.take(iy) < LATERAL_DISK_M
+    csi = cs[:, idx, None]
+    gxy = csi * _PX  # disk centres (c px - s py + x, s px + c py + y), as sums: a - b is a + (-b) exactly
+    gxy += csi[::-1] * _PY_SIGNED
+    gxy += xy[:, idx, None]
+    gxy -= ORIGIN_M - 0.5 * CELL_M
+    gxy *= 1.0 / CELL_M
+    ixy = clip(gxy.astype(np.int32), 0, N_NODES - 1)
+    cells = ixy[1] * N_NODES
+    cells += ixy[0]
+    near = clear.take(cells) < LATERAL_DISK_M
     out[idx] = near.reshape(idx.size, N_LATERAL_SENSORS, LATERAL_POINTS).any(axis=2)
     return out

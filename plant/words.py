@@ -23,6 +23,7 @@ from firmware_model.spec import ADC_MAX, OUT_FRAC_BITS, OUT_MAX, STEER_MAX_DEG, 
 from plant import clip
 
 _MOTOR_SCALE = 2.0 / (1 << OUT_FRAC_BITS)  #: 2 / 32768
+_COMMAND_RANGE = np.array([VMAX_M_S, STEER_MAX_DEG])  #: motor word 1, 2 full scale
 
 
 def _round_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
@@ -32,7 +33,8 @@ def _round_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
 def ground_counts(reading: np.ndarray, has_return: np.ndarray) -> np.ndarray:
     """Normalised ground readings in [0, 1] -> uint12 counts; 0 where there is no return."""
     counts = _round_clip(np.asarray(reading, dtype=np.float64) * ADC_MAX, 1, ADC_MAX)
-    return np.where(has_return, counts, 0).astype(np.int32)
+    counts *= has_return  # 0 where there is no return
+    return counts
 
 
 def speed_word(v_m_s: np.ndarray) -> np.ndarray:
@@ -44,6 +46,17 @@ def wheel_word(angle_deg: np.ndarray) -> np.ndarray:
     """Measured corner-wheel steering angle (deg, signed, + = left) -> uint12 wheel-position word."""
     a = np.asarray(angle_deg, dtype=np.float64)
     return _round_clip((a / STEER_MAX_DEG + 1.0) * (0.5 * ADC_MAX), 0, ADC_MAX)
+
+
+def proprio_words(v_m_s: np.ndarray, angle_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`speed_word`, :func:`wheel_word`) of (N,) float64 arrays, computed as one (2, N) pass."""
+    a = np.empty((2, v_m_s.shape[0]))
+    np.divide(v_m_s, VMAX_M_S, out=a[0])
+    np.divide(angle_deg, STEER_MAX_DEG, out=a[1])
+    a += 1.0
+    a *= 0.5 * ADC_MAX
+    w = _round_clip(a, 0, ADC_MAX)
+    return w[0], w[1]
 
 
 def speed_from_word(word: np.ndarray) -> np.ndarray:
@@ -66,6 +79,15 @@ def steering_command(motor_word: np.ndarray) -> np.ndarray:
     """Motor word 2 (uint16 Q15) -> steering command in [-STEER_MAX_DEG, +STEER_MAX_DEG) degrees (+ = left)."""
     w = clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
     return (w * _MOTOR_SCALE - 1.0) * STEER_MAX_DEG
+
+
+def motor_commands(motor_words: np.ndarray) -> np.ndarray:
+    """(N, 2) motor words -> (N, 2) (:func:`speed_command`, :func:`steering_command`) in one pass."""
+    w = clip(np.asarray(motor_words, dtype=np.float64), 0, OUT_MAX)
+    w *= _MOTOR_SCALE
+    w -= 1.0
+    w *= _COMMAND_RANGE
+    return w
 
 
 def motor_word_for_speed(v_m_s: float) -> int:

@@ -42,17 +42,16 @@ from firmware_model.perceptron import SensorWordsBatch
 from firmware_model.spec import CYCLE_PERIOD_S, FITNESS_STEER_ZERO_DEG, GRID_SQUARE_M, GRID_SQUARES, VMAX_M_S
 from plant import TERMINATION_CODES, clip, words
 from plant import noise as pnoise
-from plant.motion import actuate, body_rates
+from plant.motion import actuate_both, body_rates
 from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
     BODY_LENGTH_M,
         BODY_WIDTH_M,
     GROUND_NOISE_SIGMA,
-    N_WHEELS,
     WHEEL_XY,
 )
-from plant.sensors import ground_ranges, lateral_bits, reading_at
+from plant.sensors import ground_ranges_xy, lateral_bits_xy, reading_at
 from plant.suspension import solve
 from plant.terrain import Terrain
 
@@ -66,7 +65,8 @@ _POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 SPATIAL_HASH_CELL_M = 8.0
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
 OBSTACLE_MOMENT = 1e15
-_WHEEL_X, _WHEEL_Y = WHEEL_XY[:, 0].copy(), WHEEL_XY[:, 1].copy()
+_WHEEL_X = WHEEL_XY[:, 0].copy()
+_WHEEL_Y_SIGNED = np.stack([-WHEEL_XY[:, 1], WHEEL_XY[:, 1]])[:, None, :]  #: (2, 1, 6): -wy for x, +wy for y
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
 
 
@@ -113,10 +113,18 @@ class BatchPlant:
             pose_of = {t: start_pose(terrain, k) for t, k in key_of.items()}
             start_poses = np.array([pose_of[int(t)] for t in self.trials], dtype=np.float64)
         poses = np.asarray(start_poses, dtype=np.float64).reshape(n, 3)
-        self.x, self.y, self.heading = poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy()
-        self.cos_h, self.sin_h = np.cos(self.heading), np.sin(self.heading)
-        self.v = np.zeros(n)  #: wheel speed (m/s)
-        self.delta = np.zeros(n)  #: corner-wheel angle (deg, + = left)
+        # x and y (and cos, sin of the heading; wheel speed and angle) are the rows of one array
+        # each, so that the per-cycle passes treat both in one numpy call
+        self._xy = np.ascontiguousarray(poses[:, :2].T)
+        self.x, self.y = self._xy
+        self.heading = poses[:, 2].copy()
+        self._cs = np.empty((2, n))
+        self.cos_h, self.sin_h = self._cs
+        np.cos(self.heading, out=self.cos_h)
+        np.sin(self.heading, out=self.sin_h)
+        self._vd = np.zeros((2, n))
+        self.v, self.delta = self._vd  #: wheel speed (m/s), corner-wheel angle (deg, + = left)
+        self._rows = np.arange(n)
         self.forward = np.zeros(n)  #: body forward speed (m/s)
         self.done = np.zeros(n, dtype=bool)
         self.termination = np.zeros(n, dtype=np.int8)
@@ -127,7 +135,7 @@ class BatchPlant:
         self._crashed = np.zeros(n, dtype=bool)
         self._build_space(poses)
         self._update_suspension()
-        self._visit(np.arange(n))
+        self._visit(None)
 
     # --- pymunk ---------------------------------------------------------------------------
     def _build_space(self, poses: np.ndarray) -> None:
@@ -214,65 +222,69 @@ class BatchPlant:
         Only live rovers are sensed; a terminated rover reads zeros on its IR sensors (its
         words are never used: the plant ignores its motor words).
         """
-        live = None if not self.done.any() else np.flatnonzero(~self.done)
-        sel = (lambda a: a) if live is None else (lambda a: a[live])
-        slant, has_return = ground_ranges(self.terrain, sel(self.x), sel(self.y), sel(self.cos_h), sel(self.sin_h),
-                                          sel(self.z_body), sel(self.pitch), sel(self.roll))
+        if self.done.any():
+            live = np.flatnonzero(~self.done)
+            xy, cs, sel = self._xy[:, live], self._cs[:, live], (lambda a: a[live])
+        else:
+            live, xy, cs, sel = None, self._xy, self._cs, (lambda a: a)
+        slant, has_return = ground_ranges_xy(self.terrain, xy, cs, sel(self.z_body), sel(self.pitch), sel(self.roll))
         r = reading_at(slant)
         r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(sel(self.keys), self.cycle, slant.shape[1],
                                                        _NOISE_STREAM_GROUND)
         clip(r, 0.0, 1.0, out=r)
         ground = words.ground_counts(r, has_return)
-        lateral = lateral_bits(self.terrain, sel(self.x), sel(self.y), sel(self.cos_h), sel(self.sin_h))
+        lateral = lateral_bits_xy(self.terrain, xy, cs)
         if live is not None:
             ground_all = np.zeros((self.n, ground.shape[1]), dtype=ground.dtype)
             ground_all[live] = ground
             lateral_all = np.zeros((self.n, lateral.shape[1]), dtype=lateral.dtype)
             lateral_all[live] = lateral
             ground, lateral = ground_all, lateral_all
-        return SensorWordsBatch(ground=ground, lateral=lateral, speed=words.speed_word(self.forward),
-                                wheel=words.wheel_word(self.delta))
+        speed, wheel = words.proprio_words(self.forward, self.delta)
+        return SensorWordsBatch(ground=ground, lateral=lateral, speed=speed, wheel=wheel)
 
     def step(self, motor_words: np.ndarray) -> None:
         """Apply (N, 2) motor words (speed, steering) for one cycle; terminated rovers ignore theirs."""
         m = np.asarray(motor_words).reshape(self.n, 2)
+        any_done = bool(self.done.any())
         live = ~self.done
-        actuate(self.v, self.delta, words.speed_command(m[:, 0]), words.steering_command(m[:, 1]))
-        self.v[~live] = 0.0
-        self.delta[~live] = 0.0
+        actuate_both(self._vd, words.motor_commands(m).T)
+        if any_done:
+            self._vd[:, self.done] = 0.0
         fwd, omega = body_rates(self.v, self.delta)
         self.forward = fwd
         # planar motion (what Chipmunk's integrator would do for a free body: p += v dt, a += w dt)
-        self.x += fwd * self.cos_h * CYCLE_PERIOD_S
-        self.y += fwd * self.sin_h * CYCLE_PERIOD_S
+        self._xy += fwd * self._cs * CYCLE_PERIOD_S  # x += fwd cos dt, y += fwd sin dt
         self.heading += omega * CYCLE_PERIOD_S
-        self.cos_h = np.cos(self.heading)
-        self.sin_h = np.sin(self.heading)
+        np.cos(self.heading, out=self.cos_h)
+        np.sin(self.heading, out=self.sin_h)
         self._write_poses()
         self.space.step(CYCLE_PERIOD_S)
         self.cycle += 1
         self._update_suspension()
         self._terminate(live)
-        alive = ~self.done
         sp = clip(fwd * (1.0 / VMAX_M_S), 0.0, 1.0)
         st = clip(1.0 - np.abs(self.delta) * (1.0 / FITNESS_STEER_ZERO_DEG), 0.0, 1.0)
-        self.fitness_sum += np.where(alive, sp * st, 0.0)
+        sp *= st
         self.cycles_run += live
-        self._visit(np.flatnonzero(alive))
+        if self.done.any():
+            alive = ~self.done
+            self.fitness_sum += np.where(alive, sp, 0.0)
+            self._visit(np.flatnonzero(alive))
+        else:
+            self.fitness_sum += sp
+            self._visit(None)
 
     def _update_suspension(self) -> None:
         """Rocker-bogie of the live rovers (terminated rovers keep their last state)."""
         if self.done.any():
             idx = np.flatnonzero(~self.done)
-            x, y, c, s = self.x[idx], self.y[idx], self.cos_h[idx], self.sin_h[idx]
+            xy, cs = self._xy[:, idx], self._cs[:, idx]
         else:
-            idx, x, y, c, s = None, self.x, self.y, self.cos_h, self.sin_h
-        c, s = c[:, None], s[:, None]
-        w = np.empty((2, x.shape[0], N_WHEELS))  # wheel points: x = x + c wx - s wy, y = y + s wx + c wy
-        np.add(x[:, None], c * _WHEEL_X, out=w[0])
-        w[0] -= s * _WHEEL_Y
-        np.add(y[:, None], s * _WHEEL_X, out=w[1])
-        w[1] += c * _WHEEL_Y
+            idx, xy, cs = None, self._xy, self._cs
+        # wheel points (x + c wx - s wy, y + s wx + c wy), as sums: a - b is a + (-b) exactly
+        w = xy[:, :, None] + cs[:, :, None] * _WHEEL_X
+        w += cs[::-1, :, None] * _WHEEL_Y_SIGNED
         ground = self.terrain.height_at_xy(w)
         sus = solve(ground)
         if idx is None:
@@ -286,6 +298,8 @@ class BatchPlant:
         self.over_hole[idx], self.over_limit[idx] = sus.over_hole, sus.over_limit
 
     def _terminate(self, live: np.ndarray) -> None:
+        if not (live & (self._crashed | self.over_hole | self.over_limit)).any():
+            return  # (the usual cycle: nobody ends)
         crash = live & self._crashed
         hole = live & ~crash & self.over_hole
         tip = live & ~crash & ~hole & self.over_limit
@@ -301,10 +315,13 @@ class BatchPlant:
             self._in_space[i] = False
         self._refresh_order()
 
-    def _visit(self, idx: np.ndarray) -> None:
-        sx = clip((self.x[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
-        sy = clip((self.y[idx] * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
-        self.visited[idx, sx * GRID_SQUARES + sy] = True
+    def _visit(self, idx: np.ndarray | None) -> None:
+        """Mark the squares under rovers ``idx`` (None: every rover)."""
+        xy, rows = (self._xy, self._rows) if idx is None else (self._xy[:, idx], idx)
+        sxy = clip((xy * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
+        cell = sxy[0] * GRID_SQUARES
+        cell += sxy[1]
+        self.visited[rows, cell] = True
 
     # --- outcome --------------------------------------------------------------------------
     @property
