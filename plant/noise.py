@@ -71,15 +71,25 @@ def _splitmix64_inplace(z: np.ndarray) -> np.ndarray:
 
 def cycle_normals(keys: np.ndarray, cycle: int, channels: int, stream: int) -> np.ndarray:
     """(N, channels) unit-variance noise for ``cycle``: a pure function of (key, cycle, stream, channel)."""
-    salt = np.uint64((int(cycle) * int(_C1) + int(stream) * int(_C2)) & 0xFFFFFFFFFFFFFFFF)  # wrapping, as uint64
-    base = _splitmix64_inplace(np.bitwise_xor(keys, salt, dtype=np.uint64))
-    h = _splitmix64_inplace(base[:, None] + _channel_offsets(channels))
+    return cycle_normals_block(keys, cycle, 1, channels, stream)[0]
+
+
+def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int, stream: int) -> np.ndarray:
+    """(cycles, N, channels): :func:`cycle_normals` of ``cycle``, ``cycle + 1``, ... in one pass.
+
+    Every value is the same pure function of (key, cycle, stream, channel), so a block
+    equals the cycles one by one, bit for bit (integer hashing, then elementwise float ops).
+    """
+    salt = np.array([(c * int(_C1) + int(stream) * int(_C2)) & 0xFFFFFFFFFFFFFFFF
+                     for c in range(int(cycle), int(cycle) + int(cycles))], dtype=np.uint64)  # wrapping, as uint64
+    base = _splitmix64_inplace(np.bitwise_xor(np.asarray(keys, dtype=np.uint64)[None, :], salt[:, None]))
+    h = _splitmix64_inplace(base[:, :, None] + _channel_offsets(channels))
     # the four 16-bit fields of each hash (little-endian uint16 view: low field first), summed in
     # float64 -- exact: every partial sum is an integer < 2**18
-    f = h.view(np.uint16).reshape(h.shape[0], channels, 4)
-    s = np.add(f[:, :, 0], f[:, :, 1], dtype=np.float64)
-    s += f[:, :, 2]
-    s += f[:, :, 3]
+    f = h.view(np.uint16).reshape((*h.shape, 4))
+    s = np.add(f[..., 0], f[..., 1], dtype=np.float64)
+    s += f[..., 2]
+    s += f[..., 3]
     # four U[0, 65535] -> mean 131070, variance 4 * (65536**2 - 1) / 12
     s -= 131070.0
     s *= 1.0 / 37837.22
@@ -88,6 +98,6 @@ def cycle_normals(keys: np.ndarray, cycle: int, channels: int, stream: int) -> n
 
 @functools.lru_cache(maxsize=8)
 def _channel_offsets(channels: int) -> np.ndarray:
-    offsets = np.arange(1, channels + 1, dtype=np.uint64)[None, :]
+    offsets = np.arange(1, channels + 1, dtype=np.uint64)
     offsets.setflags(write=False)
     return offsets

@@ -49,6 +49,7 @@ from plant.rover import (
     BODY_LENGTH_M,
         BODY_WIDTH_M,
     GROUND_NOISE_SIGMA,
+    N_GROUND_RAYS,
     WHEEL_XY,
 )
 from plant.sensors import ground_ranges_xy, lateral_bits_xy, reading_at
@@ -61,6 +62,8 @@ _ROVER_FILTER = pymunk.ShapeFilter(categories=0b01, mask=0b10)
 _OBSTACLE_FILTER = pymunk.ShapeFilter(categories=0b10, mask=0b01)
 START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
 _NOISE_STREAM_GROUND = 1
+_NOISE_BLOCK_MAX_CYCLES = 64  #: ground noise is drawn for up to this many cycles ahead ...
+_NOISE_BLOCK_VALUES = 65536  #: ... and at most this many values per block
 _POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 SPATIAL_HASH_CELL_M = 8.0
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
@@ -125,6 +128,8 @@ class BatchPlant:
         self._vd = np.zeros((2, n))
         self.v, self.delta = self._vd  #: wheel speed (m/s), corner-wheel angle (deg, + = left)
         self._rows = np.arange(n)
+        self._noise_block = max(1, min(_NOISE_BLOCK_MAX_CYCLES, _NOISE_BLOCK_VALUES // (n * N_GROUND_RAYS)))
+        self._noise, self._noise_start = np.empty((0, n, N_GROUND_RAYS)), 0
         self.forward = np.zeros(n)  #: body forward speed (m/s)
         self.done = np.zeros(n, dtype=bool)
         self.termination = np.zeros(n, dtype=np.int8)
@@ -229,8 +234,7 @@ class BatchPlant:
             live, xy, cs, sel = None, self._xy, self._cs, (lambda a: a)
         slant, has_return = ground_ranges_xy(self.terrain, xy, cs, sel(self.z_body), sel(self.pitch), sel(self.roll))
         r = reading_at(slant)
-        r += GROUND_NOISE_SIGMA * pnoise.cycle_normals(sel(self.keys), self.cycle, slant.shape[1],
-                                                       _NOISE_STREAM_GROUND)
+        r += GROUND_NOISE_SIGMA * sel(self._ground_noise())
         clip(r, 0.0, 1.0, out=r)
         ground = words.ground_counts(r, has_return)
         lateral = lateral_bits_xy(self.terrain, xy, cs)
@@ -242,6 +246,15 @@ class BatchPlant:
             ground, lateral = ground_all, lateral_all
         speed, wheel = words.proprio_words(self.forward, self.delta)
         return SensorWordsBatch(ground=ground, lateral=lateral, speed=speed, wheel=wheel)
+
+    def _ground_noise(self) -> np.ndarray:
+        """(N, 12) ground-sensor noise of this cycle, from blocks of cycles computed ahead (same values)."""
+        k = self.cycle - self._noise_start
+        if not 0 <= k < self._noise.shape[0]:
+            self._noise_start, k = self.cycle, 0
+            self._noise = pnoise.cycle_normals_block(self.keys, self.cycle, self._noise_block, N_GROUND_RAYS,
+                                                     _NOISE_STREAM_GROUND)
+        return self._noise[k]
 
     def step(self, motor_words: np.ndarray) -> None:
         """Apply (N, 2) motor words (speed, steering) for one cycle; terminated rovers ignore theirs."""
