@@ -58,6 +58,8 @@ _U64 = _U.astype(np.float64)
 _POW2_F32 = (2.0 ** np.arange(RAY_STEPS)).astype(np.float32)
 _LOWEST_BIT = np.array([0] + [(v & -v).bit_length() - 1 for v in range(1, 1 << RAY_STEPS)], dtype=np.intp)
 _BITS_SEARCH_MIN_RAYS = 256  #: from this many rays on, _first_below uses the bit form instead of argmax
+_TWO_STAGE_MIN_RAYS = 256  #: from this many rays on, steps >= _STAGE1_STEPS are marched only where needed
+_STAGE1_STEPS = 8  #: on flat ground a ray is below the terrain at step 6 or 7 (97 % of rays on the arenas)
 D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
 
 
@@ -92,6 +94,20 @@ def _first_below(below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _LOWEST_BIT.take(bits), bits > 0
 
 
+def _march(terrain: Terrain, steps: slice, dxy: np.ndarray, oxy: np.ndarray, z0: np.ndarray,
+           slope: np.ndarray) -> np.ndarray:
+    """(k, M) height of the rays above the terrain at march ``steps`` (nearest node); per-ray inputs (2, M) / (M,)."""
+    g = np.multiply.outer(_U_CELLS[steps], dxy)  # (k, 2, M)
+    g += oxy
+    ixy = g.astype(np.int32)
+    idx = ixy[:, 1] * N_NODES
+    idx += ixy[:, 0]
+    gap = terrain.heights_flat.take(idx)  # terrain heights ...
+    np.subtract(z0, gap, out=gap)
+    gap -= np.multiply.outer(_U[steps], slope)  # ... -> ray height above the terrain
+    return gap
+
+
 def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
                   z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
@@ -117,14 +133,17 @@ def ground_ranges_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: n
     down = _DOWN - pitch[:, None] * _COS_AZ - roll[:, None] * _SIN_AZ  # (N, 12), contiguous
     slope = np.tan(down).astype(np.float32).reshape(m)
     oxy = np.repeat(((mxy - ORIGIN_M) * (1.0 / CELL_M) + 0.5).astype(np.float32), N_GROUND_RAYS, axis=1)  # nearest
-    g = np.multiply.outer(_U_CELLS, dxy)  # (K, 2, M)
-    g += oxy
-    ixy = g.astype(np.int32)
-    idx = ixy[:, 1] * N_NODES
-    idx += ixy[:, 0]
-    gap = terrain.heights_flat.take(idx)  # (K, M) terrain heights ...
-    np.subtract(np.repeat(z0, N_GROUND_RAYS), gap, out=gap)
-    gap -= np.multiply.outer(_U, slope)  # ... -> ray height above the terrain
+    z0 = np.repeat(z0, N_GROUND_RAYS)
+    if m < _TWO_STAGE_MIN_RAYS:
+        gap = _march(terrain, slice(None), dxy, oxy, z0, slope)
+    else:  # most rays are below the terrain by step 7: march the last steps only for the others
+        gap = np.empty((RAY_STEPS, m), dtype=np.float32)
+        gap[:_STAGE1_STEPS] = _march(terrain, slice(0, _STAGE1_STEPS), dxy, oxy, z0, slope)
+        rest = np.flatnonzero(~(gap[:_STAGE1_STEPS] <= 0).any(axis=0))
+        gap[_STAGE1_STEPS:] = 1.0  # never read for rays already below (their first step is earlier)
+        if rest.size:
+            gap[_STAGE1_STEPS:, rest] = _march(terrain, slice(_STAGE1_STEPS, None), dxy[:, rest], oxy[:, rest],
+                                               z0[rest], slope[rest])
     first, hit = _first_below(gap <= 0)
     after = first > 0
     prev = first - after  # the step before the first (step 0 itself when that is the first)
