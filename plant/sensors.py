@@ -171,6 +171,7 @@ _ang = np.deg2rad(LATERAL_AXIS_DEG)[:, None, None] + _SPREAD[None, :, None]  # (
 _PX = (LATERAL_MOUNT_XY[:, 0, None, None] + _RANGES[None, None, :] * np.cos(_ang)).reshape(-1)
 _PY = (LATERAL_MOUNT_XY[:, 1, None, None] + _RANGES[None, None, :] * np.sin(_ang)).reshape(-1)
 LATERAL_POINTS = _PX.size // N_LATERAL_SENSORS  #: 8 disks per sensor
+assert LATERAL_POINTS == 8, "lateral_bits_xy reads a sensor's disk flags as one 8-byte word"
 LATERAL_POINTS_XY = np.stack([_PX, _PY], axis=1)  #: (48, 2) body-frame disk centres, sensor-major
 _PY_SIGNED = np.stack([-_PY, _PY])[:, None, :]  #: (2, 1, 48): -py for x, +py for y
 #: farthest any disk reaches from the rover centre (+ nearest-node rounding of both look-ups)
@@ -207,6 +208,7 @@ def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndar
     ixy = clip(gxy.astype(np.int32), 0, N_NODES - 1)
     cells = ixy[1] * N_NODES
     cells += ixy[0]
-    near = clear.take(cells) < LATERAL_DISK_M
-    out[idx] = near.reshape(idx.size, N_LATERAL_SENSORS, LATERAL_POINTS).any(axis=2)
+    near = clear.take(cells) < LATERAL_DISK_M  # (k, 48) bool, sensor-major
+    # any of a sensor's 8 disks: its 8 flag bytes read as one word (= any(axis=2), without a per-row loop)
+    out[idx] = near.reshape(idx.size, N_LATERAL_SENSORS, LATERAL_POINTS).view(np.uint64)[:, :, 0] != 0
     return out

@@ -37,6 +37,7 @@ from plant.rover import (
     FRONT_X_M,
     HOLE_DEPTH_M,
     MIDDLE_X_M,
+    N_WHEELS,
     REAR_X_M,
     ROCKER_LIMIT_DEG,
     ROCKER_PIVOT_XZ,
@@ -96,5 +97,7 @@ def solve(ground_z: np.ndarray) -> Suspension:
     tilt_cos = np.cos(pitch) * np.cos(roll)
     over_limit = ((tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=0)
                   | (np.abs(rock) > _ROCKER_LIMIT))
-    over_hole = (g < HOLE_DEPTH_M).any(axis=1)
+    low = np.zeros((g.shape[0], 8), dtype=bool)  # the 6 wheels' flags + 2 pad bytes: one word per rover
+    np.less(g, HOLE_DEPTH_M, out=low[:, :N_WHEELS])
+    over_hole = low.view(np.uint64)[:, 0] != 0  # = any(axis=1)
     return Suspension(z_body, pitch, roll, bogie.T, np.multiply.outer(rock, _ROCKER_SIGNS), over_hole, over_limit)
