@@ -6,7 +6,9 @@ hash of those three; everything random about the trial derives from the key alon
 * the start pose: a ``numpy.random.Generator(Philox(key))`` per trial (drawn once, at set-up);
 * per-cycle sensor noise: ``splitmix64(key, cycle, channel)`` -- a pure function of the
   counters, evaluated as array code over all rovers, so rover r's noise in cycle c is the
-  same whether it runs alone or among thousands, in any process.
+  same whether it runs alone or among thousands, in any process. Being a pure function, it
+  can be computed for a block of cycles at once (:func:`cycle_normals_block`; the plant
+  draws its ground noise that way), with the same bits as cycle by cycle.
 
 Gaussian-like noise is the sum of four 16-bit uniforms of one 64-bit hash, centred and
 scaled to unit variance (Irwin-Hall, bounded at +-3.46 sigma).

@@ -13,6 +13,12 @@ noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). No hit wit
 553 cm (holes, cliffs, beyond the march) = no return = count 0. Flat ground: d = 3.11 m,
 r = 0.18; a rock cutting d to 2.4 m: r = 0.31.
 
+How the march is computed (the result is the same as marching all 14 steps of every ray):
+for many rays (``_TWO_STAGE_MIN_RAYS``) steps 0..7 go first and steps 8..13 only for the rays
+not yet below the terrain (97 % are below by step 7), and the first step below is found
+from the flags as a bit pattern (:func:`_first_below`); positions and headings enter as
+(2, N) arrays (x, y) and (cos, sin) so both coordinates share each numpy pass.
+
 Lateral sensors (Sharp GP2Y3A003-like, binary): each is a 3 m cone of 33 deg; it fires
 when any collision shape (rock or wall; holes are invisible to it) intrudes. The cone is
 covered by ``LATERAL_POINTS`` disks (2 rays x 4 ranges, radius ``LATERAL_DISK_M``) tested

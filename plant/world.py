@@ -19,9 +19,15 @@ Space formed ~5,000 filtered pairs per step for 100 genomes starting trial i fro
 pose, 2.5 ms/step at N = 1000; this layout: ~0.5 ms). Crash = a ``begin`` callback (one
 Python call per contact event; the contact is not solved); the rover is then removed from
 the Space. Nothing couples rovers: no rover-rover shape pairs, no shared solver state, all
-per-rover work elementwise numpy on contiguous arrays, per-cycle noise counter-based
-(:mod:`plant.noise`). Trial r's result depends only on (terrain, seed, trial index, its
-motor words) -- the same alone, in any batch, in any process.
+per-rover work elementwise numpy (transcendentals on contiguous arrays), per-cycle noise counter-based
+(:mod:`plant.noise`; drawn in blocks of cycles ahead, same values). Trial r's result
+depends only on (terrain, seed, trial index, its motor words) -- the same alone, in any
+batch, in any process.
+
+State layout (for speed, not meaning): x and y, cos and sin of the heading, wheel speed and
+corner angle are the two rows of one (2, N) array each (``self.x`` etc. are views), so most
+per-cycle passes treat both with one numpy call -- the N = 1 (HIL) plant is dominated by
+the number of calls, not by their size.
 
 Fitness (paper eq. 2): per cycle ``Sp * St`` with ``Sp = clip(forward speed / VMAX, 0, 1)``
 and ``St = clip(1 - |wheel angle| / 30 deg, 0, 1)``, added while the rover is alive at the
