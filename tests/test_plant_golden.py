@@ -5,7 +5,9 @@ The digests were generated once from the plant as committed before any speed wor
 a final pose, a termination, a sensor word or the live rovers' float state fails. A
 10-run evolution ran on that plant: its genomes and results stay valid only while this
 holds. Regenerate (only for an intended physics change) with
-``.venv/bin/python tests/test_plant_golden.py``.
+``.venv/bin/python tests/test_plant_golden.py``. The digests pin this project's environment
+(numpy 2.4.6 on x86-64 with AVX-512: numpy's sin/cos/tan/arctan2 may differ in the last bit
+on another CPU or numpy build, which would move every digest at once).
 
 Covered: random genomes from fixed seeds plus hand-made ones (forward avoider, straight
 full speed, hard left turn, reverse) on all three terrains, two seeds, 500 cycles (crashes,
