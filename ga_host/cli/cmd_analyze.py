@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ga_host.cli.registry import Registry, UserError, print_json
+from ga_host.cli.outputs import finish_analysis
+from ga_host.cli.registry import Registry, UserError
 
 GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6)"
 
@@ -62,7 +63,7 @@ def _check_sizes(trials: int, cycles: int | None) -> None:
 
 
 def run_robustness(args: argparse.Namespace) -> int:
-    from ga_host.analyses import load_controllers, robustness, robustness_table, write_outputs
+    from ga_host.analyses import load_controllers, robustness, robustness_table
     from ga_host.ga import TERRAINS
     from ga_host.plots import plot_robustness
 
@@ -81,18 +82,11 @@ def run_robustness(args: argparse.Namespace) -> int:
     finally:
         ev.close()
     md, csv = robustness_table(res)
-    paths = write_outputs(args.out, res, md, csv)
-    plot_robustness(res, args.out)
-    if args.json:
-        print_json({**res, "outputs": paths})
-    else:
-        print(md, end="")
-        print(f"wrote {paths['png']} and its table {paths['table_md']}")
-    return 0
+    return finish_analysis(args, res, md, csv, lambda out: plot_robustness(res, out))
 
 
 def run_threshold_swap(args: argparse.Namespace) -> int:
-    from ga_host.analyses import runs_curves, threshold_swap, threshold_swap_table, write_outputs
+    from ga_host.analyses import runs_curves, threshold_swap, threshold_swap_table
     from ga_host.ga import TERRAINS
     from ga_host.plots import plot_threshold_swap
     from ga_host.rundir import RunDir, RunDirError
@@ -117,11 +111,4 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
     finally:
         ev.close()
     md, csv = threshold_swap_table(res)
-    paths = write_outputs(args.out, res, md, csv)
-    plot_threshold_swap(res, curves, args.out)
-    if args.json:
-        print_json({**res, "outputs": paths})
-    else:
-        print(md, end="")
-        print(f"wrote {paths['png']} and its table {paths['table_md']}")
-    return 0
+    return finish_analysis(args, res, md, csv, lambda out: plot_threshold_swap(res, curves, out))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ga_host.cli.registry import Registry, UserError, print_json
+from ga_host.cli.outputs import finish_analysis
+from ga_host.cli.registry import Registry, UserError
 
 
 def register(reg: Registry) -> None:
@@ -18,7 +19,7 @@ def register(reg: Registry) -> None:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    from ga_host.analyses import curves_table, runs_curves, write_outputs
+    from ga_host.analyses import curves_table, runs_curves
     from ga_host.plots import plot_curves
     from ga_host.rundir import RunDirError
 
@@ -27,11 +28,4 @@ def run_plot(args: argparse.Namespace) -> int:
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
     md, csv = curves_table(res)
-    paths = write_outputs(args.out, res, md, csv)
-    plot_curves(res, args.out, args.title)
-    if args.json:
-        print_json({**res, "outputs": paths})
-    else:
-        print(md, end="")
-        print(f"wrote {paths['png']} and its table {paths['table_md']}")
-    return 0
+    return finish_analysis(args, res, md, csv, lambda out: plot_curves(res, out, args.title))

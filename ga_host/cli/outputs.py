@@ -1,0 +1,25 @@
+"""The shared ending of the analysis commands (plot, robustness, threshold swap): files, then stdout."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import Any
+
+from ga_host.cli.registry import print_json
+
+
+def finish_analysis(args: argparse.Namespace, res: dict[str, Any], md: str, csv: str,
+                    plot: Callable[[str], None]) -> int:
+    """Write the PNG (``plot(path)``) and the .md/.csv/.json tables beside ``args.out``, then print
+    one JSON object (``--json``) or the markdown table and the paths written."""
+    from ga_host.analyses import write_outputs
+
+    paths = write_outputs(args.out, res, md, csv)
+    plot(args.out)
+    if args.json:
+        print_json({**res, "outputs": paths})
+    else:
+        print(md, end="")
+        print(f"wrote {paths['png']} and its table {paths['table_md']}")
+    return 0
