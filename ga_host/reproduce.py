@@ -85,6 +85,21 @@ def _run_evolutions(jobs: list[tuple[Path, list[str]]], args: argparse.Namespace
                 print(f"reproduce: {d} done", file=sys.stderr, flush=True)
 
 
+def swap_choice(dirs: list[str]) -> tuple[str, int, int]:
+    """Fig. 6's subject: the run and early generation H (<= half the run) whose best individual's threshold
+    differs most from the final best's -- the co-evolution the swap test probes; ties to the first run."""
+    best = (-1.0, dirs[0], 0, 0)
+    for d in dirs:
+        rows = RunDir(d).read_rows()
+        last = int(rows[-1]["generation"])
+        early = [r for r in rows if int(r["generation"]) <= last // 2]
+        h = max(early, key=lambda r: abs(r["best_threshold"] - rows[-1]["best_threshold"]))
+        gap = abs(h["best_threshold"] - rows[-1]["best_threshold"])
+        if gap > best[0]:
+            best = (gap, d, last, int(h["generation"]))
+    return best[1], best[2], best[3]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = "python -m ga_host.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
@@ -117,9 +132,7 @@ def main(argv: list[str] | None = None) -> int:
                   str(args.robust_cycles), "--seed", str(args.analysis_seed), *ev,
                   "--out", str(docs / "fig5_robustness.png")]), "robustness")
     t_robust = time.perf_counter() - t1
-    best_dir = max(dirs, key=lambda d: RunDir(d).read_rows()[-1]["best"])
-    last = RunDir(best_dir).last_generation()
-    mid = min(49, last // 2)
+    best_dir, last, mid = swap_choice(dirs)
     t2 = time.perf_counter()
     _check(rover(["analyze", "threshold-swap", best_dir, "--gen", str(last), "--threshold-of", str(mid),
                   "--trials", str(args.swap_trials), "--seed", str(args.analysis_seed), *ev,

@@ -35,3 +35,22 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     before = (runs / "seed_01" / "generations.csv").read_text()
     assert reproduce(argv) == 0
     assert (runs / "seed_01" / "generations.csv").read_text() == before
+
+
+def test_swap_choice_picks_the_largest_threshold_change(tmp_path):
+    """Fig. 6 goes to the run and early generation whose best's threshold differs most from the final one."""
+    from ga_host.reproduce import swap_choice
+    from ga_host.rundir import RunDir
+
+    def run(name: str, thresholds: list[float]) -> str:
+        rows = [{"generation": g, "best": 0.5, "mean": 0.3, "std": 0.1, "best_threshold": t,
+                 "mean_threshold": t, "seconds": 1.0} for g, t in enumerate(thresholds)]
+        d = tmp_path / name
+        d.mkdir()
+        RunDir(d).write_rows(rows)
+        return str(d)
+
+    flat = run("flat", [0.3] * 10)
+    moving = run("moving", [0.3, 0.8, 0.9, 0.7, 0.4, 0.95, 0.25, 0.25, 0.25, 0.25])  # gen 5 is past half
+    assert swap_choice([flat, moving]) == (moving, 9, 2)
+    assert swap_choice([flat]) == (flat, 9, 0)
