@@ -30,6 +30,7 @@ overshoot is skipped), so the counts are exactly 37 / 37 / 91:
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -238,6 +239,12 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
         sy, sx = _window(cx, cy, r + CLEARANCE_CAP_M)
         d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) - r
         np.minimum(clear[sy, sx], d, out=clear[sy, sx])
+    return _assemble(name, seed, h, clear, rocks, holes, walls, covered)
+
+
+def _assemble(name: str, seed: int, h: np.ndarray, clear: np.ndarray, rocks: list, holes: list, walls: list,
+              covered: Iterable[tuple[int, int]]) -> Terrain:
+    """The :class:`Terrain` of a generated or hand-built arena (arrays in their stored dtypes and shapes)."""
     squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
     for ix, iy in covered:
         squares[ix, iy] = True
@@ -281,15 +288,4 @@ def flat_terrain(height_fn=None, rocks=(), holes=(), walls=(), name: str = "scen
     covered: set[tuple[int, int]] = set()
     for o in list(rocks) + list(holes):
         covered |= disk_squares(o[0], o[1], o[2])
-    squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
-    for ix, iy in covered:
-        squares[ix, iy] = True
-    return Terrain(
-        name=name, seed=0,
-        heights=np.ascontiguousarray(h, dtype=np.float32),
-        obstacle_clearance=np.ascontiguousarray(np.clip(clear, 0.0, CLEARANCE_CAP_M), dtype=np.float32),
-        rocks=np.array(rocks, dtype=np.float64).reshape(-1, 4),
-        holes=np.array(holes, dtype=np.float64).reshape(-1, 3),
-        walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
-        obstacle_squares=squares,
-    )
+    return _assemble(name, 0, h, clear, rocks, holes, walls, covered)
