@@ -165,8 +165,13 @@ def bench_virtual(frames: int, pings: int) -> dict[str, float]:
 # --- broker --------------------------------------------------------------------------
 def start_broker() -> tuple[subprocess.Popen, int]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     line = ""
     while "serving" not in line:
         line = proc.stderr.readline()
@@ -177,8 +182,9 @@ def start_broker() -> tuple[subprocess.Popen, int]:
 
 def child(mode: str, url: str, *args: str) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    p = subprocess.Popen([sys.executable, "-c", CHILD, mode, url, *args], stdout=subprocess.PIPE, text=True,
-                         env=env, cwd=ROOT)
+    p = subprocess.Popen(
+        [sys.executable, "-c", CHILD, mode, url, *args], stdout=subprocess.PIPE, text=True, env=env, cwd=ROOT
+    )
     if p.stdout.readline().strip() != "ready":
         raise RuntimeError(f"{mode} child failed")
     time.sleep(0.05)  # past the broker's rawmode grace
@@ -261,23 +267,34 @@ def main() -> int:
         broker.terminate()
         broker.wait(10)
     med = {k: {f: statistics.median(run[f] for run in v) for f in v[0]} for k, v in runs.items()}
-    result = {"medians": med, "runs": args.runs, "frames": args.frames, "pings": args.pings, "cycles": args.cycles,
-              "cpus": os.cpu_count()}
+    result = {
+        "medians": med,
+        "runs": args.runs,
+        "frames": args.frames,
+        "pings": args.pings,
+        "cycles": args.cycles,
+        "cpus": os.cpu_count(),
+    }
     if args.json:
         print(json.dumps(result, indent=2, sort_keys=True))
         return 0
     print(f"medians of {args.runs} runs ({os.cpu_count()} CPUs)")
     c = med["codec_us_per_cycle"]
-    print(f"one cycle (4 sensor frames + 1 command) encoded, E2E-protected, checked, decoded: "
-          f"{c['cycle_with_e2e_us']:.1f} us")
-    print(f"bare codecs, same 5 frames, pack+unpack: generated {c['generated_codec_us']:.1f} us   "
-          f"cantools {c['cantools_codec_us']:.1f} us")
+    print(
+        f"one cycle (4 sensor frames + 1 command) encoded, E2E-protected, checked, decoded: "
+        f"{c['cycle_with_e2e_us']:.1f} us"
+    )
+    print(
+        f"bare codecs, same 5 frames, pack+unpack: generated {c['generated_codec_us']:.1f} us   "
+        f"cantools {c['cantools_codec_us']:.1f} us"
+    )
     for k in ("virtual", "broker"):
         m = med[k]
-        print(f"{k:<8} one way {m['frames_per_s']:>9.0f} frames/s   round trip p50 {m['rtt_p50_us']:.0f} us  "
-              f"p99 {m['rtt_p99_us']:.0f} us")
-    print(f"broker closed loop (4 sensor frames + 1 command): {med['broker']['closed_loop_cycles_per_s']:.0f} "
-          "cycles/s")
+        print(
+            f"{k:<8} one way {m['frames_per_s']:>9.0f} frames/s   round trip p50 {m['rtt_p50_us']:.0f} us  "
+            f"p99 {m['rtt_p99_us']:.0f} us"
+        )
+    print(f"broker closed loop (4 sensor frames + 1 command): {med['broker']['closed_loop_cycles_per_s']:.0f} cycles/s")
     return 0
 
 

@@ -57,8 +57,10 @@ def main() -> None:
         live_frac = statistics.median(r[2] / r[1] for r in runs)
         cpu = statistics.median(r[1] / r[3] for r in runs)
         rates[n] = raw
-        print(f"N={n:5d}: {wall:7.3f} s median of {args.repeats} | {raw:11,.0f} rover-cycles/s raw "
-              f"| {live:11,.0f} live ({100 * live_frac:.0f}% of rover-cycles live) | {cpu:11,.0f} per CPU-second")
+        print(
+            f"N={n:5d}: {wall:7.3f} s median of {args.repeats} | {raw:11,.0f} rover-cycles/s raw "
+            f"| {live:11,.0f} live ({100 * live_frac:.0f}% of rover-cycles live) | {cpu:11,.0f} per CPU-second"
+        )
     if 1 in rates and 1000 in rates:
         print(f"N=1000 / N=1 per-rover-cycle speed-up: {rates[1000] / rates[1]:.1f}x")
     if args.profile:

@@ -55,9 +55,13 @@ def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float
             res = ev.evaluate(genomes, args.terrain, args.trials, args.cycles, 100 + rep)
             times.append(time.perf_counter() - t)
             cpus.append(_cpu_seconds(ev) - c)
-            print(f"  workers={workers} repeat {rep}: {times[-1]:.2f} s wall, {cpus[-1]:.2f} s CPU "
-                  f"(mean cycles run {np.mean(res.cycles_run):.0f}, best {fitness_of(res).max():.3f}, "
-                  f"load {os.getloadavg()[0]:.1f})", file=sys.stderr, flush=True)
+            print(
+                f"  workers={workers} repeat {rep}: {times[-1]:.2f} s wall, {cpus[-1]:.2f} s CPU "
+                f"(mean cycles run {np.mean(res.cycles_run):.0f}, best {fitness_of(res).max():.3f}, "
+                f"load {os.getloadavg()[0]:.1f})",
+                file=sys.stderr,
+                flush=True,
+            )
     finally:
         ev.close()
     return times, warm, cpus
@@ -72,16 +76,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--terrain", default="original")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=default_workers(), help="the 'all cores' figure (default: all)")
-    p.add_argument("--start-method", choices=("forkserver", "spawn", "fork"), help="pool start method "
-                   "(default: the evaluator's, forkserver)")
+    p.add_argument(
+        "--start-method",
+        choices=("forkserver", "spawn", "fork"),
+        help="pool start method (default: the evaluator's, forkserver)",
+    )
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    out = {"population": args.population, "trials": args.trials, "cycles": args.cycles, "terrain": args.terrain,
-           "repeats": args.repeats, "results": {}}
+    out = {
+        "population": args.population,
+        "trials": args.trials,
+        "cycles": args.cycles,
+        "terrain": args.terrain,
+        "repeats": args.repeats,
+        "results": {},
+    }
     for w in sorted({1, args.workers}):
         times, warm, cpus = time_generations(w, args)
-        out["results"][str(w)] = {"median_s": statistics.median(times), "runs_s": times, "warmup_s": warm,
-                                  "median_cpu_s": statistics.median(cpus), "cpu_s": cpus}
+        out["results"][str(w)] = {
+            "median_s": statistics.median(times),
+            "runs_s": times,
+            "warmup_s": warm,
+            "median_cpu_s": statistics.median(cpus),
+            "cpu_s": cpus,
+        }
     one = out["results"]["1"]["median_s"]
     alln = out["results"][str(args.workers)]["median_s"]
     out["speedup"] = one / alln
@@ -90,15 +108,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"generation = {args.population} genomes x {args.trials} trials x {args.cycles} cycles "
-              f"({rover_cycles:,} rover-cycles max) on {args.terrain}")
+        print(
+            f"generation = {args.population} genomes x {args.trials} trials x {args.cycles} cycles "
+            f"({rover_cycles:,} rover-cycles max) on {args.terrain}"
+        )
         for w, r in out["results"].items():
-            print(f"workers={w}: median {r['median_s']:.2f} s/generation over {args.repeats} "
-                  f"(runs {', '.join(f'{t:.2f}' for t in r['runs_s'])}; warm-up incl. start {r['warmup_s']:.2f} s); "
-                  f"CPU {r['median_cpu_s']:.2f} s/generation")
-        print(f"speedup workers={args.workers} vs 1: {out['speedup']:.2f}x; "
-              f"100 generations at workers={args.workers}: {100 * alln / 60:.1f} min (goal <= 3 s/gen, bar <= 12); "
-              f"load average {out['load_average_1min_end']:.1f} (wall figures assume an otherwise idle box)")
+            print(
+                f"workers={w}: median {r['median_s']:.2f} s/generation over {args.repeats} "
+                f"(runs {', '.join(f'{t:.2f}' for t in r['runs_s'])}; warm-up incl. start {r['warmup_s']:.2f} s); "
+                f"CPU {r['median_cpu_s']:.2f} s/generation"
+            )
+        print(
+            f"speedup workers={args.workers} vs 1: {out['speedup']:.2f}x; "
+            f"100 generations at workers={args.workers}: {100 * alln / 60:.1f} min (goal <= 3 s/gen, bar <= 12); "
+            f"load average {out['load_average_1min_end']:.1f} (wall figures assume an otherwise idle box)"
+        )
     return 0
 
 

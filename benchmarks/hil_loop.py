@@ -2,7 +2,7 @@
 
 Each run is one trial of ``--cycles`` (default 10,000) lock-step cycles of a random genome
 that survives them (genome seed 0, terrain ``original``, trial seed 1), through the real
-bench (``ga_host.hil.run_hil``):
+bench (``hil.bench.run_hil``):
 
 * ``virtual``: ECU node in threads, plant in the main thread, one process;
 * ``broker``: ``rover bus serve``, ``rover firmware run`` and ``rover plant run`` as three
@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from firmware_model import genome
+from plant.evaluate import TrialSpec
 
 GENOME_SEED, TERRAIN, TRIAL_SEED = 0, "original", 1
 
@@ -52,29 +53,41 @@ def _free_port() -> int:
 def frames_lost(run) -> int:
     """Every frame or cycle the loop lost, as the plant and the ECU count them."""
     pf, ef = run.loop["faults"], run.ecu["faults"]
-    return (pf["missed_commands"] + pf["stale_commands"] + pf["command_e2e_errors"]
-            + ef["missed_cycles"] + ef["e2e_crc"] + ef["e2e_sequence"] + ef["stale_cycles"])
+    return (
+        pf["missed_commands"]
+        + pf["stale_commands"]
+        + pf["command_e2e_errors"]
+        + ef["missed_cycles"]
+        + ef["e2e_crc"]
+        + ef["e2e_sequence"]
+        + ef["stale_cycles"]
+    )
 
 
 def one_run(spec: str, cycles: int) -> dict:
-    from ga_host.hil import run_hil
+    from hil.bench import run_hil
 
-    run = run_hil(_genes(), spec, TERRAIN, 1, cycles, TRIAL_SEED)
+    run = run_hil(_genes(), spec, TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
     loop = run.loop
-    return {"cycles": loop["cycles"], "cycles_per_s": loop["cycles_per_s"],
-            "p50_ms": 1e3 * loop["latency_s"]["p50"], "p99_ms": 1e3 * loop["latency_s"]["p99"],
-            "plant_ms_per_cycle": 1e3 * loop["time_split_s"]["plant_s"] / loop["cycles"],
-            "bus_ms_per_cycle": 1e3 * loop["time_split_s"]["bus_s"] / loop["cycles"],
-            "frames_sent": loop["faults"]["frames_sent"], "frames_lost": frames_lost(run)}
+    return {
+        "cycles": loop["cycles"],
+        "cycles_per_s": loop["cycles_per_s"],
+        "p50_ms": 1e3 * loop["latency_s"]["p50"],
+        "p99_ms": 1e3 * loop["latency_s"]["p99"],
+        "plant_ms_per_cycle": 1e3 * loop["time_split_s"]["plant_s"] / loop["cycles"],
+        "bus_ms_per_cycle": 1e3 * loop["time_split_s"]["bus_s"] / loop["cycles"],
+        "frames_sent": loop["faults"]["frames_sent"],
+        "frames_lost": frames_lost(run),
+    }
 
 
 def bus_and_ecu_only(spec: str, cycles: int) -> dict:
     """The same loop with a zero-cost plant (fixed sensor words): the ceiling the bus + ECU allow."""
     from bus.e2e import E2ESender
     from bus.messages import MotorCommandReceiver, encode_sensor_frames
+    from bus.socketcand_client import frame_sender
     from firmware_model.perceptron import SensorWords
-    from ga_host.hil import HilBench
-    from plant.node import frame_sender
+    from hil.bench import HilBench
 
     words = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
     with HilBench(spec) as bench:
@@ -95,8 +108,11 @@ def bus_and_ecu_only(spec: str, cycles: int) -> dict:
             lat.append(time.perf_counter() - t)
         elapsed = time.perf_counter() - t0
     lat.sort()
-    return {"cycles_per_s": cycles / elapsed, "p50_ms": 1e3 * lat[len(lat) // 2],
-            "p99_ms": 1e3 * lat[int(0.99 * len(lat))]}
+    return {
+        "cycles_per_s": cycles / elapsed,
+        "p50_ms": 1e3 * lat[len(lat) // 2],
+        "p99_ms": 1e3 * lat[int(0.99 * len(lat))],
+    }
 
 
 def plant_alone(cycles: int) -> float:
@@ -118,10 +134,10 @@ def plant_alone(cycles: int) -> float:
 def ecu_work_us(cycles: int = 5000) -> dict:
     """Per-cycle cost of the frames and the ECU without a bus: encode 4 frames; assemble + step + encode the command."""
     from bus.e2e import E2ESender
-    from bus.ecu_node import EcuNode
     from bus.messages import encode_sensor_frames
     from firmware_model.ecu import Ecu
     from firmware_model.perceptron import SensorWords
+    from hil.ecu_node import EcuNode
 
     class _NullBus:
         def send(self, msg: object) -> None:
@@ -143,11 +159,11 @@ def ecu_work_us(cycles: int = 5000) -> dict:
 
 
 def profile_virtual(cycles: int, top: int = 18) -> str:
-    from ga_host.hil import run_hil
+    from hil.bench import run_hil
 
     pr = cProfile.Profile()
     pr.enable()
-    run_hil(_genes(), "virtual:bench-profile", TERRAIN, 1, cycles, TRIAL_SEED)
+    run_hil(_genes(), "virtual:bench-profile", TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
     pr.disable()
     buf = io.StringIO()
     pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(top)
@@ -167,22 +183,29 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     for name in ("UdsClient", "isotp", "Connection[rover-tester]", "bus.broker"):
         import logging
+
         logging.getLogger(name).setLevel(logging.CRITICAL)
     out: dict = {"cycles": args.cycles, "repeat": args.repeat}
-    paths = {"virtual": lambda i: f"virtual:bench{i}",
-             "broker": lambda i: f"socketcand://127.0.0.1:{_free_port()}/bench"}
+    paths = {
+        "virtual": lambda i: f"virtual:bench{i}",
+        "broker": lambda i: f"socketcand://127.0.0.1:{_free_port()}/bench",
+    }
     for name, spec in paths.items():
         runs = []
         for i in range(args.repeat):
             r = one_run(spec(i), args.cycles)
             runs.append(r)
-            print(f"{name:8s} run {i}: {r['cycles_per_s']:7.0f} cycles/s  p50 {r['p50_ms']:.3f} ms  "
-                  f"p99 {r['p99_ms']:.3f} ms  lost {r['frames_lost']}", file=sys.stderr)
+            print(
+                f"{name:8s} run {i}: {r['cycles_per_s']:7.0f} cycles/s  p50 {r['p50_ms']:.3f} ms  "
+                f"p99 {r['p99_ms']:.3f} ms  lost {r['frames_lost']}",
+                file=sys.stderr,
+            )
         out[name] = _median(runs)
         out[name]["frames_lost_max"] = max(r["frames_lost"] for r in runs)
     for name, spec in paths.items():
-        out[f"{name}_bus_and_ecu_only"] = _median([bus_and_ecu_only(spec(100 + i), args.cycles)
-                                                   for i in range(args.repeat)])
+        out[f"{name}_bus_and_ecu_only"] = _median(
+            [bus_and_ecu_only(spec(100 + i), args.cycles) for i in range(args.repeat)]
+        )
     out["plant_alone_cycles_per_s"] = statistics.median(plant_alone(args.cycles) for _ in range(args.repeat))
     out["ecu_work"] = ecu_work_us()
     if args.profile:
@@ -195,12 +218,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'path':8s} {'cycles/s':>9s} {'p50 ms':>8s} {'p99 ms':>8s} {'plant ms':>9s} {'bus ms':>8s} {'lost':>5s}")
     for name in paths:
         r = out[name]
-        print(f"{name:8s} {r['cycles_per_s']:9.0f} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} "
-              f"{r['plant_ms_per_cycle']:9.3f} {r['bus_ms_per_cycle']:8.3f} {r['frames_lost_max']:5d}")
+        print(
+            f"{name:8s} {r['cycles_per_s']:9.0f} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} "
+            f"{r['plant_ms_per_cycle']:9.3f} {r['bus_ms_per_cycle']:8.3f} {r['frames_lost_max']:5d}"
+        )
     for name in paths:
         r = out[f"{name}_bus_and_ecu_only"]
-        print(f"{name:8s} bus + ECU only (zero-cost plant): {r['cycles_per_s']:.0f} cycles/s, "
-              f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms")
+        print(
+            f"{name:8s} bus + ECU only (zero-cost plant): {r['cycles_per_s']:.0f} cycles/s, "
+            f"p50 {r['p50_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms"
+        )
     print(f"N = 1 plant alone (sense + step): {out['plant_alone_cycles_per_s']:.0f} cycles/s")
     print("per-cycle frame/ECU work without a bus: " + ", ".join(f"{k} {v:.1f}" for k, v in out["ecu_work"].items()))
     return 0

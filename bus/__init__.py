@@ -8,5 +8,8 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 * :mod:`bus.spec` -- :func:`~bus.spec.open_bus` from a bus spec string.
 * :mod:`bus.broker` -- the socketcand-protocol broker (``rover bus serve``).
 * :mod:`bus.trace`, :mod:`bus.trace_stats` -- record / decode / statistics of traces.
-* :mod:`bus.isotp_link`, :mod:`bus.ecu_node` -- UDS on ISO-TP and the ECU as a bus node.
+* :mod:`bus.isotp_link` -- ISO-TP links carrying UDS (the ECU's endpoint, the tester's stack).
+
+Transport only: ``bus`` imports ``firmware_model`` and nothing else of the project; what runs on the
+bus (the ECU node, the plant node, the bench) is :mod:`hil`.
 """

@@ -28,6 +28,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from firmware_model.errors import BadInputError
+
 log = logging.getLogger("bus.broker")
 
 DEFAULT_HOST = "127.0.0.1"
@@ -41,7 +43,7 @@ _RECV_BYTES = 1 << 16
 _HEX = frozenset(b"0123456789abcdefABCDEF")
 
 
-class ProtocolError(Exception):
+class ProtocolError(BadInputError):
     """A client broke the protocol; it gets ``< error MESSAGE >`` and is disconnected."""
 
 
@@ -89,8 +91,9 @@ def format_frame(can_id: int, extended: bool, data: bytes, timestamp: float) -> 
 class Broker:
     """A socketcand-protocol server; :meth:`start` runs it in a thread, :meth:`serve_forever` in this one."""
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                 max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES) -> None:
+    def __init__(
+        self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES
+    ) -> None:
         self.host = host
         self.port = port
         self.max_queue_bytes = max_queue_bytes
@@ -180,7 +183,7 @@ class Broker:
                         with contextlib.suppress(OSError):
                             self._wake_r.recv(64)
                     else:
-                        client = self._clients.get(obj)  # type: ignore[arg-type]
+                        client = self._clients.get(obj) if isinstance(obj, socket.socket) else None
                         if client is None:
                             continue
                         if events & selectors.EVENT_READ:
@@ -276,9 +279,9 @@ class Broker:
                     raise ProtocolError("command too long")
                 pos = start
                 break
-            if end - start > MAX_COMMAND_BYTES or b"<" in buf[start + 1:end]:
+            if end - start > MAX_COMMAND_BYTES or b"<" in buf[start + 1 : end]:
                 raise ProtocolError("malformed command")
-            self._command(client, bytes(buf[start + 1:end]).split())
+            self._command(client, bytes(buf[start + 1 : end]).split())
             if client.sock not in self._clients:
                 return
             pos = end + 1
@@ -364,9 +367,21 @@ class Broker:
         with contextlib.suppress(OSError):
             client.sock.close()
         level = logging.DEBUG if why in ("disconnected", "broker stopping") else logging.INFO
-        log.log(level, "client %s dropped (%s)%s", client.peer, why,
-                f"; {client.dropped} frames dropped for it" if client.dropped else "")
+        log.log(
+            level,
+            "client %s dropped (%s)%s",
+            client.peer,
+            why,
+            f"; {client.dropped} frames dropped for it" if client.dropped else "",
+        )
 
 
-__all__ = ["DEFAULT_HOST", "DEFAULT_MAX_QUEUE_BYTES", "DEFAULT_PORT", "Broker", "ProtocolError", "format_frame",
-           "parse_send"]
+__all__ = [
+    "DEFAULT_HOST",
+    "DEFAULT_MAX_QUEUE_BYTES",
+    "DEFAULT_PORT",
+    "Broker",
+    "ProtocolError",
+    "format_frame",
+    "parse_send",
+]

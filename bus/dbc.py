@@ -40,12 +40,23 @@ def dbc_path() -> str:
 def load_db() -> cantools.database.can.Database:
     """The parsed DBC (loaded once per process)."""
     text = (resources.files("bus") / DBC_RESOURCE).read_text(encoding="ascii")
-    return cantools.database.load_string(text, database_format="dbc", strict=True)
+    db = cantools.database.load_string(text, database_format="dbc", strict=True)
+    if not isinstance(db, cantools.database.can.Database):  # pragma: no cover - a DBC always parses as CAN
+        raise TypeError(f"{DBC_RESOURCE}: not a CAN database")
+    return db
 
 
 def message(name: str) -> cantools.database.can.Message:
     """The DBC message called ``name``."""
     return load_db().get_message_by_name(name)
+
+
+def cycle_time_s(name: str) -> float:
+    """The DBC cycle time (``GenMsgCycleTime``) of a cyclic message, in seconds."""
+    ms = message(name).cycle_time
+    if ms is None:
+        raise ValueError(f"{name} has no cycle time in the DBC")
+    return ms / 1000.0
 
 
 def frame_id(name: str) -> int:
@@ -114,8 +125,14 @@ class FrameCodec:
 def _fields_of(msg: cantools.database.can.Message) -> tuple[SignalField, ...]:
     fields = []
     for s in msg.signals:
-        if (s.byte_order != "little_endian" or s.is_signed or s.scale != 1 or s.offset != 0
-                or s.is_multiplexer or s.multiplexer_ids):
+        if (
+            s.byte_order != "little_endian"
+            or s.is_signed
+            or s.scale != 1
+            or s.offset != 0
+            or s.is_multiplexer
+            or s.multiplexer_ids
+        ):
             raise ValueError(f"{msg.name}.{s.name}: fast codec supports unsigned little-endian raw signals only")
         lo = 0 if s.minimum is None else int(s.minimum)
         hi = (1 << s.length) - 1 if s.maximum is None else int(s.maximum)

@@ -50,9 +50,18 @@ class E2EStatus(StrEnum):
         """True when the frame's data may be used."""
         return self in (E2EStatus.OK, E2EStatus.OK_SOME_LOST)
 
+    @property
+    def fault_kind(self) -> str | None:
+        """The ECU fault counter a refused frame counts in: ``"crc"`` (corrupt or malformed) or
+        ``"sequence"`` (repeated or out of sequence); None for a usable frame."""
+        if self.usable:
+            return None
+        return "crc" if self in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence"
 
-#: the per-message counter keys of :class:`E2EReceiver` (``lost`` counts frames, the others count checks)
-COUNTER_KEYS = ("ok", "wrong_crc", "repeated", "wrong_sequence", "malformed", "lost")
+
+#: the per-message counter keys of :class:`E2EReceiver`: one per check result (``ok_some_lost`` counts as
+#: ``ok``) and ``lost``, which counts frames
+COUNTER_KEYS = (*(s.value for s in E2EStatus if s is not E2EStatus.OK_SOME_LOST), "lost")
 
 
 def _check_layout(name: str) -> None:

@@ -70,8 +70,14 @@ def make_stack(
 ) -> isotp.NotifierBasedCanStack:
     """An ISO-TP stack sending on ``txid`` and receiving ``rxid`` through ``notifier`` (not started)."""
     address = isotp.Address(isotp.AddressingMode.Normal_11bits, txid=txid, rxid=rxid)
-    return isotp.NotifierBasedCanStack(bus, notifier, address=address, error_handler=error_handler,
-                                       params={**ISOTP_PARAMS, **(params or {})}, read_timeout=0.02)
+    return isotp.NotifierBasedCanStack(
+        bus,
+        notifier,
+        address=address,
+        error_handler=error_handler,
+        params={**ISOTP_PARAMS, **(params or {})},
+        read_timeout=0.02,
+    )
 
 
 @contextlib.contextmanager
@@ -136,8 +142,14 @@ class UdsEcuEndpoint:
         if self._own_notifier:
             self._notifier = can.Notifier(self.bus, [], timeout=0.05)
         assert self._notifier is not None
-        self._stack = make_stack(self.bus, self._notifier, txid=self.response_id, rxid=self.request_id,
-                                 error_handler=self._on_isotp_error, params={"logger_name": ECU_STACK_LOGGER})
+        self._stack = make_stack(
+            self.bus,
+            self._notifier,
+            txid=self.response_id,
+            rxid=self.request_id,
+            error_handler=self._on_isotp_error,
+            params={"logger_name": ECU_STACK_LOGGER},
+        )
         self._stack.start()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="uds-ecu", daemon=True)

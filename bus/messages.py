@@ -70,7 +70,7 @@ def encode_sensor_frames(cycle: int, words: SensorWords, sender: E2ESender) -> l
     nibble = cycle & NIBBLE_MASK
     g = words.ground
     out = [
-        _frame(sender, name, nibble, *g[i * _GROUND_PER_FRAME:(i + 1) * _GROUND_PER_FRAME])
+        _frame(sender, name, nibble, *g[i * _GROUND_PER_FRAME : (i + 1) * _GROUND_PER_FRAME])
         for i, name in enumerate(GROUND_FRAMES)
     ]
     out.append(_frame(sender, BODY_FRAME, cycle, *words.lateral, words.speed, words.wheel))
@@ -92,8 +92,9 @@ def encode_ecu_faults(faults: EcuFaults, sender: E2ESender) -> can.Message:
     return _frame(sender, STATUS_FRAMES[1], *(min(max(int(v), 0), FAULT_COUNTER_MAX) for v in faults))
 
 
-def encode_status(state: int, genome_crc: int, faults: EcuFaults, sender: E2ESender,
-                  last_cycle: int = 0) -> list[can.Message]:
+def encode_status(
+    state: int, genome_crc: int, faults: EcuFaults, sender: E2ESender, last_cycle: int = 0
+) -> list[can.Message]:
     """The whole heartbeat: [ECU_STATUS, ECU_FAULTS] (both E2E counters of ``sender`` advance)."""
     return [encode_ecu_status(state, genome_crc, sender, last_cycle), encode_ecu_faults(faults, sender)]
 
@@ -188,8 +189,12 @@ class SensorAssembler:
         self._pending[nibble] = [None] * 4
         cycle = body[2]
         self.assembly["sets"] += 1
-        words = SensorWords(ground=a[3:] + b[3:] + c[3:], lateral=body[3:3 + N_LATERAL],
-                            speed=body[3 + N_LATERAL], wheel=body[4 + N_LATERAL])
+        words = SensorWords(
+            ground=a[3:] + b[3:] + c[3:],
+            lateral=body[3 : 3 + N_LATERAL],
+            speed=body[3 + N_LATERAL],
+            wheel=body[4 + N_LATERAL],
+        )
         return cycle, words
 
 

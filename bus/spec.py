@@ -25,6 +25,8 @@ from typing import Any
 
 import can
 
+from firmware_model.errors import BadInputError
+
 DEFAULT_VIRTUAL_CHANNEL = "rover"
 DEFAULT_SOCKETCAND_PORT = 29536
 DEFAULT_SOCKETCAND_CHANNEL = "can0"
@@ -43,7 +45,7 @@ if not any(isinstance(f, _PartialReadFilter) for f in _SOCKETCAND_LOG.filters):
     _SOCKETCAND_LOG.addFilter(_PartialReadFilter())
 
 
-class BusSpecError(ValueError):
+class BusSpecError(BadInputError, ValueError):
     """A bus spec that cannot be parsed or a bus that cannot be opened."""
 
 
@@ -69,8 +71,10 @@ def probe_socketcand(host: str, port: int, timeout: float = PROBE_TIMEOUT_S) -> 
             s.settimeout(timeout)
             hello = s.recv(64)
     except OSError as exc:
-        raise BusSpecError(f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); "
-                           f"start one with 'rover bus serve --port {port}'") from exc
+        raise BusSpecError(
+            f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); "
+            f"start one with 'rover bus serve --port {port}'"
+        ) from exc
     if hello != b"< hi >":
         raise BusSpecError(f"{host}:{port} is not a socketcand server (greeting {hello[:32]!r})")
 
@@ -109,8 +113,9 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
             return _bus("virtual", DEFAULT_VIRTUAL_CHANNEL, **kwargs)
         if config["interface"] == "socketcand":  # same client as a socketcand:// spec (probe, tcp_tune, EOF fix)
             host, port = config.get("host") or "127.0.0.1", int(config.get("port") or DEFAULT_SOCKETCAND_PORT)
-            return open_bus(f"socketcand://{host}:{port}/{config.get('channel') or DEFAULT_SOCKETCAND_CHANNEL}",
-                            **kwargs)
+            return open_bus(
+                f"socketcand://{host}:{port}/{config.get('channel') or DEFAULT_SOCKETCAND_CHANNEL}", **kwargs
+            )
         settings = {k: v for k, v in config.items() if v is not None and k not in ("interface", "channel")}
         return _bus(config["interface"], config.get("channel"), **{**settings, **kwargs})
     spec = spec.strip()
@@ -128,8 +133,10 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
             raise BusSpecError(f"cannot open bus {spec}: {exc}") from exc
     interface, sep, channel = spec.partition(":")
     if interface not in _interfaces():
-        raise BusSpecError(f"unknown bus interface {interface!r} in spec {spec!r}; expected virtual[:CH], "
-                           "socketcan:IFACE, socketcand://HOST:PORT/CH or a python-can INTERFACE:CHANNEL")
+        raise BusSpecError(
+            f"unknown bus interface {interface!r} in spec {spec!r}; expected virtual[:CH], "
+            "socketcan:IFACE, socketcand://HOST:PORT/CH or a python-can INTERFACE:CHANNEL"
+        )
     if sep and not channel:
         raise BusSpecError(f"empty channel in bus spec {spec!r}")
     if interface == "virtual":
@@ -138,8 +145,10 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
         if not channel:
             raise BusSpecError("socketcan needs an interface: socketcan:IFACE (e.g. socketcan:vcan0)")
         if not socketcan_supported():
-            raise BusSpecError("socketcan unavailable: this kernel has no AF_CAN support (no vcan/can module); "
-                               "use 'rover bus serve' and socketcand://127.0.0.1:29536/can0")
+            raise BusSpecError(
+                "socketcan unavailable: this kernel has no AF_CAN support (no vcan/can module); "
+                "use 'rover bus serve' and socketcand://127.0.0.1:29536/can0"
+            )
     return _bus(interface, channel or None, **kwargs)
 
 

@@ -61,10 +61,17 @@ class TraceRecorder(can.Listener):
     def write(self, msg: can.Message, is_rx: bool | None = None) -> None:
         """Log one frame (stamped with the wall clock if it has no timestamp)."""
         if not msg.timestamp or is_rx is not None:
-            msg = can.Message(timestamp=msg.timestamp or time.time(), arbitration_id=msg.arbitration_id,
-                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                              is_error_frame=msg.is_error_frame, channel=msg.channel, dlc=msg.dlc,
-                              data=msg.data, is_rx=msg.is_rx if is_rx is None else is_rx)
+            msg = can.Message(
+                timestamp=msg.timestamp or time.time(),
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                channel=msg.channel,
+                dlc=msg.dlc,
+                data=msg.data,
+                is_rx=msg.is_rx if is_rx is None else is_rx,
+            )
         self.on_message_received(msg)
 
     def stop(self) -> None:
@@ -148,11 +155,13 @@ def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iter
             status = str(e2e.check(dbc_msg.name, data))
         try:
             decoded = dbc_msg.decode(data, decode_choices=True, allow_truncated=True, allow_excess=True)
-            signals = {k: (str(v) if not isinstance(v, int | float) else v) for k, v in decoded.items()}
+            assert isinstance(decoded, dict)  # decode_choices on a plain (non-multiplexed container) message
+            signals: dict[str, object] = {
+                str(k): (str(v) if not isinstance(v, int | float) else v) for k, v in decoded.items()
+            }
         except (cantools.database.DecodeError, ValueError):  # shown raw, not fatal
             signals = {"data": data.hex().upper()}
-        yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, dbc_msg.name, signals,
-                          status)
+        yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, dbc_msg.name, signals, status)
 
 
 def decode_trace(path: str | Path) -> Iterator[TraceRecord]:

@@ -115,7 +115,7 @@ def message_stats(messages: list[can.Message] | Any) -> dict[str, Any]:
             totals[k] += v
     return {
         "frames": frames,
-        "duration_s": (t1 - t0) if frames else 0.0,
+        "duration_s": (t1 - t0) if t0 is not None and t1 is not None else 0.0,
         "unknown_frames": unknown,
         "messages": out_messages,
         "e2e": totals,

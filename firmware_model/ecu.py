@@ -51,6 +51,14 @@ class EcuState(IntEnum):
     RUNNING = 3
     SAFE_STOP = 4
 
+    @classmethod
+    def name_of(cls, value: int) -> str:
+        """The state's name, or ``"state N"`` for a value no state has (e.g. from a foreign ECU)."""
+        try:
+            return cls(value).name
+        except ValueError:
+            return f"state {value}"
+
 
 FAULT_COUNTER_MAX = 0xFF  #: fault counters saturate at 8 bits (as they go out on the bus and DID 0xF1A2)
 
@@ -77,6 +85,14 @@ class FaultCounters:
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> FaultCounters:
+        """The counters of a DID 0xF1A2 payload (:meth:`as_bytes`); ValueError for a wrong length."""
+        names = [f.name for f in fields(cls)]
+        if len(payload) != len(names):
+            raise ValueError(f"fault counters: {len(payload)} bytes, expected {len(names)}")
+        return cls(**dict(zip(names, payload, strict=True)))
 
 
 @dataclass
@@ -159,7 +175,7 @@ class Ecu:
         buf = self.ram.staged
         if offset > len(buf):
             raise ValueError("staging write past the end of the written data")
-        buf[offset:offset + len(data)] = data
+        buf[offset : offset + len(data)] = data
 
     def clear_staged(self) -> None:
         """Discard the staging buffer (abandoned or refused download)."""

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_model.errors import BadInputError
 from firmware_model.spec import (
     GENES_PER_NEURON,
     GENOME_FORMAT_VERSION,
@@ -51,7 +52,7 @@ GENE_MIN_Q14 = np.array([-WEIGHT_ONE] * THRESHOLD_GENE + [0], dtype=np.int32)
 GENE_MAX_Q14 = np.array([WEIGHT_ONE] * N_GENES, dtype=np.int32)
 
 
-class GenomeError(ValueError):
+class GenomeError(BadInputError, ValueError):
     """Base of every genome image / file error."""
 
 
@@ -122,8 +123,10 @@ def unpack(image: bytes) -> np.ndarray:
     if magic != GENOME_MAGIC:
         raise BadMagicError(f"bad magic {magic!r}, expected {GENOME_MAGIC!r}")
     if version != GENOME_FORMAT_VERSION or count != N_GENES:
-        raise BadVersionError(f"image version {version} with {count} genes; this firmware takes "
-                              f"version {GENOME_FORMAT_VERSION} with {N_GENES}")
+        raise BadVersionError(
+            f"image version {version} with {count} genes; this firmware takes "
+            f"version {GENOME_FORMAT_VERSION} with {N_GENES}"
+        )
     body = image[: -_CRC.size]
     stored = image_crc(image)
     if zlib.crc32(body) != stored:
@@ -147,10 +150,15 @@ def to_json_obj(genes: np.ndarray) -> dict:
     weights, biases = [], []
     for j in range(N_OUTPUTS):
         base = j * GENES_PER_NEURON
-        weights.append(g[base:base + N_INPUTS])
+        weights.append(g[base : base + N_INPUTS])
         biases.append(g[base + N_INPUTS])
-    return {"format": FILE_FORMAT, "version": GENOME_FORMAT_VERSION, "weights": weights,
-            "biases": biases, "threshold": g[THRESHOLD_GENE]}
+    return {
+        "format": FILE_FORMAT,
+        "version": GENOME_FORMAT_VERSION,
+        "weights": weights,
+        "biases": biases,
+        "threshold": g[THRESHOLD_GENE],
+    }
 
 
 def from_json_obj(obj: dict) -> np.ndarray:
@@ -161,7 +169,7 @@ def from_json_obj(obj: dict) -> np.ndarray:
         weights, biases, thr = obj["weights"], obj["biases"], obj["threshold"]
         if len(weights) != N_OUTPUTS or any(len(w) != N_INPUTS for w in weights) or len(biases) != N_OUTPUTS:
             raise GenomeError(f"weights must be {N_OUTPUTS} x {N_INPUTS} and biases {N_OUTPUTS}")
-        genes = []
+        genes: list[object] = []
         for j in range(N_OUTPUTS):
             genes.extend(float(x) for x in weights[j])
             genes.append(float(biases[j]))

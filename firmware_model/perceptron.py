@@ -84,8 +84,9 @@ def inputs_q12(words: SensorWords, thr_counts: int, ops: OpCounter | None = None
     return out
 
 
-def forward_q12(inputs: list[int], genome_q14: tuple[int, ...] | list[int],
-                ops: OpCounter | None = None) -> tuple[int, int]:
+def forward_q12(
+    inputs: list[int], genome_q14: tuple[int, ...] | list[int], ops: OpCounter | None = None
+) -> tuple[int, int]:
     """Perceptron forward pass: 20 Q12 inputs, 42 Q14 weights -> 2 uint16 Q15 motor words."""
     motors = []
     for j in range(N_OUTPUTS):
@@ -100,8 +101,12 @@ def forward_q12(inputs: list[int], genome_q14: tuple[int, ...] | list[int],
     return motors[0], motors[1]
 
 
-def controller_step(words: SensorWords, genome_q14: tuple[int, ...] | list[int],
-                    thr_counts: int | None = None, ops: OpCounter | None = None) -> tuple[int, int]:
+def controller_step(
+    words: SensorWords,
+    genome_q14: tuple[int, ...] | list[int],
+    thr_counts: int | None = None,
+    ops: OpCounter | None = None,
+) -> tuple[int, int]:
     """One cycle for one rover: sensor words + genome (43 x Q14) -> (speed word, steering word)."""
     if not isinstance(genome_q14, tuple):
         genome_q14 = tuple(int(x) for x in genome_q14)  # C: int16 array in RAM; Python: plain ints
@@ -117,7 +122,7 @@ def inputs_q12_batch(words: SensorWordsBatch, thr_counts: np.ndarray) -> np.ndar
     out = np.empty((n, N_INPUTS), dtype=np.int32)
     active = (g == 0) | (g >= thr_counts.reshape(n, 1))
     out[:, :N_GROUND] = active * INPUT_ONE
-    out[:, N_GROUND:N_GROUND + N_LATERAL] = (words.lateral != 0) * INPUT_ONE
+    out[:, N_GROUND : N_GROUND + N_LATERAL] = (words.lateral != 0) * INPUT_ONE
     out[:, N_GROUND + N_LATERAL] = words.speed
     out[:, N_GROUND + N_LATERAL + 1] = words.wheel
     return out
@@ -125,7 +130,7 @@ def inputs_q12_batch(words: SensorWordsBatch, thr_counts: np.ndarray) -> np.ndar
 
 def weights_with_bias_q14(genomes_q14: np.ndarray) -> np.ndarray:
     """(N, 43) genomes -> (N, 2, 21) weights with the bias negated (bias input is -1)."""
-    w = genomes_q14[:, :N_OUTPUTS * GENES_PER_NEURON].astype(np.int64).reshape(-1, N_OUTPUTS, GENES_PER_NEURON)
+    w = genomes_q14[:, : N_OUTPUTS * GENES_PER_NEURON].astype(np.int64).reshape(-1, N_OUTPUTS, GENES_PER_NEURON)
     w[:, :, N_INPUTS] *= -1
     return w
 
@@ -135,8 +140,9 @@ def threshold_counts_batch(genomes_q14: np.ndarray) -> np.ndarray:
     return shr_round_array(genomes_q14[:, THRESHOLD_GENE].astype(np.int32) * ADC_MAX, WEIGHT_FRAC_BITS)
 
 
-def controller_step_batch(words: SensorWordsBatch, genomes_q14: np.ndarray,
-                          prepared: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+def controller_step_batch(
+    words: SensorWordsBatch, genomes_q14: np.ndarray, prepared: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray:
     """One cycle for N rovers: -> (N, 2) int32 motor words, bit-identical to :func:`controller_step`.
 
     ``prepared`` = (:func:`weights_with_bias_q14`, :func:`threshold_counts_batch`) of the
@@ -144,8 +150,9 @@ def controller_step_batch(words: SensorWordsBatch, genomes_q14: np.ndarray,
     """
     if genomes_q14.shape[1:] != (N_GENES,):
         raise ValueError(f"genomes must be (N, {N_GENES}), got {genomes_q14.shape}")
-    w, thr = prepared if prepared is not None else (weights_with_bias_q14(genomes_q14),
-                                                    threshold_counts_batch(genomes_q14))
+    w, thr = (
+        prepared if prepared is not None else (weights_with_bias_q14(genomes_q14), threshold_counts_batch(genomes_q14))
+    )
     x = inputs_q12_batch(words, thr)
     n = x.shape[0]
     xb = np.empty((n, N_INPUTS + 1), dtype=np.int64)

@@ -1,7 +1,7 @@
 """SecurityAccess 0x27 level 1: the seed -> key algorithm, the seed source and the attempt counter.
 
 Both sides use this module: the ECU (``firmware_model.uds_server``) to check a
-key, the tester (``ga_host.uds_client``) to compute it. The algorithm is
+key, the tester (``hil.tester``) to compute it. The algorithm is
 deliberately simple and public -- it stands in for an OEM secret, it does not
 protect anything::
 
@@ -31,6 +31,7 @@ from collections.abc import Callable
 
 from udsoncan.ResponseCode import ResponseCode
 
+from firmware_model.errors import CheckFailedError
 from firmware_model.spec import UDS_SECURITY_DELAY_S, UDS_SECURITY_MAX_ATTEMPTS
 
 KEY_XOR = 0x5EC0DE01  #: seed is XORed with this first
@@ -40,7 +41,7 @@ SEED_BYTES = 4
 MASK32 = 0xFFFFFFFF
 
 
-class NrcError(Exception):
+class NrcError(CheckFailedError):
     """A request the ECU refuses with ISO 14229 negative response code ``code``."""
 
     def __init__(self, code: int, reason: str = "") -> None:
@@ -94,8 +95,13 @@ class XorShift32:
 class SecurityAccess:
     """Level-1 SecurityAccess state of the ECU: locked/unlocked, pending seed, attempts, delay."""
 
-    def __init__(self, seed_source: Callable[[], int] | None = None, *, max_attempts: int = UDS_SECURITY_MAX_ATTEMPTS,
-                 delay_s: float = UDS_SECURITY_DELAY_S) -> None:
+    def __init__(
+        self,
+        seed_source: Callable[[], int] | None = None,
+        *,
+        max_attempts: int = UDS_SECURITY_MAX_ATTEMPTS,
+        delay_s: float = UDS_SECURITY_DELAY_S,
+    ) -> None:
         if max_attempts < 1:
             raise ValueError("max_attempts must be >= 1")
         self._seed_source: Callable[[], int] = seed_source if seed_source is not None else XorShift32()
@@ -115,8 +121,9 @@ class SecurityAccess:
         if self.delay_until is None:
             return
         if now < self.delay_until:
-            raise NrcError(ResponseCode.RequiredTimeDelayNotExpired,
-                          f"security delay: {self.delay_until - now:.1f} s to go")
+            raise NrcError(
+                ResponseCode.RequiredTimeDelayNotExpired, f"security delay: {self.delay_until - now:.1f} s to go"
+            )
         self.delay_until = None
         self.failed_attempts = self.max_attempts - 1  # one more try after the delay
 
@@ -142,6 +149,8 @@ class SecurityAccess:
         self.failed_attempts += 1
         if self.failed_attempts >= self.max_attempts:
             self.delay_until = now + self.delay_s
-            raise NrcError(ResponseCode.ExceedNumberOfAttempts,
-                          f"{self.failed_attempts} wrong keys: locked out for {self.delay_s:g} s")
+            raise NrcError(
+                ResponseCode.ExceedNumberOfAttempts,
+                f"{self.failed_attempts} wrong keys: locked out for {self.delay_s:g} s",
+            )
         raise NrcError(ResponseCode.InvalidKey, f"wrong key ({self.failed_attempts} of {self.max_attempts})")

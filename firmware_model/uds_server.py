@@ -257,10 +257,10 @@ class UdsServer:
             raise NrcError(Nrc.IncorrectMessageLengthOrInvalidFormat)
         out = bytearray((SID_READ_DID + POSITIVE_OFFSET,))
         for i in range(1, len(req), 2):
-            did = int.from_bytes(req[i:i + 2], "big")
+            did = int.from_bytes(req[i : i + 2], "big")
             value = self._did_value(did)
             if value is not None:
-                out += req[i:i + 2] + value
+                out += req[i : i + 2] + value
         if len(out) == 1:
             raise NrcError(Nrc.RequestOutOfRange, "no supported data identifier requested")
         return bytes(out)
@@ -294,8 +294,8 @@ class UdsServer:
             raise NrcError(Nrc.ConditionsNotCorrect, "the rover is running")
         if self.download is not None and not self.download.exited:
             raise NrcError(Nrc.ConditionsNotCorrect, "a download is already in progress")
-        address = int.from_bytes(req[3:3 + n_addr], "big")
-        size = int.from_bytes(req[3 + n_addr:], "big")
+        address = int.from_bytes(req[3 : 3 + n_addr], "big")
+        size = int.from_bytes(req[3 + n_addr :], "big")
         if dfi != 0x00:
             raise NrcError(Nrc.RequestOutOfRange, f"dataFormatIdentifier 0x{dfi:02X} (only 0x00)")
         if address != UDS_DOWNLOAD_ADDRESS:

@@ -9,17 +9,32 @@ the paper's "best controller from the last generation of each run").
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
 from ga_host.evaluators import Evaluator, evaluate_many
-from ga_host.ga import TERRAINS
 from ga_host.rundir import RunDir, RunDirError
 
+if TYPE_CHECKING:
+    from plant.evaluate import EvalResult
+from plant import TERRAIN_NAMES
+
+
 #: the paper's figures (III, IV) that our results are set beside
-PAPER = {
+class PaperFigures(TypedDict):
+    """The paper's figures the reproduction is compared with."""
+
+    best_fitness_final: tuple[float, float]
+    threshold_by_gen50: float
+    robustness_fitness: dict[str, float]
+    exploration_pct: dict[str, float]
+    obstacle_squares: dict[str, int]
+
+
+PAPER: PaperFigures = {
     "best_fitness_final": (0.69, 0.79),
     "threshold_by_gen50": 0.3,
     "robustness_fitness": {"original": 0.5, "rough": 0.5, "obstacles": 0.38},
@@ -29,9 +44,9 @@ PAPER = {
 
 
 def termination_names() -> tuple[str, ...]:
-    import plant
+    from plant import TERMINATION_NAMES
 
-    return tuple(getattr(plant, "TERMINATION_NAMES", ("timeout", "crash", "hole", "tipover")))
+    return TERMINATION_NAMES
 
 
 def load_controller(path: str | Path) -> tuple[str, np.ndarray]:
@@ -55,7 +70,7 @@ def load_controllers(paths: list[str]) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def _per_genome(result, names: tuple[str, ...]) -> list[dict]:
+def _per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
     """Per-genome summaries of an EvalResult: fitness (eq. 2), its std over trials, exploration %, causes."""
     fit_trials = np.asarray(result.fitness, dtype=np.float64)
     expl = np.asarray(result.exploration, dtype=np.float64)
@@ -63,13 +78,26 @@ def _per_genome(result, names: tuple[str, ...]) -> list[dict]:
     out = []
     for i in range(fit_trials.shape[0]):
         counts = {n: int(np.sum(term[i] == k)) for k, n in enumerate(names)}
-        out.append({"fitness": float(fit_trials[i].mean()), "fitness_trial_std": float(fit_trials[i].std()),
-                    "exploration_pct": 100.0 * float(expl[i].mean()), "terminations": counts})
+        out.append(
+            {
+                "fitness": float(fit_trials[i].mean()),
+                "fitness_trial_std": float(fit_trials[i].std()),
+                "exploration_pct": 100.0 * float(expl[i].mean()),
+                "terminations": counts,
+            }
+        )
     return out
 
 
-def robustness(controllers: list[tuple[str, np.ndarray]], evaluator: Evaluator, *, trials: int = 100,
-               cycles: int = 10_000, seed: int = 1000, terrains: tuple[str, ...] = TERRAINS) -> dict:
+def robustness(
+    controllers: list[tuple[str, np.ndarray]],
+    evaluator: Evaluator,
+    *,
+    trials: int = 100,
+    cycles: int = 10_000,
+    seed: int = 1000,
+    terrains: tuple[str, ...] = TERRAIN_NAMES,
+) -> dict:
     """Fig. 5: every controller ``trials`` times from random poses on each terrain; mean fitness, exploration."""
     labels = [c[0] for c in controllers]
     genomes_q14 = quantize(np.stack([c[1] for c in controllers]))
@@ -81,27 +109,39 @@ def robustness(controllers: list[tuple[str, np.ndarray]], evaluator: Evaluator, 
         fit = np.array([r["fitness"] for r in rows])
         ex = np.array([r["exploration_pct"] for r in rows])
         per_terrain[terrain] = {
-            "fitness_mean": float(fit.mean()), "fitness_std": float(fit.std()),
-            "exploration_pct_mean": float(ex.mean()), "exploration_pct_std": float(ex.std()),
+            "fitness_mean": float(fit.mean()),
+            "fitness_std": float(fit.std()),
+            "exploration_pct_mean": float(ex.mean()),
+            "exploration_pct_std": float(ex.std()),
             "controllers": {lab: r for lab, r in zip(labels, rows, strict=True)},
         }
-    return {"analysis": "robustness", "trials": trials, "cycles": cycles, "seed": seed,
-            "controllers": labels, "terrains": per_terrain, "paper": {
-                "fitness": PAPER["robustness_fitness"], "exploration_pct": PAPER["exploration_pct"]}}
+    return {
+        "analysis": "robustness",
+        "trials": trials,
+        "cycles": cycles,
+        "seed": seed,
+        "controllers": labels,
+        "terrains": per_terrain,
+        "paper": {"fitness": PAPER["robustness_fitness"], "exploration_pct": PAPER["exploration_pct"]},
+    }
 
 
 def robustness_table(res: dict) -> tuple[str, str]:
     """(markdown, csv) of a robustness result: one row per terrain, ours beside the paper's."""
-    md = ["| terrain | fitness (mean ± sd over controllers) | paper | exploration % | paper |",
-          "|---|---|---|---|---|"]
-    csv = ["terrain,fitness_mean,fitness_std,exploration_pct_mean,exploration_pct_std,"
-           "paper_fitness,paper_exploration_pct"]
+    md = ["| terrain | fitness (mean ± sd over controllers) | paper | exploration % | paper |", "|---|---|---|---|---|"]
+    csv = [
+        "terrain,fitness_mean,fitness_std,exploration_pct_mean,exploration_pct_std,paper_fitness,paper_exploration_pct"
+    ]
     for t, r in res["terrains"].items():
         pf, pe = res["paper"]["fitness"].get(t, float("nan")), res["paper"]["exploration_pct"].get(t, float("nan"))
-        md.append(f"| {t} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | {pf:.2f} | "
-                  f"{r['exploration_pct_mean']:.1f} ± {r['exploration_pct_std']:.1f} | {pe:.1f} |")
-        csv.append(f"{t},{r['fitness_mean']!r},{r['fitness_std']!r},{r['exploration_pct_mean']!r},"
-                   f"{r['exploration_pct_std']!r},{pf},{pe}")
+        md.append(
+            f"| {t} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | {pf:.2f} | "
+            f"{r['exploration_pct_mean']:.1f} ± {r['exploration_pct_std']:.1f} | {pe:.1f} |"
+        )
+        csv.append(
+            f"{t},{r['fitness_mean']!r},{r['fitness_std']!r},{r['exploration_pct_mean']!r},"
+            f"{r['exploration_pct_std']!r},{pf},{pe}"
+        )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
@@ -112,23 +152,45 @@ def with_threshold(genes: np.ndarray, threshold: float) -> np.ndarray:
     return g
 
 
-def threshold_swap(run: RunDir, gen: int, threshold_of: int, evaluator: Evaluator, *, trials: int = 100,
-                   cycles: int | None = None, seed: int = 1000, terrain: str | None = None) -> dict:
+def threshold_swap(
+    run: RunDir,
+    gen: int,
+    threshold_of: int,
+    evaluator: Evaluator,
+    *,
+    trials: int = 100,
+    cycles: int | None = None,
+    seed: int = 1000,
+    terrain: str | None = None,
+) -> dict:
     """Fig. 6: best of ``gen`` with its own threshold and with the best threshold of ``threshold_of``, and reverse."""
     params = run.params()
     cycles = params.cycles if cycles is None else cycles
     terrain = params.terrain if terrain is None else terrain
     a, b = run.load_best_genome(gen), run.load_best_genome(threshold_of)
     ta, tb = float(a[THRESHOLD_GENE]), float(b[THRESHOLD_GENE])
-    cases = [(f"gen {gen}, own threshold", gen, ta), (f"gen {gen}, threshold of gen {threshold_of}", gen, tb),
-             (f"gen {threshold_of}, own threshold", threshold_of, tb),
-             (f"gen {threshold_of}, threshold of gen {gen}", threshold_of, ta)]
+    cases = [
+        (f"gen {gen}, own threshold", gen, ta),
+        (f"gen {gen}, threshold of gen {threshold_of}", gen, tb),
+        (f"gen {threshold_of}, own threshold", threshold_of, tb),
+        (f"gen {threshold_of}, threshold of gen {gen}", threshold_of, ta),
+    ]
     genomes = np.stack([with_threshold(a if g == gen else b, t) for _, g, t in cases])
     rows = _per_genome(evaluator.evaluate(quantize(genomes), terrain, trials, cycles, seed), termination_names())
-    out_cases = [{"label": lab, "individual_of": g, "threshold": t, **r}
-                 for (lab, g, t), r in zip(cases, rows, strict=True)]
-    return {"analysis": "threshold-swap", "run": str(run.path), "gen": gen, "threshold_of": threshold_of,
-            "trials": trials, "cycles": cycles, "seed": seed, "terrain": terrain, "cases": out_cases}
+    out_cases = [
+        {"label": lab, "individual_of": g, "threshold": t, **r} for (lab, g, t), r in zip(cases, rows, strict=True)
+    ]
+    return {
+        "analysis": "threshold-swap",
+        "run": str(run.path),
+        "gen": gen,
+        "threshold_of": threshold_of,
+        "trials": trials,
+        "cycles": cycles,
+        "seed": seed,
+        "terrain": terrain,
+        "cases": out_cases,
+    }
 
 
 def threshold_swap_table(res: dict) -> tuple[str, str]:
@@ -136,10 +198,14 @@ def threshold_swap_table(res: dict) -> tuple[str, str]:
     md = ["| individual | threshold | fitness | sd over trials | exploration % |", "|---|---|---|---|---|"]
     csv = ["label,individual_of,threshold,fitness,fitness_trial_std,exploration_pct"]
     for c in res["cases"]:
-        md.append(f"| {c['label']} | {c['threshold']:.3f} | {c['fitness']:.3f} | {c['fitness_trial_std']:.3f} | "
-                  f"{c['exploration_pct']:.1f} |")
-        csv.append(f"\"{c['label']}\",{c['individual_of']},{c['threshold']!r},{c['fitness']!r},"
-                   f"{c['fitness_trial_std']!r},{c['exploration_pct']!r}")
+        md.append(
+            f"| {c['label']} | {c['threshold']:.3f} | {c['fitness']:.3f} | {c['fitness_trial_std']:.3f} | "
+            f"{c['exploration_pct']:.1f} |"
+        )
+        csv.append(
+            f'"{c["label"]}",{c["individual_of"]},{c["threshold"]!r},{c["fitness"]!r},'
+            f"{c['fitness_trial_std']!r},{c['exploration_pct']!r}"
+        )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
@@ -156,31 +222,45 @@ def runs_curves(dirs: list[str]) -> dict:
     n = min(len(r) for _, r in runs)
     keys = ("best", "mean", "best_threshold", "mean_threshold")
     stacked = {k: np.array([[row[k] for row in rows[:n]] for _, rows in runs]) for k in keys}
-    agg = {"generation": list(range(n))}
+    agg: dict[str, object] = {"generation": list(range(n))}
     for k, arr in stacked.items():
-        agg[k] = {"mean": arr.mean(axis=0).tolist(), "std": arr.std(axis=0).tolist(),
-                  "min": arr.min(axis=0).tolist(), "max": arr.max(axis=0).tolist()}
-    return {"analysis": "fitness-by-generation", "runs": [d for d, _ in runs], "generations": n, "aggregate": agg,
-            "per_run": {d: {k: [row[k] for row in rows] for k in keys} for d, rows in runs}}
+        agg[k] = {
+            "mean": arr.mean(axis=0).tolist(),
+            "std": arr.std(axis=0).tolist(),
+            "min": arr.min(axis=0).tolist(),
+            "max": arr.max(axis=0).tolist(),
+        }
+    return {
+        "analysis": "fitness-by-generation",
+        "runs": [d for d, _ in runs],
+        "generations": n,
+        "aggregate": agg,
+        "per_run": {d: {k: [row[k] for row in rows] for k in keys} for d, rows in runs},
+    }
 
 
 def curves_table(res: dict) -> tuple[str, str]:
     """(markdown, csv) of Fig. 4's averaged curves (markdown: every 10th generation and the last)."""
     a = res["aggregate"]
     gens = a["generation"]
-    csv = ["generation,best_mean,best_std,mean_mean,mean_std,best_threshold_mean,best_threshold_std,"
-           "mean_threshold_mean"]
+    csv = [
+        "generation,best_mean,best_std,mean_mean,mean_std,best_threshold_mean,best_threshold_std,mean_threshold_mean"
+    ]
     for i, g in enumerate(gens):
-        csv.append(f"{g},{a['best']['mean'][i]!r},{a['best']['std'][i]!r},{a['mean']['mean'][i]!r},"
-                   f"{a['mean']['std'][i]!r},{a['best_threshold']['mean'][i]!r},{a['best_threshold']['std'][i]!r},"
-                   f"{a['mean_threshold']['mean'][i]!r}")
+        csv.append(
+            f"{g},{a['best']['mean'][i]!r},{a['best']['std'][i]!r},{a['mean']['mean'][i]!r},"
+            f"{a['mean']['std'][i]!r},{a['best_threshold']['mean'][i]!r},{a['best_threshold']['std'][i]!r},"
+            f"{a['mean_threshold']['mean'][i]!r}"
+        )
     md = ["| generation | best fitness | mean fitness | best's threshold | mean threshold |", "|---|---|---|---|---|"]
     picks = sorted({*range(0, len(gens), 10), len(gens) - 1})
     for i in picks:
-        md.append(f"| {gens[i]} | {a['best']['mean'][i]:.3f} ± {a['best']['std'][i]:.3f} | "
-                  f"{a['mean']['mean'][i]:.3f} ± {a['mean']['std'][i]:.3f} | "
-                  f"{a['best_threshold']['mean'][i]:.3f} ± {a['best_threshold']['std'][i]:.3f} | "
-                  f"{a['mean_threshold']['mean'][i]:.3f} |")
+        md.append(
+            f"| {gens[i]} | {a['best']['mean'][i]:.3f} ± {a['best']['std'][i]:.3f} | "
+            f"{a['mean']['mean'][i]:.3f} ± {a['mean']['std'][i]:.3f} | "
+            f"{a['best_threshold']['mean'][i]:.3f} ± {a['best_threshold']['std'][i]:.3f} | "
+            f"{a['mean_threshold']['mean'][i]:.3f} |"
+        )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
@@ -190,8 +270,12 @@ def write_outputs(out_png: str | Path, obj: dict, md: str, csv: str) -> dict:
 
     png = Path(out_png)
     png.parent.mkdir(parents=True, exist_ok=True)
-    paths = {"png": str(png), "table_md": str(png.with_suffix(".md")), "table_csv": str(png.with_suffix(".csv")),
-             "json": str(png.with_suffix(".json"))}
+    paths = {
+        "png": str(png),
+        "table_md": str(png.with_suffix(".md")),
+        "table_csv": str(png.with_suffix(".csv")),
+        "json": str(png.with_suffix(".json")),
+    }
     Path(paths["table_md"]).write_text(md)
     Path(paths["table_csv"]).write_text(csv)
     Path(paths["json"]).write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")

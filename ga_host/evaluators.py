@@ -20,15 +20,18 @@ import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:  # plant.evaluate imports pymunk: workers import it when they run
+    from plant.evaluate import EvalResult
 
 
 class Evaluator(Protocol):
     """Runs genomes on the plant: the interface every evaluator implements."""
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         """(G, 43) int16 genomes -> the plant's ``EvalResult`` with per-genome rows in input order."""
         ...
 
@@ -37,7 +40,7 @@ class Evaluator(Protocol):
         ...
 
 
-def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
     """The unit of work sent to a worker (a module-level function so it pickles by name)."""
     from plant.evaluate import evaluate
 
@@ -66,7 +69,7 @@ def split_strided(n_items: int, n_chunks: int) -> list[np.ndarray]:
     return [np.arange(k, n_items, n) for k in range(n)]
 
 
-def merge_results(parts: list[Any], index_sets: list[np.ndarray], n_items: int) -> Any:
+def merge_results(parts: list[EvalResult], index_sets: list[np.ndarray], n_items: int) -> EvalResult:
     """Reassemble chunk results (dataclasses of per-genome arrays) into one, rows in genome order."""
     first = parts[0]
     merged = {}
@@ -83,20 +86,22 @@ def merge_results(parts: list[Any], index_sets: list[np.ndarray], n_items: int) 
 Job = tuple[np.ndarray, str, int, int, int]
 
 
-def _run_jobs(jobs: list[Job], n_chunks: int, submit: Callable[..., Any],
-              gather: Callable[[list[Any]], list[Any]]) -> list[Any]:
+def _run_jobs(
+    jobs: list[Job], n_chunks: int, submit: Callable[..., Any], gather: Callable[[list[Any]], list[Any]]
+) -> list[EvalResult]:
     """Split every job in strided chunks, submit them all, gather, and reassemble each job's result."""
-    plan, futures = [], []
+    plan: list[tuple[int, list[np.ndarray], int]] = []
+    futures: list[Any] = []  #: whatever the executor returns (concurrent or Dask futures)
     for genomes, terrain, trials, cycles, seed in jobs:
         g = np.asarray(genomes, dtype=np.int16)
         index_sets = split_strided(len(g), n_chunks)
         plan.append((len(g), index_sets, len(futures)))
         futures += [submit(g[idx], terrain, trials, cycles, seed) for idx in index_sets]
     parts = gather(futures)
-    return [merge_results(parts[start:start + len(idx)], idx, n) for n, idx, start in plan]
+    return [merge_results(parts[start : start + len(idx)], idx, n) for n, idx, start in plan]
 
 
-def evaluate_many(evaluator: Evaluator, jobs: list[Job]) -> list[Any]:
+def evaluate_many(evaluator: Evaluator, jobs: list[Job]) -> list[EvalResult]:
     """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another."""
     many = getattr(evaluator, "evaluate_many", None)
     if many is not None:
@@ -109,7 +114,7 @@ class InProcessEvaluator:
 
     name = "in-process"
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         return evaluate_chunk(genomes_q14, terrain, trials, cycles, seed)
 
     def close(self) -> None:
@@ -142,16 +147,24 @@ class PoolEvaluator:
         self.workers = workers
         for k in SINGLE_THREAD_ENV:
             os.environ.setdefault(k, "1")
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context(start_method),
-                                         initializer=warm_worker, initargs=(tuple(terrains), True))
+        self._pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=_pool_context(start_method),
+            initializer=warm_worker,
+            initargs=(tuple(terrains), True),
+        )
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
 
-    def evaluate_many(self, jobs: list[Job]) -> list[Any]:
+    def evaluate_many(self, jobs: list[Job]) -> list[EvalResult]:
         """Several evaluations at once: all their chunks queue on the pool together (no idle tail between)."""
-        return _run_jobs(jobs, self.workers, lambda *a: self._pool.submit(evaluate_chunk, *a),
-                         lambda futures: [f.result() for f in futures])
+        return _run_jobs(
+            jobs,
+            self.workers,
+            lambda *a: self._pool.submit(evaluate_chunk, *a),
+            lambda futures: [f.result() for f in futures],
+        )
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -180,13 +193,14 @@ class DaskEvaluator:
         threads = sum(self._client.nthreads().values())
         return max(1, threads)
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> Any:
+    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
 
-    def evaluate_many(self, jobs: list[Job]) -> list[Any]:
+    def evaluate_many(self, jobs: list[Job]) -> list[EvalResult]:
         """Several evaluations at once: all their chunks go to the cluster together."""
-        return _run_jobs(jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False),
-                         self._client.gather)
+        return _run_jobs(
+            jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False), self._client.gather
+        )
 
     def close(self) -> None:
         self._client.close()
@@ -214,6 +228,12 @@ def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
     _FACTORIES[name] = factory
 
 
+def unregister_evaluator(name: str) -> None:
+    """Undo :func:`register_evaluator` (for tests and plug-ins that go away); unknown names are ignored."""
+    if name != "fast":
+        _FACTORIES.pop(name, None)
+
+
 def _discover() -> None:
     """Import every ``ga_host/evaluator_*.py`` module once: each registers itself (e.g. the HIL loop)."""
     global _discovered
@@ -236,8 +256,9 @@ def evaluator_names() -> tuple[str, ...]:
     return tuple(_FACTORIES)
 
 
-def _fast_factory(workers: int = 1, scheduler: str | None = None, terrains: tuple[str, ...] = (),
-                  bus: str | None = None, **_: Any) -> Evaluator:
+def _fast_factory(
+    workers: int = 1, scheduler: str | None = None, terrains: tuple[str, ...] = (), bus: str | None = None, **_: object
+) -> Evaluator:
     if bus is not None:
         raise ValueError("--bus is for an evaluator that runs over CAN (e.g. --evaluator hil), not the fast path")
     if scheduler:
@@ -250,13 +271,8 @@ def _fast_factory(workers: int = 1, scheduler: str | None = None, terrains: tupl
 register_evaluator("fast", _fast_factory)
 
 
-def make_evaluator(kind: str = "fast", **options: Any) -> Evaluator:
+def make_evaluator(kind: str = "fast", **options: object) -> Evaluator:
     """Build a registered evaluator: ``fast`` takes ``workers``, ``scheduler`` (Dask address), ``terrains``."""
     if kind not in evaluator_names():
         raise ValueError(f"unknown evaluator {kind!r} (available: {', '.join(_FACTORIES)})")
     return _FACTORIES[kind](**options)
-
-
-def fitness_of(result: Any) -> np.ndarray:
-    """Paper eq. 2 per genome: the mean over trials of the per-trial fitness."""
-    return np.asarray(result.fitness, dtype=np.float64).mean(axis=1)

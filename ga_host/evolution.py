@@ -17,7 +17,7 @@ import numpy as np
 
 from firmware_model.genome import quantize
 from firmware_model.spec import N_GENES
-from ga_host.evaluators import Evaluator, fitness_of
+from ga_host.evaluators import Evaluator
 from ga_host.ga import (
     GAParams,
     generation_stats,
@@ -51,8 +51,9 @@ class RunSummary:
         return dict(self.__dict__)
 
 
-def _restore(run: RunDir, params: GAParams) -> tuple[int, np.ndarray, np.random.Generator, np.random.Generator,
-                                                      list[dict]]:
+def _restore(
+    run: RunDir, params: GAParams
+) -> tuple[int, np.ndarray, np.random.Generator, np.random.Generator, list[dict]]:
     """State to continue from: the checkpoint's, or a fresh start if none was written yet."""
     rng_ga, rng_trials = make_generators(params.seed)
     cp = run.read_checkpoint()
@@ -66,15 +67,24 @@ def _restore(run: RunDir, params: GAParams) -> tuple[int, np.ndarray, np.random.
     if cp.population_q14.shape != (params.population, N_GENES):
         raise RunDirError(f"{run.checkpoint_path}: population shape {cp.population_q14.shape} does not match")
     if cp.next_generation > params.generations:
-        raise RunDirError(f"{run.path} has already run {cp.next_generation} generations; "
-                          f"--generations {params.generations} would shrink it")
+        raise RunDirError(
+            f"{run.path} has already run {cp.next_generation} generations; "
+            f"--generations {params.generations} would shrink it"
+        )
     rng_ga.bit_generator.state = cp.rng_ga_state
     rng_trials.bit_generator.state = cp.rng_trials_state
     return cp.next_generation, population_from_q14(cp.population_q14), rng_ga, rng_trials, list(cp.rows)
 
 
-def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool = False,
-           evaluator_name: str = "fast", progress: Progress | None = None) -> RunSummary:
+def evolve(
+    run: RunDir,
+    params: GAParams,
+    evaluator: Evaluator,
+    *,
+    resume: bool = False,
+    evaluator_name: str = "fast",
+    progress: Progress | None = None,
+) -> RunSummary:
     """Run (or continue) an evolution in ``run``; returns the final summary."""
     progress = progress or NullProgress()
     if resume:
@@ -82,8 +92,11 @@ def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool 
         resumed_from: int | None = start
         changed = run.record_resume(params, evaluator_name, start)  # may extend generations
         if changed:
-            print(f"rover: warning: {run.path} was created with other versions of {', '.join(changed)}; "
-                  "the resumed generations may differ from an unbroken run", file=sys.stderr)
+            print(
+                f"rover: warning: {run.path} was created with other versions of {', '.join(changed)}; "
+                "the resumed generations may differ from an unbroken run",
+                file=sys.stderr,
+            )
         run.write_rows(rows)
     else:
         run.create(params, evaluator_name)
@@ -96,20 +109,35 @@ def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool 
             t0 = time.perf_counter()
             trial_seed = next_trial_seed(rng_trials)
             result = evaluator.evaluate(quantize(pop), params.terrain, params.trials, params.cycles, trial_seed)
-            fit = fitness_of(result)
+            fit = result.mean_fitness
             stats = generation_stats(g, pop, fit)
             nxt = next_generation(pop, fit, rng_ga, params)
             run.write_best_genome(g, pop[stats.best_index])
             if g == params.generations - 1:
                 run.write_last_population(pop, fit, rank(fit))
-            row = {"generation": g, "best": stats.best, "mean": stats.mean, "std": stats.std,
-                   "best_threshold": stats.best_threshold, "mean_threshold": stats.mean_threshold,
-                   "seconds": time.perf_counter() - t0, "trial_seed": trial_seed, "best_index": stats.best_index}
+            row = {
+                "generation": g,
+                "best": stats.best,
+                "mean": stats.mean,
+                "std": stats.std,
+                "best_threshold": stats.best_threshold,
+                "mean_threshold": stats.mean_threshold,
+                "seconds": time.perf_counter() - t0,
+                "trial_seed": trial_seed,
+                "best_index": stats.best_index,
+            }
             rows.append(row)
             run.append_row(row)
-            run.write_checkpoint(Checkpoint(params=params.to_dict(), next_generation=g + 1,
-                                            population_q14=quantize(nxt), rng_ga_state=rng_ga.bit_generator.state,
-                                            rng_trials_state=rng_trials.bit_generator.state, rows=rows))
+            run.write_checkpoint(
+                Checkpoint(
+                    params=params.to_dict(),
+                    next_generation=g + 1,
+                    population_q14=quantize(nxt),
+                    rng_ga_state=rng_ga.bit_generator.state,
+                    rng_trials_state=rng_trials.bit_generator.state,
+                    rows=rows,
+                )
+            )
             pop = nxt
             progress.update(row)
     finally:
@@ -119,8 +147,16 @@ def evolve(run: RunDir, params: GAParams, evaluator: Evaluator, *, resume: bool 
     last = rows[-1]
     ran = params.generations - start if start < params.generations else 0
     elapsed = time.perf_counter() - t_run
-    return RunSummary(out=str(run.path), generations=params.generations, resumed_from=resumed_from,
-                      generations_run=max(0, ran), best=last["best"], mean=last["mean"],
-                      best_threshold=last["best_threshold"], mean_threshold=last["mean_threshold"],
-                      best_genome=str(run.best_genome_path(int(last["generation"]))), seconds=elapsed,
-                      seconds_per_generation=elapsed / ran if ran else 0.0)
+    return RunSummary(
+        out=str(run.path),
+        generations=params.generations,
+        resumed_from=resumed_from,
+        generations_run=max(0, ran),
+        best=last["best"],
+        mean=last["mean"],
+        best_threshold=last["best_threshold"],
+        mean_threshold=last["mean_threshold"],
+        best_genome=str(run.best_genome_path(int(last["generation"]))),
+        seconds=elapsed,
+        seconds_per_generation=elapsed / ran if ran else 0.0,
+    )

@@ -25,12 +25,11 @@ import numpy as np
 
 from firmware_model.genome import dequantize, quantize, random_genes
 from firmware_model.spec import N_GENES, THRESHOLD_GENE, THRESHOLD_RANGE, WEIGHT_RANGE
+from plant import check_terrain
 
 #: lower and upper bound of every gene (float): weights/biases [-1, 1], threshold [0, 1]
 GENE_LOW = np.where(np.arange(N_GENES) == THRESHOLD_GENE, THRESHOLD_RANGE[0], WEIGHT_RANGE[0])
 GENE_HIGH = np.where(np.arange(N_GENES) == THRESHOLD_GENE, THRESHOLD_RANGE[1], WEIGHT_RANGE[1])
-
-TERRAINS = ("original", "rough", "obstacles")
 
 
 @dataclass(frozen=True)
@@ -59,8 +58,9 @@ class GAParams:
         if self.offspring < 1:
             raise ValueError(f"offspring must be >= 1, got {self.offspring}")
         if self.population % self.offspring:
-            raise ValueError(f"population ({self.population}) must be a multiple of offspring per parent "
-                             f"({self.offspring})")
+            raise ValueError(
+                f"population ({self.population}) must be a multiple of offspring per parent ({self.offspring})"
+            )
         if not 0.0 <= self.mutation_rate <= 1.0:
             raise ValueError(f"mutation rate must be in [0, 1], got {self.mutation_rate}")
         if not (self.mutation_size >= 0.0 and np.isfinite(self.mutation_size)):
@@ -68,8 +68,7 @@ class GAParams:
         for name in ("generations", "trials", "cycles"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.terrain not in TERRAINS:
-            raise ValueError(f"unknown terrain {self.terrain!r} (choose from {', '.join(TERRAINS)})")
+        check_terrain(self.terrain)
         if not 0 <= self.seed < 2**63:
             raise ValueError(f"seed must be in [0, 2**63), got {self.seed}")
 
@@ -117,13 +116,14 @@ def mutate(genes: np.ndarray, rng: np.random.Generator, rate: float, size: float
     return np.clip(out, GENE_LOW, GENE_HIGH), mask
 
 
-def next_generation(population: np.ndarray, fitness: np.ndarray, rng: np.random.Generator,
-                    params: GAParams) -> np.ndarray:
+def next_generation(
+    population: np.ndarray, fitness: np.ndarray, rng: np.random.Generator, params: GAParams
+) -> np.ndarray:
     """One GA step: select the best ``parents``, ``offspring`` children each, mutate, keep the elite."""
     if population.shape != (params.population, N_GENES):
         raise ValueError(f"population must be ({params.population}, {N_GENES}), got {population.shape}")
     order = rank(fitness)
-    parents = order[:params.parents]
+    parents = order[: params.parents]
     children = np.repeat(population[parents], params.offspring, axis=0)
     mutated, _ = mutate(children, rng, params.mutation_rate, params.mutation_size)
     mutated[0] = children[0]  # elitism: the first offspring of the best is copied unmutated
@@ -147,6 +147,12 @@ def generation_stats(generation: int, population: np.ndarray, fitness: np.ndarra
     """Best, mean and std (population, ddof 0) fitness; the best individual's and the mean threshold."""
     best = int(rank(fitness)[0])
     thr = population[:, THRESHOLD_GENE]
-    return GenerationStats(generation=generation, best=float(fitness[best]), mean=float(np.mean(fitness)),
-                           std=float(np.std(fitness)), best_threshold=float(thr[best]),
-                           mean_threshold=float(np.mean(thr)), best_index=best)
+    return GenerationStats(
+        generation=generation,
+        best=float(fitness[best]),
+        mean=float(np.mean(fitness)),
+        std=float(np.std(fitness)),
+        best_threshold=float(thr[best]),
+        mean_threshold=float(np.mean(thr)),
+        best_index=best,
+    )

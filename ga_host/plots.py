@@ -7,11 +7,12 @@ one PNG. Nothing here computes results.
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,13 +28,22 @@ def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
     g = np.array(a["generation"])
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
     several = len(res["runs"]) > 1
-    styles = {"best": ("max fitness", "0.15", "-"), "mean": ("mean fitness", "0.6", "-"),
-              "best_threshold": ("threshold (best individual)", "tab:blue", "--"),
-              "mean_threshold": ("threshold (population mean)", "tab:blue", ":")}
+    styles = {
+        "best": ("max fitness", "0.15", "-"),
+        "mean": ("mean fitness", "0.6", "-"),
+        "best_threshold": ("threshold (best individual)", "tab:blue", "--"),
+        "mean_threshold": ("threshold (population mean)", "tab:blue", ":"),
+    }
     for key, (label, color, ls) in styles.items():
         m = np.array(a[key]["mean"])
-        ax.plot(g, m, ls, color=color, lw=2 if key != "mean_threshold" else 1.2,
-                label=label + (" (mean of runs)" if several else ""))
+        ax.plot(
+            g,
+            m,
+            ls,
+            color=color,
+            lw=2 if key != "mean_threshold" else 1.2,
+            label=label + (" (mean of runs)" if several else ""),
+        )
         if several and key != "mean_threshold":
             lo, hi = m - np.array(a[key]["std"]), m + np.array(a[key]["std"])
             ax.fill_between(g, lo, hi, color=color, alpha=0.18, lw=0)
@@ -43,8 +53,14 @@ def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
     ax.set_xlim(g[0], max(g[-1], g[0] + 1))
     ax.grid(alpha=0.3)
     n = len(res["runs"])
-    ax.set_title(title or (f"Fitness and threshold by generation ({n} runs, band = ±1 sd)" if several
-                           else f"Fitness and threshold by generation ({Path(res['runs'][0]).name})"))
+    ax.set_title(
+        title
+        or (
+            f"Fitness and threshold by generation ({n} runs, band = ±1 sd)"
+            if several
+            else f"Fitness and threshold by generation ({Path(res['runs'][0]).name})"
+        )
+    )
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(out)
@@ -57,8 +73,10 @@ def plot_robustness(res: dict, out: str | Path) -> None:
     terrains = list(res["terrains"])
     x = np.arange(len(terrains))
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4), dpi=120)
-    for ax, key, paper_key, ylabel in ((ax1, "fitness", "fitness", "mean fitness"),
-                                       (ax2, "exploration_pct", "exploration_pct", "explored terrain %")):
+    for ax, key, paper_key, ylabel in (
+        (ax1, "fitness", "fitness", "mean fitness"),
+        (ax2, "exploration_pct", "exploration_pct", "explored terrain %"),
+    ):
         mean = [res["terrains"][t][f"{key}_mean"] for t in terrains]
         std = [res["terrains"][t][f"{key}_std"] for t in terrains]
         ax.bar(x, mean, yerr=std, color="0.55", capsize=4, label="ours")
@@ -73,8 +91,9 @@ def plot_robustness(res: dict, out: str | Path) -> None:
     ax1.set_ylim(0, 1)
     ax2.set_ylim(0, 100)
     ax1.legend(fontsize=8)
-    fig.suptitle(f"Robustness: {len(res['controllers'])} controller(s), {res['trials']} trials x "
-                 f"{res['cycles']} cycles")
+    fig.suptitle(
+        f"Robustness: {len(res['controllers'])} controller(s), {res['trials']} trials x {res['cycles']} cycles"
+    )
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
@@ -96,11 +115,13 @@ def plot_threshold_swap(res: dict, curves: dict, out: str | Path) -> None:
     ax1.set_title(f"(a) {Path(res['run']).name}")
     ax1.legend(fontsize=8, loc="upper left")
     ax1.grid(alpha=0.3)
-    labels = [f"best of gen {c['individual_of']}\n"
-              + ("own" if i % 2 == 0 else "swapped") + f" thr {c['threshold']:.2f}" for i, c in enumerate(res["cases"])]
+    labels = [
+        f"best of gen {c['individual_of']}\n" + ("own" if i % 2 == 0 else "swapped") + f" thr {c['threshold']:.2f}"
+        for i, c in enumerate(res["cases"])
+    ]
     vals = [c["fitness"] for c in res["cases"]]
     colors = ["0.3", "0.65", "0.3", "0.65"]
-    ax2.bar(np.arange(len(vals)), vals, color=colors[:len(vals)])
+    ax2.bar(np.arange(len(vals)), vals, color=colors[: len(vals)])
     ax2.set_xticks(np.arange(len(vals)), labels, fontsize=7)
     ax2.set_ylim(0, 1)
     ax2.set_ylabel("mean fitness")

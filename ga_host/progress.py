@@ -44,13 +44,23 @@ class BarProgress:
     def start(self, total: int, initial: int) -> None:
         from tqdm import tqdm
 
-        self._bar = tqdm(total=total, initial=initial, file=self._stream, unit="gen", desc="evolve",
-                         dynamic_ncols=True, smoothing=0.3)
+        self._bar = tqdm(
+            total=total,
+            initial=initial,
+            file=self._stream,
+            unit="gen",
+            desc="evolve",
+            dynamic_ncols=True,
+            smoothing=0.3,
+        )
 
     def update(self, row: dict) -> None:
         assert self._bar is not None, "start() first"
-        self._bar.set_postfix_str(f"gen {int(row['generation'])} best {row['best']:.4f} mean {row['mean']:.4f} "
-                                  f"thr {row['best_threshold']:.3f}", refresh=False)
+        self._bar.set_postfix_str(
+            f"gen {int(row['generation'])} best {row['best']:.4f} mean {row['mean']:.4f} "
+            f"thr {row['best_threshold']:.3f}",
+            refresh=False,
+        )
         self._bar.update(1)
 
     def close(self) -> None:
@@ -76,9 +86,13 @@ class LogProgress:
         elapsed = time.perf_counter() - self._t0
         rate = elapsed / max(1, self._done - self._initial)
         eta = rate * (self._total - self._done)
-        print(f"evolve gen {int(row['generation'])} ({self._done}/{self._total}) best {row['best']:.4f} "
-              f"mean {row['mean']:.4f} thr {row['best_threshold']:.3f} mean-thr {row['mean_threshold']:.3f} "
-              f"{rate:.2f} s/gen eta {eta:.0f} s", file=self._stream, flush=True)
+        print(
+            f"evolve gen {int(row['generation'])} ({self._done}/{self._total}) best {row['best']:.4f} "
+            f"mean {row['mean']:.4f} thr {row['best_threshold']:.3f} mean-thr {row['mean_threshold']:.3f} "
+            f"{rate:.2f} s/gen eta {eta:.0f} s",
+            file=self._stream,
+            flush=True,
+        )
 
     def close(self) -> None:
         pass

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ga_host.analyses import PAPER
-from ga_host.ga import TERRAINS
 from ga_host.rundir import RunDir
+from plant import TERRAIN_NAMES
 
 
 def _fmt_range(values: list[float], digits: int = 2) -> str:
@@ -34,10 +34,19 @@ def _verdict(ours: float, lo: float, hi: float, tol: float = 0.0) -> str:
 
 def run_table(dirs: list[str]) -> tuple[str, dict]:
     """Per-run markdown table (seed, final best/mean, thresholds, best ever, seconds/generation) and its data."""
-    lines = ["| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
-             "best's threshold (gen 50) | best ever | s / generation |", "|---|---|---|---|---|---|---|---|---|"]
-    data = {"final_best": [], "final_mean": [], "final_threshold": [], "threshold_gen50": [], "sec_per_gen": [],
-            "gen50": []}
+    lines = [
+        "| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
+        "best's threshold (gen 50) | best ever | s / generation |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    data: dict[str, list[float]] = {
+        "final_best": [],
+        "final_mean": [],
+        "final_threshold": [],
+        "threshold_gen50": [],
+        "sec_per_gen": [],
+        "gen50": [],
+    }
     for d in dirs:
         run = RunDir(d)
         p = run.params()
@@ -51,9 +60,11 @@ def run_table(dirs: list[str]) -> tuple[str, dict]:
         data["threshold_gen50"].append(g50["best_threshold"])
         data["gen50"].append(int(g50["generation"]))
         data["sec_per_gen"].append(spg)
-        lines.append(f"| {Path(d).name} | {p.seed} | {len(rows)} | {last['best']:.3f} | {last['mean']:.3f} | "
-                     f"{last['best_threshold']:.3f} | {g50['best_threshold']:.3f} (gen {int(g50['generation'])}) | "
-                     f"{max(r['best'] for r in rows):.3f} | {spg:.2f} |")
+        lines.append(
+            f"| {Path(d).name} | {p.seed} | {len(rows)} | {last['best']:.3f} | {last['mean']:.3f} | "
+            f"{last['best_threshold']:.3f} | {g50['best_threshold']:.3f} (gen {int(g50['generation'])}) | "
+            f"{max(r['best'] for r in rows):.3f} | {spg:.2f} |"
+        )
     return "\n".join(lines) + "\n", data
 
 
@@ -62,28 +73,38 @@ def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | N
     lo, hi = PAPER["best_fitness_final"]
     rows = ["| quantity | paper | ours | ours vs paper |", "|---|---|---|---|"]
     fb = float(np.mean(data["final_best"]))
-    rows.append(f"| best fitness, final generation (mean of runs) | {lo:.2f}–{hi:.2f} | "
-                f"{_fmt_range(data['final_best'])} | {_verdict(fb, lo, hi)} |")
+    rows.append(
+        f"| best fitness, final generation (mean of runs) | {lo:.2f}–{hi:.2f} | "
+        f"{_fmt_range(data['final_best'])} | {_verdict(fb, lo, hi)} |"
+    )
     t50 = float(np.mean(data["threshold_gen50"]))
     g50 = min(data["gen50"])
-    rows.append(f"| best individual's threshold at generation {g50} | ~{PAPER['threshold_by_gen50']:.1f} | "
-                f"{_fmt_range(data['threshold_gen50'])} | {_verdict(t50, 0.25, 0.35)} (±0.05) |")
+    rows.append(
+        f"| best individual's threshold at generation {g50} | ~{PAPER['threshold_by_gen50']:.1f} | "
+        f"{_fmt_range(data['threshold_gen50'])} | {_verdict(t50, 0.25, 0.35)} (±0.05) |"
+    )
     tf = float(np.mean(data["final_threshold"]))
-    rows.append(f"| best individual's threshold, final generation | ~0.3 (0.23–0.37 in Fig. 6) | "
-                f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |")
+    rows.append(
+        f"| best individual's threshold, final generation | ~0.3 (0.23–0.37 in Fig. 6) | "
+        f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |"
+    )
     if robust is not None:
-        for t in [t for t in TERRAINS if t in robust["terrains"]]:
+        for t in [t for t in TERRAIN_NAMES if t in robust["terrains"]]:
             r = robust["terrains"][t]
             pf = PAPER["robustness_fitness"].get(t)
             pe = PAPER["exploration_pct"].get(t)
             if pf is not None:
-                rows.append(f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles) | "
-                            f"~{pf:.2f} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | "
-                            f"{_verdict(r['fitness_mean'], pf - 0.05, pf + 0.05)} (±0.05) |")
+                rows.append(
+                    f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles) | "
+                    f"~{pf:.2f} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | "
+                    f"{_verdict(r['fitness_mean'], pf - 0.05, pf + 0.05)} (±0.05) |"
+                )
             if pe is not None:
-                rows.append(f"| exploration on `{t}` (eq. 3) | {pe:.1f} % | {r['exploration_pct_mean']:.1f} ± "
-                            f"{r['exploration_pct_std']:.1f} % | "
-                            f"{_verdict(r['exploration_pct_mean'], pe - 5, pe + 5)} (±5 points) |")
+                rows.append(
+                    f"| exploration on `{t}` (eq. 3) | {pe:.1f} % | {r['exploration_pct_mean']:.1f} ± "
+                    f"{r['exploration_pct_std']:.1f} % | "
+                    f"{_verdict(r['exploration_pct_mean'], pe - 5, pe + 5)} (±5 points) |"
+                )
     if obstacle_squares:
         for t, n in obstacle_squares.items():
             rows.append(f"| obstacle squares of `{t}` (of 400) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |")
@@ -96,7 +117,7 @@ def _obstacle_squares() -> dict | None:
         from plant.evaluate import get_terrain
     except ImportError:
         return None
-    return {t: get_terrain(t).n_obstacle_squares for t in TERRAINS}
+    return {t: get_terrain(t).n_obstacle_squares for t in TERRAIN_NAMES}
 
 
 def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = "") -> str:
@@ -134,16 +155,28 @@ def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = 
         runs_md,
     ]
     if robust is not None:
-        out += ["## Fig. 5: robustness and exploration on three terrains", "",
-                f"The best controller of each run's last generation, {robust['trials']} trials x {robust['cycles']} "
-                f"cycles from random poses (trial seed {robust['seed']}); mean ± sd over controllers.", "",
-                "![Fig. 5](fig5_robustness.png)", "", _read(figures / "fig5_robustness.md")]
+        out += [
+            "## Fig. 5: robustness and exploration on three terrains",
+            "",
+            f"The best controller of each run's last generation, {robust['trials']} trials x {robust['cycles']} "
+            f"cycles from random poses (trial seed {robust['seed']}); mean ± sd over controllers.",
+            "",
+            "![Fig. 5](fig5_robustness.png)",
+            "",
+            _read(figures / "fig5_robustness.md"),
+        ]
     if swap is not None:
-        out += ["## Fig. 6: threshold swap", "",
-                f"Run `{Path(swap['run']).name}`: the best of generation {swap['gen']} with its own threshold and "
-                f"with the best threshold of generation {swap['threshold_of']}, and the reverse; "
-                f"{swap['trials']} trials x {swap['cycles']} cycles on `{swap['terrain']}`.", "",
-                "![Fig. 6](fig6_threshold_swap.png)", "", _read(figures / "fig6_threshold_swap.md")]
+        out += [
+            "## Fig. 6: threshold swap",
+            "",
+            f"Run `{Path(swap['run']).name}`: the best of generation {swap['gen']} with its own threshold and "
+            f"with the best threshold of generation {swap['threshold_of']}, and the reverse; "
+            f"{swap['trials']} trials x {swap['cycles']} cycles on `{swap['terrain']}`.",
+            "",
+            "![Fig. 6](fig6_threshold_swap.png)",
+            "",
+            _read(figures / "fig6_threshold_swap.md"),
+        ]
     if notes.strip():
         out += ["## Where ours differs, and why", "", notes.strip(), ""]
     return "\n".join(out).rstrip() + "\n"
@@ -155,3 +188,18 @@ def _load(path: Path) -> dict | None:
 
 def _read(path: Path) -> str:
     return path.read_text() + "\n" if path.is_file() else ""
+
+
+def swap_choice(dirs: list[str]) -> tuple[str, int, int]:
+    """Fig. 6's subject: the run and early generation H (<= half the run) whose best individual's threshold
+    differs most from the final best's -- the co-evolution the swap test probes; ties to the first run."""
+    best = (-1.0, dirs[0], 0, 0)
+    for d in dirs:
+        rows = RunDir(d).read_rows()
+        last = int(rows[-1]["generation"])
+        early = [r for r in rows if int(r["generation"]) <= last // 2]
+        h = max(early, key=lambda r: abs(r["best_threshold"] - rows[-1]["best_threshold"]))
+        gap = abs(h["best_threshold"] - rows[-1]["best_threshold"])
+        if gap > best[0]:
+            best = (gap, d, last, int(h["generation"]))
+    return best[1], best[2], best[3]

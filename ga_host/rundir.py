@@ -22,12 +22,15 @@ import io
 import json
 import os
 import platform
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from firmware_model.errors import BadInputError
 from firmware_model.genome import dequantize, load_file, save_file, to_json_obj
 from ga_host.ga import GAParams
 
@@ -38,7 +41,7 @@ CHECKPOINT_VERSION = 1
 RESUMABLE_CHANGES = ("generations",)
 
 
-class RunDirError(ValueError):
+class RunDirError(BadInputError, ValueError):
     """A run directory that cannot be used as asked (exists, other config, corrupt)."""
 
 
@@ -84,8 +87,8 @@ class Checkpoint:
     params: dict
     next_generation: int
     population_q14: np.ndarray  #: (P, 43) int16: the population about to be evaluated
-    rng_ga_state: dict
-    rng_trials_state: dict
+    rng_ga_state: Mapping[str, Any]
+    rng_trials_state: Mapping[str, Any]
     rows: list[dict]
 
 
@@ -128,8 +131,14 @@ class RunDir:
         atomic_write_text(self.csv_path, rows_to_csv([]))
 
     def write_config(self, params: GAParams, evaluator: str) -> None:
-        cfg = {"format": "rover-run", "version": 1, "params": params.to_dict(), "evaluator": evaluator,
-               "versions": versions(), "resumes": []}
+        cfg = {
+            "format": "rover-run",
+            "version": 1,
+            "params": params.to_dict(),
+            "evaluator": evaluator,
+            "versions": versions(),
+            "resumes": [],
+        }
         atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
 
     def record_resume(self, params: GAParams, evaluator: str, at_generation: int) -> list[str]:
@@ -142,8 +151,7 @@ class RunDir:
         now = versions()
         changed = sorted(k for k, v in now.items() if cfg.get("versions", {}).get(k) != v)
         cfg["params"] = params.to_dict()
-        cfg.setdefault("resumes", []).append({"at_generation": at_generation, "evaluator": evaluator,
-                                              "versions": now})
+        cfg.setdefault("resumes", []).append({"at_generation": at_generation, "evaluator": evaluator, "versions": now})
         atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
         return changed
 
@@ -189,8 +197,9 @@ class RunDir:
             save_file(d / f"ind_{i:03d}.json", g)
         ranks = np.empty(len(order), dtype=int)
         ranks[order] = np.arange(len(order))
-        lines = ["index,fitness,rank"] + [f"{i},{float(f)!r},{int(r)}" for i, (f, r) in enumerate(zip(fitness, ranks,
-                                                                                                      strict=True))]
+        lines = ["index,fitness,rank"] + [
+            f"{i},{float(f)!r},{int(r)}" for i, (f, r) in enumerate(zip(fitness, ranks, strict=True))
+        ]
         atomic_write_text(d / "fitness.csv", "\n".join(lines) + "\n")
 
     def load_best_genome(self, generation: int) -> np.ndarray:
@@ -208,10 +217,16 @@ class RunDir:
 
     # --- checkpoint ------------------------------------------------------------
     def write_checkpoint(self, cp: Checkpoint) -> None:
-        obj = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "params": cp.params,
-               "next_generation": cp.next_generation,
-               "population_q14": np.asarray(cp.population_q14, dtype=np.int16).tolist(),
-               "rng_ga": cp.rng_ga_state, "rng_trials": cp.rng_trials_state, "rows": cp.rows}
+        obj = {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "params": cp.params,
+            "next_generation": cp.next_generation,
+            "population_q14": np.asarray(cp.population_q14, dtype=np.int16).tolist(),
+            "rng_ga": cp.rng_ga_state,
+            "rng_trials": cp.rng_trials_state,
+            "rows": cp.rows,
+        }
         atomic_write_text(self.checkpoint_path, json.dumps(obj) + "\n")
 
     def read_checkpoint(self) -> Checkpoint | None:
@@ -222,9 +237,14 @@ class RunDir:
             obj = json.loads(self.checkpoint_path.read_text())
             if obj.get("format") != CHECKPOINT_FORMAT or obj.get("version") != CHECKPOINT_VERSION:
                 raise RunDirError(f"{self.checkpoint_path}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} file")
-            return Checkpoint(params=obj["params"], next_generation=int(obj["next_generation"]),
-                              population_q14=np.array(obj["population_q14"], dtype=np.int16),
-                              rng_ga_state=obj["rng_ga"], rng_trials_state=obj["rng_trials"], rows=obj["rows"])
+            return Checkpoint(
+                params=obj["params"],
+                next_generation=int(obj["next_generation"]),
+                population_q14=np.array(obj["population_q14"], dtype=np.int16),
+                rng_ga_state=obj["rng_ga"],
+                rng_trials_state=obj["rng_trials"],
+                rows=obj["rows"],
+            )
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, RunDirError):
                 raise
@@ -244,4 +264,3 @@ def check_same_run(stored: GAParams, asked: dict, what: str) -> None:
 def population_from_q14(population_q14: np.ndarray) -> np.ndarray:
     """Checkpointed Q14 population -> the float population (exact: it lives on the Q14 grid)."""
     return dequantize(np.asarray(population_q14, dtype=np.int16))
-

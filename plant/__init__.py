@@ -7,15 +7,56 @@ rocker-bogie), ``motion`` (actuators, steering kinematics), ``noise`` (per-trial
 ``render`` (arena maps).
 """
 
-try:  # numpy >= 2
-    from numpy._core.umath import clip as clip_ufunc
-except ImportError:  # pragma: no cover - numpy 1.x
-    from numpy.core.umath import clip as clip_ufunc
+from __future__ import annotations
 
-#: ``np.clip(a, lo, hi)`` on a float or int array with finite in-range scalar bounds *is* this ufunc
-#: (``numpy/_core/_methods.py::_clip`` dispatches to it); calling it directly gives the same
-#: values without ~1.5 us of Python dispatch per call (the N = 1 plant makes ~20 calls a cycle).
-clip = clip_ufunc
+import contextlib
+import importlib
+from collections.abc import Callable
+
+import numpy as np
+
+from firmware_model.errors import BadInputError
+
+
+def numpy_clip_ufunc() -> np.ufunc:
+    """The adapter to numpy's private clip ufunc (numpy has no public name for it).
+
+    ``np.clip(a, lo, hi)`` on a float or int array with finite in-range scalar bounds *is* this ufunc
+    (``numpy/_core/_methods.py::_clip`` dispatches to it); calling it directly gives the same values
+    without ~1.5 us of Python dispatch per call (the N = 1 plant makes ~20 calls a cycle).
+    ``tests/test_plant_world.py`` fails with a clear message when a numpy release moves it; until then a
+    numpy without it falls back to the ufunc pair ``np.clip`` computes (``minimum(maximum(a, lo), hi)``).
+    """
+    for module in ("numpy._core.umath", "numpy.core.umath"):
+        with contextlib.suppress(ImportError):
+            found = getattr(importlib.import_module(module), "clip", None)
+            if isinstance(found, np.ufunc):
+                return found
+    raise ImportError("numpy's clip ufunc not found (numpy._core.umath.clip)")
+
+
+try:
+    clip: Callable[..., np.ndarray] = numpy_clip_ufunc()
+except ImportError:  # pragma: no cover - a numpy that moved it: same values, two ufunc calls
+
+    def clip(a: np.ndarray, lo: float, hi: float, out: np.ndarray | None = None) -> np.ndarray:
+        return np.minimum(np.maximum(a, lo, out=out), hi, out=out)
+
+
+#: the paper's three terrains (``plant.terrain`` builds them)
+TERRAIN_NAMES = ("original", "rough", "obstacles")
+
+
+class UnknownTerrainError(BadInputError, ValueError):
+    """A terrain name that is not one of :data:`TERRAIN_NAMES`."""
+
+
+def check_terrain(name: str) -> str:
+    """``name`` if it is a terrain; otherwise :class:`UnknownTerrainError` naming the choices."""
+    if name not in TERRAIN_NAMES:
+        raise UnknownTerrainError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    return name
+
 
 #: termination codes (index = code): a trial that runs all its cycles is a ``timeout``
 TERMINATION_NAMES = ("timeout", "crash", "hole", "tipover")

@@ -10,17 +10,47 @@ bit: nothing couples rovers). The genomes are the integer images a rover would r
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
 from firmware_model.spec import N_GENES
-from plant import TERMINATION_NAMES
-from plant.terrain import ARENA_SEED, TERRAIN_NAMES, Terrain, load_terrain
+from plant import TERMINATION_CODES, TERMINATION_NAMES
+from plant.terrain import ARENA_SEED, Terrain, load_terrain
 from plant.world import BatchPlant, TrialResults
 
 DEFAULT_MAX_BATCH = 4000
+
+#: a value of a JSON document the commands print
+JsonValue = Any
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """Which trials: trial i of seed S on a terrain is the same trial in every command and process."""
+
+    terrain: str
+    trials: int
+    cycles: int
+    seed: int
+
+    def to_json(self) -> dict[str, JsonValue]:
+        """The keys ``rover eval``, ``rover hil`` and ``rover plant run`` print around the results."""
+        return {
+            "terrain": self.terrain,
+            "seed": self.seed,
+            "cycles": self.cycles,
+            "n_trials": self.trials,
+            "obstacle_squares": get_terrain(self.terrain).n_obstacle_squares,
+        }
+
+
+def run_json(result: EvalResult, spec: TrialSpec, g: int = 0, **extra: JsonValue) -> dict[str, JsonValue]:
+    """The one JSON object of a run of genome g: results, trial spec, then ``extra`` (genome, threshold, ...)."""
+    return {**result.to_json(g), **spec.to_json(), **extra}
 
 
 @dataclass
@@ -36,7 +66,37 @@ class EvalResult:
     @property
     def mean_fitness(self) -> np.ndarray:
         """(G,) paper eq. 2 fitness: mean over trials."""
-        return self.fitness.mean(axis=1)
+        return np.asarray(self.fitness, dtype=np.float64).mean(axis=1)
+
+    def to_json(self, g: int = 0) -> dict[str, JsonValue]:
+        """Genome g's trials as the ``rover eval --json`` result keys (``rover hil`` and ``rover plant run``
+        print the same; floats round-trip exactly through JSON, see :meth:`from_json`)."""
+        return {
+            "fitness": float(self.mean_fitness[g]),
+            "trials": [float(x) for x in self.fitness[g]],
+            "exploration": float(np.asarray(self.exploration[g], dtype=np.float64).mean()),
+            "exploration_trials": [float(x) for x in self.exploration[g]],
+            "terminations": dict(self.termination_counts(g)),
+            "causes": [TERMINATION_NAMES[int(c)] for c in self.termination[g]],
+            "cycles_run": [int(c) for c in self.cycles_run[g]],
+            "final_poses": [[float(v) for v in p] for p in self.final_pose[g]],
+        }
+
+    @classmethod
+    def from_json(cls, obj: Mapping[str, Any]) -> EvalResult:
+        """The one-genome EvalResult that :meth:`to_json` printed."""
+        return cls(
+            fitness=np.array([obj["trials"]], dtype=np.float64),
+            termination=np.array([[TERMINATION_CODES[t] for t in obj["causes"]]], dtype=np.int8),
+            exploration=np.array([obj["exploration_trials"]], dtype=np.float64),
+            final_pose=np.array([obj["final_poses"]], dtype=np.float64).reshape(1, -1, 3),
+            cycles_run=np.array([obj["cycles_run"]], dtype=np.int32),
+        )
+
+    @classmethod
+    def concat(cls, rows: Sequence[EvalResult]) -> EvalResult:
+        """Several results as one, genomes in the order given."""
+        return cls(**{f.name: np.concatenate([getattr(r, f.name) for r in rows]) for f in fields(cls)})
 
     def termination_counts(self, g: int) -> dict[str, int]:
         """Counts by cause over genome g's trials (every cause present, zeros included)."""
@@ -50,9 +110,7 @@ def prepare_terrain(name: str) -> Terrain:
 
 
 def get_terrain(name: str) -> Terrain:
-    """The named terrain (cached); ``ValueError`` naming the choices for an unknown name."""
-    if name not in TERRAIN_NAMES:
-        raise ValueError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    """The named terrain (cached); :class:`plant.UnknownTerrainError` naming the choices for an unknown name."""
     return load_terrain(name, ARENA_SEED)
 
 
@@ -67,8 +125,9 @@ def run_batch(plant: BatchPlant, genomes_q14: np.ndarray, cycles: int) -> TrialR
     return plant.results()
 
 
-def evaluate(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int,
-             max_batch: int = DEFAULT_MAX_BATCH) -> EvalResult:
+def evaluate(
+    genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int, max_batch: int = DEFAULT_MAX_BATCH
+) -> EvalResult:
     """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each (see the module docstring)."""
     genomes = np.asarray(genomes_q14)
     if genomes.ndim != 2 or genomes.shape[1] != N_GENES:
@@ -90,11 +149,30 @@ def evaluate(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, se
         sl = slice(lo, min(n, lo + step))
         plant = BatchPlant(terr, seed, rover_trial[sl], cycles)
         r = run_batch(plant, genomes[rover_genome[sl]], cycles)
-        fit[sl], term[sl], expl[sl], pose[sl], run[sl] = (r.fitness, r.termination, r.exploration,
-                                                          r.final_pose, r.cycles_run)
-    return EvalResult(fitness=fit.reshape(n_gen, trials), termination=term.reshape(n_gen, trials),
-                      exploration=expl.reshape(n_gen, trials), final_pose=pose.reshape(n_gen, trials, 3),
-                      cycles_run=run.reshape(n_gen, trials))
+        fit[sl], term[sl], expl[sl], pose[sl], run[sl] = (
+            r.fitness,
+            r.termination,
+            r.exploration,
+            r.final_pose,
+            r.cycles_run,
+        )
+    return EvalResult(
+        fitness=fit.reshape(n_gen, trials),
+        termination=term.reshape(n_gen, trials),
+        exploration=expl.reshape(n_gen, trials),
+        final_pose=pose.reshape(n_gen, trials, 3),
+        cycles_run=run.reshape(n_gen, trials),
+    )
 
 
-__all__ = ["EvalResult", "evaluate", "get_terrain", "load_terrain", "prepare_terrain", "run_batch"]
+__all__ = [
+    "EvalResult",
+    "JsonValue",
+    "TrialSpec",
+    "evaluate",
+    "get_terrain",
+    "load_terrain",
+    "prepare_terrain",
+    "run_batch",
+    "run_json",
+]

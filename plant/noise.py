@@ -41,15 +41,10 @@ def splitmix64(x: np.ndarray) -> np.ndarray:
 
 def trial_key(terrain_name: str, seed: int, trial: int) -> int:
     """The 64-bit key of trial ``trial`` of seed ``seed`` on ``terrain_name``."""
-    k = np.uint64(zlib.crc32(terrain_name.encode()))
+    k = np.array(zlib.crc32(terrain_name.encode()), dtype=np.uint64)
     for part in (seed & 0xFFFFFFFFFFFFFFFF, trial & 0xFFFFFFFFFFFFFFFF):
-        k = splitmix64(np.uint64(k) ^ np.uint64(part))
+        k = splitmix64(k ^ np.uint64(part))
     return int(k)
-
-
-def trial_keys(terrain_name: str, seed: int, trials: np.ndarray) -> np.ndarray:
-    """Keys of many trials (uint64 array)."""
-    return np.array([trial_key(terrain_name, seed, int(t)) for t in np.asarray(trials).ravel()], dtype=np.uint64)
 
 
 def trial_rng(key: int) -> np.random.Generator:
@@ -82,8 +77,13 @@ def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int
     Every value is the same pure function of (key, cycle, stream, channel), so a block
     equals the cycles one by one, bit for bit (integer hashing, then elementwise float ops).
     """
-    salt = np.array([(c * int(_C1) + int(stream) * int(_C2)) & 0xFFFFFFFFFFFFFFFF
-                     for c in range(int(cycle), int(cycle) + int(cycles))], dtype=np.uint64)  # wrapping, as uint64
+    salt = np.array(
+        [
+            (c * int(_C1) + int(stream) * int(_C2)) & 0xFFFFFFFFFFFFFFFF
+            for c in range(int(cycle), int(cycle) + int(cycles))
+        ],
+        dtype=np.uint64,
+    )  # wrapping, as uint64
     base = _splitmix64_inplace(np.bitwise_xor(np.asarray(keys, dtype=np.uint64)[None, :], salt[:, None]))
     h = _splitmix64_inplace(base[:, :, None] + _channel_offsets(channels))
     # the four 16-bit fields of each hash (little-endian uint16 view: low field first), summed in

@@ -13,8 +13,9 @@ from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
 from plant.world import BatchPlant, TrialResults
 
 
-def trajectory(genome_q14: np.ndarray, terrain: Terrain, seed: int, trial: int,
-               cycles: int) -> tuple[np.ndarray, TrialResults]:
+def trajectory(
+    genome_q14: np.ndarray, terrain: Terrain, seed: int, trial: int, cycles: int
+) -> tuple[np.ndarray, TrialResults]:
     """Run one trial (N = 1, the same code as the batch) -> ((cycles_run + 1, 3) poses, results)."""
     g = np.asarray(genome_q14, dtype=np.int16).reshape(1, -1)
     prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
@@ -44,11 +45,28 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
     for ix in range(GRID_SQUARES):
         for iy in range(GRID_SQUARES):
             if terrain.obstacle_squares[ix, iy]:
-                ax.add_patch(Rectangle((ix * GRID_SQUARE_M, iy * GRID_SQUARE_M), GRID_SQUARE_M, GRID_SQUARE_M,
-                                       fill=False, hatch="//", edgecolor="0.3", linewidth=0.0))
+                ax.add_patch(
+                    Rectangle(
+                        (ix * GRID_SQUARE_M, iy * GRID_SQUARE_M),
+                        GRID_SQUARE_M,
+                        GRID_SQUARE_M,
+                        fill=False,
+                        hatch="//",
+                        edgecolor="0.3",
+                        linewidth=0.0,
+                    )
+                )
             if visited[ix, iy]:
-                ax.add_patch(Rectangle((ix * GRID_SQUARE_M, iy * GRID_SQUARE_M), GRID_SQUARE_M, GRID_SQUARE_M,
-                                       color="yellow", alpha=0.25, linewidth=0))
+                ax.add_patch(
+                    Rectangle(
+                        (ix * GRID_SQUARE_M, iy * GRID_SQUARE_M),
+                        GRID_SQUARE_M,
+                        GRID_SQUARE_M,
+                        color="yellow",
+                        alpha=0.25,
+                        linewidth=0,
+                    )
+                )
     for x, y, r, _h in terrain.rocks:
         ax.add_patch(Circle((x, y), r, fill=False, edgecolor="red", linewidth=1.0))
     for x, y, r in terrain.holes:
@@ -63,8 +81,11 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     cause = TERMINATION_NAMES[int(result.termination[0])]
-    ax.set_title(title or f"{terrain.name}: fitness {result.fitness[0]:.3f}, "
-                 f"exploration {100 * result.exploration[0]:.1f} %, {cause} after {result.cycles_run[0]} cycles")
+    ax.set_title(
+        title
+        or f"{terrain.name}: fitness {result.fitness[0]:.3f}, "
+        f"exploration {100 * result.exploration[0]:.1f} %, {cause} after {result.cycles_run[0]} cycles"
+    )
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

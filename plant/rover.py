@@ -20,10 +20,16 @@ import numpy as np
 
 WHEEL_RADIUS_M = 0.25
 #: wheel centres (x, y); order: left front, left middle, left rear, right front, right middle, right rear
-WHEEL_XY = np.array([
-    [1.095, 1.063], [-0.089, 1.194], [-1.163, 1.063],
-    [1.095, -1.063], [-0.089, -1.194], [-1.163, -1.063],
-])
+WHEEL_XY = np.array(
+    [
+        [1.095, 1.063],
+        [-0.089, 1.194],
+        [-1.163, 1.063],
+        [1.095, -1.063],
+        [-0.089, -1.194],
+        [-1.163, -1.063],
+    ]
+)
 N_WHEELS = 6
 
 #: collision footprint (the paper's 2.9 m x 2.7 m), centred between the outer wheel edges
@@ -74,6 +80,13 @@ LATERAL_OPENING_DEG = 200.0 / 6
 #: sensor order: left front, left middle, left rear, right front, right middle, right rear
 LATERAL_AXIS_DEG = np.array([76.67, 110.0, 143.33, -76.67, -110.0, -143.33])
 #: mounting points on the body edge (x, y)
-LATERAL_MOUNT_XY = np.array([
-    [0.9, 1.35], [-0.034, 1.35], [-1.0, 1.35], [0.9, -1.35], [-0.034, -1.35], [-1.0, -1.35],
-])
+LATERAL_MOUNT_XY = np.array(
+    [
+        [0.9, 1.35],
+        [-0.034, 1.35],
+        [-1.0, 1.35],
+        [0.9, -1.35],
+        [-0.034, -1.35],
+        [-1.0, -1.35],
+    ]
+)

@@ -74,8 +74,8 @@ def volts_at(d_m: np.ndarray) -> np.ndarray:
     return 265.0 / (np.asarray(d_m) * 100.0) + 0.10
 
 
-V_FAR = float(volts_at(D_MAX_M))
-V_NEAR = float(volts_at(D_MIN_M))
+V_FAR = float(volts_at(np.array(D_MAX_M)))
+V_NEAR = float(volts_at(np.array(D_MIN_M)))
 
 
 def reading_at(d_m: np.ndarray) -> np.ndarray:
@@ -100,8 +100,9 @@ def _first_below(below: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return _LOWEST_BIT.take(bits), bits > 0
 
 
-def _march(terrain: Terrain, steps: slice, dxy: np.ndarray, oxy: np.ndarray, z0: np.ndarray,
-           slope: np.ndarray) -> np.ndarray:
+def _march(
+    terrain: Terrain, steps: slice, dxy: np.ndarray, oxy: np.ndarray, z0: np.ndarray, slope: np.ndarray
+) -> np.ndarray:
     """(k, M) height of the rays above the terrain at march ``steps`` (nearest node); per-ray inputs (2, M) / (M,)."""
     g = np.multiply.outer(_U_CELLS[steps], dxy)  # (k, 2, M)
     g += oxy
@@ -114,15 +115,11 @@ def _march(terrain: Terrain, steps: slice, dxy: np.ndarray, oxy: np.ndarray, z0:
     return gap
 
 
-def ground_ranges(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray,
-                  z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
-    return ground_ranges_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]), z_body, pitch, roll)
-
-
-def ground_ranges_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: np.ndarray, pitch: np.ndarray,
-                     roll: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`ground_ranges` with positions ``xy`` = (x, y) and headings ``cs`` = (cos, sin) as (2, N) arrays.
+def ground_ranges_xy(
+    terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned ((N, 12), (N, 12) bool),
+    for positions ``xy`` = (x, y) and headings ``cs`` = (cos, sin) as (2, N) arrays.
 
     x and y go through each step as one array. The march arrays are laid out (step, ray) so
     every elementwise pass runs over N x 12 contiguous values.
@@ -148,8 +145,9 @@ def ground_ranges_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: n
         rest = np.flatnonzero(~(gap[:_STAGE1_STEPS] <= 0).any(axis=0))
         gap[_STAGE1_STEPS:] = 1.0  # never read for rays already below (their first step is earlier)
         if rest.size:
-            gap[_STAGE1_STEPS:, rest] = _march(terrain, slice(_STAGE1_STEPS, None), dxy[:, rest], oxy[:, rest],
-                                               z0[rest], slope[rest])
+            gap[_STAGE1_STEPS:, rest] = _march(
+                terrain, slice(_STAGE1_STEPS, None), dxy[:, rest], oxy[:, rest], z0[rest], slope[rest]
+            )
     first, hit = _first_below(gap <= 0)
     after = first > 0
     prev = first - after  # the step before the first (step 0 itself when that is the first)
@@ -184,18 +182,12 @@ _PY_SIGNED = np.stack([-_PY, _PY])[:, None, :]  #: (2, 1, 48): -py for x, +py fo
 LATERAL_REACH_M = float(np.max(np.hypot(_PX, _PY)) + LATERAL_DISK_M + 2 * CELL_M)
 
 
-def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray,
-                 sin_h: np.ndarray) -> np.ndarray:
-    """(N, 6) int32 lateral bits: 1 when a rock or wall lies in the sensor's cone.
+def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndarray:
+    """(N, 6) int32 lateral bits (1: a rock or wall in the cone) of rovers at (2, N) positions ``xy``, headings ``cs``.
 
     Only rovers with a collision shape within ``LATERAL_REACH_M`` of their centre (one
     clearance look-up each) have their 48 disks tested; the others read all zeros.
     """
-    return lateral_bits_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]))
-
-
-def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndarray:
-    """:func:`lateral_bits` with (2, N) positions ``xy`` and headings ``cs`` = (cos, sin)."""
     n = xy.shape[1]
     clear = terrain.obstacle_clearance.reshape(-1)
     out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)

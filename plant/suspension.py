@@ -95,8 +95,9 @@ def solve(ground_z: np.ndarray) -> Suspension:
     rock = 0.5 * (rho[0] - rho[1])
     bogie = beta - rho  # (2, N)
     tilt_cos = np.cos(pitch) * np.cos(roll)
-    over_limit = ((tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=0)
-                  | (np.abs(rock) > _ROCKER_LIMIT))
+    over_limit = (
+        (tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=0) | (np.abs(rock) > _ROCKER_LIMIT)
+    )
     low = np.zeros((g.shape[0], 8), dtype=bool)  # the 6 wheels' flags + 2 pad bytes: one word per rover
     np.less(g, HOLE_DEPTH_M, out=low[:, :N_WHEELS])
     over_hole = low.view(np.uint64)[:, 0] != 0  # = any(axis=1)

@@ -30,13 +30,13 @@ overshoot is skipped), so the counts are exactly 37 / 37 / 91:
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARE_M, GRID_SQUARES
-from plant import clip
+from plant import check_terrain, clip
 
 CELL_M = 0.1
 PAD_M = 6.0
@@ -48,7 +48,6 @@ WALL_RADIUS_M = 0.25
 CLEARANCE_CAP_M = 5.0
 ARENA_SEED = 2011
 _CORNERS = np.array([0, 1, N_NODES, N_NODES + 1])  #: flat offsets of a cell's 4 nodes (bilinear)
-TERRAIN_NAMES = ("original", "rough", "obstacles")
 OBSTACLE_SQUARE_TARGET = {"original": 37, "rough": 37, "obstacles": 91}
 
 
@@ -157,8 +156,9 @@ def disk_squares(cx: float, cy: float, r: float) -> set[tuple[int, int]]:
     return out
 
 
-def _place_obstacles(rng: np.random.Generator, target: int, rocks: list, holes: list,
-                     covered: set[tuple[int, int]]) -> None:
+def _place_obstacles(
+    rng: np.random.Generator, target: int, rocks: list, holes: list, covered: set[tuple[int, int]]
+) -> None:
     """Add collision rocks and holes (seeded order) until ``target`` squares are covered."""
     attempts = 0
     while len(covered) < target and attempts < 20000:
@@ -173,7 +173,7 @@ def _place_obstacles(rng: np.random.Generator, target: int, rocks: list, holes: 
                 parts.append((x + 0.8 * r * np.cos(a), y + 0.8 * r * np.sin(a), r * rng.uniform(0.5, 0.9)))
         else:
             r = rng.uniform(0.55, 1.2)
-            parts = [(x, y, r, rng.uniform(0.6, 1.4))]
+            parts = [(x, y, r, rng.uniform(0.6, 1.4))]  # type: ignore[list-item]  # 4-tuples: climbable rock
         new = set()
         for p in parts:
             new |= disk_squares(p[0], p[1], p[2])
@@ -185,8 +185,7 @@ def _place_obstacles(rng: np.random.Generator, target: int, rocks: list, holes: 
 
 def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     """Build the named arena from ``seed`` (same seed -> same bytes on every machine)."""
-    if name not in TERRAIN_NAMES:
-        raise ValueError(f"unknown terrain {name!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    check_terrain(name)
     # independent streams: ground, layout, roughness and extra obstacles never shift each other
     ss = np.random.SeedSequence([seed, 0x7E77A1])
     ground_ss, layout_ss, rough_ss, extra_ss = ss.spawn(4)
@@ -226,8 +225,10 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
         sy, sx = _window(cx, cy, r)
         inside = (X[sy, sx] - cx) ** 2 + (Y[sy, sx] - cy) ** 2 < r * r
         h[sy, sx][inside] = HOLE_FLOOR_M
-    walls = [(-0.3, -0.3, -0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M),
-             (-0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M)]
+    walls = [
+        (-0.3, -0.3, -0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M),
+        (-0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, ARENA_SIZE_M + 0.3, WALL_RADIUS_M),
+    ]
     h[(X > ARENA_SIZE_M) | (Y < 0.0)] = HOLE_FLOOR_M  # cliffs east and south
     clear = np.full((N_NODES, N_NODES), CLEARANCE_CAP_M)
     for x0, y0, x1, y1, wr in walls:
@@ -242,14 +243,23 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     return _assemble(name, seed, h, clear, rocks, holes, walls, covered)
 
 
-def _assemble(name: str, seed: int, h: np.ndarray, clear: np.ndarray, rocks: list, holes: list, walls: list,
-              covered: Iterable[tuple[int, int]]) -> Terrain:
+def _assemble(
+    name: str,
+    seed: int,
+    h: np.ndarray,
+    clear: np.ndarray,
+    rocks: list,
+    holes: list,
+    walls: list,
+    covered: Iterable[tuple[int, int]],
+) -> Terrain:
     """The :class:`Terrain` of a generated or hand-built arena (arrays in their stored dtypes and shapes)."""
     squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
     for ix, iy in covered:
         squares[ix, iy] = True
     return Terrain(
-        name=name, seed=seed,
+        name=name,
+        seed=seed,
         heights=np.ascontiguousarray(h, dtype=np.float32),
         obstacle_clearance=np.ascontiguousarray(np.clip(clear, 0.0, CLEARANCE_CAP_M), dtype=np.float32),
         rocks=np.array(rocks, dtype=np.float64).reshape(-1, 4),
@@ -265,7 +275,13 @@ def load_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     return generate_terrain(name, seed)
 
 
-def flat_terrain(height_fn=None, rocks=(), holes=(), walls=(), name: str = "scene") -> Terrain:
+def flat_terrain(
+    height_fn: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    rocks: Iterable[tuple[float, ...]] = (),
+    holes: Iterable[tuple[float, ...]] = (),
+    walls: Iterable[tuple[float, ...]] = (),
+    name: str = "scene",
+) -> Terrain:
     """A hand-built scene: heights from ``height_fn(X, Y)`` (default flat 0) plus the given obstacles.
 
     For tests and demos: rocks ``(x, y, r, h)``, holes ``(x, y, r)``, walls ``(x0, y0, x1, y1, r)``.
@@ -286,6 +302,7 @@ def flat_terrain(height_fn=None, rocks=(), holes=(), walls=(), name: str = "scen
         h[d < 0] = WALL_HEIGHT_M
         np.minimum(clear, d, out=clear)
     covered: set[tuple[int, int]] = set()
-    for o in list(rocks) + list(holes):
+    rocks, holes, walls = list(rocks), list(holes), list(walls)
+    for o in rocks + holes:
         covered |= disk_squares(o[0], o[1], o[2])
-    return _assemble(name, 0, h, clear, rocks, holes, walls, covered)
+    return _assemble(name, 0, h, clear, list(rocks), list(holes), list(walls), covered)

@@ -59,16 +59,6 @@ def proprio_words(v_m_s: np.ndarray, angle_deg: np.ndarray) -> tuple[np.ndarray,
     return w[0], w[1]
 
 
-def speed_from_word(word: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`speed_word` (to the word's resolution, ~0.24 mm/s)."""
-    return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * VMAX_M_S
-
-
-def wheel_from_word(word: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`wheel_word` (to the word's resolution, ~0.044 deg)."""
-    return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * STEER_MAX_DEG
-
-
 def speed_command(motor_word: np.ndarray) -> np.ndarray:
     """Motor word 1 (uint16 Q15) -> speed command in [-VMAX_M_S, +VMAX_M_S) m/s."""
     w = clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
@@ -88,13 +78,3 @@ def motor_commands(motor_words: np.ndarray) -> np.ndarray:
     w -= 1.0
     w *= _COMMAND_RANGE
     return w
-
-
-def motor_word_for_speed(v_m_s: float) -> int:
-    """The motor word whose speed command is nearest ``v_m_s`` (for hand-built tests and tools)."""
-    return int(np.clip(np.floor((v_m_s / VMAX_M_S + 1.0) / _MOTOR_SCALE + 0.5), 0, OUT_MAX))
-
-
-def motor_word_for_steering(angle_deg: float) -> int:
-    """The motor word whose steering command is nearest ``angle_deg``."""
-    return int(np.clip(np.floor((angle_deg / STEER_MAX_DEG + 1.0) / _MOTOR_SCALE + 0.5), 0, OUT_MAX))

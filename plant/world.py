@@ -53,7 +53,7 @@ from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
     BODY_LENGTH_M,
-        BODY_WIDTH_M,
+    BODY_WIDTH_M,
     GROUND_NOISE_SIGMA,
     N_GROUND_RAYS,
     WHEEL_XY,
@@ -109,8 +109,9 @@ class BatchPlant:
     S of eq. 2 (the per-trial fitness divisor).
     """
 
-    def __init__(self, terrain: Terrain, seed: int, trials: np.ndarray, cycles: int,
-                 start_poses: np.ndarray | None = None) -> None:
+    def __init__(
+        self, terrain: Terrain, seed: int, trials: np.ndarray, cycles: int, start_poses: np.ndarray | None = None
+    ) -> None:
         self.terrain = terrain
         self.trials = np.asarray(trials, dtype=np.int64).reshape(-1)
         self.n = n = self.trials.size
@@ -158,6 +159,7 @@ class BatchPlant:
         space.use_spatial_hash(SPATIAL_HASH_CELL_M, max(2000, 4 * self.n))
         self._obstacle_body = ob = pymunk.Body(OBSTACLE_MASS_KG, OBSTACLE_MOMENT)
         space.add(ob)
+        s: pymunk.Shape
         for x, y, r, _h in self.terrain.rocks:
             s = pymunk.Circle(ob, float(r), (float(x), float(y)))
             s.collision_type, s.filter = OBSTACLE_COLLISION_TYPE, _OBSTACLE_FILTER
@@ -196,7 +198,7 @@ class BatchPlant:
                 self._crashed[i] = True
         arbiter.process_collision = False
 
-    def _native_rows(self, int_buf) -> np.ndarray:
+    def _native_rows(self, int_buf: bytes | memoryview) -> np.ndarray:
         """Rover index of each body record (-1: not a rover -- the obstacle body, the static body)."""
         ids = np.frombuffer(int_buf, dtype=np.uintp).astype(np.uint64)
         pos = np.minimum(np.searchsorted(self._ids_sorted, ids), self.n - 1)
@@ -258,8 +260,9 @@ class BatchPlant:
         k = self.cycle - self._noise_start
         if not 0 <= k < self._noise.shape[0]:
             self._noise_start, k = self.cycle, 0
-            self._noise = pnoise.cycle_normals_block(self.keys, self.cycle, self._noise_block, N_GROUND_RAYS,
-                                                     _NOISE_STREAM_GROUND)
+            self._noise = pnoise.cycle_normals_block(
+                self.keys, self.cycle, self._noise_block, N_GROUND_RAYS, _NOISE_STREAM_GROUND
+            )
         return self._noise[k]
 
     def step(self, motor_words: np.ndarray) -> None:

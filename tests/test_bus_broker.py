@@ -113,15 +113,18 @@ def test_parse_and_format_helpers() -> None:
     assert format_frame(0x7E8, False, b"\x02\x7e", 12.5) == b"< frame 7E8 12.500000 027E >"
 
 
-@pytest.mark.parametrize("garbage", [
-    b"hello there\n",
-    b"< send 123 9 1 2 3 4 5 6 7 8 9 >",
-    b"< send 800 1 0 >",
-    b"< send 123 2 1 >",
-    b"< send 12g 1 0 >",
-    b"< send 123 1 100 >",
-    b"<" + b"x" * 300,
-])
+@pytest.mark.parametrize(
+    "garbage",
+    [
+        b"hello there\n",
+        b"< send 123 9 1 2 3 4 5 6 7 8 9 >",
+        b"< send 800 1 0 >",
+        b"< send 123 2 1 >",
+        b"< send 12g 1 0 >",
+        b"< send 123 1 100 >",
+        b"<" + b"x" * 300,
+    ],
+)
 def test_garbage_gets_an_error_and_a_disconnect_others_unaffected(broker: Broker, garbage: bytes) -> None:
     good_tx, good_rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
     bad = Raw(broker).raw_mode()
@@ -217,8 +220,14 @@ RECEIVER = textwrap.dedent("""
 
 def _python(script: str, *args: str) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-c", script, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True, env=env, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, "-c", script, *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 @pytest.mark.timeout(90)
@@ -286,8 +295,13 @@ def test_client_killed_mid_stream(broker: Broker) -> None:
 
 def test_rover_bus_serve_as_a_subprocess() -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         line = ""
         while "serving" not in line:

@@ -26,8 +26,14 @@ def test_same_sequence_gives_identical_bytes() -> None:
 def test_in_order_stream_is_all_ok() -> None:
     rx = E2EReceiver()
     assert {rx.check(NAME, f) for f in _frames(50)} == {E2EStatus.OK}
-    assert rx.counters[NAME] == {"ok": 50, "wrong_crc": 0, "repeated": 0, "wrong_sequence": 0, "malformed": 0,
-                                 "lost": 0}
+    assert rx.counters[NAME] == {
+        "ok": 50,
+        "wrong_crc": 0,
+        "repeated": 0,
+        "wrong_sequence": 0,
+        "malformed": 0,
+        "lost": 0,
+    }
 
 
 def test_repeated_lost_and_wrong_sequence() -> None:

@@ -39,9 +39,12 @@ cycle_st = st.integers(0, CYCLE_COUNTER_MOD - 1)
 
 def _words(seed: int) -> SensorWords:
     r = random.Random(seed)
-    return SensorWords(tuple(r.randrange(ADC_MAX + 1) for _ in range(N_GROUND)),
-                       tuple(r.randrange(2) for _ in range(N_LATERAL)), r.randrange(ADC_MAX + 1),
-                       r.randrange(ADC_MAX + 1))
+    return SensorWords(
+        tuple(r.randrange(ADC_MAX + 1) for _ in range(N_GROUND)),
+        tuple(r.randrange(2) for _ in range(N_LATERAL)),
+        r.randrange(ADC_MAX + 1),
+        r.randrange(ADC_MAX + 1),
+    )
 
 
 @settings(max_examples=300, deadline=None)
@@ -64,8 +67,7 @@ def test_motor_command_round_trip(cycle: int, speed: int, steer: int) -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.sampled_from(list(EcuState)), st.integers(0, 2**32 - 1), cycle_st,
-       st.tuples(*[st.integers(0, 255)] * 3))
+@given(st.sampled_from(list(EcuState)), st.integers(0, 2**32 - 1), cycle_st, st.tuples(*[st.integers(0, 255)] * 3))
 def test_status_round_trip(state: EcuState, crc: int, last: int, faults: tuple[int, int, int]) -> None:
     rx = E2EReceiver()
     status, fault_frame = encode_status(state, crc, EcuFaults(*faults), E2ESender(), last_cycle=last)

@@ -12,12 +12,6 @@ import pytest
 from bus.spec import BusSpecError, open_bus, parse_socketcand_url, socketcan_supported
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _exchange(a: can.BusABC, b: can.BusABC) -> can.Message | None:
     a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
     return b.recv(2.0)
@@ -44,15 +38,18 @@ def test_generic_interface_channel_form() -> None:
         bus.shutdown()
 
 
-@pytest.mark.parametrize("spec, fragment", [
-    ("", "empty"),
-    ("nosuchiface:0", "unknown bus interface"),
-    ("virtual:", "empty channel"),
-    ("socketcand://", "malformed socketcand"),
-    ("socketcand://127.0.0.1:notaport/can0", "malformed port"),
-    ("socketcand://127.0.0.1:1/a/b", "bad socketcand channel"),
-    ("socketcan", "needs an interface"),
-])
+@pytest.mark.parametrize(
+    "spec, fragment",
+    [
+        ("", "empty"),
+        ("nosuchiface:0", "unknown bus interface"),
+        ("virtual:", "empty channel"),
+        ("socketcand://", "malformed socketcand"),
+        ("socketcand://127.0.0.1:notaport/can0", "malformed port"),
+        ("socketcand://127.0.0.1:1/a/b", "bad socketcand channel"),
+        ("socketcan", "needs an interface"),
+    ],
+)
 def test_malformed_specs(spec: str, fragment: str) -> None:
     with pytest.raises(BusSpecError, match=fragment):
         open_bus(spec)
@@ -63,9 +60,9 @@ def test_socketcand_url_defaults() -> None:
     assert parse_socketcand_url("socketcand://127.0.0.1:1234/vcan3") == ("127.0.0.1", 1234, "vcan3")
 
 
-def test_unreachable_broker_is_a_quick_clear_error() -> None:
+def test_unreachable_broker_is_a_quick_clear_error(refused_port: int) -> None:
     with pytest.raises(BusSpecError, match=r"unreachable.*rover bus serve"):
-        open_bus(f"socketcand://127.0.0.1:{_free_port()}/can0")
+        open_bus(f"socketcand://127.0.0.1:{refused_port}/can0")
 
 
 def test_a_server_that_is_not_socketcand() -> None:
@@ -121,8 +118,9 @@ def test_no_spec_canrc_socketcand_uses_host_and_port(monkeypatch: pytest.MonkeyP
     monkeypatch.delenv("CAN_CHANNEL", raising=False)
     with Broker(port=0) as broker:
         host, port = broker.address
-        (tmp_path / ".canrc").write_text(f"[default]\ninterface = socketcand\nchannel = rc\nhost = {host}\n"
-                                         f"port = {port}\n")
+        (tmp_path / ".canrc").write_text(
+            f"[default]\ninterface = socketcand\nchannel = rc\nhost = {host}\nport = {port}\n"
+        )
         bus, peer = open_bus(None), open_bus(broker.url("rc"))
         try:
             time.sleep(0.03)
@@ -162,3 +160,19 @@ def test_socketcan_vcan0_exchange() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_python_can_socketcand_internals_are_where_the_adapter_looks(broker):
+    """The one adapter to python-can's private socketcand parts: fails loudly when a release moves them."""
+    from bus.socketcand_client import socketcand_internals
+
+    bus = open_bus(broker.url("internals"))
+    try:
+        internals = socketcand_internals(bus)
+        assert internals is not None, (
+            "python-can renamed SocketCanDaemonBus.__message_buffer / __socket / _tcp_send: update "
+            "bus.socketcand_client.socketcand_internals (the rest of the project only uses the adapter)"
+        )
+        assert internals.sock.fileno() >= 0
+    finally:
+        bus.shutdown()

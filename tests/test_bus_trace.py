@@ -31,8 +31,13 @@ def _stamp(msg: can.Message, t: float) -> can.Message:
     return msg
 
 
-def _synthetic(path: Path, cycles: int = 20, skip: frozenset[int] = frozenset(), corrupt: int | None = None,
-               unanswered: frozenset[int] = frozenset()) -> None:
+def _synthetic(
+    path: Path,
+    cycles: int = 20,
+    skip: frozenset[int] = frozenset(),
+    corrupt: int | None = None,
+    unanswered: frozenset[int] = frozenset(),
+) -> None:
     """Cycle k at T0 + k*0.1 s: 4 sensor frames 1 ms apart, command (k+1) ms after the last one."""
     plant, ecu = E2ESender(), E2ESender()
     with record(None, path) as rec:
@@ -139,8 +144,14 @@ def test_cantools_decode_reads_our_log(tmp_path: Path) -> None:
     path = tmp_path / "s.log"
     _synthetic(path, cycles=2)
     with path.open() as f:
-        out = subprocess.run([sys.executable, "-m", "cantools", "decode", dbc_path()], stdin=f,
-                             capture_output=True, text=True, timeout=60, check=True).stdout
+        out = subprocess.run(
+            [sys.executable, "-m", "cantools", "decode", dbc_path()],
+            stdin=f,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        ).stdout
     assert out.count("SENS_GROUND_A(") == 2 and out.count("MOTOR_CMD(") == 2
     assert "Speed: 16385" in out and "State: RUNNING" in out and "Ground11: 1200" in out
 

@@ -8,11 +8,13 @@ import sys
 
 import numpy as np
 import pytest
+from support import trial_keys
 
 from firmware_model.genome import quantize, random_genes, save_file
+from plant import TERRAIN_NAMES
 from plant.evaluate import evaluate
-from plant.noise import cycle_normals, trial_keys
-from plant.terrain import OBSTACLE_SQUARE_TARGET, TERRAIN_NAMES, generate_terrain, load_terrain
+from plant.noise import cycle_normals
+from plant.terrain import OBSTACLE_SQUARE_TARGET, generate_terrain, load_terrain
 from plant.world import BatchPlant
 
 CYCLES = 250
@@ -22,7 +24,7 @@ def _avoider():
     """A hand-made controller: drive forward, steer left when any ground or lateral sensor fires."""
     g = np.zeros(43)
     g[20] = -1.0  # speed bias on the -1 input: forward at sigmoid(1)
-    g[21:21 + 18] = 0.5  # steering weights of the 12 ground + 6 lateral inputs
+    g[21 : 21 + 18] = 0.5  # steering weights of the 12 ground + 6 lateral inputs
     g[42] = 0.3  # threshold
     return g
 
@@ -37,8 +39,9 @@ def _genomes(n, seed=7):
 
 
 def _fields(r, rows=slice(None)):
-    return [np.asarray(getattr(r, f))[rows] for f in ("fitness", "termination", "exploration", "final_pose",
-                                                      "cycles_run")]
+    return [
+        np.asarray(getattr(r, f))[rows] for f in ("fitness", "termination", "exploration", "final_pose", "cycles_run")
+    ]
 
 
 def test_batch_of_8_equals_8_batches_of_1():
@@ -111,8 +114,9 @@ def test_rough_has_the_same_obstacles_and_more_roughness():
 
 
 def _rover(*args):
-    return subprocess.run([sys.executable, "-m", "ga_host.cli.main", *args], capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "ga_host.cli.main", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cli_eval_json(tmp_path):
@@ -133,9 +137,12 @@ def test_cli_eval_json(tmp_path):
 def test_cli_eval_bad_input(tmp_path):
     path = tmp_path / "g.json"
     save_file(path, random_genes(np.random.default_rng(2)))
-    for args in (["eval", str(tmp_path / "missing.json")], ["eval", str(path), "--terrain", "mars"],
-                 ["eval", str(path), "--trials", "0"], ["render", str(path), "--out", str(tmp_path / "x.png"),
-                                                        "--cycles", "-1"]):
+    for args in (
+        ["eval", str(tmp_path / "missing.json")],
+        ["eval", str(path), "--terrain", "mars"],
+        ["eval", str(path), "--trials", "0"],
+        ["render", str(path), "--out", str(tmp_path / "x.png"), "--cycles", "-1"],
+    ):
         out = _rover(*args)
         assert out.returncode == 2 and "Traceback" not in out.stderr
         assert out.stderr.strip().count("\n") == 0 or "rover: error" in out.stderr

@@ -54,8 +54,20 @@ def test_sigmoid_max_error_dense_sweep_and_edges():
     """Every distinct LUT input: Q26 values in steps of 2**8 (the interpolation drops the low 8 bits), plus edges."""
     step = 1 << 8
     x = np.arange(sigmoid.X_MIN_Q26 - (1 << 26), sigmoid.X_MAX_Q26 + (1 << 26) + 1, step, dtype=np.int64)
-    edges = np.array([spec.INT32_MIN, spec.INT32_MAX, sigmoid.X_MIN_Q26 - 1, sigmoid.X_MIN_Q26,
-                      sigmoid.X_MAX_Q26, sigmoid.X_MAX_Q26 + 1, -1, 0, 1], dtype=np.int64)
+    edges = np.array(
+        [
+            spec.INT32_MIN,
+            spec.INT32_MAX,
+            sigmoid.X_MIN_Q26 - 1,
+            sigmoid.X_MIN_Q26,
+            sigmoid.X_MAX_Q26,
+            sigmoid.X_MAX_Q26 + 1,
+            -1,
+            0,
+            1,
+        ],
+        dtype=np.int64,
+    )
     x = np.concatenate([x, edges])
     y = sigmoid.sigmoid_q26_to_q15_batch(x) / (1 << spec.OUT_FRAC_BITS)
     ref = 1.0 / (1.0 + np.exp(-x / (1 << spec.ACC_FRAC_BITS)))
@@ -66,9 +78,13 @@ def test_sigmoid_max_error_dense_sweep_and_edges():
 
 def test_sigmoid_scalar_equals_batch_on_random_and_edge_inputs():
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.integers(spec.INT32_MIN, spec.INT32_MAX, 2000, dtype=np.int64),
-                        rng.integers(sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26, 2000, dtype=np.int64),
-                        [sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26, sigmoid.X_MAX_Q26 - 1, 0]])
+    x = np.concatenate(
+        [
+            rng.integers(spec.INT32_MIN, spec.INT32_MAX, 2000, dtype=np.int64),
+            rng.integers(sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26, 2000, dtype=np.int64),
+            [sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26, sigmoid.X_MAX_Q26 - 1, 0],
+        ]
+    )
     batch = sigmoid.sigmoid_q26_to_q15_batch(x)
     assert [sigmoid.sigmoid_q26_to_q15(int(v)) for v in x] == batch.tolist()
 

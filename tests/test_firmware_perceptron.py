@@ -35,11 +35,12 @@ def float_reference(words: SensorWords, genes: np.ndarray) -> tuple[float, float
     """float64 network on the dequantized genome (tests only)."""
     thr_counts = math.floor(genes[spec.THRESHOLD_GENE] * spec.ADC_MAX + 0.5)  # the threshold on the ADC's grid
     ground = [1.0 if (c == 0 or c >= thr_counts) else 0.0 for c in words.ground]
-    x = np.array(ground + [float(b) for b in words.lateral]
-                 + [words.speed / spec.INPUT_ONE, words.wheel / spec.INPUT_ONE])
+    x = np.array(
+        ground + [float(b) for b in words.lateral] + [words.speed / spec.INPUT_ONE, words.wheel / spec.INPUT_ONE]
+    )
     out = []
     for j in range(spec.N_OUTPUTS):
-        w = genes[j * spec.GENES_PER_NEURON: j * spec.GENES_PER_NEURON + spec.N_INPUTS]
+        w = genes[j * spec.GENES_PER_NEURON : j * spec.GENES_PER_NEURON + spec.N_INPUTS]
         b = genes[j * spec.GENES_PER_NEURON + spec.N_INPUTS]
         out.append(1.0 / (1.0 + np.exp(-(w @ x - b))))
     return out[0], out[1]
@@ -108,8 +109,9 @@ def test_batch_rejects_wrong_genome_shape():
     import pytest
 
     with pytest.raises(ValueError):
-        perceptron.controller_step_batch(as_batch([SensorWords((0,) * 12, (0,) * 6, 0, 0)]),
-                                         np.zeros((1, 42), dtype=np.int16))
+        perceptron.controller_step_batch(
+            as_batch([SensorWords((0,) * 12, (0,) * 6, 0, 0)]), np.zeros((1, 42), dtype=np.int16)
+        )
 
 
 def test_operation_counts_follow_execution():
@@ -123,6 +125,7 @@ def test_operation_counts_follow_execution():
     assert no_holes.counts["compare"] - holes.counts["compare"] == 12  # || short-circuits on a hole
     assert no_holes.counts["lut_read"] == 4 and no_holes.counts["mul"] == 2
     saturated = OpCounter()
-    perceptron.controller_step(SensorWords((4095,) * 12, (1,) * 6, 4095, 4095), (-spec.WEIGHT_ONE,) * 42 + (0,),
-                               ops=saturated)
+    perceptron.controller_step(
+        SensorWords((4095,) * 12, (1,) * 6, 4095, 4095), (-spec.WEIGHT_ONE,) * 42 + (0,), ops=saturated
+    )
     assert saturated.counts["compare"] == no_holes.counts["compare"] - 2  # x < -8: one saturation compare each

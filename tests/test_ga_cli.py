@@ -14,8 +14,13 @@ TINY = ["--population", "10", "--trials", "2", "--cycles", "60", "--workers", "1
 
 
 def _rover(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ga_host.cli.main", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "ga_host.cli.main", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def _user_error(r: subprocess.CompletedProcess, *needles: str) -> None:
@@ -38,16 +43,19 @@ def small_run(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--population", "7"], "multiple of offspring"),
-    (["--population", "0"], "population must be"),
-    (["--trials", "0"], "trials must be"),
-    (["--cycles", "-5"], "cycles must be"),
-    (["--mutation-rate", "2"], "mutation rate"),
-    (["--terrain", "moon"], "unknown terrain"),
-    (["--workers", "0"], "--workers"),
-    (["--evaluator", "nope"], "unknown evaluator"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--population", "7"], "multiple of offspring"),
+        (["--population", "0"], "population must be"),
+        (["--trials", "0"], "trials must be"),
+        (["--cycles", "-5"], "cycles must be"),
+        (["--mutation-rate", "2"], "mutation rate"),
+        (["--terrain", "moon"], "unknown terrain"),
+        (["--workers", "0"], "--workers"),
+        (["--evaluator", "nope"], "unknown evaluator"),
+    ],
+)
 def test_bad_parameters(tmp_path: Path, args, needle):
     _user_error(_rover("evolve", "--out", tmp_path / "r", *args), needle)
     assert not (tmp_path / "r").exists()
@@ -78,8 +86,11 @@ def test_checkpoint_from_another_config(small_run: Path, tmp_path: Path):
     cp["params"]["cycles"] = 999
     (run / "checkpoint.json").write_text(json.dumps(cp))
     before = (run / "generations.csv").read_text()
-    _user_error(_rover("evolve", "--out", run, "--resume", "--generations", "4", "--progress", "none"),
-                "another config", "cycles")
+    _user_error(
+        _rover("evolve", "--out", run, "--resume", "--generations", "4", "--progress", "none"),
+        "another config",
+        "cycles",
+    )
     assert (run / "generations.csv").read_text() == before
     (run / "checkpoint.json").write_text("{not json")
     _user_error(_rover("evolve", "--out", run, "--resume", "--generations", "4"), "corrupt")
@@ -109,8 +120,21 @@ def test_plot_and_analyses_write_png_and_tables(small_run: Path, tmp_path: Path)
         assert (tmp_path / f"fig4.{ext}").stat().st_size > 0
     assert (tmp_path / "fig4.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
-    r = _rover("analyze", "robustness", small_run, small_run / "genomes" / "best_gen_000.json", "--trials", "2",
-               "--cycles", "50", "--workers", "1", "--out", tmp_path / "fig5.png", "--json")
+    r = _rover(
+        "analyze",
+        "robustness",
+        small_run,
+        small_run / "genomes" / "best_gen_000.json",
+        "--trials",
+        "2",
+        "--cycles",
+        "50",
+        "--workers",
+        "1",
+        "--out",
+        tmp_path / "fig5.png",
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     rob = json.loads(r.stdout)
     assert set(rob["terrains"]) == {"original", "rough", "obstacles"}
@@ -121,8 +145,22 @@ def test_plot_and_analyses_write_png_and_tables(small_run: Path, tmp_path: Path)
             assert sum(c["terminations"].values()) == 2
     assert "| original |" in (tmp_path / "fig5.md").read_text()
 
-    r = _rover("analyze", "threshold-swap", small_run, "--gen", "2", "--threshold-of", "0", "--trials", "2",
-               "--workers", "1", "--out", tmp_path / "fig6.png", "--json")
+    r = _rover(
+        "analyze",
+        "threshold-swap",
+        small_run,
+        "--gen",
+        "2",
+        "--threshold-of",
+        "0",
+        "--trials",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        tmp_path / "fig6.png",
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     swap = json.loads(r.stdout)
     assert [c["individual_of"] for c in swap["cases"]] == [2, 2, 0, 0]

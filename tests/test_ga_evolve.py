@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from firmware_model.genome import load_file, quantize
-from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, evaluate_many, fitness_of, make_evaluator
+from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, evaluate_many, make_evaluator
 from ga_host.evolution import evolve
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir
@@ -24,8 +24,9 @@ SMALL = GAParams(population=10, offspring=5, generations=3, trials=2, cycles=120
 
 
 def _rover(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "ga_host.cli.main", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "ga_host.cli.main", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def _csv_without_seconds(run: Path) -> list[list[str]]:
@@ -73,7 +74,7 @@ def test_saved_best_genome_is_what_was_evaluated(reference: Path):
     for row in rows:
         genes = load_file(reference / "genomes" / f"best_gen_{row['generation']:03d}.json")
         res = ev.evaluate(quantize(genes)[None, :], SMALL.terrain, SMALL.trials, SMALL.cycles, row["trial_seed"])
-        assert fitness_of(res)[0] == row["best"]
+        assert res.mean_fitness[0] == row["best"]
 
 
 def test_pool_workers_give_identical_run(reference: Path, tmp_path: Path):
@@ -87,8 +88,10 @@ def test_pool_workers_give_identical_run(reference: Path, tmp_path: Path):
 
 def test_dask_local_cluster_gives_identical_run(reference: Path, tmp_path: Path):
     import distributed
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True,
-                                  dashboard_address=None) as cluster:
+
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True, dashboard_address=None
+    ) as cluster:
         ev = make_evaluator("fast", scheduler=cluster.scheduler_address, terrains=(SMALL.terrain,))
         try:
             evolve(RunDir(tmp_path / "run"), SMALL, ev)
@@ -106,9 +109,26 @@ def test_cli_resume_after_sigkill_equals_unbroken_run(tmp_path: Path):
     evolve(RunDir(ref), GAParams(population=10, trials=2, cycles=150, seed=3, generations=gens), InProcessEvaluator())
 
     run = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "evolve", "--out", str(run), "--generations",
-                             str(gens), "--workers", "1", "--progress", "none", *flags], cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "ga_host.cli.main",
+            "evolve",
+            "--out",
+            str(run),
+            "--generations",
+            str(gens),
+            "--workers",
+            "1",
+            "--progress",
+            "none",
+            *flags,
+        ],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     cp = run / "checkpoint.json"
     deadline = time.monotonic() + 90
     done = 0

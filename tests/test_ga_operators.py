@@ -171,9 +171,21 @@ def test_generation_stats():
     assert s.std == pytest.approx(np.std([0.5, 0.7, 0.7, 0.1]))
 
 
-@pytest.mark.parametrize("bad", [dict(population=0), dict(population=12), dict(offspring=0),
-                                 dict(mutation_rate=1.5), dict(mutation_size=-1.0), dict(trials=0),
-                                 dict(cycles=0), dict(generations=0), dict(terrain="moon"), dict(seed=-1)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(population=0),
+        dict(population=12),
+        dict(offspring=0),
+        dict(mutation_rate=1.5),
+        dict(mutation_size=-1.0),
+        dict(trials=0),
+        dict(cycles=0),
+        dict(generations=0),
+        dict(terrain="moon"),
+        dict(seed=-1),
+    ],
+)
 def test_bad_params_rejected(bad):
     with pytest.raises(ValueError):
         dataclasses.replace(PAPER, **bad).validate()
@@ -197,8 +209,13 @@ def test_strided_split_and_merge_restore_genome_order(n, chunks):
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), offspring=st.sampled_from([1, 2, 5]), parents=st.integers(1, 8),
-       rate=st.floats(0.0, 1.0), ties=st.booleans())
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    offspring=st.sampled_from([1, 2, 5]),
+    parents=st.integers(1, 8),
+    rate=st.floats(0.0, 1.0),
+    ties=st.booleans(),
+)
 def test_generation_invariants(seed, offspring, parents, rate, ties):
     """Any population/fitness: row 0 is the best unmutated; row r*K+k descends from rank r; ranges and grid hold."""
     params = dataclasses.replace(PAPER, population=parents * offspring, offspring=offspring, mutation_rate=rate)

@@ -6,7 +6,13 @@ import io
 
 import pytest
 
-from ga_host.evaluators import InProcessEvaluator, evaluator_names, make_evaluator, register_evaluator
+from ga_host.evaluators import (
+    InProcessEvaluator,
+    evaluator_names,
+    make_evaluator,
+    register_evaluator,
+    unregister_evaluator,
+)
 from ga_host.progress import BarProgress, LogProgress, make_progress
 
 ROW = {"generation": 4, "best": 0.61234, "mean": 0.3, "best_threshold": 0.3125, "mean_threshold": 0.4}
@@ -48,9 +54,13 @@ def test_evaluator_registry_plugs_in_a_new_kind():
         return InProcessEvaluator()
 
     register_evaluator("test-kind", factory)
-    assert "fast" in evaluator_names() and "test-kind" in evaluator_names()
-    ev = make_evaluator("test-kind", workers=3, bus="virtual:0")
-    assert isinstance(ev, InProcessEvaluator) and seen == {"bus": "virtual:0", "workers": 3}
+    try:
+        assert "fast" in evaluator_names() and "test-kind" in evaluator_names()
+        ev = make_evaluator("test-kind", workers=3, bus="virtual:0")
+        assert isinstance(ev, InProcessEvaluator) and seen == {"bus": "virtual:0", "workers": 3}
+    finally:
+        unregister_evaluator("test-kind")  # the registry is global: leave it as it was
+    assert "test-kind" not in evaluator_names()
     with pytest.raises(ValueError, match="unknown evaluator"):
         make_evaluator("nope")
     with pytest.raises(ValueError, match="--bus"):

@@ -6,17 +6,41 @@ import csv
 import json
 from pathlib import Path
 
-from ga_host.reproduce import main as reproduce
+from ga_host.cli.reproduce import main as reproduce
 
 
 def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     runs, docs = tmp_path / "runs", tmp_path / "docs"
     notes = tmp_path / "notes.md"
     notes.write_text("Toy scale: nothing to compare.\n")
-    argv = ["--runs", "2", "--generations", "2", "--population", "10", "--trials", "2", "--cycles", "50",
-            "--robust-trials", "2", "--robust-cycles", "50", "--swap-trials", "2",
-            "--workers", "1", "--parallel-runs", "2",
-            "--runs-dir", str(runs), "--docs", str(docs), "--notes", str(notes)]
+    argv = [
+        "--runs",
+        "2",
+        "--generations",
+        "2",
+        "--population",
+        "10",
+        "--trials",
+        "2",
+        "--cycles",
+        "50",
+        "--robust-trials",
+        "2",
+        "--robust-cycles",
+        "50",
+        "--swap-trials",
+        "2",
+        "--workers",
+        "1",
+        "--parallel-runs",
+        "2",
+        "--runs-dir",
+        str(runs),
+        "--docs",
+        str(docs),
+        "--notes",
+        str(notes),
+    ]
     assert reproduce(argv) == 0
     assert "evolve gen 1 (2/2)" in (runs / "seed_02.log").read_text()  # the two runs ran as subprocesses
     md = (docs / "results.md").read_text()
@@ -39,12 +63,22 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
 
 def test_swap_choice_picks_the_largest_threshold_change(tmp_path):
     """Fig. 6 goes to the run and early generation whose best's threshold differs most from the final one."""
-    from ga_host.reproduce import swap_choice
+    from ga_host.report import swap_choice
     from ga_host.rundir import RunDir
 
     def run(name: str, thresholds: list[float]) -> str:
-        rows = [{"generation": g, "best": 0.5, "mean": 0.3, "std": 0.1, "best_threshold": t,
-                 "mean_threshold": t, "seconds": 1.0} for g, t in enumerate(thresholds)]
+        rows = [
+            {
+                "generation": g,
+                "best": 0.5,
+                "mean": 0.3,
+                "std": 0.1,
+                "best_threshold": t,
+                "mean_threshold": t,
+                "seconds": 1.0,
+            }
+            for g, t in enumerate(thresholds)
+        ]
         d = tmp_path / name
         d.mkdir()
         RunDir(d).write_rows(rows)

@@ -12,11 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import free_port
 
 from bus.broker import Broker
+from bus.dbc import frame_id
+from bus.spec import open_bus
 from firmware_model import genome
 from ga_host.cli.main import main
-from ga_host.processes import spawn, stop_process
+from hil.processes import spawn, stop_process
 
 ROOT = Path(__file__).resolve().parents[1]
 ROVER = [sys.executable, "-m", "ga_host.cli.main"]
@@ -29,17 +32,20 @@ def gfile(tmp_path_factory):
     return p
 
 
-@pytest.mark.parametrize(("argv", "needle"), [
-    (["hil", "/no/such/genome.json", "--bus", "virtual:c"], "no such file"),
-    (["hil", "{g}", "--bus", "bogus:x", "--cycles", "10"], "unknown bus interface"),
-    (["hil", "{g}", "--bus", "virtual:c", "--terrain", "moon"], "unknown terrain"),
-    (["hil", "{g}", "--bus", "virtual:c", "--drop-rate", "1.5"], "--drop-rate"),
-    (["hil", "{g}", "--bus", "virtual:c", "--trace", "x.txt"], "--trace"),
-    (["plant", "run", "--bus", "virtual:c", "--cycles", "0"], "--cycles"),
-    (["plant", "run", "--bus", "virtual:c", "--timeout", "0"], "--timeout"),
-    (["firmware", "run", "--bus", "socketcand://127.0.0.1:9/x"], "unreachable"),
-    (["trace", "replay", "/no/trace.log", "--genome", "{g}"], "no such trace file"),
-])
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["hil", "/no/such/genome.json", "--bus", "virtual:c"], "no such file"),
+        (["hil", "{g}", "--bus", "bogus:x", "--cycles", "10"], "unknown bus interface"),
+        (["hil", "{g}", "--bus", "virtual:c", "--terrain", "moon"], "unknown terrain"),
+        (["hil", "{g}", "--bus", "virtual:c", "--drop-rate", "1.5"], "--drop-rate"),
+        (["hil", "{g}", "--bus", "virtual:c", "--trace", "x.txt"], "--trace"),
+        (["plant", "run", "--bus", "virtual:c", "--cycles", "0"], "--cycles"),
+        (["plant", "run", "--bus", "virtual:c", "--timeout", "0"], "--timeout"),
+        (["firmware", "run", "--bus", "socketcand://127.0.0.1:9/x"], "unreachable"),
+        (["trace", "replay", "/no/trace.log", "--genome", "{g}"], "no such trace file"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(argv, needle, gfile, capsys):
     rc = main([a.replace("{g}", str(gfile)) for a in argv])
     err = capsys.readouterr().err.strip().splitlines()
@@ -48,11 +54,17 @@ def test_bad_input_is_one_line_exit_2(argv, needle, gfile, capsys):
 
 def test_plant_without_ecu_exits_3_with_one_line():
     with Broker("127.0.0.1", 0) as broker:
-        p = subprocess.run([*ROVER, "plant", "run", "--bus", broker.url("none"), "--cycles", "10", "--wait-ecu",
-                            "0.5"], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        p = subprocess.run(
+            [*ROVER, "plant", "run", "--bus", broker.url("none"), "--cycles", "10", "--wait-ecu", "0.5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
     assert p.returncode == 3
     assert p.stderr.strip().splitlines() == [
-        "rover: error: no ECU heartbeat within 0.5 s (is 'rover firmware run' up on this bus?)"]
+        "rover: error: no ECU heartbeat within 0.5 s (is 'rover firmware run' up on this bus?)"
+    ]
 
 
 def test_plant_refuses_an_ecu_without_genome():
@@ -60,8 +72,13 @@ def test_plant_refuses_an_ecu_without_genome():
         url = broker.url("nogenome")
         fw = spawn([*ROVER, "firmware", "run", "--bus", url], stderr=subprocess.DEVNULL)
         try:
-            p = subprocess.run([*ROVER, "plant", "run", "--bus", url, "--cycles", "10", "--wait-ecu", "20"],
-                               capture_output=True, text=True, timeout=60, cwd=ROOT)
+            p = subprocess.run(
+                [*ROVER, "plant", "run", "--bus", url, "--cycles", "10", "--wait-ecu", "20"],
+                capture_output=True,
+                text=True,
+                timeout=60,
+                cwd=ROOT,
+            )
         finally:
             stop_process(fw)
     assert p.returncode == 3 and "WAIT_GENOME: no active genome" in p.stderr
@@ -73,7 +90,7 @@ def test_firmware_exits_when_the_broker_goes_away():
     try:
         assert "rover firmware: ECU on" in fw.stderr.readline()
         broker.stop()
-        assert fw.wait(10) == 1
+        assert fw.wait(10) == 3  # the loop could not go on (exit-code table)
         assert "rover: error: bus failed under the ECU" in fw.stderr.read()
     finally:
         stop_process(fw)
@@ -114,9 +131,26 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path)
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     trace = tmp_path / "cut.log"
-    hil = spawn([*ROVER, "hil", str(gfile), "--bus", f"socketcand://127.0.0.1:{port}/int", "--trials", "3",
-                 "--cycles", "3000", "--seed", "1", "--trace", str(trace)], stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE, text=True)
+    hil = spawn(
+        [
+            *ROVER,
+            "hil",
+            str(gfile),
+            "--bus",
+            f"socketcand://127.0.0.1:{port}/int",
+            "--trials",
+            "3",
+            "--cycles",
+            "3000",
+            "--seed",
+            "1",
+            "--trace",
+            str(trace),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 60
         kids: set[int] = set()
@@ -141,15 +175,28 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path)
 
 
 def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
-    """The bench fails (its firmware process is killed): exit 1, one 'ECU lost' line, broker and plant stopped."""
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    hil = spawn([*ROVER, "hil", str(gfile), "--bus", f"socketcand://127.0.0.1:{port}/fail", "--trials", "3",
-                 "--cycles", "3000", "--seed", "1", "--realtime"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                text=True)
+    """The bench fails (its firmware process is killed mid-run): exit 3, one 'ECU lost' line, broker and plant
+    stopped. "Mid-run" is a condition (motor commands seen on the bus), not a guessed delay."""
+    port = free_port()
+    hil = spawn(
+        [
+            *ROVER,
+            "hil",
+            str(gfile),
+            "--bus",
+            f"socketcand://127.0.0.1:{port}/fail",
+            "--trials",
+            "3",
+            "--cycles",
+            "3000",
+            "--seed",
+            "1",
+            "--realtime",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline, firmware, kids = time.monotonic() + 60, None, set()
         while time.monotonic() < deadline and firmware is None:
@@ -160,14 +207,18 @@ def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
                 except OSError:
                     continue
                 if b"plant" in cmd and len(kids) >= 3:
-                    firmware = next((j for j in kids if b"firmware" in Path(f"/proc/{j}/cmdline").read_bytes()),
-                                    None)
+                    firmware = next((j for j in kids if b"firmware" in Path(f"/proc/{j}/cmdline").read_bytes()), None)
             time.sleep(0.2)
         assert firmware is not None, kids
-        time.sleep(1.0)  # ten realtime cycles
+        with open_bus(f"socketcand://127.0.0.1:{port}/fail") as spy:  # the bench's own broker
+            motor_id, seen, end = frame_id("MOTOR_CMD"), 0, time.monotonic() + 60
+            while seen < 5 and time.monotonic() < end:
+                m = spy.recv(0.5)
+                seen += m is not None and m.arbitration_id == motor_id
+            assert seen >= 5, "the loop never ran"
         os.kill(firmware, signal.SIGKILL)
         out, err = hil.communicate(timeout=30)
-        assert hil.returncode == 1 and out == ""
+        assert hil.returncode == 3 and out == ""  # ECU lost: the loop could not go on
         errors = [line for line in err.splitlines() if line.startswith("rover: error:")]
         assert len(errors) == 1 and "ECU lost" in errors[0]
         assert not [k for k in kids if _alive(k)]
@@ -175,10 +226,9 @@ def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
         stop_process(hil)
 
 
-
 def test_hil_starts_a_broker_only_on_loopback():
     """Off loopback ``rover hil`` never starts a server (checked without sending anything anywhere)."""
-    from ga_host.processes import is_loopback
+    from hil.processes import is_loopback
 
     assert all(is_loopback(h) for h in ("127.0.0.1", "127.3.4.5", "localhost", "::1"))
     assert not any(is_loopback(h) for h in ("0.0.0.0", "192.0.2.1", "example.invalid", "::", "10.0.0.1"))

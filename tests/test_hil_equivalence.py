@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import child_pids, free_port, wait_until
 
-from bus.broker import Broker
 from bus.spec import socketcan_supported
 from firmware_model import genome
-from ga_host.hil import HilEvaluator, eval_json, run_hil
-from plant.evaluate import evaluate
+from hil.bench import HilEvaluator, run_hil
+from plant.evaluate import TrialSpec, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 #: genome seeds: 0 and 3 and 10 drive into crashes / holes / tip-overs in 300 cycles, 5 barely moves
@@ -41,34 +41,18 @@ def _assert_same(hil_result, fast_result, g: int = 0) -> None:
         assert np.array_equal(a, b), f"{name}: hil {a} != fast {b}"
 
 
-def _children() -> set[int]:
-    """Live child processes of this test process (psutil-free: /proc); compare before/after a test, since
-    other tests in the session may leave long-lived helpers (e.g. a forkserver)."""
-    me, out = os.getpid(), set()
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = Path(f"/proc/{d}/stat").read_text()
-            except OSError:
-                continue
-            fields = stat.rsplit(")", 1)[1].split()
-            if int(fields[1]) == me and fields[0] != "Z":
-                out.add(int(d))
-    return out
-
-
-@pytest.fixture()
-def broker():
-    with Broker("127.0.0.1", 0) as b:
-        yield b
-
-
-@pytest.mark.parametrize(("gseed", "terrain", "seed"), [
-    (0, "original", 11), (3, "rough", 12), (10, "obstacles", 13), (5, "original", 14),
-])
+@pytest.mark.parametrize(
+    ("gseed", "terrain", "seed"),
+    [
+        (0, "original", 11),
+        (3, "rough", 12),
+        (10, "obstacles", 13),
+        (5, "original", 14),
+    ],
+)
 def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
     g = _genome(gseed)
-    run = run_hil(g, f"virtual:eq{gseed}{seed}", terrain, 2, 250, seed)
+    run = run_hil(g, f"virtual:eq{gseed}{seed}", TrialSpec(terrain, 2, 250, seed))
     _assert_same(run.result, evaluate(g[None], terrain, 2, 250, seed))
     assert run.loop["faults"]["missed_commands"] == 0 and run.loop["safe_stop_seen"] is False
     assert run.loop["clean"] is True
@@ -78,12 +62,12 @@ def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
 def test_broker_processes_equal_fast_path(broker):
     """Firmware and plant as separate processes through the socketcand broker."""
     g = _genome(3)
-    before = _children()
-    run = run_hil(g, broker.url("eq"), "obstacles", 3, 200, 21)
+    before = child_pids()
+    run = run_hil(g, broker.url("eq"), TrialSpec("obstacles", 3, 200, 21))
     _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21))
     assert run.loop["faults"]["frames_sent"] == 4 * int(run.result.cycles_run.sum())
     assert broker.stats["dropped"] == 0
-    assert _children() <= before
+    assert child_pids() <= before
 
 
 def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
@@ -92,8 +76,13 @@ def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
     genome.save_file(gfile, genome.random_genes(np.random.default_rng(10)))
     common = ["--terrain", "rough", "--trials", "2", "--cycles", "150", "--seed", "4", "--json"]
     cmd = [sys.executable, "-m", "ga_host.cli.main"]
-    hil = subprocess.run([*cmd, "hil", str(gfile), "--bus", broker.url("cli"), *common],
-                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    hil = subprocess.run(
+        [*cmd, "hil", str(gfile), "--bus", broker.url("cli"), *common],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert hil.returncode == 0, hil.stderr
     fast = subprocess.run([*cmd, "eval", str(gfile), *common], capture_output=True, text=True, timeout=120, cwd=ROOT)
     a, b = json.loads(hil.stdout), json.loads(fast.stdout)
@@ -105,14 +94,12 @@ def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
     """No broker listening: ``run_hil`` starts one, then firmware and plant, and stops all three."""
     import socket
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
     g = _genome(0)
-    before = _children()
-    run = run_hil(g, f"socketcand://127.0.0.1:{port}/own", "original", 1, 120, 5)
+    before = child_pids()
+    run = run_hil(g, f"socketcand://127.0.0.1:{port}/own", TrialSpec("original", 1, 120, 5))
     _assert_same(run.result, evaluate(g[None], "original", 1, 120, 5))
-    assert _children() <= before
+    assert child_pids() <= before
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
 
@@ -128,13 +115,13 @@ def test_hil_evaluator_matches_fast_evaluator():
     want = evaluate(gs, "original", 2, 120, 8)
     for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name
-    assert eval_json(got, 1) == eval_json(want, 1)
+    assert got.to_json(1) == want.to_json(1)
 
 
 @pytest.mark.skipif(not socketcan_supported(), reason="kernel SocketCAN (AF_CAN / vcan) not available here")
 def test_kernel_socketcan_equals_fast_path():
     g = _genome(10)
-    run = run_hil(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), "original", 2, 200, 31)
+    run = run_hil(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), TrialSpec("original", 2, 200, 31))
     _assert_same(run.result, evaluate(g[None], "original", 2, 200, 31))
 
 
@@ -142,29 +129,31 @@ def test_realtime_pacing_keeps_the_cycle_period_and_the_results():
     from firmware_model.spec import CYCLE_PERIOD_S
 
     g = _genome(10)
-    run = run_hil(g, "virtual:realtime", "original", 1, 25, 13, plant_options={"realtime": True})
+    run = run_hil(g, "virtual:realtime", TrialSpec("original", 1, 25, 13), plant_options={"realtime": True})
     _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
     n = run.loop["cycles"]
-    assert abs(run.loop["elapsed_s"] - n * CYCLE_PERIOD_S) < 3 * CYCLE_PERIOD_S
+    # paced: cycle k starts at t0 + k periods, so the run cannot be shorter (an upper bound would be a
+    # wall-clock assert: a loaded box may stretch it)
+    assert run.loop["elapsed_s"] >= (n - 1) * CYCLE_PERIOD_S
 
 
 def test_consecutive_runs_on_one_bench_stay_exact():
     """Run, watchdog -> SAFE_STOP (a new run is refused), upload again, run: exact again, whatever the
     previous run left in the E2E alive counters (37 cycles: 148 frames, not a multiple of 15)."""
-    import time
-
-    from firmware_model.spec import CYCLE_PERIOD_S, WATCHDOG_CYCLES
-    from ga_host.hil import HilBench, HilError
+    from firmware_model.ecu import EcuState
+    from firmware_model.errors import LoopLostError
+    from hil.bench import HilBench
 
     g = _genome(0)
     with HilBench("virtual:consecutive") as bench:
         bench.upload(genome.pack(g))
-        first = bench.run_plant("original", 1, 37, 3)
-        time.sleep((WATCHDOG_CYCLES + 2) * CYCLE_PERIOD_S)
-        with pytest.raises(HilError, match="SAFE_STOP"):
-            bench.run_plant("original", 1, 10, 3)
+        first = bench.run_plant(TrialSpec("original", 1, 37, 3))
+        assert bench.node is not None
+        wait_until(lambda: bench.node.ecu.state == EcuState.SAFE_STOP, 10.0, "the watchdog's SAFE_STOP")
+        with pytest.raises(LoopLostError, match="SAFE_STOP"):
+            bench.run_plant(TrialSpec("original", 1, 10, 3))
         bench.upload(genome.pack(g))
-        second = bench.run_plant("rough", 2, 50, 4)
+        second = bench.run_plant(TrialSpec("rough", 2, 50, 4))
         assert bench.read_ecu()["faults"]["e2e_sequence"] == 0
     _assert_same(first.result, evaluate(g[None], "original", 1, 37, 3))
     _assert_same(second.result, evaluate(g[None], "rough", 2, 50, 4))

@@ -18,16 +18,17 @@ import pytest
 
 from bus.broker import Broker
 from bus.e2e import E2EReceiver
-from bus.ecu_node import replay_trace
 from bus.messages import EcuStatus, decode_status
 from bus.spec import open_bus
 from bus.trace import decode_trace, record
 from bus.trace_stats import trace_stats
 from firmware_model import genome
 from firmware_model.spec import CYCLE_PERIOD_S, DID_ECU_STATE, DID_FAULTS, MOTOR_NEUTRAL
-from ga_host.hil import run_hil
-from ga_host.processes import spawn, stop_process
-from ga_host.uds_client import open_client, upload_image
+from hil.bench import run_hil
+from hil.processes import spawn, stop_process
+from hil.replay import replay_trace
+from hil.tester import open_client, upload_image
+from plant.evaluate import TrialSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 ROVER = [sys.executable, "-m", "ga_host.cli.main"]
@@ -49,7 +50,7 @@ def _wait_heartbeat(bus, want_state: int | None = None, timeout: float = 20.0) -
 def faulted(tmp_path_factory):
     trace = tmp_path_factory.mktemp("faults") / "faults.log"
     opts = {"drop_rate": 0.04, "corrupt_rate": 0.04, "fault_seed": 7}
-    run = run_hil(G, "virtual:faults", "original", 1, 300, 3, trace=trace, plant_options=opts)
+    run = run_hil(G, "virtual:faults", TrialSpec("original", 1, 300, 3), trace=trace, plant_options=opts)
     return run, trace, opts
 
 
@@ -60,7 +61,7 @@ def test_injected_faults_are_counted_and_never_used(faulted):
     assert pf["commands_for_faulted_cycles"] == 0  # no answer to a set with a refused frame
     assert ef["e2e_crc"] == pf["frames_corrupted"]  # every bit flip caught by the CRC
     assert ef["e2e_sequence"] > 0 and ef["missed_cycles"] > 0
-    out = run.to_json()
+    out = run.to_json(TrialSpec("original", 1, 300, 3))
     assert out["faults"]["plant"] == pf and out["faults"]["ecu"] == ef
     assert out["hil"]["clean"] is False
 
@@ -79,8 +80,9 @@ def test_faulted_trace_stats_and_replay(faulted):
     st = trace_stats(trace)
     assert st["e2e"]["wrong_crc"] == run.loop["faults"]["frames_corrupted"]
     assert st["cycles"]["missing_sensor_cycles"] > 0 and st["cycles"]["unsolicited_commands"] == 0
-    cli = subprocess.run([*ROVER, "trace", "stats", str(trace), "--json"], capture_output=True, text=True,
-                         timeout=60, cwd=ROOT)
+    cli = subprocess.run(
+        [*ROVER, "trace", "stats", str(trace), "--json"], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
     assert cli.returncode == 0 and json.loads(cli.stdout)["e2e"] == st["e2e"]
     rep = replay_trace(trace, G)  # the fresh ECU refuses the same frames and trips at the same cycle
     assert rep.mismatches == [] and rep.ecu_state == "SAFE_STOP"
@@ -89,7 +91,7 @@ def test_faulted_trace_stats_and_replay(faulted):
 
 def test_faulted_runs_are_deterministic(faulted):
     run, _, opts = faulted
-    again = run_hil(G, "virtual:faults2", "original", 1, 300, 3, plant_options=opts)
+    again = run_hil(G, "virtual:faults2", TrialSpec("original", 1, 300, 3), plant_options=opts)
     assert np.array_equal(again.result.final_pose, run.result.final_pose)
     assert again.loop["faults"] == run.loop["faults"] and again.ecu == run.ecu
 
@@ -113,9 +115,27 @@ def test_firmware_killed_mid_run_plant_notices_within_three_cycles(tmp_path):
         fw, rec, rec_bus = _bench(url, tmp_path)
         plant = None
         try:
-            plant = spawn([*ROVER, "plant", "run", "--bus", url, "--terrain", "original", "--trials", "1",
-                           "--cycles", "300", "--seed", "2", "--realtime"], stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True)
+            plant = spawn(
+                [
+                    *ROVER,
+                    "plant",
+                    "run",
+                    "--bus",
+                    url,
+                    "--terrain",
+                    "original",
+                    "--trials",
+                    "1",
+                    "--cycles",
+                    "300",
+                    "--seed",
+                    "2",
+                    "--realtime",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             deadline = time.monotonic() + 30
             while rec.frames < 100 and time.monotonic() < deadline:  # ~15 realtime cycles on the bus
                 time.sleep(0.05)
@@ -148,8 +168,25 @@ def test_plant_killed_mid_run_ecu_watchdog_safe_stop(tmp_path):
         plant = None
         watch = open_bus(url)
         try:
-            plant = spawn([*ROVER, "plant", "run", "--bus", url, "--terrain", "original", "--trials", "5",
-                           "--cycles", "3000", "--seed", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            plant = spawn(
+                [
+                    *ROVER,
+                    "plant",
+                    "run",
+                    "--bus",
+                    url,
+                    "--terrain",
+                    "original",
+                    "--trials",
+                    "5",
+                    "--cycles",
+                    "3000",
+                    "--seed",
+                    "2",
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
             _wait_heartbeat(watch, want_state=3)  # RUNNING
             plant.send_signal(signal.SIGKILL)
             plant.wait(5)
@@ -181,10 +218,34 @@ def test_faulted_run_is_the_same_over_virtual_and_over_the_broker_processes(faul
     gfile = tmp_path / "g.json"
     genome.save_file(gfile, genome.dequantize(G))
     with Broker("127.0.0.1", 0) as broker:
-        p = subprocess.run([*ROVER, "hil", str(gfile), "--bus", broker.url("faults"), "--terrain", "original",
-                            "--trials", "1", "--cycles", "300", "--seed", "3", "--drop-rate", str(opts["drop_rate"]),
-                            "--corrupt-rate", str(opts["corrupt_rate"]), "--fault-seed", str(opts["fault_seed"]),
-                            "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+        p = subprocess.run(
+            [
+                *ROVER,
+                "hil",
+                str(gfile),
+                "--bus",
+                broker.url("faults"),
+                "--terrain",
+                "original",
+                "--trials",
+                "1",
+                "--cycles",
+                "300",
+                "--seed",
+                "3",
+                "--drop-rate",
+                str(opts["drop_rate"]),
+                "--corrupt-rate",
+                str(opts["corrupt_rate"]),
+                "--fault-seed",
+                str(opts["fault_seed"]),
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)
     assert out["faults"]["plant"] == run.loop["faults"] and out["faults"]["ecu"] == run.ecu["faults"]

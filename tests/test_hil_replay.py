@@ -13,11 +13,12 @@ import pytest
 
 from bus.dbc import MOTOR_FRAME, codec
 from bus.e2e import E2ESender
-from bus.ecu_node import replay_trace
 from bus.trace import read_trace
 from bus.trace_stats import trace_stats
 from firmware_model import genome
-from ga_host.hil import run_hil
+from hil.bench import run_hil
+from hil.replay import replay_trace
+from plant.evaluate import TrialSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 ROVER = [sys.executable, "-m", "ga_host.cli.main"]
@@ -31,7 +32,7 @@ def recorded(tmp_path_factory):
     gfile = d / "g.json"
     genome.save_file(gfile, genes)
     trace = d / "run.log"
-    run = run_hil(genome.quantize(genes), "virtual:replay", "original", 2, 150, 9, trace=trace)
+    run = run_hil(genome.quantize(genes), "virtual:replay", TrialSpec("original", 2, 150, 9), trace=trace)
     return gfile, trace, int(run.result.cycles_run.sum())
 
 
@@ -50,8 +51,14 @@ def _rewrite(src: Path, dst: Path, nth: int, *, reprotect: bool) -> int:
                 tx = E2ESender()
                 tx.next_counter(MOTOR_FRAME)
                 data = tx.protect(MOTOR_FRAME, data)
-            frames[i] = can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, is_extended_id=False,
-                                    data=bytes(data), channel=m.channel, is_rx=m.is_rx)
+            frames[i] = can.Message(
+                timestamp=m.timestamp,
+                arbitration_id=m.arbitration_id,
+                is_extended_id=False,
+                data=bytes(data),
+                channel=m.channel,
+                is_rx=m.is_rx,
+            )
             break
         seen += 1
     with can.Logger(str(dst)) as log:
@@ -67,8 +74,13 @@ def test_replay_of_a_clean_trace_matches_every_command(recorded):
     assert rep.mismatches == [] and rep.unanswered_sets == 0
     st = trace_stats(trace)
     assert st["cycles"]["sensor_sets"] == cycles and st["cycles"]["unanswered_cycles"] == 0
-    cli = subprocess.run([*ROVER, "trace", "replay", str(trace), "--genome", str(gfile)], capture_output=True,
-                         text=True, timeout=60, cwd=ROOT)
+    cli = subprocess.run(
+        [*ROVER, "trace", "replay", str(trace), "--genome", str(gfile)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert cli.returncode == 0, cli.stderr
     assert f"{cycles} motor commands checked" in cli.stdout
 
@@ -83,8 +95,13 @@ def test_one_altered_motor_frame_is_caught(recorded, tmp_path, reprotect):
     m = rep.mismatches[0]
     assert m["cycle"] == cycle and m["expected"] != m["got"]
     assert m["e2e"] == ("ok" if reprotect else "wrong_crc")
-    cli = subprocess.run([*ROVER, "trace", "replay", str(bad), "--genome", str(gfile)], capture_output=True,
-                         text=True, timeout=60, cwd=ROOT)
+    cli = subprocess.run(
+        [*ROVER, "trace", "replay", str(bad), "--genome", str(gfile)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert cli.returncode == 1
     line = cli.stderr.strip().splitlines()[-1]
     assert f"first mismatch at cycle {cycle}" in line and "expected" in line and "got" in line
@@ -100,6 +117,6 @@ def test_replay_with_another_genome_fails(recorded, tmp_path):
 def test_replay_reads_blf_traces(tmp_path):
     g = genome.quantize(genome.random_genes(np.random.default_rng(3)))
     trace = tmp_path / "run.blf"
-    run = run_hil(g, "virtual:replay-blf", "rough", 1, 100, 2, trace=trace)
+    run = run_hil(g, "virtual:replay-blf", TrialSpec("rough", 1, 100, 2), trace=trace)
     rep = replay_trace(trace, g)
     assert rep.commands_checked == int(run.result.cycles_run.sum()) == rep.matched

@@ -6,8 +6,8 @@ a final pose, a termination, a sensor word or the live rovers' float state fails
 10-run evolution ran on that plant: its genomes and results stay valid only while this
 holds. Regenerate (only for an intended physics change) with
 ``.venv/bin/python tests/test_plant_golden.py``. The digests pin this project's environment
-(numpy 2.4.6 on x86-64 with AVX-512: numpy's sin/cos/tan/arctan2 may differ in the last bit
-on another CPU or numpy build, which would move every digest at once).
+(numpy 2.4.6; one table per machine class, :func:`cpu_class`: numpy's sin/cos/tan/arctan2 differ in the last bit
+between AVX-512 and other x86-64 CPUs, which moves every digest at once).
 
 Covered: random genomes from fixed seeds plus hand-made ones (forward avoider, straight
 full speed, hard left turn, reverse) on all three terrains, two seeds, 500 cycles (crashes,
@@ -23,12 +23,13 @@ import hashlib
 
 import numpy as np
 import pytest
+from support import ground_ranges
 
 from firmware_model.genome import quantize, random_genes
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
+from plant import TERRAIN_NAMES
 from plant.evaluate import evaluate, get_terrain
-from plant.sensors import ground_ranges
-from plant.terrain import TERRAIN_NAMES, flat_terrain
+from plant.terrain import flat_terrain
 from plant.world import BatchPlant
 
 CYCLES = 500
@@ -58,12 +59,23 @@ def eval_digest(terrain: str, seed: int) -> tuple[str, np.ndarray]:
 
 def _scene():
     """Ramp (56 deg) east of x = 44, a collision rock, a hole, a wall, a bump; poses heading into each."""
-    terrain = flat_terrain(lambda X, Y: np.clip((X - 44.0) * 1.5, 0.0, None)
-                           + 0.25 * np.exp(-((X - 25.0) ** 2 + (Y - 31.0) ** 2) / 0.05),
-                           rocks=[(30.0, 40.0, 1.0, 1.0)], holes=[(30.0, 20.0, 1.5)],
-                           walls=[(10.0, 20.0, 10.0, 45.0, 0.25)])
-    poses = np.array([[38.0, 30.0, 0.0], [30.0, 34.0, np.pi / 2], [30.0, 26.0, -np.pi / 2],
-                      [16.0, 30.0, np.pi], [12.5, 25.0, np.pi / 2], [20.0, 31.0, 0.0], [27.5, 36.0, 0.3]])
+    terrain = flat_terrain(
+        lambda X, Y: np.clip((X - 44.0) * 1.5, 0.0, None) + 0.25 * np.exp(-((X - 25.0) ** 2 + (Y - 31.0) ** 2) / 0.05),
+        rocks=[(30.0, 40.0, 1.0, 1.0)],
+        holes=[(30.0, 20.0, 1.5)],
+        walls=[(10.0, 20.0, 10.0, 45.0, 0.25)],
+    )
+    poses = np.array(
+        [
+            [38.0, 30.0, 0.0],
+            [30.0, 34.0, np.pi / 2],
+            [30.0, 26.0, -np.pi / 2],
+            [16.0, 30.0, np.pi],
+            [12.5, 25.0, np.pi / 2],
+            [20.0, 31.0, 0.0],
+            [27.5, 36.0, 0.3],
+        ]
+    )
     return terrain, poses
 
 
@@ -84,32 +96,87 @@ def trace_digest(terrain: str, n: int, seed: int, cycles: int = 150) -> str:
         for a in w:
             h.update(np.ascontiguousarray(a, dtype=np.int64).tobytes())
         live = ~plant.done
-        slant, ret = ground_ranges(plant.terrain, plant.x[live], plant.y[live], plant.cos_h[live],
-                                   plant.sin_h[live], plant.z_body[live], plant.pitch[live], plant.roll[live])
+        slant, ret = ground_ranges(
+            plant.terrain,
+            plant.x[live],
+            plant.y[live],
+            plant.cos_h[live],
+            plant.sin_h[live],
+            plant.z_body[live],
+            plant.pitch[live],
+            plant.roll[live],
+        )
         h.update(slant.tobytes() + ret.tobytes())
-        for name in ("x", "y", "heading", "cos_h", "sin_h", "v", "delta", "forward", "z_body", "pitch", "roll",
-                     "fitness_sum"):
+        for name in (
+            "x",
+            "y",
+            "heading",
+            "cos_h",
+            "sin_h",
+            "v",
+            "delta",
+            "forward",
+            "z_body",
+            "pitch",
+            "roll",
+            "fitness_sum",
+        ):
             h.update(np.ascontiguousarray(getattr(plant, name)[live], dtype=np.float64).tobytes())
         h.update(plant.done.tobytes() + plant.termination.tobytes() + plant.visited.tobytes())
         plant.step(controller_step_batch(w, g, prepared))
     return h.hexdigest()
 
 
-EVAL_GOLDEN = {
-    ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
-    ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
-    ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
-    ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
-    ("obstacles", 3): "61e7bbfe90e9e3d2bc054faa61451426080b5873e4854179b2f4b9ddec3cd9f7",
-    ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
+def cpu_class() -> str:
+    """The class of machine the digests depend on: numpy's SIMD sin/cos/tan/arctan2 give other last bits
+    with AVX-512 (SVML kernels) than on AVX2 / baseline x86-64 or other CPUs."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = set(next(line for line in f if line.startswith("flags")).split())
+    except (OSError, StopIteration):
+        flags = set()
+    return "x86-64-avx512" if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags else "baseline"
+
+
+#: per machine class: both tables generated from the unmodified plant (commit 44e53cf on an AVX-512 box;
+#: commit 2e49008 -- bit-identical to it there -- on an AMD EPYC without AVX-512)
+GOLDEN = {
+    "x86-64-avx512": (
+        {
+            ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
+            ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
+            ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
+            ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
+            ("obstacles", 3): "61e7bbfe90e9e3d2bc054faa61451426080b5873e4854179b2f4b9ddec3cd9f7",
+            ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
+        },
+        {
+            ("original", 1, 5): "ff54bab9813ca2461f133d1256eed693c2168a2c9316e80f98462a521f9440ac",
+            ("rough", 1, 2): "3eec4797fc23aa3d8e4d93b164bfc3ede4a97fc3979de4c49f921b1fe0ebacc8",
+            ("obstacles", 7, 4): "9353f685e6d27f3f58adb20611d415ebdfa0304441b1a6fbdffc1b9124fc6ccf",
+            ("original", 7, 9): "a3026851771b623aa197bb39a861cdc81729e35e9adffb8d084590fe76512bac",
+            ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
+        },
+    ),
+    "baseline": (
+        {
+            ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
+            ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
+            ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
+            ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
+            ("obstacles", 3): "8a756f46a17f07a3f3dd25a96cf459fce6f6d601158293dd27330315036673b5",
+            ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
+        },
+        {
+            ("original", 1, 5): "be0ca151e1f04ffcdc915a20626bf6ab04c15c14a69cc43461612a95e1bdf419",
+            ("rough", 1, 2): "c2f1bf05a54ab89c46c0d238a305960a6b907da1c9924fbe06efd2180e84990c",
+            ("obstacles", 7, 4): "a889f8efa16033e5122c4460107fc0f0998cd860e6dfced2b13bf5a3ff4b155f",
+            ("original", 7, 9): "d8c6d7b0c1aa70e448bcba33c7195da64c73f5284368969cc64e624170c9795d",
+            ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
+        },
+    ),
 }
-TRACE_GOLDEN = {
-    ("original", 1, 5): "ff54bab9813ca2461f133d1256eed693c2168a2c9316e80f98462a521f9440ac",
-    ("rough", 1, 2): "3eec4797fc23aa3d8e4d93b164bfc3ede4a97fc3979de4c49f921b1fe0ebacc8",
-    ("obstacles", 7, 4): "9353f685e6d27f3f58adb20611d415ebdfa0304441b1a6fbdffc1b9124fc6ccf",
-    ("original", 7, 9): "a3026851771b623aa197bb39a861cdc81729e35e9adffb8d084590fe76512bac",
-    ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
-}
+EVAL_GOLDEN, TRACE_GOLDEN = GOLDEN[cpu_class()]
 TRACE_CASES = [("original", 1, 5), ("rough", 1, 2), ("obstacles", 7, 4), ("original", 7, 9), ("scene", 7, 1)]
 
 
@@ -154,9 +221,9 @@ def test_first_below_bit_form_equals_argmax():
     below[-1, 5] = True
     first, hit = _first_below(below)
     assert first.tolist() == below.argmax(axis=0).tolist() and hit.tolist() == below.any(axis=0).tolist()
-    small_first, small_hit = _first_below(below[:, :_BITS_SEARCH_MIN_RAYS - 1])
-    assert small_first.tolist() == first[:_BITS_SEARCH_MIN_RAYS - 1].tolist()
-    assert small_hit.tolist() == hit[:_BITS_SEARCH_MIN_RAYS - 1].tolist()
+    small_first, small_hit = _first_below(below[:, : _BITS_SEARCH_MIN_RAYS - 1])
+    assert small_first.tolist() == first[: _BITS_SEARCH_MIN_RAYS - 1].tolist()
+    assert small_hit.tolist() == hit[: _BITS_SEARCH_MIN_RAYS - 1].tolist()
 
 
 if __name__ == "__main__":

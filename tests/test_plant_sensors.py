@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 import pytest
+from support import ground_ranges, lateral_bits
 
 from firmware_model.spec import ADC_MAX
-from plant.sensors import D_MAX_M, ground_ranges, lateral_bits, reading_at
+from plant.sensors import D_MAX_M, reading_at
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, flat_terrain, load_terrain
 from plant.world import BatchPlant
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support import motor_word_for_steering, speed_from_word
 
 from firmware_model.spec import CYCLE_PERIOD_S, MOTOR_NEUTRAL, OUT_MAX, VMAX_M_S
 from plant import TERMINATION_CODES, TERMINATION_NAMES
@@ -39,7 +40,7 @@ def test_straight_run_is_a_timeout_with_high_fitness():
 
 def test_reverse_and_hard_steering_score_zero():
     assert _drive(flat_terrain(), 0, MOTOR_NEUTRAL, 50).results().fitness[0] == 0.0  # backwards
-    p = _drive(flat_terrain(), OUT_MAX, pw.motor_word_for_steering(60.0), 80)
+    p = _drive(flat_terrain(), OUT_MAX, motor_word_for_steering(60.0), 80)
     assert p.delta[0] > 30.0
     assert p.results().fitness[0] < 0.2  # St = 0 once the wheels pass 30 deg
 
@@ -113,18 +114,20 @@ def test_words_roundtrip_and_endpoints():
     assert pw.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
     assert pw.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
     v = np.linspace(-0.5, 0.5, 101)
-    np.testing.assert_allclose(pw.speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
+    np.testing.assert_allclose(speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
     for a in (-90.0, -12.5, 0.0, 33.0):
-        assert pw.steering_command(np.array([pw.motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
+        assert pw.steering_command(np.array([motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
 
 
 def test_word_conversions_stay_in_range_and_are_monotone():
     from hypothesis import given
     from hypothesis import strategies as st
 
-    @given(st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=20),
-           st.lists(st.floats(-200.0, 200.0), min_size=2, max_size=20),
-           st.lists(st.integers(-10, 40000), min_size=1, max_size=20))
+    @given(
+        st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=20),
+        st.lists(st.floats(-200.0, 200.0), min_size=2, max_size=20),
+        st.lists(st.integers(-10, 40000), min_size=1, max_size=20),
+    )
     def check(speeds, angles, motor):
         sw = pw.speed_word(np.sort(speeds))
         ww = pw.wheel_word(np.sort(angles))
@@ -135,3 +138,15 @@ def test_word_conversions_stay_in_range_and_are_monotone():
         assert np.all(np.abs(v) <= VMAX_M_S) and np.all(np.abs(a) <= 90.0)
 
     check()
+
+
+def test_numpy_clip_ufunc_adapter_finds_the_ufunc_np_clip_uses():
+    """The one adapter to numpy's private clip ufunc: fails loudly when a numpy release moves it."""
+    from plant import numpy_clip_ufunc
+
+    try:
+        ufunc = numpy_clip_ufunc()
+    except ImportError as exc:
+        pytest.fail(f"numpy moved its clip ufunc ({exc}): update plant.numpy_clip_ufunc")
+    a = np.array([-2.0, 0.25, 3.0, np.nan])
+    assert np.array_equal(ufunc(a, 0.0, 1.0), np.clip(a, 0.0, 1.0), equal_nan=True)

@@ -13,7 +13,7 @@ import pytest
 import udsoncan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_uds_server import GOOD, NEW, WORDS, bad_images
+from support import GOOD, NEW, WORDS, bad_images
 from udsoncan.exceptions import NegativeResponseException
 
 from bus.broker import Broker
@@ -24,7 +24,7 @@ from firmware_model.ecu import Ecu, EcuState, Flash
 from firmware_model.spec import DID_ACTIVE_CRC, DID_ECU_STATE, UDS_DOWNLOAD_ADDRESS
 from firmware_model.uds_security import XorShift32, udsoncan_security_algo
 from firmware_model.uds_server import UdsServer
-from ga_host.uds_client import open_client, upload_image
+from hil.tester import open_client, upload_image
 
 SECURITY_DELAY_S = 10.0
 TRANSFER_TIMEOUT_S = 5.0
@@ -69,6 +69,7 @@ def broker() -> Iterator[Broker]:
 def rig(request) -> Iterator[Rig]:
     name = f"uds{next(_channels)}"
     if request.param == "virtual":
+
         def new_bus() -> can.BusABC:
             return can.Bus(interface="virtual", channel=name, receive_own_messages=False)
     else:
@@ -76,10 +77,12 @@ def rig(request) -> Iterator[Rig]:
 
         def new_bus() -> can.BusABC:
             return open_bus(url)
+
     ecu_bus, tester_bus = new_bus(), new_bus()
     ecu = Ecu(Flash(active_image=GOOD))
-    server = UdsServer(ecu, seed_source=XorShift32(11), security_delay=SECURITY_DELAY_S,
-                       transfer_timeout=TRANSFER_TIMEOUT_S)
+    server = UdsServer(
+        ecu, seed_source=XorShift32(11), security_delay=SECURITY_DELAY_S, transfer_timeout=TRANSFER_TIMEOUT_S
+    )
     clock = ShiftedClock()
     hil_reader = can.BufferedReader()  # stands for the HIL loop's sensor-frame receiver on the same notifier
     notifier = can.Notifier(ecu_bus, [hil_reader], timeout=0.05)
@@ -108,7 +111,7 @@ def location(size: int = genome.IMAGE_SIZE, address: int = UDS_DOWNLOAD_ADDRESS)
 
 
 def blocks(image: bytes, size: int = 32) -> list[bytes]:
-    return [image[i:i + size] for i in range(0, len(image), size)]
+    return [image[i : i + size] for i in range(0, len(image), size)]
 
 
 def unlocked(client) -> None:
@@ -189,12 +192,18 @@ def test_wrong_key_three_times_then_delay(rig):
     assert rig.crc() == genome.image_crc(GOOD)
 
 
-@pytest.mark.parametrize("loc,code", [
-    (location(address=0x00020000), 0x31),
-    (location(size=genome.IMAGE_SIZE + 1), 0x31),
-    (location(size=genome.IMAGE_SIZE - 8), 0x31),
-    (udsoncan.MemoryLocation(UDS_DOWNLOAD_ADDRESS, genome.IMAGE_SIZE, address_format=32, memorysize_format=8), None),
-])
+@pytest.mark.parametrize(
+    "loc,code",
+    [
+        (location(address=0x00020000), 0x31),
+        (location(size=genome.IMAGE_SIZE + 1), 0x31),
+        (location(size=genome.IMAGE_SIZE - 8), 0x31),
+        (
+            udsoncan.MemoryLocation(UDS_DOWNLOAD_ADDRESS, genome.IMAGE_SIZE, address_format=32, memorysize_format=8),
+            None,
+        ),
+    ],
+)
 def test_request_download_address_and_size(rig, loc, code):
     with rig.client() as c:
         unlocked(c)
@@ -202,8 +211,9 @@ def test_request_download_address_and_size(rig, loc, code):
             assert c.request_download(loc).service_data.max_length == 34
         else:
             assert nrc_of(lambda: c.request_download(loc)) == code
-            assert nrc_of(lambda: c.request_download(
-                location(), dfi=udsoncan.DataFormatIdentifier(compression=1))) == 0x31
+            assert (
+                nrc_of(lambda: c.request_download(location(), dfi=udsoncan.DataFormatIdentifier(compression=1))) == 0x31
+            )
     assert rig.crc() == genome.image_crc(GOOD)
 
 
@@ -295,8 +305,13 @@ def test_generic_refusals(rig):
         assert nrc_of(lambda: c.ecu_reset(2)) == 0x12
         assert nrc_of(lambda: c.change_session(4)) == 0x12
         assert nrc_of(lambda: c.start_routine(0xFF01)) == 0x7F
-        for raw, code in ((b"\x22\xf1", 0x13), (b"\x3e", 0x13), (b"\x10\x02\x00", 0x13), (b"\x23\x44", 0x11),
-                          (b"\x22\x12\x34", 0x31)):
+        for raw, code in (
+            (b"\x22\xf1", 0x13),
+            (b"\x3e", 0x13),
+            (b"\x10\x02\x00", 0x13),
+            (b"\x23\x44", 0x11),
+            (b"\x22\x12\x34", 0x31),
+        ):
             c.conn.send(raw)
             assert c.conn.wait_frame(timeout=2.0) == bytes((0x7F, raw[0], code))
         with c.suppress_positive_response:
@@ -311,16 +326,22 @@ _SIDS = st.sampled_from([0x10, 0x11, 0x22, 0x27, 0x31, 0x34, 0x36, 0x37, 0x3E, 0
 _FRAMES = st.one_of(
     st.binary(max_size=8),
     st.builds(lambda sid, rest: bytes([1 + len(rest), sid]) + rest, _SIDS, st.binary(max_size=6)),
-    st.builds(lambda n, sid, rest: bytes([0x10 | (n >> 8), n & 0xFF, sid]) + rest,
-              st.integers(0, 0xFFF), _SIDS, st.binary(min_size=5, max_size=5)),
+    st.builds(
+        lambda n, sid, rest: bytes([0x10 | (n >> 8), n & 0xFF, sid]) + rest,
+        st.integers(0, 0xFFF),
+        _SIDS,
+        st.binary(min_size=5, max_size=5),
+    ),
     st.builds(lambda k, rest: bytes([0x20 | k]) + rest, st.integers(0, 15), st.binary(max_size=7)),
     st.builds(lambda fs, rest: bytes([0x30 | fs]) + rest, st.integers(0, 15), st.binary(max_size=7)),
 )
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(frames=st.lists(_FRAMES, min_size=1, max_size=12),
-       payloads=st.lists(st.binary(min_size=1, max_size=200), max_size=2))
+@given(
+    frames=st.lists(_FRAMES, min_size=1, max_size=12),
+    payloads=st.lists(st.binary(min_size=1, max_size=200), max_size=2),
+)
 def test_fuzz_raw_frames_and_isotp_payloads(rig, frames, payloads):
     """Random CAN frames on the request id and random ISO-TP payloads: the ECU keeps its genome and keeps answering."""
     req_id, _ = diag_ids()
@@ -348,8 +369,9 @@ def test_a_users_own_tool_with_udsoncan_defaults(rig):
         x = ((x << 7) | (x >> 25)) & 0xFFFFFFFF
         return ((x + 0x1F2E3D4C) & 0xFFFFFFFF).to_bytes(4, "big")
 
-    stack = isotp.CanStack(rig.tester_bus, address=isotp.Address(isotp.AddressingMode.Normal_11bits,
-                                                                   txid=0x7E0, rxid=0x7E8))
+    stack = isotp.CanStack(
+        rig.tester_bus, address=isotp.Address(isotp.AddressingMode.Normal_11bits, txid=0x7E0, rxid=0x7E8)
+    )
     config = dict(udsoncan.configs.default_client_config)
     config.update(security_algo=documented_key, data_identifiers={0xF1A0: ">I"})
     with Client(PythonIsoTpConnection(stack), config=config) as client:

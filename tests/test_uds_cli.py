@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import can
 import pytest
-from test_uds_server import GOOD, NEW, WORDS, bad_images
+from support import GOOD, NEW, WORDS, bad_images
 
 from bus.broker import Broker
 from bus.isotp_link import UdsEcuEndpoint
@@ -44,8 +44,12 @@ def test_upload_image_json(ecu_on_bus, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["ok"] is True and out["image_crc"] == out["crc_after"] == f"{genome.image_crc(NEW):08X}"
     assert out["crc_before"] == f"{genome.image_crc(GOOD):08X}" and out["nrc"] is None
-    assert [s["name"] for s in out["steps"]][:4] == ["ReadDataByIdentifier", "DiagnosticSessionControl programming",
-                                                    "SecurityAccess", "RequestDownload"]
+    assert [s["name"] for s in out["steps"]][:4] == [
+        "ReadDataByIdentifier",
+        "DiagnosticSessionControl programming",
+        "SecurityAccess",
+        "RequestDownload",
+    ]
     assert ecu.active_crc == genome.image_crc(NEW)
 
 
@@ -79,13 +83,16 @@ def test_upload_refused_names_the_nrc(ecu_on_bus, tmp_path, capsys):
     assert ecu.active_crc == genome.image_crc(GOOD)
 
 
-@pytest.mark.parametrize("content,args,message", [
-    (b"\x00\x01 not a genome", [], "not a genome file or image"),
-    (None, [], "no such file"),
-    (NEW, ["--bus", "nosuchiface:0"], "unknown bus interface"),
-    (NEW, ["--bus", "socketcand://127.0.0.1:1/can0"], "unreachable"),
-    (NEW, ["--bus", "virtual:x", "--timeout", "0"], "--timeout must be positive"),
-])
+@pytest.mark.parametrize(
+    "content,args,message",
+    [
+        (b"\x00\x01 not a genome", [], "not a genome file or image"),
+        (None, [], "no such file"),
+        (NEW, ["--bus", "nosuchiface:0"], "unknown bus interface"),
+        (NEW, ["--bus", "socketcand://127.0.0.1:1/can0"], "unreachable"),
+        (NEW, ["--bus", "virtual:x", "--timeout", "0"], "--timeout must be positive"),
+    ],
+)
 def test_bad_user_input_exit_2(tmp_path, capsys, content, args, message):
     path = tmp_path / "in.img"
     if content is not None:
@@ -112,8 +119,12 @@ def test_rover_upload_process_over_broker(tmp_path):
         ecu = Ecu(Flash(active_image=GOOD))
         try:
             with UdsEcuEndpoint(bus, UdsServer(ecu)):
-                proc = subprocess.run([sys.executable, "-m", "ga_host.cli.main", "upload", str(img), "--bus", url,
-                                       "--json"], capture_output=True, text=True, timeout=60)
+                proc = subprocess.run(
+                    [sys.executable, "-m", "ga_host.cli.main", "upload", str(img), "--bus", url, "--json"],
+                    capture_output=True,
+                    text=True,
+                    timeout=60,
+                )
         finally:
             bus.shutdown()
     assert proc.returncode == 0, proc.stderr

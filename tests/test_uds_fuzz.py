@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_uds_server import GOOD, NEW, Bench
+from support import GOOD, NEW, UdsBench
 
 from firmware_model import genome
 from firmware_model.ecu import Ecu, Flash
@@ -18,8 +18,12 @@ ISO_NRCS = {0x11, 0x12, 0x13, 0x22, 0x24, 0x31, 0x33, 0x35, 0x36, 0x37, 0x70, 0x
 payloads = st.one_of(
     st.binary(max_size=12),
     st.builds(lambda sid, rest: bytes([sid]) + rest, st.sampled_from(SIDS), st.binary(max_size=40)),
-    st.builds(lambda sid, sub, rest: bytes([sid, sub]) + rest, st.sampled_from(SIDS),
-              st.sampled_from([0x00, 0x01, 0x02, 0x03, 0x81, 0x82, 0xFF]), st.binary(max_size=6)),
+    st.builds(
+        lambda sid, sub, rest: bytes([sid, sub]) + rest,
+        st.sampled_from(SIDS),
+        st.sampled_from([0x00, 0x01, 0x02, 0x03, 0x81, 0x82, 0xFF]),
+        st.binary(max_size=6),
+    ),
 )
 steps = st.lists(st.tuples(payloads, st.sampled_from([0.0, 0.01, 0.5, 2.0, 6.0])), max_size=40)
 
@@ -36,7 +40,7 @@ def check_response(request: bytes, response: bytes | None) -> None:
 
 def fuzz(start: str, seq: list[tuple[bytes, float]]) -> None:
     ecu = Ecu(Flash(active_image=GOOD))
-    bench = Bench(UdsServer(ecu, seed_source=XorShift32(3)))
+    bench = UdsBench(UdsServer(ecu, seed_source=XorShift32(3)))
     if start in ("unlocked", "downloading", "exited"):
         bench.unlock()
     if start in ("downloading", "exited"):

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-import struct
-import zlib
-
-import numpy as np
 import pytest
+from support import GOOD, NEW, WORDS, UdsBench, bad_images
 
 from firmware_model import genome
 from firmware_model.ecu import Ecu, EcuState, Flash
-from firmware_model.perceptron import SensorWords
-from firmware_model.spec import GENOME_FORMAT_VERSION, N_GENES, UDS_DOWNLOAD_ADDRESS, WEIGHT_ONE
+from firmware_model.spec import UDS_DOWNLOAD_ADDRESS
 from firmware_model.uds_security import (
     SecurityAccess,
     XorShift32,
@@ -21,95 +17,13 @@ from firmware_model.uds_security import (
 )
 from firmware_model.uds_server import MAX_BLOCK_LENGTH, VERIFY_RESULTS, UdsServer
 
-WORDS = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
-
-
-def make_image(seed: int) -> bytes:
-    return genome.pack(genome.quantize(genome.random_genes(np.random.default_rng(seed))))
-
-
-GOOD = make_image(1)
-NEW = make_image(2)
-
-
-def reseal(body: bytes) -> bytes:
-    """An image body (without CRC) with a correct CRC32 appended."""
-    return body + struct.pack("<I", zlib.crc32(body))
-
-
-def bad_images() -> dict[str, tuple[bytes, str]]:
-    genes = list(struct.unpack_from(f"<{N_GENES}h", NEW, 8))
-    out_of_range = list(genes)
-    out_of_range[5] = WEIGHT_ONE + 1
-    neg_threshold = list(genes)
-    neg_threshold[-1] = -1
-    header = struct.pack("<4sHH", b"RVG1", GENOME_FORMAT_VERSION, N_GENES)
-    bad_crc = bytearray(NEW)
-    bad_crc[20] ^= 0x01
-    return {
-        "bad_crc": (bytes(bad_crc), "crc"),
-        "bad_magic": (reseal(b"XVG1" + NEW[4:-4]), "magic"),
-        "bad_version": (reseal(struct.pack("<4sHH", b"RVG1", 2, N_GENES) + NEW[8:-4]), "version"),
-        "bad_gene_count": (reseal(struct.pack("<4sHH", b"RVG1", 1, 42) + NEW[8:-4]), "version"),
-        "gene_out_of_range": (reseal(header + struct.pack(f"<{N_GENES}h", *out_of_range)), "gene range"),
-        "threshold_negative": (reseal(header + struct.pack(f"<{N_GENES}h", *neg_threshold)), "gene range"),
-    }
-
-
-class Bench:
-    """Drives a server with an explicit clock."""
-
-    def __init__(self, server: UdsServer) -> None:
-        self.server = server
-        self.t = 0.0
-
-    def req(self, payload: bytes | str, dt: float = 0.01) -> bytes | None:
-        self.t += dt
-        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
-        return self.server.handle(data, self.t)
-
-    def ok(self, payload: bytes | str, dt: float = 0.01) -> bytes:
-        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
-        resp = self.req(data, dt)
-        assert resp is not None and resp[0] == data[0] + 0x40, (data.hex(), resp and resp.hex())
-        return resp
-
-    def nrc(self, payload: bytes | str, dt: float = 0.01) -> int:
-        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
-        resp = self.req(data, dt)
-        assert resp is not None and len(resp) == 3 and resp[0] == 0x7F and resp[1] == data[0], resp
-        return resp[2]
-
-    def unlock(self) -> None:
-        self.ok("1002")
-        seed = self.ok("2701")[2:]
-        self.ok(b"\x27\x02" + key_for_seed(seed))
-
-    def request_download(self, size: int = genome.IMAGE_SIZE, address: int = UDS_DOWNLOAD_ADDRESS) -> bytes | None:
-        return self.req(b"\x34\x00\x44" + address.to_bytes(4, "big") + size.to_bytes(4, "big"))
-
-    def blocks(self, image: bytes, first: int = 1):
-        block = MAX_BLOCK_LENGTH - 2
-        for i, off in enumerate(range(0, len(image), block)):
-            yield bytes([0x36, (first + i) & 0xFF]) + image[off:off + block]
-
-    def transfer(self, image: bytes) -> None:
-        for b in self.blocks(image):
-            self.ok(b)
-
-    def flash(self, image: bytes) -> bytes | None:
-        """The whole sequence after unlock; returns the RoutineControl response."""
-        assert self.request_download(len(image))[0] == 0x74
-        self.transfer(image)
-        self.ok("37")
-        return self.req("3101FF01")
-
 
 @pytest.fixture
-def rig() -> tuple[Ecu, Bench]:
+def rig() -> tuple[Ecu, UdsBench]:
     ecu = Ecu(Flash(active_image=GOOD))
-    tester = Bench(UdsServer(ecu, seed_source=XorShift32(7), security_delay=10.0, s3_timeout=5.0,
-                              transfer_timeout=5.0))
+    tester = UdsBench(
+        UdsServer(ecu, seed_source=XorShift32(7), security_delay=10.0, s3_timeout=5.0, transfer_timeout=5.0)
+    )
     yield ecu, tester
     assert ecu.flash.active_image in (GOOD, NEW)
 
@@ -147,14 +61,39 @@ def test_session_control_timing_and_suppress(rig):
     assert t.nrc("3E80FF") == 0x13  # negative responses are never suppressed
 
 
-@pytest.mark.parametrize("payload,code", [
-    ("19", 0x11), ("85", 0x11), ("23", 0x11), ("7F", 0x11), ("00", 0x11), ("FF", 0x11),
-    ("10", 0x13), ("1002FF", 0x13), ("1004", 0x12), ("1000", 0x12), ("1082FF", 0x13),
-    ("3E", 0x13), ("3E01", 0x12), ("3E0000", 0x13),
-    ("11", 0x13), ("1102", 0x12), ("1104", 0x12), ("110100", 0x13),
-    ("22", 0x13), ("22F1", 0x13), ("22F1A0F1", 0x13), ("221234", 0x31), ("22" + "F1A0" * 9, 0x13),
-    ("2701", 0x7F), ("34004400010000", 0x7F), ("360100", 0x7F), ("37", 0x7F), ("3101FF01", 0x7F),
-])
+@pytest.mark.parametrize(
+    "payload,code",
+    [
+        ("19", 0x11),
+        ("85", 0x11),
+        ("23", 0x11),
+        ("7F", 0x11),
+        ("00", 0x11),
+        ("FF", 0x11),
+        ("10", 0x13),
+        ("1002FF", 0x13),
+        ("1004", 0x12),
+        ("1000", 0x12),
+        ("1082FF", 0x13),
+        ("3E", 0x13),
+        ("3E01", 0x12),
+        ("3E0000", 0x13),
+        ("11", 0x13),
+        ("1102", 0x12),
+        ("1104", 0x12),
+        ("110100", 0x13),
+        ("22", 0x13),
+        ("22F1", 0x13),
+        ("22F1A0F1", 0x13),
+        ("221234", 0x31),
+        ("22" + "F1A0" * 9, 0x13),
+        ("2701", 0x7F),
+        ("34004400010000", 0x7F),
+        ("360100", 0x7F),
+        ("37", 0x7F),
+        ("3101FF01", 0x7F),
+    ],
+)
 def test_default_session_refusals(rig, payload, code):
     ecu, t = rig
     crc = ecu.active_crc
@@ -162,11 +101,27 @@ def test_default_session_refusals(rig, payload, code):
     assert ecu.active_crc == crc
 
 
-@pytest.mark.parametrize("payload,code", [
-    ("27", 0x13), ("2703", 0x12), ("2705", 0x12), ("2700", 0x12), ("270100", 0x13), ("2702", 0x13),
-    ("270200000000", 0x24), ("340044000100000000", 0x33), ("360100", 0x33), ("37", 0x33),
-    ("31", 0x13), ("3101", 0x13), ("3101FF", 0x13), ("3104FF01", 0x12), ("3101FF02", 0x31), ("3101FF01", 0x33),
-])
+@pytest.mark.parametrize(
+    "payload,code",
+    [
+        ("27", 0x13),
+        ("2703", 0x12),
+        ("2705", 0x12),
+        ("2700", 0x12),
+        ("270100", 0x13),
+        ("2702", 0x13),
+        ("270200000000", 0x24),
+        ("340044000100000000", 0x33),
+        ("360100", 0x33),
+        ("37", 0x33),
+        ("31", 0x13),
+        ("3101", 0x13),
+        ("3101FF", 0x13),
+        ("3104FF01", 0x12),
+        ("3101FF02", 0x31),
+        ("3101FF01", 0x33),
+    ],
+)
 def test_programming_session_locked_refusals(rig, payload, code):
     ecu, t = rig
     t.ok("1002")
@@ -225,22 +180,26 @@ def test_seed_is_single_use_and_relocked_by_session_change(rig):
     assert t.nrc("340044000100000000000062") == 0x33
 
 
-@pytest.mark.parametrize("request_download,code", [
-    ("34004400020000" + "00000062", 0x31),  # wrong address
-    ("34004400010001" + "00000062", 0x31),
-    ("34004400010000" + "00000061", 0x31),  # wrong size (a truncated image)
-    ("34004400010000" + "00000063", 0x31),
-    ("34004400010000" + "00000000", 0x31),
-    ("34104400010000" + "00000062", 0x31),  # compression
-    ("34014400010000" + "00000062", 0x31),  # encryption
-    ("34000000010000", 0x31),  # alfid without lengths
-    ("340054" + "0000010000" + "00000062", 0x31),  # 5-byte address
-    ("34004400010000" + "000000", 0x13),
-    ("34004400010000" + "0000006200", 0x13),
-    ("3400", 0x13), ("34", 0x13),
-    ("34002400010000" + "62", 0x13),
-    ("34001400010000" + "6200", 0x13),
-])
+@pytest.mark.parametrize(
+    "request_download,code",
+    [
+        ("34004400020000" + "00000062", 0x31),  # wrong address
+        ("34004400010001" + "00000062", 0x31),
+        ("34004400010000" + "00000061", 0x31),  # wrong size (a truncated image)
+        ("34004400010000" + "00000063", 0x31),
+        ("34004400010000" + "00000000", 0x31),
+        ("34104400010000" + "00000062", 0x31),  # compression
+        ("34014400010000" + "00000062", 0x31),  # encryption
+        ("34000000010000", 0x31),  # alfid without lengths
+        ("340054" + "0000010000" + "00000062", 0x31),  # 5-byte address
+        ("34004400010000" + "000000", 0x13),
+        ("34004400010000" + "0000006200", 0x13),
+        ("3400", 0x13),
+        ("34", 0x13),
+        ("34002400010000" + "62", 0x13),
+        ("34001400010000" + "6200", 0x13),
+    ],
+)
 def test_request_download_refusals(rig, request_download, code):
     ecu, t = rig
     t.unlock()
@@ -409,7 +368,7 @@ def test_session_change_mid_transfer_discards(rig):
 
 def test_no_genome_reports_zero_crc_and_accepts_first_image():
     ecu = Ecu()
-    t = Bench(UdsServer(ecu))
+    t = UdsBench(UdsServer(ecu))
     assert ecu.state is EcuState.WAIT_GENOME
     assert t.ok("22F1A0F1A1") == bytes.fromhex("62F1A000000000F1A101")
     t.unlock()

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from ga_host.cli.outputs import finish_analysis
 from ga_host.cli.registry import Registry, UserError
+
+if TYPE_CHECKING:
+    from ga_host.evaluators import Evaluator
 
 GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6)"
 
@@ -18,32 +22,59 @@ def _evaluator_args(p: argparse.ArgumentParser) -> None:
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("analyze", "robustness", "Fig. 5: best controller(s) from random poses on original, rough and "
-                    "obstacles; mean fitness and exploration %", run_robustness, group_help=GROUP_HELP)
-    p.add_argument("paths", nargs="+", metavar="GENOME|DIR",
-                   help="genome files/images or run directories (their last generation's best)")
+    p = reg.command(
+        "analyze",
+        "robustness",
+        "Fig. 5: best controller(s) from random poses on original, rough and obstacles; mean fitness and exploration %",
+        run_robustness,
+        group_help=GROUP_HELP,
+    )
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="GENOME|DIR",
+        help="genome files/images or run directories (their last generation's best)",
+    )
     p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per terrain (default 100)")
     p.add_argument("--cycles", type=int, default=10_000, metavar="C", help="cycles per trial (default 10000)")
-    p.add_argument("--terrains", default="original,rough,obstacles", metavar="T,T",
-                   help="comma-separated terrains (default original,rough,obstacles)")
-    p.add_argument("--out", default="robustness.png", metavar="PNG",
-                   help="bar plot (default robustness.png); table beside it as .md/.csv/.json")
+    p.add_argument(
+        "--terrains",
+        default="original,rough,obstacles",
+        metavar="T,T",
+        help="comma-separated terrains (default original,rough,obstacles)",
+    )
+    p.add_argument(
+        "--out",
+        default="robustness.png",
+        metavar="PNG",
+        help="bar plot (default robustness.png); table beside it as .md/.csv/.json",
+    )
     _evaluator_args(p)
 
-    p = reg.command("analyze", "threshold-swap", "Fig. 6: best of generation G with its own threshold and with "
-                    "the best threshold of generation H, and the reverse", run_threshold_swap, group_help=GROUP_HELP)
+    p = reg.command(
+        "analyze",
+        "threshold-swap",
+        "Fig. 6: best of generation G with its own threshold and with "
+        "the best threshold of generation H, and the reverse",
+        run_threshold_swap,
+        group_help=GROUP_HELP,
+    )
     p.add_argument("dir", metavar="DIR", help="run directory")
     p.add_argument("--gen", type=int, required=True, metavar="G", help="generation of the individual")
     p.add_argument("--threshold-of", type=int, required=True, metavar="H", help="generation whose threshold to use")
     p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per case (default 100)")
     p.add_argument("--cycles", type=int, metavar="C", help="cycles per trial (default: the run's)")
     p.add_argument("--terrain", metavar="T", help="terrain (default: the run's)")
-    p.add_argument("--out", default="threshold_swap.png", metavar="PNG",
-                   help="figure (default threshold_swap.png); table beside it as .md/.csv/.json")
+    p.add_argument(
+        "--out",
+        default="threshold_swap.png",
+        metavar="PNG",
+        help="figure (default threshold_swap.png); table beside it as .md/.csv/.json",
+    )
     _evaluator_args(p)
 
 
-def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...]):
+def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...]) -> Evaluator:
     from ga_host.evaluators import default_workers, make_evaluator
 
     workers = default_workers() if args.workers is None else args.workers
@@ -64,14 +95,14 @@ def _check_sizes(trials: int, cycles: int | None) -> None:
 
 def run_robustness(args: argparse.Namespace) -> int:
     from ga_host.analyses import load_controllers, robustness, robustness_table
-    from ga_host.ga import TERRAINS
     from ga_host.plots import plot_robustness
+    from plant import TERRAIN_NAMES
 
     _check_sizes(args.trials, args.cycles)
     terrains = tuple(t.strip() for t in args.terrains.split(",") if t.strip())
-    bad = [t for t in terrains if t not in TERRAINS]
+    bad = [t for t in terrains if t not in TERRAIN_NAMES]
     if bad or not terrains:
-        raise UserError(f"unknown terrain {bad[0] if bad else '(none)'!r} (choose from {', '.join(TERRAINS)})")
+        raise UserError(f"unknown terrain {bad[0] if bad else '(none)'!r} (choose from {', '.join(TERRAIN_NAMES)})")
     try:
         controllers = load_controllers(args.paths)
     except ValueError as exc:
@@ -87,27 +118,36 @@ def run_robustness(args: argparse.Namespace) -> int:
 
 def run_threshold_swap(args: argparse.Namespace) -> int:
     from ga_host.analyses import runs_curves, threshold_swap, threshold_swap_table
-    from ga_host.ga import TERRAINS
     from ga_host.plots import plot_threshold_swap
     from ga_host.rundir import RunDir, RunDirError
+    from plant import TERRAIN_NAMES
 
     _check_sizes(args.trials, args.cycles)
-    if args.terrain is not None and args.terrain not in TERRAINS:
-        raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAINS)})")
+    if args.terrain is not None and args.terrain not in TERRAIN_NAMES:
+        raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAIN_NAMES)})")
     run = RunDir(args.dir)
     try:
         params = run.params()
         for flag, g in (("--gen", args.gen), ("--threshold-of", args.threshold_of)):
             if not run.best_genome_path(g).is_file():
-                raise RunDirError(f"{flag} {g}: {run.path} has no best genome for generation {g} "
-                                  f"(it has 0..{run.last_generation()})")
+                raise RunDirError(
+                    f"{flag} {g}: {run.path} has no best genome for generation {g} (it has 0..{run.last_generation()})"
+                )
         curves = runs_curves([args.dir])
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
     ev = _evaluator(args, (args.terrain or params.terrain,))
     try:
-        res = threshold_swap(run, args.gen, args.threshold_of, ev, trials=args.trials, cycles=args.cycles,
-                             seed=args.seed, terrain=args.terrain)
+        res = threshold_swap(
+            run,
+            args.gen,
+            args.threshold_of,
+            ev,
+            trials=args.trials,
+            cycles=args.cycles,
+            seed=args.seed,
+            terrain=args.terrain,
+        )
     finally:
         ev.close()
     md, csv = threshold_swap_table(res)

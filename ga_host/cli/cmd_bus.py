@@ -16,8 +16,11 @@ def _serve(args: argparse.Namespace) -> int:
 
     from bus.broker import Broker
 
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
     if not 0 <= args.port <= 65535:
         raise UserError(f"--port {args.port}: must be 0..65535")
     if args.max_queue_kib < 1:
@@ -30,8 +33,7 @@ def _serve(args: argparse.Namespace) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
     signal.signal(signal.SIGTERM, lambda *_: broker.stop())
-    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr,
-          flush=True)
+    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
     try:
         broker.serve_forever()
     except KeyboardInterrupt:
@@ -44,22 +46,38 @@ def _dbc(args: argparse.Namespace) -> int:
     from bus.dbc import dbc_path, load_db
 
     if args.json:
-        print_json({"path": dbc_path(), "messages": {m.name: {"id": m.frame_id, "length": m.length,
-                                                               "cycle_time_ms": m.cycle_time}
-                                                      for m in load_db().messages}})
+        print_json(
+            {
+                "path": dbc_path(),
+                "messages": {
+                    m.name: {"id": m.frame_id, "length": m.length, "cycle_time_ms": m.cycle_time}
+                    for m in load_db().messages
+                },
+            }
+        )
     else:
         print(dbc_path())
     return 0
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc,
-                    group_help=GROUP_HELP)
+    p = reg.command(
+        "bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc, group_help=GROUP_HELP
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object: path and messages")
-    p = reg.command("bus", "serve", "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
-                    _serve, group_help=GROUP_HELP)
+    p = reg.command(
+        "bus",
+        "serve",
+        "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
+        _serve,
+        group_help=GROUP_HELP,
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
     p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 = any free port)")
-    p.add_argument("--max-queue-kib", type=int, default=8192,
-                   help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)")
+    p.add_argument(
+        "--max-queue-kib",
+        type=int,
+        default=8192,
+        help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log every connect and disconnect")

@@ -12,19 +12,31 @@ if TYPE_CHECKING:
 
 #: CLI flag -> GAParams field (every flag defaults to None: "the paper's value" or "the stored run's")
 PARAM_FLAGS = {
-    "population": int, "offspring": int, "mutation_rate": float, "mutation_size": float,
-    "generations": int, "trials": int, "cycles": int, "terrain": str, "seed": int,
+    "population": int,
+    "offspring": int,
+    "mutation_rate": float,
+    "mutation_size": float,
+    "generations": int,
+    "trials": int,
+    "cycles": int,
+    "terrain": str,
+    "seed": int,
 }
 
 
 def register(reg: Registry) -> None:
-    p = reg.command(None, "evolve", "the paper's GA (II.B) into a run directory; defaults are the paper's values",
-                    run_evolve)
+    p = reg.command(
+        None, "evolve", "the paper's GA (II.B) into a run directory; defaults are the paper's values", run_evolve
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="run directory (must be new or empty unless --resume)")
     p.add_argument("--generations", type=int, metavar="G", help="generations (default 100; may grow on --resume)")
     p.add_argument("--population", type=int, metavar="P", help="population size (default 100)")
-    p.add_argument("--offspring", type=int, metavar="K",
-                   help="offspring per selected parent; the best P/K reproduce (default 5: best 20 of 100)")
+    p.add_argument(
+        "--offspring",
+        type=int,
+        metavar="K",
+        help="offspring per selected parent; the best P/K reproduce (default 5: best 20 of 100)",
+    )
     p.add_argument("--mutation-rate", type=float, metavar="R", help="per-gene mutation probability (default 0.1)")
     p.add_argument("--mutation-size", type=float, metavar="D", help="a mutation adds U[-D, D] (default 1.0)")
     p.add_argument("--trials", type=int, metavar="N", help="trials per individual and generation (default 10)")
@@ -33,12 +45,20 @@ def register(reg: Registry) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="run seed (default 0)")
     p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
-    p.add_argument("--evaluator", default="fast", metavar="KIND",
-                   help="fast (batched plant, default) or a plug-in evaluator (ga_host/evaluator_*.py)")
+    p.add_argument(
+        "--evaluator",
+        default="fast",
+        metavar="KIND",
+        help="fast (batched plant, default) or a plug-in evaluator (ga_host/evaluator_*.py)",
+    )
     p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
-    p.add_argument("--progress", choices=("auto", "bar", "log", "none"), default="auto",
-                   help="stderr progress: tqdm bar, one line per generation, or nothing (default: auto)")
+    p.add_argument(
+        "--progress",
+        choices=("auto", "bar", "log", "none"),
+        default="auto",
+        help="stderr progress: tqdm bar, one line per generation, or nothing (default: auto)",
+    )
     p.add_argument("--json", action="store_true", help="print the final summary as one JSON object")
 
 
@@ -84,15 +104,22 @@ def run_evolve(args: argparse.Namespace) -> int:
     if not args.resume and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
         raise UserError(f"{run.path} already exists and is not empty (use --resume to continue it)")
     try:
-        evaluator = make_evaluator(args.evaluator, workers=workers, scheduler=args.scheduler,
-                                   terrains=(params.terrain,), bus=args.bus)
+        evaluator = make_evaluator(
+            args.evaluator, workers=workers, scheduler=args.scheduler, terrains=(params.terrain,), bus=args.bus
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
     try:
-        summary = evolve(run, params, evaluator, resume=args.resume, evaluator_name=args.evaluator,
-                         progress=make_progress(args.progress))
+        summary = evolve(
+            run,
+            params,
+            evaluator,
+            resume=args.resume,
+            evaluator_name=args.evaluator,
+            progress=make_progress(args.progress),
+        )
     except RunDirError as exc:
         raise UserError(str(exc)) from exc
     finally:
@@ -103,6 +130,8 @@ def run_evolve(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     else:
-        print(f"{summary.out}: {summary.generations} generations, best {summary.best:.4f} mean {summary.mean:.4f} "
-              f"threshold {summary.best_threshold:.3f}; {summary.seconds_per_generation:.2f} s/generation")
+        print(
+            f"{summary.out}: {summary.generations} generations, best {summary.best:.4f} mean {summary.mean:.4f} "
+            f"threshold {summary.best_threshold:.3f}; {summary.seconds_per_generation:.2f} s/generation"
+        )
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ga_host.cli.registry import Registry, print_json
 
@@ -12,14 +13,16 @@ GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 def _info(args: argparse.Namespace) -> int:
     from firmware_model import footprint, sigmoid, spec
 
-    info = {
+    info: dict[str, Any] = {  # a JSON document
         "flash_bytes": footprint.flash_bytes(),
         "ram_bytes": footprint.ram_bytes(),
         "ops_per_cycle": footprint.ops_per_cycle(),
         "sigmoid_lut_entries": sigmoid.LUT_SIZE,
         "q_formats": {
-            "input": f"Q{spec.INPUT_FRAC_BITS} int32", "weight": f"Q{spec.WEIGHT_FRAC_BITS} int16",
-            "accumulator": f"Q{spec.ACC_FRAC_BITS} int32", "motor_word": f"Q{spec.OUT_FRAC_BITS} uint16",
+            "input": f"Q{spec.INPUT_FRAC_BITS} int32",
+            "weight": f"Q{spec.WEIGHT_FRAC_BITS} int16",
+            "accumulator": f"Q{spec.ACC_FRAC_BITS} int32",
+            "motor_word": f"Q{spec.OUT_FRAC_BITS} uint16",
             "ground_count": f"uint{spec.ADC_BITS}",
         },
         "software_version": spec.SOFTWARE_VERSION,
@@ -37,6 +40,7 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("firmware", "info", "flash bytes, RAM bytes, operations per cycle, Q formats", _info,
-                    group_help=GROUP_HELP)
+    p = reg.command(
+        "firmware", "info", "flash bytes, RAM bytes, operations per cycle, Q formats", _info, group_help=GROUP_HELP
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")

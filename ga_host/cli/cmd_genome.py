@@ -41,8 +41,9 @@ def _pack(args: argparse.Namespace) -> int:
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("genome", "random", "a random genome (paper ranges) as a JSON genome file", _random,
-                    group_help=GROUP_HELP)
+    p = reg.command(
+        "genome", "random", "a random genome (paper ranges) as a JSON genome file", _random, group_help=GROUP_HELP
+    )
     p.add_argument("--seed", type=int, required=True, help="RNG seed")
     p.add_argument("--out", help="genome file to write (default: print to stdout)")
     p = reg.command("genome", "pack", "the exact binary image UDS downloads (header, 43 x int16 Q14, CRC32)", _pack)

@@ -9,11 +9,16 @@ from ga_host.cli.registry import Registry, UserError
 
 
 def register(reg: Registry) -> None:
-    p = reg.command(None, "plot", "Fig. 4: max/mean fitness and threshold by generation (several runs: mean + band)",
-                    run_plot)
+    p = reg.command(
+        None, "plot", "Fig. 4: max/mean fitness and threshold by generation (several runs: mean + band)", run_plot
+    )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="run directories of `rover evolve`")
-    p.add_argument("--out", default="fitness.png", metavar="PNG",
-                   help="figure (default fitness.png); the table goes beside it as .md/.csv/.json")
+    p.add_argument(
+        "--out",
+        default="fitness.png",
+        metavar="PNG",
+        help="figure (default fitness.png); the table goes beside it as .md/.csv/.json",
+    )
     p.add_argument("--title", help="figure title")
     p.add_argument("--json", action="store_true", help="print the averaged curves as one JSON object")
 

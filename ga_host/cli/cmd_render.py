@@ -19,7 +19,7 @@ def register(reg: Registry) -> None:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from ga_host.cli.cmd_eval import check_run_args, load_genome
+    from ga_host.cli.common import check_run_args, load_genome
 
     args.trials = 1
     check_run_args(args)
@@ -36,6 +36,9 @@ def _render(args: argparse.Namespace) -> int:
         render_png(terr, poses, res, args.out)
     except OSError as exc:
         raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
-    print(f"wrote {args.out}: trial {args.trial} of seed {args.seed} on {args.terrain}, fitness {res.fitness[0]:.4f}, "
-          f"{TERMINATION_NAMES[int(res.termination[0])]} after {res.cycles_run[0]} cycles", file=sys.stderr)
+    print(
+        f"wrote {args.out}: trial {args.trial} of seed {args.seed} on {args.terrain}, fitness {res.fitness[0]:.4f}, "
+        f"{TERMINATION_NAMES[int(res.termination[0])]} after {res.cycles_run[0]} cycles",
+        file=sys.stderr,
+    )
     return 0

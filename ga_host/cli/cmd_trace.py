@@ -8,27 +8,16 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ga_host.cli.common import check_trace_file
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
 
 
-def _check_file(path: str) -> None:
-    from pathlib import Path
-
-    from bus.trace import TRACE_SUFFIXES
-
-    p = Path(path)
-    if p.suffix.lower() not in TRACE_SUFFIXES:
-        raise UserError(f"{path}: unsupported trace extension (use {', '.join(TRACE_SUFFIXES)})")
-    if not p.is_file():
-        raise UserError(f"{path}: no such trace file")
-
-
 def _decode(args: argparse.Namespace) -> int:
     from bus.trace import decode_trace
 
-    _check_file(args.file)
+    check_trace_file(args.file)
     wanted = set(args.name or ())
     frames = []
     try:
@@ -36,8 +25,17 @@ def _decode(args: argparse.Namespace) -> int:
             if wanted and rec.name not in wanted:
                 continue
             if args.json:
-                frames.append({"time": rec.timestamp, "id": rec.arbitration_id, "extended": rec.is_extended_id,
-                               "name": rec.name, "e2e": rec.e2e, "signals": rec.signals, "data": rec.data.hex()})
+                frames.append(
+                    {
+                        "time": rec.timestamp,
+                        "id": rec.arbitration_id,
+                        "extended": rec.is_extended_id,
+                        "name": rec.name,
+                        "e2e": rec.e2e,
+                        "signals": rec.signals,
+                        "data": rec.data.hex(),
+                    }
+                )
             else:
                 sys.stdout.write(rec.format() + "\n")
     except BrokenPipeError:  # e.g. piped into head
@@ -61,7 +59,7 @@ def _fmt(v: object, unit: str = "", scale: float = 1.0) -> str:
 def _stats(args: argparse.Namespace) -> int:
     from bus.trace_stats import trace_stats
 
-    _check_file(args.file)
+    check_trace_file(args.file)
     try:
         st = trace_stats(args.file)
     except (ValueError, OSError) as exc:
@@ -74,26 +72,42 @@ def _stats(args: argparse.Namespace) -> int:
     for name, m in st["messages"].items():
         e2e = m["e2e"]
         err = "-" if e2e is None else " ".join(f"{k}={v}" for k, v in e2e.items() if k != "ok" and v)
-        print(f"{name:<14} {m['id']:>6} {m['count']:>8} {_fmt(m['rate_hz']):>9} "
-              f"{_fmt(m['max_gap_s'], scale=1e3):>11}  {err or 'none'}")
+        print(
+            f"{name:<14} {m['id']:>6} {m['count']:>8} {_fmt(m['rate_hz']):>9} "
+            f"{_fmt(m['max_gap_s'], scale=1e3):>11}  {err or 'none'}"
+        )
     c = st["cycles"]
     lat = c["latency_s"]
-    print(f"cycles: {c['sensor_sets']} sensor sets, {c['commands']} commands, "
-          f"{c['missing_sensor_cycles']} missing, {c['unanswered_cycles']} unanswered, "
-          f"{c['incomplete_sets']} incomplete sets, {c['unsolicited_commands']} unsolicited commands")
-    print(f"sensor->command latency: p50 {_fmt(lat['p50'], ' ms', 1e3)}  p99 {_fmt(lat['p99'], ' ms', 1e3)}  "
-          f"max {_fmt(lat['max'], ' ms', 1e3)}  (n={lat['count']})")
+    print(
+        f"cycles: {c['sensor_sets']} sensor sets, {c['commands']} commands, "
+        f"{c['missing_sensor_cycles']} missing, {c['unanswered_cycles']} unanswered, "
+        f"{c['incomplete_sets']} incomplete sets, {c['unsolicited_commands']} unsolicited commands"
+    )
+    print(
+        f"sensor->command latency: p50 {_fmt(lat['p50'], ' ms', 1e3)}  p99 {_fmt(lat['p99'], ' ms', 1e3)}  "
+        f"max {_fmt(lat['max'], ' ms', 1e3)}  (n={lat['count']})"
+    )
     print("e2e totals: " + " ".join(f"{k}={v}" for k, v in st["e2e"].items()))
     return 0
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("trace", "decode", "one line per frame: time, id, message, E2E status, decoded signals",
-                    _decode, group_help=GROUP_HELP)
+    p = reg.command(
+        "trace",
+        "decode",
+        "one line per frame: time, id, message, E2E status, decoded signals",
+        _decode,
+        group_help=GROUP_HELP,
+    )
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
-    p = reg.command("trace", "stats", "per message count/rate/max gap, E2E errors, per-cycle latency, missing cycles",
-                    _stats, group_help=GROUP_HELP)
+    p = reg.command(
+        "trace",
+        "stats",
+        "per message count/rate/max gap, E2E errors, per-cycle latency, missing cycles",
+        _stats,
+        group_help=GROUP_HELP,
+    )
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -25,7 +25,7 @@ def _load_image(path: str) -> bytes:
     if not p.is_file():
         raise UserError(f"no such file: {path}")
     data = p.read_bytes()
-    if data[:len(GENOME_MAGIC)] == GENOME_MAGIC:
+    if data[: len(GENOME_MAGIC)] == GENOME_MAGIC:
         return data
     try:
         return genome.pack(genome.quantize(genome.load_file(p)))
@@ -35,7 +35,7 @@ def _load_image(path: str) -> bytes:
 
 def _upload(args: argparse.Namespace) -> int:
     from bus.spec import BusSpecError, open_bus
-    from ga_host.uds_client import upload_image
+    from hil.tester import upload_image
 
     if args.timeout <= 0:
         raise UserError("--timeout must be positive")
@@ -66,7 +66,10 @@ def _upload(args: argparse.Namespace) -> int:
 def register(reg: Registry) -> None:
     p = reg.command(None, "upload", "download a genome (file or image) into a running ECU over UDS / ISO-TP", _upload)
     p.add_argument("genome", metavar="GENOME|IMG", help="JSON genome file or binary image (rover genome pack)")
-    p.add_argument("--bus", help="bus spec: virtual[:CH], socketcan:IFACE, socketcand://HOST:PORT/CH, IFACE:CH "
-                   "(default: python-can configuration, else virtual)")
+    p.add_argument(
+        "--bus",
+        help="bus spec: virtual[:CH], socketcan:IFACE, socketcand://HOST:PORT/CH, IFACE:CH "
+        "(default: python-can configuration, else virtual)",
+    )
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for each ECU response (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the upload report) on stdout")

@@ -8,8 +8,9 @@ import os
 import pkgutil
 import sys
 
+from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError
 from ga_host import cli as cli_pkg
-from ga_host.cli.registry import Registry, UserError
+from ga_host.cli.registry import Registry
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,15 +33,15 @@ def main(argv: list[str] | None = None) -> int:
     handler = getattr(args, "_handler", None)
     if handler is None:
         (getattr(args, "_group_parser", None) or parser).print_help(sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     try:
         rc = handler(args)
-    except UserError as exc:
+    except RoverError as exc:  # every user-visible failure: one line, the family's exit code
         print(f"rover: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("rover: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # stdout closed early (`rover ... | head`): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141

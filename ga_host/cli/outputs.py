@@ -9,8 +9,9 @@ from typing import Any
 from ga_host.cli.registry import print_json
 
 
-def finish_analysis(args: argparse.Namespace, res: dict[str, Any], md: str, csv: str,
-                    plot: Callable[[str], None]) -> int:
+def finish_analysis(
+    args: argparse.Namespace, res: dict[str, Any], md: str, csv: str, plot: Callable[[str], None]
+) -> int:
     """Write the PNG (``plot(path)``) and the .md/.csv/.json tables beside ``args.out``, then print
     one JSON object (``--json``) or the markdown table and the paths written."""
     from ga_host.analyses import write_outputs

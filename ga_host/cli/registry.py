@@ -4,7 +4,8 @@ Each ``ga_host/cli/cmd_*.py`` module defines ``register(reg: Registry)`` and
 adds its commands with ``reg.command("trace", "decode", help=...)``; group
 parsers ("trace", "genome", ...) are shared, so several modules can add to one
 group. Handlers take the parsed ``argparse.Namespace`` and return an exit code.
-Bad user input raises :class:`UserError`: one line on stderr, exit 2, no traceback.
+Every :class:`firmware_model.errors.RoverError` a handler raises becomes one line on stderr and its
+family's exit code (``ga_host.cli.main``); :class:`UserError` is the CLI's own bad-input error (exit 2).
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
+
+from firmware_model.errors import BadInputError
 
 Handler = Callable[[argparse.Namespace], int | None]
 
@@ -28,24 +31,31 @@ GROUP_HELPS: dict[str, str] = {
 }
 
 
-class UserError(Exception):
-    """Bad input from the user: reported as one clear line, exit code 2."""
+class UserError(BadInputError):
+    """Bad input from the user found by the CLI itself: one clear line, exit code 2."""
 
-    exit_code = 2
+
+class SubcommandAdder(Protocol):
+    """What ``ArgumentParser.add_subparsers()`` returns, as far as the registry uses it (argparse has no public
+    name for that class)."""
+
+    def add_parser(
+        self, name: str, *, help: str | None = ..., description: str | None = ...
+    ) -> argparse.ArgumentParser: ...
 
 
 class Registry:
     """Holds the top-level parser and lazily created command groups."""
 
     def __init__(self, parser: argparse.ArgumentParser) -> None:
-        self._sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-        self._groups: dict[str, argparse._SubParsersAction] = {}
+        self._sub: SubcommandAdder = parser.add_subparsers(dest="command", metavar="COMMAND")
+        self._groups: dict[str, SubcommandAdder] = {}
 
-    def group(self, name: str, help: str) -> argparse._SubParsersAction:
+    def group(self, name: str, help: str) -> SubcommandAdder:
         """The subparsers of command group ``name`` (created on first use)."""
         if name not in self._groups:
             p = self._sub.add_parser(name, help=help, description=help)
-            sub = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
+            sub: SubcommandAdder = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
             p.set_defaults(_group_parser=p)
             self._groups[name] = sub
         return self._groups[name]

@@ -32,9 +32,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -44,35 +42,42 @@ from bus.e2e import E2EReceiver, E2ESender, E2EStatus
 from bus.isotp_link import UdsEcuEndpoint
 from bus.messages import (
     EcuFaults,
-    MotorCommandReceiver,
     SensorAssembler,
     encode_ecu_faults,
     encode_ecu_status,
     encode_motor_command,
 )
 from firmware_model.ecu import Ecu
+from firmware_model.errors import LoopLostError
 from firmware_model.spec import CYCLE_PERIOD_S
 from firmware_model.uds_server import UdsServer
 
 log = logging.getLogger(__name__)
 
-STATUS_PERIOD_S = dbc.message(dbc.STATUS_FRAMES[0]).cycle_time / 1000.0  #: ECU_STATUS heartbeat, 0.1 s
-FAULTS_PERIOD_S = dbc.message(dbc.STATUS_FRAMES[1]).cycle_time / 1000.0  #: ECU_FAULTS, 1.0 s
+STATUS_PERIOD_S = dbc.cycle_time_s(dbc.STATUS_FRAMES[0])  #: ECU_STATUS heartbeat, 0.1 s
+FAULTS_PERIOD_S = dbc.cycle_time_s(dbc.STATUS_FRAMES[1])  #: ECU_FAULTS, 1.0 s
 NOTIFIER_TIMEOUT_S = 0.05
 
 
-class _CountingReceiver(E2EReceiver):
-    """An E2E receiver that reports every refused frame to a callback (the ECU's fault counters)."""
+class CountingReceiver(E2EReceiver):
+    """An E2E receiver that counts every refused frame in the ECU's fault counters
+    (``count_failure`` is :meth:`firmware_model.ecu.Ecu.count_e2e_failure`, given the status's fault kind)."""
 
-    def __init__(self, on_failure: Callable[[E2EStatus], None]) -> None:
+    def __init__(self, count_failure: Callable[[str], None]) -> None:
         super().__init__()
-        self._on_failure = on_failure
+        self._count_failure = count_failure
 
     def check(self, name: str, data: bytes) -> E2EStatus:
         status = super().check(name, data)
-        if status is not E2EStatus.OK and status is not E2EStatus.OK_SOME_LOST:
-            self._on_failure(status)
+        kind = status.fault_kind
+        if kind is not None:
+            self._count_failure(kind)
         return status
+
+
+def _periods_due(now: float, due: float, period: float) -> int:
+    """How many whole periods to advance a due time that ``now`` has reached (at least one)."""
+    return max(1, int((now - due) // period) + 1)
 
 
 class _Listener(can.Listener):
@@ -114,10 +119,17 @@ class EcuNode:
         self.cycle_period_s = cycle_period_s
         self.status_period_s = status_period_s
         self.faults_period_s = faults_period_s
-        self.assembler = SensorAssembler(_CountingReceiver(self._count_e2e_failure))
+        self.assembler = SensorAssembler(CountingReceiver(self._count_e2e_failure))
         self.server: UdsServer | None = UdsServer(self.ecu, now=clock(), **(uds_options or {})) if uds else None
-        self.stats = {"frames": 0, "sets": 0, "commands": 0, "ignored": 0, "listener_errors": 0,
-                      "heartbeats": 0, "send_errors": 0}
+        self.stats = {
+            "frames": 0,
+            "sets": 0,
+            "commands": 0,
+            "ignored": 0,
+            "listener_errors": 0,
+            "heartbeats": 0,
+            "send_errors": 0,
+        }
         #: set when the bus failed: the notifier's receive raised or a send failed (``bus_error``); python-can's
         #: socketcand client does not raise on a closed connection, a heartbeat send finds it within ~0.2 s
         self.failed = threading.Event()
@@ -132,6 +144,9 @@ class EcuNode:
         self._endpoint: UdsEcuEndpoint | None = None
         self._timer: threading.Thread | None = None
         self._stop = threading.Event()
+        self._next_tick: float | None = None  #: timer schedule (runner's clock), set by the first timer_step
+        self._next_status: float | None = None
+        self._next_faults: float | None = None
 
     # --- lifecycle ---------------------------------------------------------------------
     def start(self) -> EcuNode:
@@ -139,10 +154,12 @@ class EcuNode:
         if self._notifier is not None:
             raise RuntimeError("ECU node already started")
         self._stop.clear()
+        self._next_tick = None
         if self.server is not None:
             self._relay = can.Notifier([], [])  # no reader thread: on_frame hands it the DIAG_REQ frames
-            self._endpoint = UdsEcuEndpoint(self.bus, self.server, notifier=self._relay, lock=self.lock,
-                                            clock=self.clock).start()
+            self._endpoint = UdsEcuEndpoint(
+                self.bus, self.server, notifier=self._relay, lock=self.lock, clock=self.clock
+            ).start()
         self._notifier = can.Notifier(self.bus, [_Listener(self)], timeout=NOTIFIER_TIMEOUT_S)
         self._timer = threading.Thread(target=self._run_timer, name="ecu-timer", daemon=True)
         self._timer.start()
@@ -212,13 +229,12 @@ class EcuNode:
         """E2E state of the control loop is ECU RAM: a reset or a newly activated genome starts it afresh
         (sensor receiver and MOTOR_CMD alive counter), so a new plant's first set is not refused as a
         wrong sequence against the previous plant's counters."""
-        self.assembler = SensorAssembler(_CountingReceiver(self._count_e2e_failure))
+        self.assembler = SensorAssembler(CountingReceiver(self._count_e2e_failure))
         self._motor_tx = E2ESender()
         self._epoch = self._control_epoch()
 
-    def _count_e2e_failure(self, status: E2EStatus) -> None:
-        kind = "crc" if status in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence"
-        self.ecu.count_e2e_failure(kind)  # called inside feed(), i.e. with self.lock held
+    def _count_e2e_failure(self, kind: str) -> None:
+        self.ecu.count_e2e_failure(kind)  # called inside feed(), i.e. with self.lock held (self.ecu may change)
 
     def _send(self, msg: can.Message) -> None:
         try:
@@ -237,127 +253,48 @@ class EcuNode:
             ecu = self.ecu
             f = ecu.faults
             state, crc, last = int(ecu.state), ecu.active_crc or 0, max(ecu.ram.last_cycle, 0)
-            faults = EcuFaults(e2e_errors=f.e2e_crc + f.e2e_sequence, watchdog_trips=f.watchdog_trips,
-                               stale_cycles=f.stale_cycles)
+            faults = EcuFaults(
+                e2e_errors=f.e2e_crc + f.e2e_sequence, watchdog_trips=f.watchdog_trips, stale_cycles=f.stale_cycles
+            )
         out = [encode_ecu_status(state, crc, self._status_tx, last_cycle=last)]
         if with_faults:
             out.append(encode_ecu_faults(faults, self._status_tx))
         return out
 
+    def timer_step(self, now: float) -> float:
+        """One pass of the watchdog / heartbeat timer at time ``now`` (the runner's clock): the watchdog
+        ticks once per elapsed cycle period, the heartbeat goes out when due; returns when the timer is next
+        due. The timer thread calls it; tests drive it with explicit times instead."""
+        if self._next_tick is None:  # first pass: a heartbeat right away, so the bench sees the ECU is up
+            self._next_tick, self._next_status, self._next_faults = now + self.cycle_period_s, now, now
+        assert self._next_status is not None and self._next_faults is not None
+        if now >= self._next_tick:
+            missed = int((now - self._next_tick) // self.cycle_period_s) + 1
+            with self.lock:
+                self.ecu.tick(missed)
+            self._next_tick += missed * self.cycle_period_s
+        if now >= self._next_status:
+            faults_due = now >= self._next_faults
+            for frame in self.heartbeat_frames(with_faults=faults_due):
+                self._send(frame)
+            self.stats["heartbeats"] += 1
+            self._next_status += _periods_due(now, self._next_status, self.status_period_s) * self.status_period_s
+            if faults_due:
+                self._next_faults += _periods_due(now, self._next_faults, self.faults_period_s) * self.faults_period_s
+        return min(self._next_tick, self._next_status)
+
     def _run_timer(self) -> None:
-        now = self.clock()
-        next_tick = now + self.cycle_period_s
-        next_status = now  # a heartbeat right away: the bench sees the ECU is up
-        next_faults = now
         while not self._stop.is_set():
-            now = self.clock()
-            if now >= next_tick:
-                missed = int((now - next_tick) // self.cycle_period_s) + 1
-                with self.lock:
-                    self.ecu.tick(missed)
-                next_tick += missed * self.cycle_period_s
-            if now >= next_status:
-                faults_due = now >= next_faults
-                for frame in self.heartbeat_frames(with_faults=faults_due):
-                    self._send(frame)
-                self.stats["heartbeats"] += 1
-                next_status += max(1, int((now - next_status) // self.status_period_s) + 1) * self.status_period_s
-                if faults_due:
-                    next_faults += max(1, int((now - next_faults) // self.faults_period_s) + 1) * self.faults_period_s
-            self._stop.wait(max(0.0, min(next_tick, next_status) - self.clock()))
+            due = self.timer_step(self.clock())
+            self._stop.wait(max(0.0, due - self.clock()))
 
 
+def run_until_failed(node: EcuNode, poll_s: float = 0.5) -> None:
+    """Block while the started ``node`` serves its bus; LoopLostError when the bus fails under it
+    (Ctrl-C / SIGTERM arrive as KeyboardInterrupt)."""
+    while not node.failed.wait(poll_s):
+        pass
+    raise LoopLostError(f"bus failed under the ECU: {node.bus_error}")
 
 
-# --- trace replay ---------------------------------------------------------------------------------
-@dataclass
-class ReplayReport:
-    """What :func:`replay` found: every recorded MOTOR_CMD against a fresh ECU's answer."""
-
-    frames: int = 0
-    sensor_sets: int = 0
-    commands_checked: int = 0
-    matched: int = 0
-    mismatches: list[dict[str, Any]] = field(default_factory=list)  #: cycle, expected, got (trace order)
-    unanswered_sets: int = 0  #: sets the fresh ECU answered but the trace has no command for (e.g. ECU killed)
-    ecu_state: str = ""
-    ecu_faults: dict[str, int] = field(default_factory=dict)
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def summary(self) -> str:
-        verdict = "OK" if not self.mismatches and self.commands_checked else "MISMATCH"
-        return (f"replay {verdict}: {self.commands_checked} motor commands checked, {self.matched} match, "
-                f"{len(self.mismatches)} mismatch; {self.sensor_sets} sensor sets, {self.unanswered_sets} "
-                f"unanswered; fresh ECU ends {self.ecu_state}, faults {self.ecu_faults}")
-
-
-def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: float = CYCLE_PERIOD_S) -> ReplayReport:
-    """Feed recorded frames in order to a fresh ECU holding ``genome_q14``; check every recorded MOTOR_CMD.
-
-    The watchdog ticks on the trace's timestamps (one per ``cycle_period_s`` from the first
-    frame). Expected = what the fresh ECU answers for that cycle (``None`` when it would
-    discard the set); got = the recorded command's (speed, steer) words. A recorded command
-    that fails its E2E check (CRC, alive counter) is a mismatch too.
-    """
-    from firmware_model import genome as genome_image
-
-    ecu = Ecu()
-    ecu.stage(genome_image.pack(genome_q14))
-    ecu.activate_staged()
-    assembler = SensorAssembler(_CountingReceiver(
-        lambda st: ecu.count_e2e_failure("crc" if st in (E2EStatus.WRONG_CRC, E2EStatus.MALFORMED) else "sequence")))
-    commands = MotorCommandReceiver()
-    sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
-    motor_codec = dbc.codec(dbc.MOTOR_FRAME)
-    motor_id = motor_codec.frame_id
-    expected: dict[int, tuple[int, int] | None] = {}
-    rep = ReplayReport()
-    next_tick: float | None = None
-    for msg in messages:
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            continue
-        rep.frames += 1
-        t = float(msg.timestamp)
-        if next_tick is None:
-            next_tick = t + cycle_period_s
-        elif t >= next_tick:
-            n = int((t - next_tick) // cycle_period_s) + 1
-            ecu.tick(n)
-            next_tick += n * cycle_period_s
-        aid = msg.arbitration_id
-        if aid in sensor_ids:
-            done = assembler.feed(msg)
-            if done is not None:
-                rep.sensor_sets += 1
-                expected[done[0]] = ecu.step(done[0], done[1])
-        elif aid == motor_id:
-            data = bytes(msg.data)
-            status = commands.e2e.check(dbc.MOTOR_FRAME, data)
-            if status is E2EStatus.MALFORMED:
-                rep.mismatches.append({"cycle": None, "expected": None, "got": data.hex(), "e2e": str(status)})
-                continue
-            _, _, cycle, speed, steer = motor_codec.unpack(data)
-            rep.commands_checked += 1
-            want = expected.pop(cycle, None)
-            got = (speed, steer)
-            if want == got and status.usable:
-                rep.matched += 1
-            else:  # a wrong answer, an answer to a set the ECU must discard, or a frame failing its E2E check
-                rep.mismatches.append({"cycle": cycle, "expected": None if want is None else list(want),
-                                       "got": list(got), "e2e": str(status)})
-    rep.unanswered_sets = sum(1 for v in expected.values() if v is not None)
-    rep.ecu_state = ecu.state.name
-    rep.ecu_faults = ecu.faults.as_dict()
-    return rep
-
-
-def replay_trace(path: str | Path, genome_q14: Any) -> ReplayReport:
-    """:func:`replay` of the trace file at ``path``."""
-    from bus.trace import read_trace
-
-    return replay(read_trace(path), genome_q14)
-
-
-__all__ = ["FAULTS_PERIOD_S", "STATUS_PERIOD_S", "EcuNode", "ReplayReport", "replay", "replay_trace"]
+__all__ = ["FAULTS_PERIOD_S", "STATUS_PERIOD_S", "CountingReceiver", "EcuNode", "run_until_failed"]

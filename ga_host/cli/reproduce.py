@@ -1,6 +1,8 @@
 """The paper's whole experiment, end to end: N runs, Fig. 4, Fig. 5, Fig. 6, then docs/results.md.
 
-    python -m ga_host.reproduce [--runs 10] [--generations 100] ... [--runs-dir runs/paper] [--docs docs]
+A script over the ``rover`` commands (so it lives in ``ga_host/cli``: nothing outside it imports the CLI).
+
+    python -m ga_host.cli.reproduce [--runs 10] [--generations 100] ... [--runs-dir runs/paper] [--docs docs]
 
 Defaults are the paper's scale. Interrupted? Run the same command again: finished runs
 are kept, unfinished ones resume from their checkpoints (same result as unbroken), and
@@ -15,15 +17,16 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TextIO
 
 from ga_host.cli.main import main as rover
 from ga_host.evaluators import default_workers
-from ga_host.report import build_results_md
+from ga_host.report import build_results_md, swap_choice
 from ga_host.rundir import RunDir
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m ga_host.reproduce", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m ga_host.cli.reproduce", description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=10, help="evolutionary runs (seeds first-seed..)")
     p.add_argument("--first-seed", type=int, default=1)
     p.add_argument("--generations", type=int, default=100)
@@ -35,9 +38,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--swap-trials", type=int, default=100)
     p.add_argument("--analysis-seed", type=int, default=1000)
     p.add_argument("--workers", type=int, help="local workers in all (default: all cores)")
-    p.add_argument("--parallel-runs", type=int, help="evolutions at once, each with workers/K processes "
-                   "(default: as many as workers; 1 with --scheduler). Whole runs in parallel scale better "
-                   "than splitting one generation, and the results are the same either way.")
+    p.add_argument(
+        "--parallel-runs",
+        type=int,
+        help="evolutions at once, each with workers/K processes "
+        "(default: as many as workers; 1 with --scheduler). Whole runs in parallel scale better "
+        "than splitting one generation, and the results are the same either way.",
+    )
     p.add_argument("--scheduler", help="Dask scheduler address")
     p.add_argument("--runs-dir", default="runs/paper")
     p.add_argument("--docs", default="docs", help="where results.md and the figures go")
@@ -61,52 +68,40 @@ def _run_evolutions(jobs: list[tuple[Path, list[str]]], args: argparse.Namespace
             print(f"reproduce: run {n}/{len(jobs)}: rover {shlex.join(argv_run + ev)}", file=sys.stderr, flush=True)
             _check(rover(argv_run + ev), f"run {d}")
         return
-    pending, running = list(jobs), []
+    pending = list(jobs)
+    running: list[tuple[Path, subprocess.Popen[bytes], TextIO]] = []
     while pending or running:
         while pending and len(running) < k:
             d, argv_run = pending.pop(0)
             d.parent.mkdir(parents=True, exist_ok=True)
             log = open(d.parent / f"{d.name}.log", "a")  # noqa: SIM115 (closed when the process ends)
             print(f"reproduce: start rover {shlex.join(argv_run + ev)} (log {log.name})", file=sys.stderr, flush=True)
-            proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", *argv_run, *ev],
-                                    stdout=log, stderr=subprocess.STDOUT)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "ga_host.cli.main", *argv_run, *ev], stdout=log, stderr=subprocess.STDOUT
+            )
             running.append((d, proc, log))
         time.sleep(0.5)
         for item in list(running):
-            d, proc, log = item
+            d, proc, run_log = item
             if proc.poll() is not None:
-                log.close()
+                run_log.close()
                 running.remove(item)
                 if proc.returncode != 0:
                     for _d, other, _log in running:  # the others resume on the next invocation
                         other.terminate()
                         other.wait()
-                    _check(proc.returncode, f"run {d} (see {log.name})")
+                    _check(proc.returncode, f"run {d} (see {run_log.name})")
                 print(f"reproduce: {d} done", file=sys.stderr, flush=True)
-
-
-def swap_choice(dirs: list[str]) -> tuple[str, int, int]:
-    """Fig. 6's subject: the run and early generation H (<= half the run) whose best individual's threshold
-    differs most from the final best's -- the co-evolution the swap test probes; ties to the first run."""
-    best = (-1.0, dirs[0], 0, 0)
-    for d in dirs:
-        rows = RunDir(d).read_rows()
-        last = int(rows[-1]["generation"])
-        early = [r for r in rows if int(r["generation"]) <= last // 2]
-        h = max(early, key=lambda r: abs(r["best_threshold"] - rows[-1]["best_threshold"]))
-        gap = abs(h["best_threshold"] - rows[-1]["best_threshold"])
-        if gap > best[0]:
-            best = (gap, d, last, int(h["generation"]))
-    return best[1], best[2], best[3]
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    command = "python -m ga_host.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
+    command = "python -m ga_host.cli.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
     runs_dir, docs = Path(args.runs_dir), Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
-    ev = (["--scheduler", args.scheduler] if args.scheduler else []) + \
-         (["--workers", str(args.workers)] if args.workers else [])  # for the analyses
+    ev = (["--scheduler", args.scheduler] if args.scheduler else []) + (
+        ["--workers", str(args.workers)] if args.workers else []
+    )  # for the analyses
     dirs, jobs = [], []
     for i in range(args.runs):
         seed = args.first_seed + i
@@ -120,28 +115,73 @@ def main(argv: list[str] | None = None) -> int:
         if (d / "config.json").is_file():
             argv_run.append("--resume")
         else:
-            argv_run += ["--seed", str(seed), "--population", str(args.population), "--trials", str(args.trials),
-                         "--cycles", str(args.cycles)]
+            argv_run += [
+                "--seed",
+                str(seed),
+                "--population",
+                str(args.population),
+                "--trials",
+                str(args.trials),
+                "--cycles",
+                str(args.cycles),
+            ]
         jobs.append((d, argv_run))
     t0 = time.perf_counter()
     _run_evolutions(jobs, args)
     t_evolve = time.perf_counter() - t0
     _check(rover(["plot", *dirs, "--out", str(docs / "fig4_fitness.png")]), "plot")
     t1 = time.perf_counter()
-    _check(rover(["analyze", "robustness", *dirs, "--trials", str(args.robust_trials), "--cycles",
-                  str(args.robust_cycles), "--seed", str(args.analysis_seed), *ev,
-                  "--out", str(docs / "fig5_robustness.png")]), "robustness")
+    _check(
+        rover(
+            [
+                "analyze",
+                "robustness",
+                *dirs,
+                "--trials",
+                str(args.robust_trials),
+                "--cycles",
+                str(args.robust_cycles),
+                "--seed",
+                str(args.analysis_seed),
+                *ev,
+                "--out",
+                str(docs / "fig5_robustness.png"),
+            ]
+        ),
+        "robustness",
+    )
     t_robust = time.perf_counter() - t1
     best_dir, last, mid = swap_choice(dirs)
     t2 = time.perf_counter()
-    _check(rover(["analyze", "threshold-swap", best_dir, "--gen", str(last), "--threshold-of", str(mid),
-                  "--trials", str(args.swap_trials), "--seed", str(args.analysis_seed), *ev,
-                  "--out", str(docs / "fig6_threshold_swap.png")]), "threshold-swap")
+    _check(
+        rover(
+            [
+                "analyze",
+                "threshold-swap",
+                best_dir,
+                "--gen",
+                str(last),
+                "--threshold-of",
+                str(mid),
+                "--trials",
+                str(args.swap_trials),
+                "--seed",
+                str(args.analysis_seed),
+                *ev,
+                "--out",
+                str(docs / "fig6_threshold_swap.png"),
+            ]
+        ),
+        "threshold-swap",
+    )
     t_swap = time.perf_counter() - t2
     notes = Path(args.notes).read_text() if args.notes else ""
     (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes))
-    print(f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
-          f"threshold swap {t_swap:.0f} s", file=sys.stderr)
+    print(
+        f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
+        f"threshold swap {t_swap:.0f} s",
+        file=sys.stderr,
+    )
     return 0
 
 

@@ -1,4 +1,4 @@
-"""Child processes of the bench: start ``rover`` subcommands that die with their parent, stop them for sure.
+"""Child processes of the bench: start them so they die with their parent, stop them for sure.
 
 Every process the bench starts runs in its own process group and gets SIGTERM when its
 parent dies (Linux ``PR_SET_PDEATHSIG``); :func:`stop_process` escalates SIGTERM -> SIGKILL
@@ -15,16 +15,21 @@ import os
 import signal
 import socket
 import subprocess
-import sys
+import threading
 from typing import Any
 
 CHILD_STOP_TIMEOUT_S = 3.0
 _PR_SET_PDEATHSIG = 1
 
 
-def rover_command(*args: str) -> list[str]:
-    """argv running ``rover ARGS`` with this interpreter (no reliance on PATH)."""
-    return [sys.executable, "-m", "ga_host.cli.main", *args]
+def terminate_as_interrupt() -> None:
+    """SIGTERM behaves like Ctrl-C (KeyboardInterrupt): finally blocks run and every child is stopped."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec

@@ -41,9 +41,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TypedDict
 
 import can
 import numpy as np
@@ -51,7 +50,9 @@ import numpy as np
 from bus.dbc import STATUS_FRAMES, codec
 from bus.e2e import E2EReceiver, E2ESender
 from bus.messages import EcuStatus, MotorCommandReceiver, SensorAssembler, decode_status, encode_sensor_frames
+from bus.socketcand_client import frame_sender
 from firmware_model.ecu import EcuState
+from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from plant.evaluate import EvalResult, get_terrain
@@ -63,14 +64,14 @@ _NO_GENOME_STATES = (EcuState.BOOT, EcuState.WAIT_GENOME)
 
 
 def _state_name(state: int) -> str:
-    return EcuState(state).name if state in EcuState._value2member_map_ else f"state {state}"
+    return EcuState.name_of(state)
 
 
-class EcuLostError(RuntimeError):
+class EcuLostError(LoopLostError):
     """The ECU stopped answering (no command, no heartbeat for the timeout); the message is one line."""
 
 
-class EcuNotReadyError(RuntimeError):
+class EcuNotReadyError(LoopLostError):
     """No ECU heartbeat at start, or the ECU has no active genome."""
 
 
@@ -91,6 +92,38 @@ class PlantFaults:
         return dict(self.__dict__)
 
 
+class LatencySummary(TypedDict):
+    p50: float | None
+    p99: float | None
+    max: float | None
+
+
+class LoopSummary(TypedDict):
+    """The loop figures of a plant run (``rover hil``'s ``hil`` key, with ``faults`` moved out)."""
+
+    cycles: int
+    elapsed_s: float
+    cycles_per_s: float | None
+    latency_s: LatencySummary
+    faults: dict[str, int]  #: :class:`PlantFaults` by name
+    ecu_state: str | None
+    ecu_faults: dict[str, int] | None
+    safe_stop_seen: bool
+    next_cycle: int
+    time_split_s: dict[str, float]
+    clean: bool
+
+
+class PlantOptions(TypedDict, total=False):
+    """:class:`PlantNode`'s keyword options that a bench passes on (also to a plant child process)."""
+
+    realtime: bool
+    timeout_s: float
+    drop_rate: float
+    corrupt_rate: float
+    fault_seed: int
+
+
 @dataclass
 class PlantRun:
     """Outcome of :meth:`PlantNode.run`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
@@ -106,7 +139,7 @@ class PlantRun:
     safe_stop_seen: bool = False  #: a heartbeat reported SAFE_STOP during the run
     time_split: dict[str, float] = field(default_factory=dict)  #: plant_s (sense + step), bus_s (send + wait)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> LoopSummary:
         """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
         lat = sorted(self.latencies_s)
 
@@ -114,11 +147,16 @@ class PlantRun:
             return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
 
         return {
-            "cycles": self.cycles, "elapsed_s": self.elapsed_s,
+            "cycles": self.cycles,
+            "elapsed_s": self.elapsed_s,
             "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
             "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
-            "faults": self.faults.as_dict(), "ecu_state": self.ecu_state, "ecu_faults": self.ecu_faults,
-            "safe_stop_seen": self.safe_stop_seen, "next_cycle": self.next_cycle, "time_split_s": self.time_split,
+            "faults": self.faults.as_dict(),
+            "ecu_state": self.ecu_state,
+            "ecu_faults": self.ecu_faults,
+            "safe_stop_seen": self.safe_stop_seen,
+            "next_cycle": self.next_cycle,
+            "time_split_s": self.time_split,
             "clean": self.clean,
         }
 
@@ -126,37 +164,14 @@ class PlantRun:
     def clean(self) -> bool:
         """Every cycle got its own command from a running ECU, nothing injected: the trials are the fast path's."""
         f = self.faults
-        return not (f.frames_dropped or f.frames_corrupted or f.missed_commands or f.stale_commands
-                    or f.command_e2e_errors or self.safe_stop_seen)
-
-
-def frame_sender(bus: can.BusABC) -> Callable[[list[can.Message]], None]:
-    """A function sending a cycle's frames in order, in one write where the interface allows it.
-
-    python-can's socketcand client writes every frame as its own TCP segment (with
-    TCP_NODELAY each ``sendall`` costs ~150 us on loopback, 4 per cycle); the protocol is
-    a byte stream, so the same ``< send ... >`` commands go out in one write: the bytes on
-    the wire are those of four ``bus.send`` calls. Other interfaces: ``bus.send`` per frame.
-    """
-    try:
-        from can.interfaces.socketcand import socketcand as scd
-    except ImportError:  # pragma: no cover - python-can without the socketcand interface
-        scd = None
-    tcp_send = getattr(bus, "_tcp_send", None) if scd is not None else None
-    if scd is not None and isinstance(bus, scd.SocketCanDaemonBus) and callable(tcp_send):
-        to_ascii = scd.convert_can_message_to_ascii_message
-
-        def send_joined(frames: list[can.Message]) -> None:
-            tcp_send("".join([to_ascii(f) for f in frames]))
-
-        return send_joined
-    send = bus.send
-
-    def send_each(frames: list[can.Message]) -> None:
-        for f in frames:
-            send(f)
-
-    return send_each
+        return not (
+            f.frames_dropped
+            or f.frames_corrupted
+            or f.missed_commands
+            or f.stale_commands
+            or f.command_e2e_errors
+            or self.safe_stop_seen
+        )
 
 
 class PlantNode:
@@ -244,20 +259,27 @@ class PlantNode:
         while self.ecu_state is None:
             left = deadline - time.monotonic()
             if left <= 0 or self.stop_event.is_set():
-                raise EcuNotReadyError(f"no ECU heartbeat within {self.startup_timeout_s:g} s "
-                                       "(is 'rover firmware run' up on this bus?)")
+                raise EcuNotReadyError(
+                    f"no ECU heartbeat within {self.startup_timeout_s:g} s (is 'rover firmware run' up on this bus?)"
+                )
             msg = self.bus.recv(min(left, 0.05))
             if msg is not None:
                 self._handle(msg, time.monotonic())
         if self.ecu_state in _NO_GENOME_STATES:
-            raise EcuNotReadyError(f"ECU is in {_state_name(self.ecu_state)}: no active genome "
-                                   "(upload one with 'rover upload GENOME --bus SPEC')")
+            raise EcuNotReadyError(
+                f"ECU is in {_state_name(self.ecu_state)}: no active genome "
+                "(upload one with 'rover upload GENOME --bus SPEC')"
+            )
         if self.ecu_state == EcuState.RUNNING:
-            raise EcuNotReadyError("ECU is RUNNING: another plant drives it, or the last run ended less than "
-                                   f"{WATCHDOG_CYCLES} cycles ago (wait for its watchdog, or upload the genome again)")
+            raise EcuNotReadyError(
+                "ECU is RUNNING: another plant drives it, or the last run ended less than "
+                f"{WATCHDOG_CYCLES} cycles ago (wait for its watchdog, or upload the genome again)"
+            )
         if self.ecu_state == EcuState.SAFE_STOP:
-            raise EcuNotReadyError("ECU is in SAFE_STOP (its watchdog stopped the last run): upload the genome "
-                                   "again ('rover upload') or reset the ECU (UDS ECUReset) to start a new run")
+            raise EcuNotReadyError(
+                "ECU is in SAFE_STOP (its watchdog stopped the last run): upload the genome "
+                "again ('rover upload') or reset the ECU (UDS ECUReset) to start a new run"
+            )
         self._last_alive = time.monotonic()
         return self.ecu_state
 
@@ -358,8 +380,9 @@ class PlantNode:
                     self._next_start = max(deadline, time.monotonic())  # behind schedule: no catch-up burst
                 t0 = time.monotonic()
                 s = plant.sense()
-                words = SensorWords(tuple(s.ground[0].tolist()), tuple(s.lateral[0].tolist()),
-                                    int(s.speed[0]), int(s.wheel[0]))
+                words = SensorWords(
+                    tuple(s.ground[0].tolist()), tuple(s.lateral[0].tolist()), int(s.speed[0]), int(s.wheel[0])
+                )
                 t_sent = time.monotonic()
                 intact = self._send_set(k, words)
                 if not intact:
@@ -371,8 +394,9 @@ class PlantNode:
                 motor[0] = (MOTOR_NEUTRAL, MOTOR_NEUTRAL)  # safe state: zero speed, straight wheels
                 plant.step(motor)
                 self.lost_plant = plant
-                raise EcuLostError(f"{exc} at cycle counter {k} (trial {trial}, cycle {c}); rover stopped "
-                                   "with neutral motor words") from None
+                raise EcuLostError(
+                    f"{exc} at cycle counter {k} (trial {trial}, cycle {c}); rover stopped with neutral motor words"
+                ) from None
             t_cmd = time.monotonic()
             if cmd is None:
                 self.faults.missed_commands += 1
@@ -401,18 +425,42 @@ class PlantNode:
             plant, cycles_run = self._run_trial(trial, latencies)
             total += cycles_run
             r = plant.results()
-            fit[j], term[j], expl[j], pose[j], run[j] = (r.fitness[0], r.termination[0], r.exploration[0],
-                                                         r.final_pose[0], r.cycles_run[0])
+            fit[j], term[j], expl[j], pose[j], run[j] = (
+                r.fitness[0],
+                r.termination[0],
+                r.exploration[0],
+                r.final_pose[0],
+                r.cycles_run[0],
+            )
             if self.stop_event.is_set():
                 break
-        result = EvalResult(fitness=fit[None], termination=term[None], exploration=expl[None],
-                            final_pose=pose[None], cycles_run=run[None])
-        return PlantRun(result=result, faults=self.faults, cycles=total, next_cycle=self.cycle,
-                        elapsed_s=time.monotonic() - t_start, latencies_s=latencies,
-                        ecu_state=None if self.ecu_state is None else _state_name(self.ecu_state),
-                        ecu_faults=self.ecu_faults, safe_stop_seen=self.safe_stop_seen,
-                        time_split=dict(self.time_split))
+        result = EvalResult(
+            fitness=fit[None],
+            termination=term[None],
+            exploration=expl[None],
+            final_pose=pose[None],
+            cycles_run=run[None],
+        )
+        return PlantRun(
+            result=result,
+            faults=self.faults,
+            cycles=total,
+            next_cycle=self.cycle,
+            elapsed_s=time.monotonic() - t_start,
+            latencies_s=latencies,
+            ecu_state=None if self.ecu_state is None else _state_name(self.ecu_state),
+            ecu_faults=self.ecu_faults,
+            safe_stop_seen=self.safe_stop_seen,
+            time_split=dict(self.time_split),
+        )
 
 
-__all__ = ["DEFAULT_STARTUP_TIMEOUT_S", "DEFAULT_TIMEOUT_S", "EcuLostError", "EcuNotReadyError", "PlantFaults",
-           "PlantNode", "PlantRun"]
+__all__ = [
+    "DEFAULT_STARTUP_TIMEOUT_S",
+    "DEFAULT_TIMEOUT_S",
+    "EcuLostError",
+    "EcuNotReadyError",
+    "PlantFaults",
+    "PlantNode",
+    "PlantRun",
+]

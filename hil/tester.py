@@ -20,10 +20,11 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import can
 import udsoncan
@@ -97,8 +98,9 @@ DID_CODECS: dict[int, Any] = {
 }
 
 
-def client_config(timeout: float = DEFAULT_TIMEOUT_S,
-                  security_algo: Callable[..., bytes] = udsoncan_security_algo) -> dict[str, Any]:
+def client_config(
+    timeout: float = DEFAULT_TIMEOUT_S, security_algo: Callable[..., bytes] = udsoncan_security_algo
+) -> dict[str, Any]:
     """udsoncan client configuration for the rover ECU."""
     config = dict(default_client_config)
     config.update(
@@ -113,8 +115,13 @@ def client_config(timeout: float = DEFAULT_TIMEOUT_S,
 
 
 @contextlib.contextmanager
-def open_client(bus: can.BusABC, *, notifier: can.Notifier | None = None, timeout: float = DEFAULT_TIMEOUT_S,
-                security_algo: Callable[..., bytes] = udsoncan_security_algo) -> Iterator[Client]:
+def open_client(
+    bus: can.BusABC,
+    *,
+    notifier: can.Notifier | None = None,
+    timeout: float = DEFAULT_TIMEOUT_S,
+    security_algo: Callable[..., bytes] = udsoncan_security_algo,
+) -> Iterator[Client]:
     """An open udsoncan client talking to the ECU on ``bus`` (0x7E0 -> ECU, 0x7E8 <- ECU)."""
     req, resp = isotp_link.diag_ids()
     with isotp_link.shared_notifier(bus, notifier) as nt:
@@ -122,6 +129,18 @@ def open_client(bus: can.BusABC, *, notifier: can.Notifier | None = None, timeou
         conn = PythonIsoTpConnection(stack, name="rover-tester")
         with Client(conn, config=client_config(timeout, security_algo)) as client:  # type: ignore[arg-type]
             yield client
+
+
+class UploadSummary(TypedDict):
+    """An upload as ``rover hil`` reports it."""
+
+    ok: bool
+    image_crc: str | None  #: CRC32 of the image, 8 hex digits
+    elapsed_s: float
+
+
+def _hex_or_none(crc: int | None) -> str | None:
+    return None if crc is None else f"{crc:08X}"
 
 
 @dataclass
@@ -154,18 +173,24 @@ class UploadReport:
     nrc_name: str | None = None
     error: str | None = None
 
-    def as_dict(self) -> dict[str, Any]:
+    def summary_json(self) -> UploadSummary:
+        """The upload keys of ``rover hil``'s JSON."""
+        return {"ok": self.ok, "image_crc": _hex_or_none(self.image_crc), "elapsed_s": self.elapsed_s}
+
+    def as_dict(self) -> dict[str, object]:
         """JSON-ready form (CRCs as 8-digit hex strings)."""
         d = asdict(self)
         for k in ("image_crc", "crc_before", "crc_after"):
-            d[k] = None if d[k] is None else f"{d[k]:08X}"
+            d[k] = _hex_or_none(d[k])
         return d
 
     def summary(self) -> str:
         """One line: success with the CRC, or the failed step and the NRC / error."""
         if self.ok:
-            return (f"uploaded {self.image_size} bytes in {self.blocks} blocks; active genome CRC32 "
-                    f"{self.crc_after:08X} (was {_hex(self.crc_before)}) in {self.elapsed_s:.2f} s")
+            return (
+                f"uploaded {self.image_size} bytes in {self.blocks} blocks; active genome CRC32 "
+                f"{self.crc_after:08X} (was {_hex(self.crc_before)}) in {self.elapsed_s:.2f} s"
+            )
         why = f"{self.nrc_name} (0x{self.nrc:02X})" if self.nrc is not None else (self.error or "failed")
         if self.nrc is not None and self.error:
             why += f", {self.error}"
@@ -185,9 +210,14 @@ class _StepFailedError(Exception):
     pass
 
 
-def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None = None,
-                 timeout: float = DEFAULT_TIMEOUT_S,
-                 security_algo: Callable[..., bytes] = udsoncan_security_algo) -> UploadReport:
+def upload_image(
+    bus: can.BusABC,
+    image: bytes,
+    *,
+    notifier: can.Notifier | None = None,
+    timeout: float = DEFAULT_TIMEOUT_S,
+    security_algo: Callable[..., bytes] = udsoncan_security_algo,
+) -> UploadReport:
     """Download ``image`` (sent as given: the ECU verifies it) into the ECU on ``bus`` and activate it."""
     image = bytes(image)
     report = UploadReport(image_size=len(image), image_crc=genome.image_crc(image) if len(image) >= 4 else None)
@@ -199,7 +229,7 @@ def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None
                 result = fn()
             except NegativeResponseException as exc:
                 code = exc.response.code
-                report.nrc, report.nrc_name = code, ResponseCode.get_name(code)
+                report.nrc, report.nrc_name = code, ResponseCode.get_name(code) if code is not None else None
                 report.steps.append(UploadStep(name, False, f"{report.nrc_name} (0x{code:02X})", code))
                 report.failed_step = name
                 raise _StepFailedError from exc
@@ -215,24 +245,29 @@ def upload_image(bus: can.BusABC, image: bytes, *, notifier: can.Notifier | None
             ids = [DID_ECU_STATE, DID_ACTIVE_CRC, DID_SOFTWARE_VERSION]
             info = step("ReadDataByIdentifier", lambda: client.read_data_by_identifier(ids)).service_data.values
             state = _scalar(info[DID_ECU_STATE])
-            report.ecu_state_before = EcuState(state).name if state in EcuState._value2member_map_ else str(state)
+            report.ecu_state_before = EcuState.name_of(state)
             report.crc_before = _scalar(info[DID_ACTIVE_CRC]) or None
             report.software_version = info[DID_SOFTWARE_VERSION]
             step("DiagnosticSessionControl programming", lambda: client.change_session(0x02))
             step("SecurityAccess", lambda: client.unlock_security_access(UDS_SECURITY_LEVEL))
             where = udsoncan.MemoryLocation(UDS_DOWNLOAD_ADDRESS, len(image), address_format=32, memorysize_format=32)
-            resp = step("RequestDownload", lambda: client.request_download(
-                where, dfi=udsoncan.DataFormatIdentifier(compression=0, encryption=0)),
-                f"address 0x{UDS_DOWNLOAD_ADDRESS:08X}, {len(image)} bytes")
+            resp = step(
+                "RequestDownload",
+                lambda: client.request_download(where, dfi=udsoncan.DataFormatIdentifier(compression=0, encryption=0)),
+                f"address 0x{UDS_DOWNLOAD_ADDRESS:08X}, {len(image)} bytes",
+            )
             report.block_size = block = resp.service_data.max_length - 2
             if block < 1:
                 report.failed_step, report.error = "RequestDownload", f"ECU offers blocks of {block} data bytes"
                 raise _StepFailedError
             for i, offset in enumerate(range(0, len(image), block)):
                 counter = (i + 1) & 0xFF
-                chunk = image[offset:offset + block]
-                step(f"TransferData 0x{counter:02X}", lambda c=counter, d=chunk: client.transfer_data(c, d),
-                     f"{len(chunk)} bytes")
+                chunk = image[offset : offset + block]
+                step(
+                    f"TransferData 0x{counter:02X}",
+                    functools.partial(client.transfer_data, counter, chunk),
+                    f"{len(chunk)} bytes",
+                )
                 report.blocks += 1
             step("RequestTransferExit", client.request_transfer_exit)
             try:

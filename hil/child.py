@@ -1,0 +1,154 @@
+"""Entry point of the bench's child processes: ``python -m hil.child broker|firmware|plant JOB``.
+
+The bench (:mod:`hil.bench`) never runs the ``rover`` CLI as a child. A child gets its job as one
+JSON object (the last argument), logs on stderr, and ends with one machine-readable line on
+stdout and the exit code of its error family (:mod:`firmware_model.errors`)::
+
+    {"ok": true, ...job results...}
+    {"ok": false, "family": "LoopLostError", "exit_code": 3, "message": "ECU lost: ..."}
+
+:func:`child_command` builds the argv, :func:`read_outcome` turns the line back into the
+results or re-raises the same error family with the child's one-line message. SIGTERM is
+handled as Ctrl-C (``finally`` blocks run); a child dies with its parent (:func:`hil.processes.spawn`).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from firmware_model.errors import (
+    EXIT_INTERRUPTED,
+    BadInputError,
+    CheckFailedError,
+    LoopLostError,
+    RoverError,
+)
+
+#: the families a child may report, by name
+FAMILIES: dict[str, type[RoverError]] = {
+    cls.__name__: cls for cls in (RoverError, BadInputError, CheckFailedError, LoopLostError)
+}
+
+JobResult = dict[str, Any]  #: a job's JSON results (merged into the outcome line)
+
+
+def child_command(job: str, args: Mapping[str, object]) -> list[str]:
+    """argv running job ``job`` with ``args`` in a child of this interpreter (no reliance on PATH)."""
+    if job not in JOBS:
+        raise ValueError(f"unknown child job {job!r}")
+    return [sys.executable, "-m", "hil.child", job, json.dumps(dict(args), sort_keys=True)]
+
+
+def outcome_line(result: JobResult | None = None, error: RoverError | None = None) -> str:
+    """The one line a child prints last."""
+    if error is None:
+        return json.dumps({"ok": True, **(result or {})}, sort_keys=True)
+    family = next(cls.__name__ for cls in type(error).__mro__ if cls.__name__ in FAMILIES)
+    return json.dumps({"ok": False, "family": family, "exit_code": error.exit_code, "message": str(error)})
+
+
+def read_outcome(stdout: str, returncode: int | None) -> JobResult:
+    """The results of a finished child, or its error re-raised as the same family (LoopLostError when the
+    child died without a line, e.g. killed)."""
+    lines = [line for line in stdout.splitlines() if line.startswith("{")]
+    try:
+        obj = json.loads(lines[-1]) if lines else None
+    except json.JSONDecodeError:
+        obj = None
+    if not isinstance(obj, dict):
+        raise LoopLostError(f"child process ended with code {returncode} and no outcome line")
+    if obj.get("ok") is True and returncode == 0:
+        return obj
+    family = FAMILIES.get(str(obj.get("family")), LoopLostError)
+    raise family(str(obj.get("message") or f"child process ended with code {returncode}"))
+
+
+# --- the jobs ----------------------------------------------------------------------------------
+def _broker(args: Mapping[str, Any]) -> JobResult:
+    from bus.broker import Broker
+
+    broker = Broker(str(args["host"]), int(args["port"]))
+    try:
+        broker.bind()
+    except OSError as exc:
+        raise BadInputError(f"cannot listen on {args['host']}:{args['port']}: {exc.strerror or exc}") from exc
+    try:
+        broker.serve_forever()
+    except KeyboardInterrupt:
+        broker.stop()
+    return {"stats": dict(broker.stats)}
+
+
+def _firmware(args: Mapping[str, Any]) -> JobResult:
+    from bus.spec import open_bus
+    from hil.ecu_node import EcuNode, run_until_failed
+
+    bus = open_bus(args.get("bus"))
+    node = EcuNode(bus)
+    try:
+        node.start()
+        run_until_failed(node)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.stop()
+        bus.shutdown()
+    return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict()}
+
+
+def _plant(args: Mapping[str, Any]) -> JobResult:
+    from bus.spec import open_bus
+    from hil.plant_node import PlantNode
+    from plant.evaluate import TrialSpec
+
+    spec = TrialSpec(**args["spec"])
+    bus = open_bus(args.get("bus"))
+    try:
+        node = PlantNode(
+            bus,
+            spec.terrain,
+            spec.seed,
+            spec.trials,
+            spec.cycles,
+            start_cycle=int(args.get("start_cycle", 0)),
+            **args.get("options", {}),
+        )
+        run = node.run()
+    finally:
+        bus.shutdown()
+    return {"result": run.result.to_json(0), "loop": dict(run.summary())}
+
+
+JOBS: dict[str, Callable[[Mapping[str, Any]], JobResult]] = {"broker": _broker, "firmware": _firmware, "plant": _plant}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one job; prints the outcome line, returns the exit code."""
+    from hil.processes import terminate_as_interrupt
+
+    argv = sys.argv[1:] if argv is None else argv
+    terminate_as_interrupt()
+    try:
+        if len(argv) != 2 or argv[0] not in JOBS:
+            raise BadInputError(f"usage: python -m hil.child {{{'|'.join(JOBS)}}} JOB_JSON (got {argv!r})")
+        try:
+            args = json.loads(argv[1])
+        except json.JSONDecodeError as exc:
+            raise BadInputError(f"job is not JSON: {exc}") from exc
+        result = JOBS[argv[0]](args)
+    except RoverError as exc:
+        print(f"hil.child {argv[0] if argv else ''}: {exc}", file=sys.stderr)
+        print(outcome_line(error=exc), flush=True)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(outcome_line(error=LoopLostError("interrupted")), flush=True)
+        return EXIT_INTERRUPTED
+    print(outcome_line(result), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

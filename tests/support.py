@@ -1,0 +1,188 @@
+"""Shared test harnesses (plain helpers; fixtures live in ``conftest.py``): no test module imports another.
+
+* UDS: the images and the explicit-clock tester :class:`UdsBench` of the server tests.
+* Plant: the single-call forms of the ground rays and lateral cones, and motor-word inverses,
+  that only tests need (the plant itself works on (2, N) rows).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import time
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model import genome
+from firmware_model.perceptron import SensorWords
+from firmware_model.spec import (
+    ADC_MAX,
+    GENOME_FORMAT_VERSION,
+    N_GENES,
+    OUT_MAX,
+    STEER_MAX_DEG,
+    UDS_DOWNLOAD_ADDRESS,
+    VMAX_M_S,
+    WEIGHT_ONE,
+)
+from firmware_model.uds_security import key_for_seed
+from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
+from plant.noise import trial_key
+from plant.sensors import ground_ranges_xy, lateral_bits_xy
+from plant.terrain import Terrain
+
+WORDS = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
+
+
+def make_image(seed: int) -> bytes:
+    return genome.pack(genome.quantize(genome.random_genes(np.random.default_rng(seed))))
+
+
+GOOD = make_image(1)
+NEW = make_image(2)
+
+
+def reseal(body: bytes) -> bytes:
+    """An image body (without CRC) with a correct CRC32 appended."""
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def bad_images() -> dict[str, tuple[bytes, str]]:
+    genes = list(struct.unpack_from(f"<{N_GENES}h", NEW, 8))
+    out_of_range = list(genes)
+    out_of_range[5] = WEIGHT_ONE + 1
+    neg_threshold = list(genes)
+    neg_threshold[-1] = -1
+    header = struct.pack("<4sHH", b"RVG1", GENOME_FORMAT_VERSION, N_GENES)
+    bad_crc = bytearray(NEW)
+    bad_crc[20] ^= 0x01
+    return {
+        "bad_crc": (bytes(bad_crc), "crc"),
+        "bad_magic": (reseal(b"XVG1" + NEW[4:-4]), "magic"),
+        "bad_version": (reseal(struct.pack("<4sHH", b"RVG1", 2, N_GENES) + NEW[8:-4]), "version"),
+        "bad_gene_count": (reseal(struct.pack("<4sHH", b"RVG1", 1, 42) + NEW[8:-4]), "version"),
+        "gene_out_of_range": (reseal(header + struct.pack(f"<{N_GENES}h", *out_of_range)), "gene range"),
+        "threshold_negative": (reseal(header + struct.pack(f"<{N_GENES}h", *neg_threshold)), "gene range"),
+    }
+
+
+class UdsBench:
+    """Drives a server with an explicit clock."""
+
+    def __init__(self, server: UdsServer) -> None:
+        self.server = server
+        self.t = 0.0
+
+    def req(self, payload: bytes | str, dt: float = 0.01) -> bytes | None:
+        self.t += dt
+        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
+        return self.server.handle(data, self.t)
+
+    def ok(self, payload: bytes | str, dt: float = 0.01) -> bytes:
+        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
+        resp = self.req(data, dt)
+        assert resp is not None and resp[0] == data[0] + 0x40, (data.hex(), resp and resp.hex())
+        return resp
+
+    def nrc(self, payload: bytes | str, dt: float = 0.01) -> int:
+        data = bytes.fromhex(payload) if isinstance(payload, str) else payload
+        resp = self.req(data, dt)
+        assert resp is not None and len(resp) == 3 and resp[0] == 0x7F and resp[1] == data[0], resp
+        return resp[2]
+
+    def unlock(self) -> None:
+        self.ok("1002")
+        seed = self.ok("2701")[2:]
+        self.ok(b"\x27\x02" + key_for_seed(seed))
+
+    def request_download(self, size: int = genome.IMAGE_SIZE, address: int = UDS_DOWNLOAD_ADDRESS) -> bytes | None:
+        return self.req(b"\x34\x00\x44" + address.to_bytes(4, "big") + size.to_bytes(4, "big"))
+
+    def blocks(self, image: bytes, first: int = 1) -> Iterator[bytes]:
+        block = MAX_BLOCK_LENGTH - 2
+        for i, off in enumerate(range(0, len(image), block)):
+            yield bytes([0x36, (first + i) & 0xFF]) + image[off : off + block]
+
+    def transfer(self, image: bytes) -> None:
+        for b in self.blocks(image):
+            self.ok(b)
+
+    def flash(self, image: bytes) -> bytes | None:
+        """The whole sequence after unlock; returns the RoutineControl response."""
+        assert self.request_download(len(image))[0] == 0x74
+        self.transfer(image)
+        self.ok("37")
+        return self.req("3101FF01")
+
+
+# --- plant -----------------------------------------------------------------------------------
+def ground_ranges(
+    terrain: Terrain,
+    x: np.ndarray,
+    y: np.ndarray,
+    cos_h: np.ndarray,
+    sin_h: np.ndarray,
+    z_body: np.ndarray,
+    pitch: np.ndarray,
+    roll: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned: ((N,12), (N,12) bool)."""
+    return ground_ranges_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]), z_body, pitch, roll)
+
+
+def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarray, sin_h: np.ndarray) -> np.ndarray:
+    """(N, 6) int32 lateral bits of rovers at (x, y) heading (cos_h, sin_h)."""
+    return lateral_bits_xy(terrain, np.stack([x, y]), np.stack([cos_h, sin_h]))
+
+
+def speed_from_word(word: np.ndarray) -> np.ndarray:
+    """Inverse of ``plant.words.speed_word`` (to the word's resolution, ~0.24 mm/s)."""
+    return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * VMAX_M_S
+
+
+def motor_word_for_steering(angle_deg: float) -> int:
+    """The motor word whose steering command is nearest ``angle_deg``."""
+    scale = 2.0 / (OUT_MAX + 1)
+    return int(np.clip(np.floor((angle_deg / STEER_MAX_DEG + 1.0) / scale + 0.5), 0, OUT_MAX))
+
+
+def trial_keys(terrain_name: str, seed: int, trials: np.ndarray) -> np.ndarray:
+    """Keys of many trials (uint64 array)."""
+    return np.array([trial_key(terrain_name, seed, int(t)) for t in np.asarray(trials).ravel()], dtype=np.uint64)
+
+
+# --- waiting ---------------------------------------------------------------------------------
+def wait_until(condition: Callable[[], object], timeout_s: float, what: str, poll_s: float = 0.01) -> None:
+    """Wait for ``condition()`` to be true (polling), or fail naming ``what``: a deadline, never a bare sleep.
+    The timeout is generous: a loaded box makes things slow, not wrong."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+        time.sleep(poll_s)
+
+
+def free_port() -> int:
+    """A loopback TCP port that was free a moment ago (for a server the code under test starts itself)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def child_pids() -> set[int]:
+    """Live child processes of this test process (from /proc)."""
+    me, out = os.getpid(), set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = Path(f"/proc/{d}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[1]) == me and fields[0] != "Z":
+                out.add(int(d))
+    return out
