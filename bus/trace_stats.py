@@ -12,6 +12,7 @@ without a command; ``unsolicited_commands`` commands for no known set.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,7 @@ class _PerMessage:
         self.last = t
 
 
-def message_stats(messages: list[can.Message] | Any) -> dict[str, Any]:
+def message_stats(messages: Iterable[can.Message]) -> dict[str, Any]:
     """Trace statistics of an iterable of frames (see the module docstring)."""
     db = load_db()
     names = {m.frame_id: m.name for m in db.messages}

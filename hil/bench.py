@@ -44,7 +44,8 @@ from firmware_model.errors import CheckFailedError, LoopLostError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS
 from hil.child import child_command, read_outcome
 from hil.ecu_node import EcuNode
-from hil.plant_node import LoopSummary, PlantNode, PlantOptions, PlantRun
+from hil.plant_node import PlantNode
+from hil.plant_run import LoopSummary, PlantOptions, PlantRun
 from hil.processes import is_loopback, listening, spawn, stop_process
 from hil.tester import UploadSummary, open_client, upload_image
 from plant.evaluate import EvalResult, JsonValue, TrialSpec, run_json

@@ -41,8 +41,6 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import TypedDict
 
 import can
 import numpy as np
@@ -55,6 +53,7 @@ from firmware_model.ecu import EcuState
 from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
+from hil.plant_run import PlantFaults, PlantRun
 from plant.evaluate import EvalResult, get_terrain
 from plant.world import BatchPlant
 
@@ -73,105 +72,6 @@ class EcuLostError(LoopLostError):
 
 class EcuNotReadyError(LoopLostError):
     """No ECU heartbeat at start, or the ECU has no active genome."""
-
-
-@dataclass
-class PlantFaults:
-    """What the plant injected and what it saw of the ECU's answers."""
-
-    frames_sent: int = 0
-    frames_dropped: int = 0  #: injected drops
-    frames_corrupted: int = 0  #: injected bit flips
-    faulted_cycles: int = 0  #: cycles with at least one injected fault
-    missed_commands: int = 0  #: cycles stepped without their command (the last command held)
-    stale_commands: int = 0  #: valid commands for another cycle than the one awaited
-    commands_for_faulted_cycles: int = 0  #: answers to sets the ECU must have refused (must be 0)
-    command_e2e_errors: int = 0  #: MOTOR_CMD frames refused by the plant's E2E check
-
-    def as_dict(self) -> dict[str, int]:
-        return dict(self.__dict__)
-
-
-class LatencySummary(TypedDict):
-    p50: float | None
-    p99: float | None
-    max: float | None
-
-
-class LoopSummary(TypedDict):
-    """The loop figures of a plant run (``rover hil``'s ``hil`` key, with ``faults`` moved out)."""
-
-    cycles: int
-    elapsed_s: float
-    cycles_per_s: float | None
-    latency_s: LatencySummary
-    faults: dict[str, int]  #: :class:`PlantFaults` by name
-    ecu_state: str | None
-    ecu_faults: dict[str, int] | None
-    safe_stop_seen: bool
-    next_cycle: int
-    time_split_s: dict[str, float]
-    clean: bool
-
-
-class PlantOptions(TypedDict, total=False):
-    """:class:`PlantNode`'s keyword options that a bench passes on (also to a plant child process)."""
-
-    realtime: bool
-    timeout_s: float
-    drop_rate: float
-    corrupt_rate: float
-    fault_seed: int
-
-
-@dataclass
-class PlantRun:
-    """Outcome of :meth:`PlantNode.run`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
-
-    result: EvalResult
-    faults: PlantFaults
-    cycles: int  #: cycles run (all trials)
-    next_cycle: int  #: the cycle counter after the last cycle (mod 2**16)
-    elapsed_s: float
-    latencies_s: list[float] = field(default_factory=list)  #: first sensor frame sent -> command received
-    ecu_state: str | None = None  #: from the last heartbeat
-    ecu_faults: dict[str, int] | None = None  #: the last ECU_FAULTS heartbeat
-    safe_stop_seen: bool = False  #: a heartbeat reported SAFE_STOP during the run
-    time_split: dict[str, float] = field(default_factory=dict)  #: plant_s (sense + step), bus_s (send + wait)
-
-    def summary(self) -> LoopSummary:
-        """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
-        lat = sorted(self.latencies_s)
-
-        def pct(q: float) -> float | None:
-            return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
-
-        return {
-            "cycles": self.cycles,
-            "elapsed_s": self.elapsed_s,
-            "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
-            "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
-            "faults": self.faults.as_dict(),
-            "ecu_state": self.ecu_state,
-            "ecu_faults": self.ecu_faults,
-            "safe_stop_seen": self.safe_stop_seen,
-            "next_cycle": self.next_cycle,
-            "time_split_s": self.time_split,
-            "clean": self.clean,
-        }
-
-    @property
-    def clean(self) -> bool:
-        """Every cycle got its own command from a running ECU, nothing injected: the trials are the fast path's."""
-        f = self.faults
-        return not (
-            f.frames_dropped
-            or f.frames_corrupted
-            or f.missed_commands
-            or f.stale_commands
-            or f.command_e2e_errors
-            or self.safe_stop_seen
-        )
 
 
 class PlantNode:
@@ -455,12 +355,4 @@ class PlantNode:
         )
 
 
-__all__ = [
-    "DEFAULT_STARTUP_TIMEOUT_S",
-    "DEFAULT_TIMEOUT_S",
-    "EcuLostError",
-    "EcuNotReadyError",
-    "PlantFaults",
-    "PlantNode",
-    "PlantRun",
-]
+__all__ = ["DEFAULT_STARTUP_TIMEOUT_S", "DEFAULT_TIMEOUT_S", "EcuLostError", "EcuNotReadyError", "PlantNode"]

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
 from bus import dbc
 from bus.e2e import E2EStatus
@@ -49,7 +50,9 @@ class ReplayReport:
         )
 
 
-def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: float = CYCLE_PERIOD_S) -> ReplayReport:
+def replay(
+    messages: Iterable[can.Message], genome_q14: np.ndarray, cycle_period_s: float = CYCLE_PERIOD_S
+) -> ReplayReport:
     """Feed recorded frames in order to a fresh ECU holding ``genome_q14``; check every recorded MOTOR_CMD.
 
     The watchdog ticks on the trace's timestamps (one per ``cycle_period_s`` from the first
@@ -112,7 +115,7 @@ def replay(messages: Iterable[can.Message], genome_q14: Any, cycle_period_s: flo
     return rep
 
 
-def replay_trace(path: str | Path, genome_q14: Any) -> ReplayReport:
+def replay_trace(path: str | Path, genome_q14: np.ndarray) -> ReplayReport:
     """:func:`replay` of the trace file at ``path``."""
     return replay(read_trace(path), genome_q14)
 

@@ -23,7 +23,7 @@ from ga_host.cli.registry import Registry, UserError, print_json
 if TYPE_CHECKING:
     import can
 
-    from hil.plant_node import PlantOptions
+    from hil.plant_run import PlantOptions
 
 
 def _quiet_uds_logs() -> None:
