@@ -250,9 +250,7 @@ class HilBench:
         """The plant in this process on its own bus client; LoopLostError (``plant: ...``) when the ECU is lost."""
         bus = self.open_bus()
         try:
-            node = PlantNode(
-                bus, spec.terrain, spec.seed, spec.trials, spec.cycles, start_cycle=self.next_cycle, **(options or {})
-            )
+            node = PlantNode.from_spec(bus, spec, start_cycle=self.next_cycle, **(options or {}))
             try:
                 return node.run()
             except LoopLostError as exc:

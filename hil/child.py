@@ -107,15 +107,7 @@ def _plant(args: Mapping[str, Any]) -> JobResult:
     spec = TrialSpec(**args["spec"])
     bus = open_bus(args.get("bus"))
     try:
-        node = PlantNode(
-            bus,
-            spec.terrain,
-            spec.seed,
-            spec.trials,
-            spec.cycles,
-            start_cycle=int(args.get("start_cycle", 0)),
-            **args.get("options", {}),
-        )
+        node = PlantNode.from_spec(bus, spec, start_cycle=int(args.get("start_cycle", 0)), **args.get("options", {}))
         run = node.run()
     finally:
         bus.shutdown()

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any
 
 import can
 import numpy as np
@@ -54,7 +55,7 @@ from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from hil.plant_run import PlantFaults, PlantRun
-from plant.evaluate import EvalResult, get_terrain
+from plant.evaluate import EvalResult, TrialSpec, get_terrain
 from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
@@ -128,6 +129,12 @@ class PlantNode:
         self._next_start = 0.0
         #: where the loop's time goes: sense + step (plant_s) vs encode + send + wait for the command (bus_s)
         self.time_split = {"plant_s": 0.0, "bus_s": 0.0}
+
+    @classmethod
+    def from_spec(cls, bus: can.BusABC, spec: TrialSpec, *, start_cycle: int = 0, **options: Any) -> PlantNode:
+        """The node running the trials of ``spec`` (options: :class:`hil.plant_run.PlantOptions` and
+        ``startup_timeout_s``)."""
+        return cls(bus, spec.terrain, spec.seed, spec.trials, spec.cycles, start_cycle=start_cycle, **options)
 
     # --- receiving --------------------------------------------------------------------------
     def _handle(self, msg: can.Message, now: float) -> tuple[int, int, int] | None:

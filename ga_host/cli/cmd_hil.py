@@ -106,16 +106,7 @@ def _plant_run(args: argparse.Namespace) -> int:
     options = _plant_options(args)
     bus = _open(args.bus)
     try:
-        node = PlantNode(
-            bus,
-            spec.terrain,
-            spec.seed,
-            spec.trials,
-            spec.cycles,
-            start_cycle=args.start_cycle,
-            startup_timeout_s=args.wait_ecu,
-            **options,
-        )
+        node = PlantNode.from_spec(bus, spec, start_cycle=args.start_cycle, startup_timeout_s=args.wait_ecu, **options)
         run = node.run()  # EcuLostError / EcuNotReadyError are LoopLostErrors: one line, exit 3
     finally:
         bus.shutdown()
