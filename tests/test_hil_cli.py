@@ -124,18 +124,16 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
-def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+def test_rover_hil_interrupted_stops_everything_it_started(sig, tmp_path):
+    port = free_port()
     trace = tmp_path / "cut.log"
+    still = tmp_path / "still.json"  # zero weights: the rover stands still, every trial runs all its cycles,
+    genome.save_file(still, np.zeros(43))  # so the run (realtime: 900 s) is surely under way when interrupted
     hil = spawn(
         [
             *ROVER,
             "hil",
-            str(gfile),
+            str(still),
             "--bus",
             f"socketcand://127.0.0.1:{port}/int",
             "--trials",
@@ -144,6 +142,7 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path)
             "3000",
             "--seed",
             "1",
+            "--realtime",
             "--trace",
             str(trace),
         ],
@@ -156,7 +155,7 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, gfile, tmp_path)
         kids: set[int] = set()
         while time.monotonic() < deadline:  # broker, firmware and plant up, and the run under way
             kids = _descendants(hil.pid)
-            if len(kids) >= 3 and trace.exists() and trace.stat().st_size > 20_000:
+            if len(kids) >= 3 and trace.exists() and trace.stat().st_size > 2_000:
                 break
             time.sleep(0.1)
         assert len(kids) >= 3, kids

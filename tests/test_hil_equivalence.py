@@ -56,7 +56,9 @@ def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
     _assert_same(run.result, evaluate(g[None], terrain, 2, 250, seed))
     assert run.loop["faults"]["missed_commands"] == 0 and run.loop["safe_stop_seen"] is False
     assert run.loop["clean"] is True
-    assert run.ecu["state"] == "RUNNING" and run.ecu["faults"]["watchdog_trips"] == 0
+    # read after the plant's last cycle: the watchdog trips 3 periods later, so on a loaded box the readout may
+    # already see that one (expected) trip; a trip during the run would have shown as missed commands
+    assert run.ecu["state"] in ("RUNNING", "SAFE_STOP") and run.ecu["faults"]["watchdog_trips"] <= 1
 
 
 def test_broker_processes_equal_fast_path(broker):
@@ -87,7 +89,8 @@ def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
     fast = subprocess.run([*cmd, "eval", str(gfile), *common], capture_output=True, text=True, timeout=120, cwd=ROOT)
     a, b = json.loads(hil.stdout), json.loads(fast.stdout)
     assert {k: a[k] for k in b} == b
-    assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] == "RUNNING"
+    # the ECU is read after the run: its watchdog may have tripped by then on a loaded box (see above)
+    assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] in ("RUNNING", "SAFE_STOP")
 
 
 def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
