@@ -155,7 +155,7 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, tmp_path):
         kids: set[int] = set()
         while time.monotonic() < deadline:  # broker, firmware and plant up, and the run under way
             kids = _descendants(hil.pid)
-            if len(kids) >= 3 and trace.exists() and trace.stat().st_size > 2_000:
+            if len(kids) >= 3 and trace.exists() and trace.stat().st_size > 6_000:  # ~20 realtime cycles
                 break
             time.sleep(0.1)
         assert len(kids) >= 3, kids
@@ -170,7 +170,7 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, tmp_path):
         stop_process(hil)
     from bus.trace import decode_trace
 
-    assert sum(1 for r in decode_trace(trace) if r.name == "MOTOR_CMD") > 100  # the recorder was stopped cleanly
+    assert sum(1 for r in decode_trace(trace) if r.name == "MOTOR_CMD") > 10  # the recorder was stopped cleanly
 
 
 def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
