@@ -1,0 +1,173 @@
+"""Building the C firmware: the host shared library (ctypes) and the Cortex-M4 objects and QEMU image.
+
+Sources live in ``firmware_model/c/``; nothing is ever built into the source
+tree. Builds go to a cache directory (``$ROVER_HIL_CACHE``, else
+``$XDG_CACHE_HOME/rover-hil``, else ``~/.cache/rover-hil``) under a name keyed
+by a hash of the sources, flags and compiler, written atomically (temp file +
+rename), so concurrent processes share one build and a stale one is never loaded.
+
+Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
+``-std=c99 -O2 -Wall -Wextra -Wconversion -Werror -pedantic``. Target:
+``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb`` with the same warnings, the
+startup file and linker script of ``c/mps2_an386/`` for QEMU's ``mps2-an386``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from firmware_model.c_header import C_DIR
+
+#: the flight firmware: what a user's MCU project compiles (``rover firmware export``)
+FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c")
+FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h")
+#: test vectors (host tests and the emulated-MCU image) and the host batch entry points
+VECTOR_SOURCES = ("rfw_vectors.c",)
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c")
+TARGET_DIR = C_DIR / "mps2_an386"
+TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
+LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
+
+WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
+HOST_CFLAGS = (*WARNINGS, "-O2", "-pedantic", "-fPIC", "-shared")
+ARM_CPU_FLAGS = ("-mcpu=cortex-m4", "-mthumb")
+ARM_CFLAGS = (*WARNINGS, *ARM_CPU_FLAGS, "-ffunction-sections", "-fdata-sections")
+ARM_LDFLAGS = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections", "-T", str(LINKER_SCRIPT))
+ARM_GCC, ARM_SIZE, ARM_NM = "arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm"
+
+
+class CBuildError(RuntimeError):
+    """A compiler is missing or a compile failed (the message says which and why)."""
+
+
+def cache_dir() -> Path:
+    """Where builds go (created on demand)."""
+    if os.environ.get("ROVER_HIL_CACHE"):
+        root = Path(os.environ["ROVER_HIL_CACHE"])
+    else:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rover-hil"
+    return root / "c"
+
+
+def host_compiler() -> str | None:
+    """The host C compiler: ``$CC`` or ``cc`` or ``gcc`` on PATH, None when there is none."""
+    for name in (os.environ.get("CC"), "cc", "gcc"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def arm_toolchain_missing() -> str | None:
+    """None when the Cortex-M4 toolchain is usable, else why not (for skips and ``firmware info``)."""
+    for tool in (ARM_GCC, ARM_SIZE, ARM_NM):
+        if shutil.which(tool) is None:
+            return f"{tool} not on PATH (Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)"
+    return None
+
+
+def _key(*parts: object, files: list[Path]) -> str:
+    h = hashlib.sha256(repr(parts).encode())
+    for f in sorted(files):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _all_c_files() -> list[Path]:
+    return sorted([*C_DIR.glob("*.[ch]"), *TARGET_DIR.glob("*.[ch]"), LINKER_SCRIPT])
+
+
+def _compiler_id(cc: str) -> str:
+    run = subprocess.run([cc, "--version"], capture_output=True, text=True, check=False)
+    return run.stdout.splitlines()[0] if run.stdout else cc
+
+
+def _compile(cmd: list[str], out: Path) -> Path:
+    """Run ``cmd`` writing to a temp name beside ``out``, then rename: concurrent builders never clash."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", dir=out.parent)
+    os.close(fd)
+    try:
+        run = subprocess.run([*cmd, "-o", tmp], capture_output=True, text=True, check=False)
+        if run.returncode != 0:
+            raise CBuildError(f"{cmd[0]} failed:\n{run.stderr.strip()}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return out
+
+
+def build_host_library(out_dir: Path | None = None) -> Path:
+    """The host shared library of ``HOST_SOURCES`` (built once per source/flag/compiler hash)."""
+    cc = host_compiler()
+    if cc is None:
+        raise CBuildError("no C compiler (set $CC or install gcc) for the host build of the C firmware")
+    ident = _compiler_id(cc)
+    out = (out_dir or cache_dir()) / f"librfw-{_key(HOST_CFLAGS, ident, files=_all_c_files())}.so"
+    if out.exists():
+        return out
+    return _compile([cc, *HOST_CFLAGS, *(str(C_DIR / s) for s in HOST_SOURCES)], out)
+
+
+def _require_arm() -> None:
+    missing = arm_toolchain_missing()
+    if missing:
+        raise CBuildError(missing)
+
+
+def build_arm_objects(opt: str = "-O2", out_dir: Path | None = None) -> list[Path]:
+    """The flight firmware's Cortex-M4 object files (``FIRMWARE_SOURCES``) at optimisation ``opt``."""
+    _require_arm()
+    key = _key(ARM_CFLAGS, opt, _compiler_id(ARM_GCC), files=_all_c_files())
+    objs = []
+    for src in FIRMWARE_SOURCES:
+        out = (out_dir or cache_dir()) / f"arm-{key}" / src.replace(".c", ".o")
+        if not out.exists():
+            _compile([ARM_GCC, *ARM_CFLAGS, opt, "-c", str(C_DIR / src)], out)
+        objs.append(out)
+    return objs
+
+
+def build_qemu_image(seed: int, count: int, opt: str = "-O2", out_dir: Path | None = None) -> Path:
+    """The mps2-an386 test image that prints the digest of ``count`` vectors of ``seed`` (c/mps2_an386/)."""
+    _require_arm()
+    defines = (f"-DRFW_VEC_SEED={seed & 0xFFFFFFFF}u", f"-DRFW_VEC_COUNT={count}u")
+    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, defines, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"mps2-an386-vectors-{key}.elf"
+    if out.exists():
+        return out
+    srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *VECTOR_SOURCES)]
+    srcs += [str(TARGET_DIR / s) for s in TARGET_SOURCES]
+    return _compile([ARM_GCC, *ARM_CFLAGS, opt, *defines, *ARM_LDFLAGS, *srcs], out)
+
+
+def arm_size(paths: list[Path]) -> dict[str, int]:
+    """Summed ``arm-none-eabi-size`` (Berkeley) text / data / bss of object files or an ELF."""
+    _require_arm()
+    run = subprocess.run([ARM_SIZE, "-B", *map(str, paths)], capture_output=True, text=True, check=False)
+    if run.returncode != 0:
+        raise CBuildError(f"{ARM_SIZE} failed: {run.stderr.strip()}")
+    total = {"text": 0, "data": 0, "bss": 0}
+    for line in run.stdout.splitlines()[1:]:
+        text, data, bss = (int(x) for x in line.split()[:3])
+        total["text"] += text
+        total["data"] += data
+        total["bss"] += bss
+    return total
+
+
+def arm_symbols(elf: Path) -> dict[str, tuple[int, int]]:
+    """Function symbols of an ELF: name -> (address without the Thumb bit, size in bytes)."""
+    _require_arm()
+    run = subprocess.run([ARM_NM, "-S", "--defined-only", str(elf)], capture_output=True, text=True, check=True)
+    out = {}
+    for line in run.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "tT":
+            out[parts[3]] = (int(parts[0], 16) & ~1, int(parts[1], 16))
+    return out
