@@ -1,0 +1,106 @@
+"""The C firmware on an emulated Cortex-M4: QEMU's ``mps2-an386`` running the test-vector image.
+
+:func:`run_digest` boots the image of :func:`c_build.build_qemu_image` with
+``qemu-system-arm -M mps2-an386 -nographic -semihosting`` and reads the
+``rfw-digest`` line it prints over semihosting. :func:`step_instructions`
+counts the Thumb instructions the control step executes: QEMU translates one
+instruction per block (``-singlestep``, or ``one-insn-per-tb`` from QEMU 8.1)
+and logs every executed block with its symbol (``-d exec,nochain``); the
+instructions inside ``rfw_control_step`` and its callees, between entries,
+are one step each. QEMU models no pipeline, so these are instructions, not cycles.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from firmware_model.c_build import arm_toolchain_missing, build_qemu_image
+
+QEMU = "qemu-system-arm"
+MACHINE = "mps2-an386"
+#: the functions one control step runs in (callees included, in case the compiler keeps them out of line)
+STEP_FUNCTIONS = frozenset({"rfw_control_step", "rfw_inputs_q12", "rfw_neuron_acc_q26", "rfw_sigmoid_q26_to_q15"})
+_DIGEST = re.compile(r"rfw-digest seed=([0-9a-f]{8}) count=([0-9a-f]{8}) crc=([0-9a-f]{8})")
+
+
+class EmulationError(RuntimeError):
+    """QEMU is missing, failed, timed out, or the image printed no digest."""
+
+
+def qemu_missing() -> str | None:
+    """None when QEMU and the Cortex-M4 toolchain are usable, else why not."""
+    if shutil.which(QEMU) is None:
+        return f"{QEMU} not on PATH (Debian: apt-get install qemu-system-arm)"
+    return arm_toolchain_missing()
+
+
+def _qemu_version() -> tuple[int, int]:
+    out = subprocess.run([QEMU, "--version"], capture_output=True, text=True, check=False).stdout
+    m = re.search(r"version (\d+)\.(\d+)", out)
+    return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
+
+
+def qemu_command(elf: Path) -> list[str]:
+    """The command line that boots ``elf`` on the emulated board, output over semihosting only."""
+    return [QEMU, "-M", MACHINE, "-nographic", "-semihosting", "-monitor", "none", "-serial", "none",
+            "-kernel", str(elf)]
+
+
+def _run(cmd: list[str], timeout_s: float) -> str:
+    try:
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+    except subprocess.TimeoutExpired as exc:
+        raise EmulationError(f"{QEMU} did not finish within {timeout_s:.0f} s") from exc
+    if run.returncode != 0:
+        raise EmulationError(f"{QEMU} exited {run.returncode}: {(run.stderr or run.stdout).strip()[:400]}")
+    return run.stdout + run.stderr
+
+
+def run_digest(seed: int, count: int, timeout_s: float = 120.0) -> dict[str, int]:
+    """Boot the test image for ``count`` vectors of ``seed`` -> {"seed", "count", "crc"} as the MCU printed them."""
+    missing = qemu_missing()
+    if missing:
+        raise EmulationError(missing)
+    out = _run(qemu_command(build_qemu_image(seed, count)), timeout_s)
+    m = _DIGEST.search(out)
+    if m is None:
+        raise EmulationError(f"no digest line in the emulator output: {out.strip()[:400]!r}")
+    return {"seed": int(m.group(1), 16), "count": int(m.group(2), 16), "crc": int(m.group(3), 16)}
+
+
+def step_instructions(count: int = 200, seed: int = 1, timeout_s: float = 120.0) -> dict[str, float]:
+    """Instructions per control step on the emulated Cortex-M4 over ``count`` vectors: min, mean, max."""
+    missing = qemu_missing()
+    if missing:
+        raise EmulationError(missing)
+    one_insn = ["-accel", "tcg,one-insn-per-tb=on"] if _qemu_version() >= (8, 1) else ["-singlestep"]
+    with tempfile.TemporaryDirectory(prefix="rfw-qemu-") as tmp:
+        log = Path(tmp) / "exec.log"
+        _run([*qemu_command(build_qemu_image(seed, count)), *one_insn, "-d", "exec,nochain", "-D", str(log)],
+             timeout_s)
+        steps, current, inside = [], 0, False
+        with log.open() as fh:
+            for line in fh:
+                if not line.startswith("Trace"):
+                    continue
+                name = line.rsplit(maxsplit=1)[-1]
+                if name in STEP_FUNCTIONS:
+                    if name == "rfw_control_step" and not inside and current:
+                        steps.append(current)
+                        current = 0
+                    current += 1
+                    inside = True
+                else:
+                    if inside and name != "rfw_control_step":
+                        steps.append(current)
+                        current = 0
+                    inside = False
+        if current:
+            steps.append(current)
+    if len(steps) != count:
+        raise EmulationError(f"found {len(steps)} control steps in the execution log, expected {count}")
+    return {"steps": len(steps), "min": min(steps), "mean": sum(steps) / len(steps), "max": max(steps)}

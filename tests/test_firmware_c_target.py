@@ -1,0 +1,73 @@
+"""The C firmware cross-built for a Cortex-M4 and run on QEMU's mps2-an386: digest, size, instruction counts.
+
+Needs ``arm-none-eabi-gcc`` (Debian ``gcc-arm-none-eabi libnewlib-arm-none-eabi``) and
+``qemu-system-arm``; ``.ci/run`` installs them. Without them these tests skip saying which is missing.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import pytest
+
+from firmware_model import c_build, c_emulate, c_vectors, perceptron
+from firmware_model.c_header import C_DIR
+from firmware_model.sigmoid import LUT_SIZE
+
+ARM_MISSING = c_build.arm_toolchain_missing()
+QEMU_MISSING = c_emulate.qemu_missing()
+needs_arm = pytest.mark.skipif(ARM_MISSING is not None, reason=ARM_MISSING or "")
+needs_qemu = pytest.mark.skipif(QEMU_MISSING is not None, reason=QEMU_MISSING or "")
+
+
+@pytest.fixture(autouse=True)
+def _cache_in_tmp(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("ROVER_HIL_CACHE", str(tmp_path_factory.getbasetemp() / "rover-hil-cache"))
+
+
+def test_firmware_sources_use_no_libc_beyond_stdint_and_string():
+    allowed = {"<stdint.h>", "<string.h>", "<stddef.h>", '"rfw.h"', '"rfw_spec.h"'}
+    for src in (*c_build.FIRMWARE_SOURCES, *c_build.FIRMWARE_HEADERS):
+        includes = set(re.findall(r"#include\s+(\S+)", (C_DIR / src).read_text()))
+        assert includes <= allowed, f"{src} includes {includes - allowed}"
+
+
+@needs_arm
+def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
+    objs = c_build.build_arm_objects()
+    size = c_build.arm_size(objs)
+    assert size["data"] == 0 and size["bss"] == 0  # every object is the caller's: reentrant
+    assert size["text"] > LUT_SIZE * 2  # code + the sigmoid table in flash
+    run = subprocess.run([c_build.ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
+    undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip() and not ln.endswith(":")}
+    run = subprocess.run([c_build.ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True,
+                         check=True)
+    undefined -= {ln.split()[-1] for ln in run.stdout.splitlines() if len(ln.split()) == 3}  # each other's
+    assert undefined <= {"memcpy", "memset"}, undefined  # no soft-float (__aeabi_f*/d*), no malloc, no printf
+    os_ = c_build.arm_size(c_build.build_arm_objects("-Os"))
+    assert os_["text"] <= size["text"]
+
+
+@needs_qemu
+def test_emulated_mcu_digest_equals_the_python_model():
+    seed, count = 0xC0FFEE, 100_000
+    got = c_emulate.run_digest(seed, count)
+    words, genomes = c_vectors.vectors(seed, 0, count)
+    assert got == {"seed": seed, "count": count,
+                   "crc": c_vectors.digest(perceptron.controller_step_batch(words, genomes))}
+
+
+@needs_qemu
+def test_instructions_per_control_step_are_counted():
+    counted = c_emulate.step_instructions(count=50)
+    assert counted["steps"] == 50
+    # at least one instruction per multiply-accumulate (2 x 21), and the step has no loop of unknown length
+    assert 2 * 21 <= counted["min"] <= counted["mean"] <= counted["max"] < 2000
+
+
+def test_emulation_reports_what_is_missing(monkeypatch):
+    monkeypatch.setattr(c_emulate.shutil, "which", lambda name: None)
+    assert "qemu-system-arm not on PATH" in (c_emulate.qemu_missing() or "")
+    with pytest.raises(c_emulate.EmulationError, match="not on PATH"):
+        c_emulate.run_digest(1, 1)
