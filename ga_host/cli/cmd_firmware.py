@@ -11,7 +11,7 @@ GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
 
 def _info(args: argparse.Namespace) -> int:
-    from firmware_model import footprint, sigmoid, spec
+    from firmware_model import c_footprint, footprint, sigmoid, spec
 
     info: dict[str, Any] = {  # a JSON document
         "flash_bytes": footprint.flash_bytes(),
@@ -26,6 +26,7 @@ def _info(args: argparse.Namespace) -> int:
             "ground_count": f"uint{spec.ADC_BITS}",
         },
         "software_version": spec.SOFTWARE_VERSION,
+        "c_firmware": c_footprint.compiled_footprint(),
     }
     if args.json:
         print_json(info)
@@ -36,7 +37,22 @@ def _info(args: argparse.Namespace) -> int:
         for name, value in info[key].items():
             print(f"  {name:<18} {value:>6}")
     print("Q formats: " + ", ".join(f"{k} {v}" for k, v in info["q_formats"].items()))
+    _print_c_footprint(info["c_firmware"])
     return 0
+
+
+def _print_c_footprint(c: dict) -> None:
+    counted = c["counted"]
+    print(f"C firmware for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
+          f"RAM {counted['ram']} B):")
+    if c["compiled"] is None:
+        print(f"  not built: {c['missing']}")
+        return
+    for opt, size in c["compiled"].items():
+        print(f"  {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>3}")
+    print(f"  rfw_slots_t (2 genome slots + RAM genome, placed by the caller): {c['slots_struct_bytes']} B")
+    for line in c["differences"]:
+        print(f"  - {line}")
 
 
 def register(reg: Registry) -> None:
