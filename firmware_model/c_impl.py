@@ -199,3 +199,21 @@ class CFirmware:
 def host_firmware() -> CFirmware:
     """The one loaded C firmware of this process."""
     return CFirmware()
+
+
+class CControlStep:
+    """The ECU's control step in C (:class:`firmware_model.control.ControlStep`): ``rfw_control_step``."""
+
+    name = "c"
+
+    def __init__(self, firmware: CFirmware | None = None) -> None:
+        self.firmware = firmware or host_firmware()
+        self._genome: GenomeC | None = None
+
+    def activate(self, genome_q14: tuple[int, ...]) -> None:
+        self._genome = self.firmware.prepare(genome_q14)
+
+    def step(self, words: SensorWords) -> tuple[int, int]:
+        if self._genome is None:
+            raise RuntimeError("no genome activated")
+        return self.firmware.step_prepared(self._genome, words)

@@ -33,7 +33,8 @@ from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 from firmware_model import genome as genome_image
-from firmware_model.perceptron import SensorWords, controller_step, threshold_counts
+from firmware_model.control import ControlStep, PythonControlStep
+from firmware_model.perceptron import SensorWords, threshold_counts
 from firmware_model.spec import (
     CYCLE_COUNTER_MOD,
     MOTOR_NEUTRAL,
@@ -130,9 +131,12 @@ RAM_C_LAYOUT: dict[str, tuple[str, int, int]] = {
 class Ecu:
     """The controller ECU; :meth:`step` is the per-cycle entry point."""
 
-    def __init__(self, flash: Flash | None = None, watchdog_cycles: int = WATCHDOG_CYCLES) -> None:
+    def __init__(self, flash: Flash | None = None, watchdog_cycles: int = WATCHDOG_CYCLES,
+                 control: ControlStep | None = None) -> None:
         if watchdog_cycles < 1:
             raise ValueError("watchdog_cycles must be >= 1")
+        #: the per-cycle control step (Python model by default, or the C firmware: firmware_model.control)
+        self.control: ControlStep = control if control is not None else PythonControlStep()
         self.flash = flash if flash is not None else Flash()
         self.watchdog_cycles = watchdog_cycles
         self.ram = EcuRam()
@@ -203,6 +207,7 @@ class Ecu:
         genes = genome_image.unpack(image)
         self.ram.genome_q14 = tuple(int(g) for g in genes)
         self.ram.thr_counts = threshold_counts(self.ram.genome_q14[THRESHOLD_GENE])
+        self.control.activate(self.ram.genome_q14)
 
     # --- the cycle ---------------------------------------------------------------
     def tick(self, cycles: int = 1) -> None:
@@ -243,7 +248,7 @@ class Ecu:
         if ram.state is EcuState.SAFE_STOP:
             return MOTOR_NEUTRAL, MOTOR_NEUTRAL
         ram.state = EcuState.RUNNING
-        return controller_step(words, ram.genome_q14, ram.thr_counts)
+        return self.control.step(words)
 
     def count_e2e_failure(self, kind: str) -> None:
         """Count a frame the bus receiver refused: ``kind`` is ``"crc"`` or ``"sequence"``."""

@@ -216,3 +216,34 @@ def test_slots_activate_only_verified_images(cfw):
     assert cfw.stage(s, bytes(bad)) == 0 and cfw.activate(s) == 4  # CRC
     assert bytes(s.active_image) == good and list(s.genome.genes_q14) == q.tolist()  # active slot untouched
     assert cfw.stage(s, good + b"\0", 0) == -1  # longer than a slot
+
+
+# --- the ECU with the C control step -----------------------------------------------------------------------
+
+
+def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
+    from firmware_model.c_impl import CControlStep
+    from firmware_model.control import PythonControlStep, make_control_step
+    from firmware_model.ecu import Ecu, EcuState, Flash
+
+    rng = np.random.default_rng(8)
+    image = genome.pack(genome.quantize(genome.random_genes(rng)))
+    ecus = [Ecu(Flash(image), control=PythonControlStep()), Ecu(Flash(image), control=CControlStep(cfw))]
+    assert [e.state for e in ecus] == [EcuState.READY] * 2
+    cycle, answers = 0, [[], []]
+    for k in range(3000):
+        cycle += int(rng.choice([1, 0, 2, 5], p=[0.97, 0.01, 0.01, 0.01]))  # repeats, gaps, watchdog trips
+        words = perceptron.SensorWords(tuple(int(x) for x in rng.integers(0, 4096, 12)),
+                                       tuple(int(x) for x in rng.integers(0, 2, 6)), int(rng.integers(0, 4096)),
+                                       int(rng.integers(0, 4096)))
+        for e, out in zip(ecus, answers, strict=True):
+            out.append(e.step(cycle, words))
+            if k % 100 == 99:
+                e.reset()  # back to READY from SAFE_STOP; the C genome is prepared again at boot
+    assert answers[0] == answers[1]
+    live = [a for a in answers[0] if a is not None and a != (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL)]
+    assert len(live) > 1000 and None in answers[0] and ecus[0].faults.watchdog_trips > 0
+    assert ecus[0].faults.as_dict() == ecus[1].faults.as_dict()
+    assert make_control_step("python").name == "python" and make_control_step("c").name == "c"
+    with pytest.raises(ValueError, match="unknown control-step"):
+        make_control_step("verilog")
