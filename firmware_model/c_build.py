@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 
 from firmware_model.c_header import C_DIR
+from firmware_model.errors import BadInputError
 
 #: the flight firmware: what a user's MCU project compiles (``rover firmware export``)
 FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c")
@@ -41,8 +42,9 @@ ARM_LDFLAGS = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections", "-T",
 ARM_GCC, ARM_SIZE, ARM_NM = "arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm"
 
 
-class CBuildError(RuntimeError):
-    """A compiler is missing or a compile failed (the message says which and why)."""
+class CBuildError(BadInputError):
+    """A compiler is missing or a compile failed (the message says which and why): the C firmware cannot be
+    had on this machine, so a request for it (``--impl c``, ``firmware emulate``) is refused, exit 2."""
 
 
 def cache_dir() -> Path:
@@ -94,7 +96,9 @@ def _compile(cmd: list[str], out: Path) -> Path:
     try:
         run = subprocess.run([*cmd, "-o", tmp], capture_output=True, text=True, check=False)
         if run.returncode != 0:
-            raise CBuildError(f"{cmd[0]} failed:\n{run.stderr.strip()}")
+            lines = [ln for ln in run.stderr.splitlines() if ln.strip()]
+            first = next((ln for ln in lines if "error" in ln), lines[0] if lines else f"exit code {run.returncode}")
+            raise CBuildError(f"{cmd[0]} failed: {first.strip()}")  # one line: the first error
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
@@ -151,7 +155,7 @@ def arm_size(paths: list[Path]) -> dict[str, int]:
     _require_arm()
     run = subprocess.run([ARM_SIZE, "-B", *map(str, paths)], capture_output=True, text=True, check=False)
     if run.returncode != 0:
-        raise CBuildError(f"{ARM_SIZE} failed: {run.stderr.strip()}")
+        raise CBuildError(f"{ARM_SIZE} failed: {(run.stderr.strip().splitlines() or ['no output'])[0]}")
     total = {"text": 0, "data": 0, "bss": 0}
     for line in run.stdout.splitlines()[1:]:
         text, data, bss = (int(x) for x in line.split()[:3])

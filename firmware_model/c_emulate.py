@@ -18,7 +18,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from firmware_model.c_build import arm_toolchain_missing, build_qemu_image
+from firmware_model.c_build import CBuildError, arm_toolchain_missing, build_qemu_image
+from firmware_model.errors import CheckFailedError
 
 QEMU = "qemu-system-arm"
 MACHINE = "mps2-an386"
@@ -27,8 +28,8 @@ STEP_FUNCTIONS = frozenset({"rfw_control_step", "rfw_inputs_q12", "rfw_neuron_ac
 _DIGEST = re.compile(r"rfw-digest seed=([0-9a-f]{8}) count=([0-9a-f]{8}) crc=([0-9a-f]{8})")
 
 
-class EmulationError(RuntimeError):
-    """QEMU is missing, failed, timed out, or the image printed no digest."""
+class EmulationError(CheckFailedError):
+    """QEMU failed, timed out, or the image printed no digest (missing tools: :class:`CBuildError`, exit 2)."""
 
 
 def qemu_missing() -> str | None:
@@ -46,8 +47,19 @@ def _qemu_version() -> tuple[int, int]:
 
 def qemu_command(elf: Path) -> list[str]:
     """The command line that boots ``elf`` on the emulated board, output over semihosting only."""
-    return [QEMU, "-M", MACHINE, "-nographic", "-semihosting", "-monitor", "none", "-serial", "none",
-            "-kernel", str(elf)]
+    return [
+        QEMU,
+        "-M",
+        MACHINE,
+        "-nographic",
+        "-semihosting",
+        "-monitor",
+        "none",
+        "-serial",
+        "none",
+        "-kernel",
+        str(elf),
+    ]
 
 
 def _run(cmd: list[str], timeout_s: float) -> str:
@@ -64,7 +76,7 @@ def run_digest(seed: int, count: int, timeout_s: float = 120.0) -> dict[str, int
     """Boot the test image for ``count`` vectors of ``seed`` -> {"seed", "count", "crc"} as the MCU printed them."""
     missing = qemu_missing()
     if missing:
-        raise EmulationError(missing)
+        raise CBuildError(missing)
     out = _run(qemu_command(build_qemu_image(seed, count)), timeout_s)
     m = _DIGEST.search(out)
     if m is None:
@@ -76,12 +88,11 @@ def step_instructions(count: int = 200, seed: int = 1, timeout_s: float = 120.0)
     """Instructions per control step on the emulated Cortex-M4 over ``count`` vectors: min, mean, max."""
     missing = qemu_missing()
     if missing:
-        raise EmulationError(missing)
+        raise CBuildError(missing)
     one_insn = ["-accel", "tcg,one-insn-per-tb=on"] if _qemu_version() >= (8, 1) else ["-singlestep"]
     with tempfile.TemporaryDirectory(prefix="rfw-qemu-") as tmp:
         log = Path(tmp) / "exec.log"
-        _run([*qemu_command(build_qemu_image(seed, count)), *one_insn, "-d", "exec,nochain", "-D", str(log)],
-             timeout_s)
+        _run([*qemu_command(build_qemu_image(seed, count)), *one_insn, "-d", "exec,nochain", "-D", str(log)], timeout_s)
         steps, current, inside = [], 0, False
         with log.open() as fh:
             for line in fh:

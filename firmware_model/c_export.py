@@ -76,16 +76,20 @@ uint16 Q15 words (speed, steering; 16384 = stop / straight), bit-exact with the 
 
 def image_source(image: bytes) -> tuple[str, str]:
     """(``rfw_genome_image.c``, ``rfw_genome_image.h``) holding ``image`` as a const byte array."""
-    rows = [", ".join(f"0x{b:02x}" for b in image[i:i + 12]) for i in range(0, len(image), 12)]
+    rows = [", ".join(f"0x{b:02x}" for b in image[i : i + 12]) for i in range(0, len(image), 12)]
     crc = genome.image_crc(image)
-    header = (f"/* rfw_genome_image.h -- a genome image (CRC32 {crc:08X}), exported by `rover firmware export` */\n"
-              "#ifndef RFW_GENOME_IMAGE_H\n#define RFW_GENOME_IMAGE_H\n\n#include <stdint.h>\n\n"
-              '#include "rfw_spec.h"\n\n'
-              "extern const uint8_t rfw_genome_image[RFW_IMAGE_SIZE];\n\n#endif\n")
+    header = (
+        f"/* rfw_genome_image.h -- a genome image (CRC32 {crc:08X}), exported by `rover firmware export` */\n"
+        "#ifndef RFW_GENOME_IMAGE_H\n#define RFW_GENOME_IMAGE_H\n\n#include <stdint.h>\n\n"
+        '#include "rfw_spec.h"\n\n'
+        "extern const uint8_t rfw_genome_image[RFW_IMAGE_SIZE];\n\n#endif\n"
+    )
     body = ",\n    ".join(rows)
-    source = (f"/* rfw_genome_image.c -- a genome image (CRC32 {crc:08X}), exported by `rover firmware export` */\n"
-              '#include "rfw_genome_image.h"\n\n'
-              f"const uint8_t rfw_genome_image[RFW_IMAGE_SIZE] = {{\n    {body},\n}};\n")
+    source = (
+        f"/* rfw_genome_image.c -- a genome image (CRC32 {crc:08X}), exported by `rover firmware export` */\n"
+        '#include "rfw_genome_image.h"\n\n'
+        f"const uint8_t rfw_genome_image[RFW_IMAGE_SIZE] = {{\n    {body},\n}};\n"
+    )
     return source, header
 
 
@@ -105,8 +109,12 @@ def export_project(genes_q14: np.ndarray, out_dir: Path) -> list[Path]:
     for name, text in ((IMAGE_SOURCE, source), (IMAGE_HEADER, header), (EXAMPLE, _EXAMPLE)):
         (out_dir / name).write_text(text)
         written.append(out_dir / name)
-    readme = _README.format(version=SOFTWARE_VERSION, crc=genome.image_crc(image), size=len(image),
-                            flags=" ".join((*WARNINGS, *ARM_CPU_FLAGS)))
+    readme = _README.format(
+        version=SOFTWARE_VERSION,
+        crc=genome.image_crc(image),
+        size=len(image),
+        flags=" ".join((*WARNINGS, *ARM_CPU_FLAGS)),
+    )
     (out_dir / "README.md").write_text(readme)
     written.append(out_dir / "README.md")
     return written

@@ -90,7 +90,7 @@ def render_header() -> str:
     lines.append("#define RFW_SIGMOID_LUT_Q15_INIT { \\")
     table = sigmoid.SIGMOID_LUT_Q15
     for start in range(0, len(table), 12):
-        chunk = ", ".join(f"{v}u" for v in table[start:start + 12])
+        chunk = ", ".join(f"{v}u" for v in table[start : start + 12])
         sep = "," if start + 12 < len(table) else ""
         lines.append(f"    {chunk}{sep} \\")
     lines += ["}", "", "#endif /* RFW_SPEC_H */", ""]

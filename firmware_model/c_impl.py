@@ -29,8 +29,12 @@ _sizep = ctypes.POINTER(ctypes.c_size_t)
 class SensorWordsC(ctypes.Structure):
     """``rfw_sensor_words_t``."""
 
-    _fields_ = [("ground", ctypes.c_uint16 * N_GROUND), ("lateral", ctypes.c_uint8 * N_LATERAL),
-                ("speed", ctypes.c_uint16), ("wheel", ctypes.c_uint16)]
+    _fields_ = [
+        ("ground", ctypes.c_uint16 * N_GROUND),
+        ("lateral", ctypes.c_uint8 * N_LATERAL),
+        ("speed", ctypes.c_uint16),
+        ("wheel", ctypes.c_uint16),
+    ]
 
 
 class GenomeC(ctypes.Structure):
@@ -42,8 +46,13 @@ class GenomeC(ctypes.Structure):
 class SlotsC(ctypes.Structure):
     """``rfw_slots_t``."""
 
-    _fields_ = [("active_image", ctypes.c_uint8 * IMAGE_SIZE), ("staged", ctypes.c_uint8 * IMAGE_SIZE),
-                ("has_active", ctypes.c_uint8), ("staged_len", ctypes.c_uint8), ("genome", GenomeC)]
+    _fields_ = [
+        ("active_image", ctypes.c_uint8 * IMAGE_SIZE),
+        ("staged", ctypes.c_uint8 * IMAGE_SIZE),
+        ("has_active", ctypes.c_uint8),
+        ("staged_len", ctypes.c_uint8),
+        ("genome", GenomeC),
+    ]
 
 
 _SIGNATURES: dict[str, tuple[object, list[object]]] = {
@@ -59,8 +68,7 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     "rfw_vectors_digest": (ctypes.c_uint32, [ctypes.c_uint32, ctypes.c_uint32, ctypes.c_uint32]),
     "rfw_host_step_batch": (None, [ctypes.c_size_t, _u16p, _u8p, _u16p, _u16p, _i16p, _u16p]),
     "rfw_host_sigmoid_batch": (None, [ctypes.c_size_t, _i32p, _u16p]),
-    "rfw_host_vectors": (None, [ctypes.c_uint32, ctypes.c_uint32, ctypes.c_size_t, _u16p, _u8p, _u16p, _u16p,
-                                _i16p]),
+    "rfw_host_vectors": (None, [ctypes.c_uint32, ctypes.c_uint32, ctypes.c_size_t, _u16p, _u8p, _u16p, _u16p, _i16p]),
     "rfw_host_image_check_batch": (None, [ctypes.c_size_t, ctypes.c_size_t, _u8p, _sizep, _i32p]),
     "rfw_host_inputs_acc_batch": (None, [ctypes.c_size_t, _u16p, _u8p, _u16p, _u16p, _i16p, _i32p, _i32p]),
 }
@@ -100,8 +108,12 @@ class CFirmware:
 
     def step_prepared(self, genome: GenomeC, words: SensorWords) -> tuple[int, int]:
         """One cycle with a prepared genome -> (speed word, steering word)."""
-        w = SensorWordsC((ctypes.c_uint16 * N_GROUND)(*words.ground), (ctypes.c_uint8 * N_LATERAL)(*words.lateral),
-                         words.speed, words.wheel)
+        w = SensorWordsC(
+            (ctypes.c_uint16 * N_GROUND)(*words.ground),
+            (ctypes.c_uint8 * N_LATERAL)(*words.lateral),
+            words.speed,
+            words.wheel,
+        )
         out = (ctypes.c_uint16 * N_OUTPUTS)()
         self.lib.rfw_control_step(ctypes.byref(genome), ctypes.byref(w), out)
         return int(out[0]), int(out[1])
@@ -113,17 +125,28 @@ class CFirmware:
     @staticmethod
     def _batch_args(words: SensorWordsBatch, genomes_q14: np.ndarray) -> tuple[int, list[np.ndarray]]:
         n = np.asarray(genomes_q14).shape[0]
-        arrays = [_arr(words.ground, "<u2", (n, N_GROUND)), _arr(words.lateral, "u1", (n, N_LATERAL)),
-                  _arr(words.speed, "<u2", (n,)), _arr(words.wheel, "<u2", (n,)),
-                  _arr(genomes_q14, "<i2", (n, N_GENES))]
+        arrays = [
+            _arr(words.ground, "<u2", (n, N_GROUND)),
+            _arr(words.lateral, "u1", (n, N_LATERAL)),
+            _arr(words.speed, "<u2", (n,)),
+            _arr(words.wheel, "<u2", (n,)),
+            _arr(genomes_q14, "<i2", (n, N_GENES)),
+        ]
         return n, arrays
 
     def controller_step_batch(self, words: SensorWordsBatch, genomes_q14: np.ndarray) -> np.ndarray:
         """:func:`firmware_model.perceptron.controller_step_batch` in C: (N, 2) int32 motor words."""
         n, (ground, lateral, speed, wheel, genes) = self._batch_args(words, genomes_q14)
         out = np.empty((n, N_OUTPUTS), dtype="<u2")
-        self.lib.rfw_host_step_batch(n, _buf(ground, _u16p), _buf(lateral, _u8p), _buf(speed, _u16p),
-                                     _buf(wheel, _u16p), _buf(genes, _i16p), _buf(out, _u16p))
+        self.lib.rfw_host_step_batch(
+            n,
+            _buf(ground, _u16p),
+            _buf(lateral, _u8p),
+            _buf(speed, _u16p),
+            _buf(wheel, _u16p),
+            _buf(genes, _i16p),
+            _buf(out, _u16p),
+        )
         return out.astype(np.int32)
 
     def inputs_acc_batch(self, words: SensorWordsBatch, genomes_q14: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -131,9 +154,16 @@ class CFirmware:
         n, (ground, lateral, speed, wheel, genes) = self._batch_args(words, genomes_q14)
         inputs = np.empty((n, N_INPUTS), dtype="<i4")
         acc = np.empty((n, N_OUTPUTS), dtype="<i4")
-        self.lib.rfw_host_inputs_acc_batch(n, _buf(ground, _u16p), _buf(lateral, _u8p), _buf(speed, _u16p),
-                                           _buf(wheel, _u16p), _buf(genes, _i16p), _buf(inputs, _i32p),
-                                           _buf(acc, _i32p))
+        self.lib.rfw_host_inputs_acc_batch(
+            n,
+            _buf(ground, _u16p),
+            _buf(lateral, _u8p),
+            _buf(speed, _u16p),
+            _buf(wheel, _u16p),
+            _buf(genes, _i16p),
+            _buf(inputs, _i32p),
+            _buf(acc, _i32p),
+        )
         return inputs, acc
 
     def sigmoid_batch(self, x_q26: np.ndarray) -> np.ndarray:
@@ -156,11 +186,12 @@ class CFirmware:
         stride = max([len(i) for i in images] + [1])
         buf = np.zeros((len(images), stride), dtype=np.uint8)
         for r, img in enumerate(images):
-            buf[r, :len(img)] = np.frombuffer(img, dtype=np.uint8)
+            buf[r, : len(img)] = np.frombuffer(img, dtype=np.uint8)
         lens = np.array([len(i) for i in images], dtype=np.uintp)
         codes = np.empty(len(images), dtype="<i4")
-        self.lib.rfw_host_image_check_batch(len(images), stride, _buf(buf, _u8p), _buf(lens, _sizep),
-                                            _buf(codes, _i32p))
+        self.lib.rfw_host_image_check_batch(
+            len(images), stride, _buf(buf, _u8p), _buf(lens, _sizep), _buf(codes, _i32p)
+        )
         return codes
 
     def crc32(self, data: bytes, crc: int = 0) -> int:
@@ -186,8 +217,16 @@ class CFirmware:
         lateral = np.empty((count, N_LATERAL), dtype="u1")
         speed, wheel = np.empty(count, dtype="<u2"), np.empty(count, dtype="<u2")
         genes = np.empty((count, N_GENES), dtype="<i2")
-        self.lib.rfw_host_vectors(seed, first, count, _buf(ground, _u16p), _buf(lateral, _u8p), _buf(speed, _u16p),
-                                  _buf(wheel, _u16p), _buf(genes, _i16p))
+        self.lib.rfw_host_vectors(
+            seed,
+            first,
+            count,
+            _buf(ground, _u16p),
+            _buf(lateral, _u8p),
+            _buf(speed, _u16p),
+            _buf(wheel, _u16p),
+            _buf(genes, _i16p),
+        )
         return SensorWordsBatch(ground=ground, lateral=lateral, speed=speed, wheel=wheel), genes
 
     def vectors_digest(self, seed: int, first: int, count: int) -> int:

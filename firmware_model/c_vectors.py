@@ -50,15 +50,19 @@ def vectors(seed: int, first: int, count: int) -> tuple[SensorWordsBatch, np.nda
     g[:, THRESHOLD_GENE] = np.where(mode[:, THRESHOLD_GENE] == 0, np.where(t & 1, 16384, 0), t % 16385)
     genomes = g.astype(np.int16)
     thr = threshold_counts_batch(genomes).astype(np.int64).reshape(-1, 1)
-    hg, mg = h[:, N_GENES:N_GENES + N_GROUND], mode[:, N_GENES:N_GENES + N_GROUND]
+    hg, mg = h[:, N_GENES : N_GENES + N_GROUND], mode[:, N_GENES : N_GENES + N_GROUND]
     boundary = np.clip(thr - 1 + hg % 3, 0, ADC_MAX)
     ground = np.select([mg == 0, mg == 1, mg == 2], [0, boundary, ADC_MAX], hg % 4096)
     k = N_GENES + N_GROUND
-    lateral = h[:, k:k + N_LATERAL] & 1
+    lateral = h[:, k : k + N_LATERAL] & 1
     k += N_LATERAL
-    proprio = np.where(mode[:, k:k + 2] == 0, ADC_MAX, h[:, k:k + 2] % 4096)
-    words = SensorWordsBatch(ground=ground.astype(np.uint16), lateral=lateral.astype(np.uint8),
-                             speed=proprio[:, 0].astype(np.uint16), wheel=proprio[:, 1].astype(np.uint16))
+    proprio = np.where(mode[:, k : k + 2] == 0, ADC_MAX, h[:, k : k + 2] % 4096)
+    words = SensorWordsBatch(
+        ground=ground.astype(np.uint16),
+        lateral=lateral.astype(np.uint8),
+        speed=proprio[:, 0].astype(np.uint16),
+        wheel=proprio[:, 1].astype(np.uint16),
+    )
     return words, genomes
 
 

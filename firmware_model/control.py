@@ -10,10 +10,13 @@ once per sensor set. :func:`make_control_step` selects one by name
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from firmware_model.perceptron import SensorWords, controller_step, threshold_counts
+from firmware_model.errors import BadInputError
 from firmware_model.spec import THRESHOLD_GENE
+
+if TYPE_CHECKING:  # the CLI imports IMPLS for its choices: no numpy at its start-up
+    from firmware_model.perceptron import SensorWords
 
 IMPLS = ("python", "c")
 DEFAULT_IMPL = "python"
@@ -35,15 +38,18 @@ class PythonControlStep:
     name = "python"
 
     def __init__(self) -> None:
+        from firmware_model import perceptron
+
+        self._model = perceptron
         self._genome: tuple[int, ...] = ()
         self._thr = 0
 
     def activate(self, genome_q14: tuple[int, ...]) -> None:
         self._genome = tuple(int(g) for g in genome_q14)
-        self._thr = threshold_counts(self._genome[THRESHOLD_GENE])
+        self._thr = self._model.threshold_counts(self._genome[THRESHOLD_GENE])
 
     def step(self, words: SensorWords) -> tuple[int, int]:
-        return controller_step(words, self._genome, self._thr)
+        return self._model.controller_step(words, self._genome, self._thr)
 
 
 def make_control_step(impl: str = DEFAULT_IMPL) -> ControlStep:
@@ -54,4 +60,4 @@ def make_control_step(impl: str = DEFAULT_IMPL) -> ControlStep:
         from firmware_model.c_impl import CControlStep
 
         return CControlStep()
-    raise ValueError(f"unknown control-step implementation {impl!r} (choose from {', '.join(IMPLS)})")
+    raise BadInputError(f"unknown control-step implementation {impl!r} (choose from {', '.join(IMPLS)})")

@@ -131,8 +131,9 @@ RAM_C_LAYOUT: dict[str, tuple[str, int, int]] = {
 class Ecu:
     """The controller ECU; :meth:`step` is the per-cycle entry point."""
 
-    def __init__(self, flash: Flash | None = None, watchdog_cycles: int = WATCHDOG_CYCLES,
-                 control: ControlStep | None = None) -> None:
+    def __init__(
+        self, flash: Flash | None = None, watchdog_cycles: int = WATCHDOG_CYCLES, control: ControlStep | None = None
+    ) -> None:
         if watchdog_cycles < 1:
             raise ValueError("watchdog_cycles must be >= 1")
         #: the per-cycle control step (Python model by default, or the C firmware: firmware_model.control)

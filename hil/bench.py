@@ -39,7 +39,8 @@ from bus.messages import EcuStatus, decode_status
 from bus.spec import open_bus, parse_socketcand_url
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
-from firmware_model.ecu import EcuState, FaultCounters
+from firmware_model.control import DEFAULT_IMPL, make_control_step
+from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS
 from hil.child import child_command, read_outcome
@@ -116,7 +117,9 @@ class HilBench:
         trace: str | Path | None = None,
         firmware_process: bool | None = None,
         start_timeout_s: float = FIRMWARE_START_TIMEOUT_S,
+        firmware_impl: str = DEFAULT_IMPL,
     ) -> None:
+        self.firmware_impl = firmware_impl  #: the ECU's control step: "python" or "c" (firmware_model.control)
         self.spec = resolve_spec(bus_spec)  #: None: python-can's configuration, which the children read too
         self.virtual = self.spec is not None and (self.spec == "virtual" or self.spec.startswith("virtual:"))
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
@@ -184,9 +187,11 @@ class HilBench:
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
         if self.firmware_process:
-            self.firmware = spawn(child_command("firmware", {"bus": self.spec}), stdout=subprocess.DEVNULL)
+            job = {"bus": self.spec, "impl": self.firmware_impl}
+            self.firmware = spawn(child_command("firmware", job), stdout=subprocess.DEVNULL)
         else:
-            self.node = EcuNode(self.open_bus()).start()
+            ecu = Ecu(control=make_control_step(self.firmware_impl))
+            self.node = EcuNode(self.open_bus(), ecu=ecu).start()
         self.wait_for_heartbeat(self.start_timeout_s)
 
     def close(self) -> None:
@@ -287,10 +292,11 @@ def run_hil(
     plant_process: bool | None = None,
     plant_options: PlantOptions | None = None,
     start_cycle: int = 0,
+    firmware_impl: str = DEFAULT_IMPL,
 ) -> HilRun:
     """The one-command bench: start, upload, run the trials, read the ECU, stop everything."""
     image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
-    with HilBench(bus_spec, trace=trace) as bench:
+    with HilBench(bus_spec, trace=trace, firmware_impl=firmware_impl) as bench:
         in_process = bench.virtual if plant_process is None else not plant_process
         bench.next_cycle = start_cycle
         upload = bench.upload(image)

@@ -84,10 +84,13 @@ def _broker(args: Mapping[str, Any]) -> JobResult:
 
 def _firmware(args: Mapping[str, Any]) -> JobResult:
     from bus.spec import open_bus
+    from firmware_model.control import DEFAULT_IMPL, make_control_step
+    from firmware_model.ecu import Ecu
     from hil.ecu_node import EcuNode, run_until_failed
 
+    control = make_control_step(str(args.get("impl", DEFAULT_IMPL)))  # CBuildError: a BadInputError
     bus = open_bus(args.get("bus"))
-    node = EcuNode(bus)
+    node = EcuNode(bus, ecu=Ecu(control=control))
     try:
         node.start()
         run_until_failed(node)

@@ -14,6 +14,7 @@ import pytest
 
 from firmware_model import c_header, c_vectors, genome, perceptron, sigmoid, spec
 from firmware_model.c_build import CBuildError, build_host_library, host_compiler
+from firmware_model.errors import BadInputError
 from firmware_model.uds_server import _VERIFY_CODE
 
 pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compiler (cc/gcc or $CC) on PATH")
@@ -28,13 +29,14 @@ def cfw(tmp_path_factory):
 
 def test_generated_header_is_current():
     assert c_header.HEADER_PATH.read_text() == c_header.render_header(), (
-        "firmware_model/c/rfw_spec.h is stale: run `rover firmware export-c`")
+        "firmware_model/c/rfw_spec.h is stale: run `rover firmware export-c`"
+    )
 
 
 def test_header_carries_the_model_lut_and_constants():
     text = c_header.render_header()
-    lut = text[text.index("RFW_SIGMOID_LUT_Q15_INIT"):]
-    values = [int(v.strip().rstrip("u")) for v in lut[lut.index("{") + 1:lut.index("}")].replace("\\", "").split(",")]
+    lut = text[text.index("RFW_SIGMOID_LUT_Q15_INIT") :]
+    values = [int(v.strip().rstrip("u")) for v in lut[lut.index("{") + 1 : lut.index("}")].replace("\\", "").split(",")]
     assert tuple(values) == sigmoid.SIGMOID_LUT_Q15
     assert f"#define RFW_N_GENES {spec.N_GENES} " in text
     assert f"#define RFW_IMAGE_SIZE {genome.IMAGE_SIZE} " in text
@@ -58,8 +60,9 @@ def test_million_vectors_bit_exact_with_batch_model(cfw):
     n_total, chunk = 1_000_000, 250_000
     for first in range(0, n_total, chunk):
         words, genomes = cfw.vectors(seed=20261216, first=first, count=chunk)
-        assert np.array_equal(cfw.controller_step_batch(words, genomes),
-                              perceptron.controller_step_batch(words, genomes)), f"chunk at {first}"
+        assert np.array_equal(
+            cfw.controller_step_batch(words, genomes), perceptron.controller_step_batch(words, genomes)
+        ), f"chunk at {first}"
 
 
 def test_c_and_python_vector_streams_agree(cfw):
@@ -80,24 +83,34 @@ def test_independent_random_cases_inputs_accumulators_and_scalar_form(cfw):
     n = 200_000
     genomes = genome.quantize(genome.random_genes(rng, n))
     words = perceptron.SensorWordsBatch(
-        ground=rng.integers(0, spec.ADC_MAX + 1, (n, spec.N_GROUND)), lateral=rng.integers(0, 2, (n, spec.N_LATERAL)),
-        speed=rng.integers(0, spec.ADC_MAX + 1, n), wheel=rng.integers(0, spec.ADC_MAX + 1, n))
+        ground=rng.integers(0, spec.ADC_MAX + 1, (n, spec.N_GROUND)),
+        lateral=rng.integers(0, 2, (n, spec.N_LATERAL)),
+        speed=rng.integers(0, spec.ADC_MAX + 1, n),
+        wheel=rng.integers(0, spec.ADC_MAX + 1, n),
+    )
     x_c, acc_c = cfw.inputs_acc_batch(words, genomes)
     x_p, acc_p = _python_inputs_acc(words, genomes)
     assert np.array_equal(x_c, x_p) and np.array_equal(acc_c, acc_p)
     motors = cfw.controller_step_batch(words, genomes)
     assert np.array_equal(motors, perceptron.controller_step_batch(words, genomes))
     for r in range(0, n, n // 2000):  # the scalar model (Python ints) on a sample, and C's scalar entry point
-        w = perceptron.SensorWords(tuple(int(v) for v in words.ground[r]), tuple(int(v) for v in words.lateral[r]),
-                                   int(words.speed[r]), int(words.wheel[r]))
+        w = perceptron.SensorWords(
+            tuple(int(v) for v in words.ground[r]),
+            tuple(int(v) for v in words.lateral[r]),
+            int(words.speed[r]),
+            int(words.wheel[r]),
+        )
         expect = perceptron.controller_step(w, genomes[r])
         assert cfw.controller_step(w, genomes[r]) == expect == tuple(motors[r])
 
 
 def _uniform(n: int, ground: int, lateral: int, proprio: int) -> perceptron.SensorWordsBatch:
-    return perceptron.SensorWordsBatch(ground=np.full((n, spec.N_GROUND), ground),
-                                       lateral=np.full((n, spec.N_LATERAL), lateral),
-                                       speed=np.full(n, proprio), wheel=np.full(n, proprio))
+    return perceptron.SensorWordsBatch(
+        ground=np.full((n, spec.N_GROUND), ground),
+        lateral=np.full((n, spec.N_LATERAL), lateral),
+        speed=np.full(n, proprio),
+        wheel=np.full(n, proprio),
+    )
 
 
 def test_worst_case_accumulators_of_both_signs(cfw):
@@ -105,8 +118,8 @@ def test_worst_case_accumulators_of_both_signs(cfw):
     g = np.zeros((2, spec.N_GENES), dtype=np.int16)
     for j in range(spec.N_OUTPUTS):
         base = j * spec.GENES_PER_NEURON
-        g[0, base:base + spec.N_INPUTS], g[0, base + spec.N_INPUTS] = one, -one  # every term +2**26 (or nearly)
-        g[1, base:base + spec.N_INPUTS], g[1, base + spec.N_INPUTS] = -one, one
+        g[0, base : base + spec.N_INPUTS], g[0, base + spec.N_INPUTS] = one, -one  # every term +2**26 (or nearly)
+        g[1, base : base + spec.N_INPUTS], g[1, base + spec.N_INPUTS] = -one, one
     words = _uniform(2, ground=0, lateral=1, proprio=spec.ADC_MAX)  # holes: every ground input active
     _, acc_c = cfw.inputs_acc_batch(words, g)
     _, acc_p = _python_inputs_acc(words, g)
@@ -115,15 +128,34 @@ def test_worst_case_accumulators_of_both_signs(cfw):
     assert acc_c.tolist() == acc_p.tolist() == [[worst, worst], [-worst, -worst]]
     assert bound < 2**31
     top, bottom = sigmoid.SIGMOID_LUT_Q15[-1], sigmoid.SIGMOID_LUT_Q15[0]  # both saturate the LUT
-    assert cfw.controller_step_batch(words, g).tolist() == perceptron.controller_step_batch(words, g).tolist() == [
-        [top, top], [bottom, bottom]]
+    assert (
+        cfw.controller_step_batch(words, g).tolist()
+        == perceptron.controller_step_batch(words, g).tolist()
+        == [[top, top], [bottom, bottom]]
+    )
 
 
 def test_sigmoid_sweep_and_saturation(cfw):
     lo, hi = sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26
     sweep = np.arange(lo - (1 << 26), hi + (1 << 26), 97, dtype=np.int64)  # every LUT interval, odd stride
-    edges = np.array([spec.INT32_MIN, spec.INT32_MIN + 1, lo - 1, lo, lo + 1, -1, 0, 1, hi - 1, hi, hi + 1,
-                      spec.INT32_MAX - 1, spec.INT32_MAX], dtype=np.int64)
+    edges = np.array(
+        [
+            spec.INT32_MIN,
+            spec.INT32_MIN + 1,
+            lo - 1,
+            lo,
+            lo + 1,
+            -1,
+            0,
+            1,
+            hi - 1,
+            hi,
+            hi + 1,
+            spec.INT32_MAX - 1,
+            spec.INT32_MAX,
+        ],
+        dtype=np.int64,
+    )
     x = np.concatenate([sweep, edges]).astype(np.int32)
     y = cfw.sigmoid_batch(x)
     assert np.array_equal(y, sigmoid.sigmoid_q26_to_q15_batch(x))
@@ -136,7 +168,8 @@ def test_every_threshold_and_ground_count_boundary(cfw):
     t_q14 = np.arange(0, spec.WEIGHT_ONE + 1)  # every threshold gene, 0 and 1.0 included
     thr_c = np.array([cfw.threshold_counts(int(t)) for t in t_q14[::41]] + [cfw.threshold_counts(16384)])
     thr_p = perceptron.threshold_counts_batch(
-        np.pad(np.concatenate([t_q14[::41], [16384]]).reshape(-1, 1), ((0, 0), (spec.THRESHOLD_GENE, 0))))
+        np.pad(np.concatenate([t_q14[::41], [16384]]).reshape(-1, 1), ((0, 0), (spec.THRESHOLD_GENE, 0)))
+    )
     assert np.array_equal(thr_c, thr_p) and thr_c[0] == 0 and thr_c[-1] == spec.ADC_MAX
     n = t_q14.size
     genomes = np.zeros((n, spec.N_GENES), dtype=np.int16)
@@ -145,13 +178,17 @@ def test_every_threshold_and_ground_count_boundary(cfw):
     offsets = np.array([-2, -1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9])  # 12 ground sensors: t-2 .. t+9
     ground = np.clip(thr.reshape(-1, 1) + offsets, 0, spec.ADC_MAX)
     ground[::7, 0], ground[1::7, 11] = 0, 1  # holes and the smallest return
-    words = perceptron.SensorWordsBatch(ground=ground, lateral=np.zeros((n, spec.N_LATERAL), dtype=np.int64),
-                                        speed=np.zeros(n), wheel=np.full(n, spec.ADC_MAX))
+    words = perceptron.SensorWordsBatch(
+        ground=ground,
+        lateral=np.zeros((n, spec.N_LATERAL), dtype=np.int64),
+        speed=np.zeros(n),
+        wheel=np.full(n, spec.ADC_MAX),
+    )
     x_c, _ = cfw.inputs_acc_batch(words, genomes)
     x_p, _ = _python_inputs_acc(words, genomes)
     assert np.array_equal(x_c, x_p)
-    assert (x_c[0, :spec.N_GROUND] == spec.INPUT_ONE).all()  # threshold 0: every count is active
-    assert x_c[-1, :spec.N_GROUND].tolist() == [spec.INPUT_ONE if c in (0, spec.ADC_MAX) else 0 for c in ground[-1]]
+    assert (x_c[0, : spec.N_GROUND] == spec.INPUT_ONE).all()  # threshold 0: every count is active
+    assert x_c[-1, : spec.N_GROUND].tolist() == [spec.INPUT_ONE if c in (0, spec.ADC_MAX) else 0 for c in ground[-1]]
 
 
 # --- genome images --------------------------------------------------------------------------------------
@@ -179,9 +216,9 @@ def _malformed_images(rng: np.random.Generator) -> list[bytes]:
     for k in range(spec.N_GENES):  # each gene just outside its range, CRC made right
         lo, hi = int(genome.GENE_MIN_Q14[k]), int(genome.GENE_MAX_Q14[k])
         for v in (lo - 1, hi + 1, -32768, 32767):
-            out.append(_recrc(body[:8 + 2 * k] + struct.pack("<h", v) + body[10 + 2 * k:]))
-        out.append(_recrc(body[:8 + 2 * k] + struct.pack("<h", lo) + body[10 + 2 * k:]))  # the ends are valid
-    flips = [bytes(good[:i]) + bytes([good[i] ^ (1 << b)]) + good[i + 1:] for i in range(len(good)) for b in range(8)]
+            out.append(_recrc(body[: 8 + 2 * k] + struct.pack("<h", v) + body[10 + 2 * k :]))
+        out.append(_recrc(body[: 8 + 2 * k] + struct.pack("<h", lo) + body[10 + 2 * k :]))  # the ends are valid
+    flips = [bytes(good[:i]) + bytes([good[i] ^ (1 << b)]) + good[i + 1 :] for i in range(len(good)) for b in range(8)]
     out += flips + [_recrc(f[:-4]) for f in flips]  # every single bit flip, as sent and with the CRC recomputed
     return out
 
@@ -233,9 +270,12 @@ def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
     cycle, answers = 0, [[], []]
     for k in range(3000):
         cycle += int(rng.choice([1, 0, 2, 5], p=[0.97, 0.01, 0.01, 0.01]))  # repeats, gaps, watchdog trips
-        words = perceptron.SensorWords(tuple(int(x) for x in rng.integers(0, 4096, 12)),
-                                       tuple(int(x) for x in rng.integers(0, 2, 6)), int(rng.integers(0, 4096)),
-                                       int(rng.integers(0, 4096)))
+        words = perceptron.SensorWords(
+            tuple(int(x) for x in rng.integers(0, 4096, 12)),
+            tuple(int(x) for x in rng.integers(0, 2, 6)),
+            int(rng.integers(0, 4096)),
+            int(rng.integers(0, 4096)),
+        )
         for e, out in zip(ecus, answers, strict=True):
             out.append(e.step(cycle, words))
             if k % 100 == 99:
@@ -246,5 +286,5 @@ def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
     assert (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL) in answers[0]  # SAFE_STOP after a watchdog trip
     assert ecus[0].faults.as_dict() == ecus[1].faults.as_dict()
     assert make_control_step("python").name == "python" and make_control_step("c").name == "c"
-    with pytest.raises(ValueError, match="unknown control-step"):
+    with pytest.raises(BadInputError, match="unknown control-step"):
         make_control_step("verilog")

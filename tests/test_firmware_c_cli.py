@@ -62,11 +62,19 @@ def test_exported_project_builds_and_runs_the_genome_bit_exact(tmp_path):
     assert "const uint8_t rfw_genome_image[RFW_IMAGE_SIZE]" in (out / "rfw_genome_image.c").read_text()
     assert "arm-none-eabi-gcc" in (out / "README.md").read_text()
     rng = np.random.default_rng(22)
-    cases = [perceptron.SensorWords(tuple(int(x) for x in rng.integers(0, 4096, 12)),
-                                    tuple(int(x) for x in rng.integers(0, 2, 6)), int(rng.integers(0, 4096)),
-                                    int(rng.integers(0, 4096))) for _ in range(50)]
-    init = ",".join(f"{{{{{','.join(map(str, w.ground))}}},{{{','.join(map(str, w.lateral))}}},{w.speed}u,{w.wheel}u}}"
-                    for w in cases)
+    cases = [
+        perceptron.SensorWords(
+            tuple(int(x) for x in rng.integers(0, 4096, 12)),
+            tuple(int(x) for x in rng.integers(0, 2, 6)),
+            int(rng.integers(0, 4096)),
+            int(rng.integers(0, 4096)),
+        )
+        for _ in range(50)
+    ]
+    init = ",".join(
+        f"{{{{{','.join(map(str, w.ground))}}},{{{','.join(map(str, w.lateral))}}},{w.speed}u,{w.wheel}u}}"
+        for w in cases
+    )
     (tmp_path / "driver.c").write_text(_DRIVER % init)
     cc = host_compiler()
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wconversion", "-Werror", f"-I{out}"]
@@ -82,8 +90,10 @@ def test_exported_project_builds_and_runs_the_genome_bit_exact(tmp_path):
 
 
 def test_export_bad_input_is_one_line_exit_2(tmp_path):
-    for args in (["firmware", "export", str(tmp_path / "missing.json"), "--out", str(tmp_path / "o")],
-                 ["firmware", "emulate", "--count", "0"]):
+    for args in (
+        ["firmware", "export", str(tmp_path / "missing.json"), "--out", str(tmp_path / "o")],
+        ["firmware", "emulate", "--count", "0"],
+    ):
         r = _rover(*args)
         assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.startswith("rover: error:"), r.stderr
         assert len(r.stderr.strip().splitlines()) == 1

@@ -41,8 +41,9 @@ def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
     assert size["text"] > LUT_SIZE * 2  # code + the sigmoid table in flash
     run = subprocess.run([c_build.ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
     undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip() and not ln.endswith(":")}
-    run = subprocess.run([c_build.ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True,
-                         check=True)
+    run = subprocess.run(
+        [c_build.ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True, check=True
+    )
     undefined -= {ln.split()[-1] for ln in run.stdout.splitlines() if len(ln.split()) == 3}  # each other's
     assert undefined <= {"memcpy", "memset"}, undefined  # no soft-float (__aeabi_f*/d*), no malloc, no printf
     os_ = c_build.arm_size(c_build.build_arm_objects("-Os"))
@@ -54,8 +55,11 @@ def test_emulated_mcu_digest_equals_the_python_model():
     seed, count = 0xC0FFEE, 100_000
     got = c_emulate.run_digest(seed, count)
     words, genomes = c_vectors.vectors(seed, 0, count)
-    assert got == {"seed": seed, "count": count,
-                   "crc": c_vectors.digest(perceptron.controller_step_batch(words, genomes))}
+    assert got == {
+        "seed": seed,
+        "count": count,
+        "crc": c_vectors.digest(perceptron.controller_step_batch(words, genomes)),
+    }
 
 
 @needs_qemu
@@ -69,5 +73,5 @@ def test_instructions_per_control_step_are_counted():
 def test_emulation_reports_what_is_missing(monkeypatch):
     monkeypatch.setattr(c_emulate.shutil, "which", lambda name: None)
     assert "qemu-system-arm not on PATH" in (c_emulate.qemu_missing() or "")
-    with pytest.raises(c_emulate.EmulationError, match="not on PATH"):
+    with pytest.raises(c_build.CBuildError, match="not on PATH"):
         c_emulate.run_digest(1, 1)

@@ -43,8 +43,10 @@ def _info(args: argparse.Namespace) -> int:
 
 def _print_c_footprint(c: dict) -> None:
     counted = c["counted"]
-    print(f"C firmware for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
-          f"RAM {counted['ram']} B):")
+    print(
+        f"C firmware for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
+        f"RAM {counted['ram']} B):"
+    )
     if c["compiled"] is None:
         print(f"  not built: {c['missing']}")
         return

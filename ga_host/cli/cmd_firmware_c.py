@@ -65,29 +65,46 @@ def _emulate(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from exc
     words, genomes = c_vectors.vectors(seed, 0, args.count)
     model = c_vectors.digest(perceptron.controller_step_batch(words, genomes))
-    out = {"seed": seed, "count": args.count, "mcu_crc": f"{mcu['crc']:08X}", "model_crc": f"{model:08X}",
-           "equal": mcu["crc"] == model, "instructions_per_step": insns, "machine": c_emulate.MACHINE}
+    out = {
+        "seed": seed,
+        "count": args.count,
+        "mcu_crc": f"{mcu['crc']:08X}",
+        "model_crc": f"{model:08X}",
+        "equal": mcu["crc"] == model,
+        "instructions_per_step": insns,
+        "machine": c_emulate.MACHINE,
+    }
     if args.json:
         print_json(out)
     else:
-        print(f"{c_emulate.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
-              f"model digest {out['model_crc']}: {'equal' if out['equal'] else 'DIFFERENT'}")
-        print(f"instructions per control step ({insns['steps']} steps): min {insns['min']}, "
-              f"mean {insns['mean']:.1f}, max {insns['max']}")
+        print(
+            f"{c_emulate.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
+            f"model digest {out['model_crc']}: {'equal' if out['equal'] else 'DIFFERENT'}"
+        )
+        print(
+            f"instructions per control step ({insns['steps']} steps): min {insns['min']}, "
+            f"mean {insns['mean']:.1f}, max {insns['max']}"
+        )
     return 0 if out["equal"] else 1
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)",
-                    _export_c)
+    p = reg.command(
+        "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
+    )
     p.add_argument("--out", help="file or directory (default: the committed firmware_model/c/rfw_spec.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
-    p = reg.command("firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project",
-                    _export)
+    p = reg.command(
+        "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
+    )
     p.add_argument("genome", help="JSON genome file or binary image")
     p.add_argument("--out", required=True, help="directory to write (created)")
-    p = reg.command("firmware", "emulate", "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, "
-                    "instructions per step", _emulate)
+    p = reg.command(
+        "firmware",
+        "emulate",
+        "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, instructions per step",
+        _emulate,
+    )
     p.add_argument("--seed", type=int, default=1, help="test-vector stream seed (default 1)")
     p.add_argument("--count", type=int, default=100_000, help="test vectors (default 100000)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

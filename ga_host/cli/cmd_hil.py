@@ -17,6 +17,7 @@ import logging
 import sys
 from typing import TYPE_CHECKING
 
+from firmware_model.control import DEFAULT_IMPL, IMPLS
 from ga_host.cli.common import add_trial_args, bus_arg, check_trace_file, load_genome, trial_spec
 from ga_host.cli.registry import Registry, UserError, print_json
 
@@ -68,17 +69,21 @@ def _plant_options(args: argparse.Namespace) -> PlantOptions:
 
 # --- rover firmware run -------------------------------------------------------------------------
 def _firmware_run(args: argparse.Namespace) -> int:
+    from firmware_model.control import make_control_step
+    from firmware_model.ecu import Ecu
     from hil.ecu_node import EcuNode, run_until_failed
     from hil.processes import terminate_as_interrupt
 
     terminate_as_interrupt()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
     bus = _open(args.bus)
-    node = EcuNode(bus)
+    node = EcuNode(bus, ecu=Ecu(control=control))
     try:
         node.start()
         print(
-            f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name} (Ctrl-C stops)",
+            f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name}, "
+            f"{args.impl} control step (Ctrl-C stops)",
             file=sys.stderr,
             flush=True,
         )
@@ -159,8 +164,20 @@ def _hil(args: argparse.Namespace) -> int:
         if not args.trace.lower().endswith(TRACE_SUFFIXES):
             raise UserError(f"--trace {args.trace}: use one of {', '.join(TRACE_SUFFIXES)}")
     genes = load_genome(args.genome)
+    if args.firmware_impl != "python":
+        from firmware_model.control import make_control_step
+
+        make_control_step(args.firmware_impl)  # build (or find) the C firmware here: CBuildError (2), one line
     # BusSpecError (2), HilError (1: upload refused, a process failed), LoopLostError (3): one line each
-    run = run_hil(genes, args.bus, spec, trace=args.trace, plant_options=options, start_cycle=args.start_cycle)
+    run = run_hil(
+        genes,
+        args.bus,
+        spec,
+        trace=args.trace,
+        plant_options=options,
+        start_cycle=args.start_cycle,
+        firmware_impl=args.firmware_impl,
+    )
     extra = {"trace": args.trace} if args.trace else {}
     out = run.to_json(spec, genome=args.genome, threshold_q14=int(genes[-1]), **extra)
     injected = args.drop_rate > 0 or args.corrupt_rate > 0
@@ -227,6 +244,12 @@ def register(reg: Registry) -> None:
         _firmware_run,
     )
     bus_arg(p)
+    p.add_argument(
+        "--impl",
+        choices=IMPLS,
+        default=DEFAULT_IMPL,
+        help="control step: python (the model, default) or c (the C firmware, host-built)",
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     p = reg.command(
         "plant",
@@ -249,6 +272,12 @@ def register(reg: Registry) -> None:
     bus_arg(p)
     _trial_args(p)
     p.add_argument("--trace", metavar="FILE", help="record every frame (.log candump, .asc, .blf)")
+    p.add_argument(
+        "--firmware-impl",
+        choices=IMPLS,
+        default=DEFAULT_IMPL,
+        help="the ECU's control step: python (default) or c (the C firmware, host-built)",
+    )
     p = reg.command(
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
