@@ -36,8 +36,8 @@ def mix32(x: np.ndarray) -> np.ndarray:
 
 def vector_hashes(seed: int, first: int, count: int) -> np.ndarray:
     """(count, 64) uint32: hash word k of vectors first .. first+count-1."""
-    n = np.arange(first, first + count, dtype=np.uint64).reshape(-1, 1)
-    ctr = ((n * WORDS_PER_VECTOR + np.arange(WORDS_PER_VECTOR, dtype=np.uint64)) & 0xFFFFFFFF).astype(np.uint32)
+    ctr64 = np.arange(first * WORDS_PER_VECTOR, (first + count) * WORDS_PER_VECTOR, dtype=np.uint64)  # 64 n + k
+    ctr = np.bitwise_and(ctr64, np.uint64(0xFFFFFFFF)).astype(np.uint32).reshape(count, WORDS_PER_VECTOR)
     return mix32(np.uint32(seed) ^ mix32(ctr))
 
 
