@@ -2,12 +2,13 @@
 
 :func:`run_digest` boots the image of :func:`c_build.build_qemu_image` with
 ``qemu-system-arm -M mps2-an386 -nographic -semihosting`` and reads the
-``rfw-digest`` line it prints over semihosting. :func:`step_instructions`
+``rfw-digest`` line it prints over semihosting. :func:`instruction_counts`
 counts the Thumb instructions the control step executes: QEMU translates one
 instruction per block (``-singlestep``, or ``one-insn-per-tb`` from QEMU 8.1)
 and logs every executed block with its symbol (``-d exec,nochain``); the
-instructions inside ``rfw_control_step`` and its callees, between entries,
-are one step each. QEMU models no pipeline, so these are instructions, not cycles.
+instructions inside ``rfw_control_step`` and its callees from one entry to
+the return are one step (likewise one genome activation, ``rfw_slots_activate``).
+QEMU models no pipeline, so these are instructions, not cycles.
 """
 
 from __future__ import annotations
@@ -23,9 +24,25 @@ from firmware_model.errors import CheckFailedError
 
 QEMU = "qemu-system-arm"
 MACHINE = "mps2-an386"
-#: the functions one control step runs in (callees included, in case the compiler keeps them out of line)
-STEP_FUNCTIONS = frozenset({"rfw_control_step", "rfw_inputs_q12", "rfw_neuron_acc_q26", "rfw_sigmoid_q26_to_q15"})
-_DIGEST = re.compile(r"rfw-digest seed=([0-9a-f]{8}) count=([0-9a-f]{8}) crc=([0-9a-f]{8})")
+#: entry function -> the functions a call of it runs in (callees included, should the compiler keep them out of line)
+COUNTED_CALLS: dict[str, frozenset[str]] = {
+    "rfw_control_step": frozenset(
+        {"rfw_control_step", "rfw_inputs_q12", "rfw_neuron_acc_q26", "rfw_sigmoid_q26_to_q15"}
+    ),
+    "rfw_slots_activate": frozenset(
+        {
+            "rfw_slots_activate",
+            "rfw_image_check",
+            "rfw_crc32_update",
+            "read_u16le",
+            "read_u32le",
+            "rfw_genome_prepare",
+            "rfw_threshold_counts",
+            "memcpy",
+        }
+    ),
+}
+_DIGEST = re.compile(r"rfw-digest seed=([0-9a-f]{8}) count=([0-9a-f]{8}) crc=([0-9a-f]{8}) verify=([0-9a-f]{8})")
 
 
 class EmulationError(CheckFailedError):
@@ -73,7 +90,8 @@ def _run(cmd: list[str], timeout_s: float) -> str:
 
 
 def run_digest(seed: int, count: int, timeout_s: float = 120.0) -> dict[str, int]:
-    """Boot the test image for ``count`` vectors of ``seed`` -> {"seed", "count", "crc"} as the MCU printed them."""
+    """Boot the test image for ``count`` vectors of ``seed`` -> {"seed", "count", "crc", "verify"} as the MCU
+    printed them (verify: the slots' result for vector 0's genome as an image, 0 = activated)."""
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
@@ -81,37 +99,54 @@ def run_digest(seed: int, count: int, timeout_s: float = 120.0) -> dict[str, int
     m = _DIGEST.search(out)
     if m is None:
         raise EmulationError(f"no digest line in the emulator output: {out.strip()[:400]!r}")
-    return {"seed": int(m.group(1), 16), "count": int(m.group(2), 16), "crc": int(m.group(3), 16)}
+    return {
+        "seed": int(m.group(1), 16),
+        "count": int(m.group(2), 16),
+        "crc": int(m.group(3), 16),
+        "verify": int(m.group(4), 16),
+    }
 
 
-def step_instructions(count: int = 200, seed: int = 1, timeout_s: float = 120.0) -> dict[str, float]:
-    """Instructions per control step on the emulated Cortex-M4 over ``count`` vectors: min, mean, max."""
+def _count_calls(log: Path, entry: str, group: frozenset[str]) -> list[int]:
+    """Instructions of each call of ``entry``: runs of executed blocks inside ``group`` that begin at ``entry``."""
+    calls: list[int] = []
+    current: int | None = None  #: instructions of the call in progress, None outside one
+    with log.open() as fh:
+        for line in fh:
+            if not line.startswith("Trace"):
+                continue
+            name = line.rsplit(maxsplit=1)[-1]
+            if current is not None and name in group:
+                current += 1
+                continue
+            if current is not None:
+                calls.append(current)
+                current = None
+            if name == entry:
+                current = 1
+    if current is not None:
+        calls.append(current)
+    return calls
+
+
+def instruction_counts(count: int = 200, seed: int = 1, timeout_s: float = 120.0) -> dict[str, dict[str, float]]:
+    """Instructions per call on the emulated Cortex-M4, for each of :data:`COUNTED_CALLS`: calls, min, mean, max.
+
+    ``count`` test vectors give ``count`` control steps; the image runs one genome activation.
+    """
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
     one_insn = ["-accel", "tcg,one-insn-per-tb=on"] if _qemu_version() >= (8, 1) else ["-singlestep"]
+    out: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="rfw-qemu-") as tmp:
         log = Path(tmp) / "exec.log"
         _run([*qemu_command(build_qemu_image(seed, count)), *one_insn, "-d", "exec,nochain", "-D", str(log)], timeout_s)
-        steps, current, inside = [], 0, False
-        with log.open() as fh:
-            for line in fh:
-                if not line.startswith("Trace"):
-                    continue
-                name = line.rsplit(maxsplit=1)[-1]
-                if name in STEP_FUNCTIONS:
-                    if name == "rfw_control_step" and not inside and current:
-                        steps.append(current)
-                        current = 0
-                    current += 1
-                    inside = True
-                else:
-                    if inside and name != "rfw_control_step":
-                        steps.append(current)
-                        current = 0
-                    inside = False
-        if current:
-            steps.append(current)
-    if len(steps) != count:
-        raise EmulationError(f"found {len(steps)} control steps in the execution log, expected {count}")
-    return {"steps": len(steps), "min": min(steps), "mean": sum(steps) / len(steps), "max": max(steps)}
+        for entry, group in COUNTED_CALLS.items():
+            calls = _count_calls(log, entry, group)
+            if not calls:
+                raise EmulationError(f"no call of {entry} in the execution log")
+            out[entry] = {"calls": len(calls), "min": min(calls), "mean": sum(calls) / len(calls), "max": max(calls)}
+    if out["rfw_control_step"]["calls"] != count:
+        raise EmulationError(f"found {out['rfw_control_step']['calls']} control steps in the log, expected {count}")
+    return out

@@ -124,4 +124,5 @@ def test_emulate_cli_equal_digest():
     r = _rover("firmware", "emulate", "--count", "2000", "--seed", "9", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["equal"] and out["mcu_crc"] == out["model_crc"] and out["instructions_per_step"]["steps"] == 200
+    assert out["equal"] and out["mcu_crc"] == out["model_crc"] and out["image_verify"] == 0
+    assert out["instructions"]["rfw_control_step"]["calls"] == 200

@@ -58,16 +58,19 @@ def test_emulated_mcu_digest_equals_the_python_model():
     assert got == {
         "seed": seed,
         "count": count,
+        "verify": 0,
         "crc": c_vectors.digest(perceptron.controller_step_batch(words, genomes)),
     }
 
 
 @needs_qemu
 def test_instructions_per_control_step_are_counted():
-    counted = c_emulate.step_instructions(count=50)
-    assert counted["steps"] == 50
+    counted = c_emulate.instruction_counts(count=50)
+    step, activate = counted["rfw_control_step"], counted["rfw_slots_activate"]
+    assert step["calls"] == 50 and activate["calls"] == 1
     # at least one instruction per multiply-accumulate (2 x 21), and the step has no loop of unknown length
-    assert 2 * 21 <= counted["min"] <= counted["mean"] <= counted["max"] < 2000
+    assert 2 * 21 <= step["min"] <= step["mean"] <= step["max"] < 2000
+    assert activate["min"] > 94 * 8  # the bitwise CRC32 alone: at least one instruction per bit of 94 bytes
 
 
 def test_emulation_reports_what_is_missing(monkeypatch):

@@ -58,11 +58,9 @@ def _emulate(args: argparse.Namespace) -> int:
     if missing:
         raise UserError(f"cannot emulate: {missing}")
     seed = args.seed & 0xFFFFFFFF
-    try:
-        mcu = c_emulate.run_digest(seed, args.count)
-        insns = c_emulate.step_instructions(min(args.count, 200), seed)
-    except c_emulate.EmulationError as exc:
-        raise UserError(str(exc)) from exc
+    # EmulationError (a CheckFailedError, exit 1): QEMU failed, timed out or printed no digest
+    mcu = c_emulate.run_digest(seed, args.count)
+    insns = c_emulate.instruction_counts(min(args.count, 200), seed)
     words, genomes = c_vectors.vectors(seed, 0, args.count)
     model = c_vectors.digest(perceptron.controller_step_batch(words, genomes))
     out = {
@@ -71,7 +69,8 @@ def _emulate(args: argparse.Namespace) -> int:
         "mcu_crc": f"{mcu['crc']:08X}",
         "model_crc": f"{model:08X}",
         "equal": mcu["crc"] == model,
-        "instructions_per_step": insns,
+        "image_verify": mcu["verify"],
+        "instructions": insns,
         "machine": c_emulate.MACHINE,
     }
     if args.json:
@@ -81,11 +80,13 @@ def _emulate(args: argparse.Namespace) -> int:
             f"{c_emulate.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
             f"model digest {out['model_crc']}: {'equal' if out['equal'] else 'DIFFERENT'}"
         )
-        print(
-            f"instructions per control step ({insns['steps']} steps): min {insns['min']}, "
-            f"mean {insns['mean']:.1f}, max {insns['max']}"
-        )
-    return 0 if out["equal"] else 1
+        verdict = "activated" if mcu["verify"] == 0 else "refused"
+        print(f"image of vector 0's genome: verify {mcu['verify']} ({verdict})")
+        for entry, c in insns.items():
+            print(
+                f"instructions per {entry} ({c['calls']} calls): min {c['min']}, mean {c['mean']:.1f}, max {c['max']}"
+            )
+    return 0 if out["equal"] and mcu["verify"] == 0 else 1
 
 
 def register(reg: Registry) -> None:
