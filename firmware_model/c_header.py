@@ -20,11 +20,12 @@ C_DIR = Path(__file__).resolve().parent / "c"
 HEADER_NAME = "rfw_spec.h"
 HEADER_PATH = C_DIR / HEADER_NAME
 
-#: (C name, value, comment) of every integer constant the C sources use
+#: C names of the DID 0xF1A3 verification results, in the order of ``uds_server.VERIFY_RESULTS``
 _VERIFY_C_NAMES = ("OK", "LENGTH", "MAGIC", "VERSION", "CRC", "GENE_RANGE", "OTHER")
 
 
 def _constants() -> list[tuple[str, int, str]]:
+    """(C name, value, comment) of every integer constant the C sources use."""
     magic = int.from_bytes(spec.GENOME_MAGIC, "little")
     return [
         ("RFW_N_GROUND", spec.N_GROUND, "ground IR sensors"),
