@@ -78,3 +78,12 @@ def test_emulation_reports_what_is_missing(monkeypatch):
     assert "qemu-system-arm not on PATH" in (c_emulate.qemu_missing() or "")
     with pytest.raises(c_build.CBuildError, match="not on PATH"):
         c_emulate.run_digest(1, 1)
+
+
+def test_footprint_says_why_when_the_toolchain_is_missing(monkeypatch):
+    from firmware_model import c_footprint
+
+    monkeypatch.setattr(c_footprint, "arm_toolchain_missing", lambda: "arm-none-eabi-gcc not on PATH (Debian: ...)")
+    out = c_footprint.compiled_footprint()
+    assert out["compiled"] is None and "not on PATH" in str(out["missing"])
+    assert out["counted"] == {"flash": 714, "ram": 291}
