@@ -36,6 +36,8 @@ LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
 HOST_CFLAGS = (*WARNINGS, "-O2", "-pedantic", "-fPIC", "-shared")
+#: undefined behaviour (signed overflow, shifts, out-of-bounds indices into arrays of known size) aborts
+UBSAN_FLAGS = ("-fsanitize=undefined", "-fno-sanitize-recover=all")
 ARM_CPU_FLAGS = ("-mcpu=cortex-m4", "-mthumb")
 ARM_CFLAGS = (*WARNINGS, *ARM_CPU_FLAGS, "-ffunction-sections", "-fdata-sections")
 ARM_LDFLAGS = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections", "-T", str(LINKER_SCRIPT))
@@ -106,16 +108,17 @@ def _compile(cmd: list[str], out: Path) -> Path:
     return out
 
 
-def build_host_library(out_dir: Path | None = None) -> Path:
-    """The host shared library of ``HOST_SOURCES`` (built once per source/flag/compiler hash)."""
+def build_host_library(out_dir: Path | None = None, extra_flags: tuple[str, ...] = ()) -> Path:
+    """The host shared library of ``HOST_SOURCES`` (built once per source/flag/compiler hash);
+    ``extra_flags`` e.g. ``UBSAN_FLAGS`` for a checked build."""
     cc = host_compiler()
     if cc is None:
         raise CBuildError("no C compiler (set $CC or install gcc) for the host build of the C firmware")
-    ident = _compiler_id(cc)
-    out = (out_dir or cache_dir()) / f"librfw-{_key(HOST_CFLAGS, ident, files=_all_c_files())}.so"
+    flags = (*HOST_CFLAGS, *extra_flags)
+    out = (out_dir or cache_dir()) / f"librfw-{_key(flags, _compiler_id(cc), files=_all_c_files())}.so"
     if out.exists():
         return out
-    return _compile([cc, *HOST_CFLAGS, *(str(C_DIR / s) for s in HOST_SOURCES)], out)
+    return _compile([cc, *flags, *(str(C_DIR / s) for s in HOST_SOURCES)], out)
 
 
 def _require_arm() -> None:

@@ -89,13 +89,13 @@ def _run(cmd: list[str], timeout_s: float) -> str:
     return run.stdout + run.stderr
 
 
-def run_digest(seed: int, count: int, timeout_s: float = 120.0) -> dict[str, int]:
+def run_digest(seed: int, count: int, timeout_s: float = 120.0, opt: str = "-O2") -> dict[str, int]:
     """Boot the test image for ``count`` vectors of ``seed`` -> {"seed", "count", "crc", "verify"} as the MCU
     printed them (verify: the slots' result for vector 0's genome as an image, 0 = activated)."""
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
-    out = _run(qemu_command(build_qemu_image(seed, count)), timeout_s)
+    out = _run(qemu_command(build_qemu_image(seed, count, opt)), timeout_s)
     m = _DIGEST.search(out)
     if m is None:
         raise EmulationError(f"no digest line in the emulator output: {out.strip()[:400]!r}")
@@ -129,7 +129,9 @@ def _count_calls(log: Path, entry: str, group: frozenset[str]) -> list[int]:
     return calls
 
 
-def instruction_counts(count: int = 200, seed: int = 1, timeout_s: float = 120.0) -> dict[str, dict[str, float]]:
+def instruction_counts(
+    count: int = 200, seed: int = 1, timeout_s: float = 120.0, opt: str = "-O2"
+) -> dict[str, dict[str, float]]:
     """Instructions per call on the emulated Cortex-M4, for each of :data:`COUNTED_CALLS`: calls, min, mean, max.
 
     ``count`` test vectors give ``count`` control steps; the image runs one genome activation.
@@ -141,7 +143,10 @@ def instruction_counts(count: int = 200, seed: int = 1, timeout_s: float = 120.0
     out: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="rfw-qemu-") as tmp:
         log = Path(tmp) / "exec.log"
-        _run([*qemu_command(build_qemu_image(seed, count)), *one_insn, "-d", "exec,nochain", "-D", str(log)], timeout_s)
+        _run(
+            [*qemu_command(build_qemu_image(seed, count, opt)), *one_insn, "-d", "exec,nochain", "-D", str(log)],
+            timeout_s,
+        )
         for entry, group in COUNTED_CALLS.items():
             calls = _count_calls(log, entry, group)
             if not calls:

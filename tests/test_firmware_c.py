@@ -288,3 +288,42 @@ def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
     assert make_control_step("python").name == "python" and make_control_step("c").name == "c"
     with pytest.raises(BadInputError, match="unknown control-step"):
         make_control_step("verilog")
+
+
+_UBSAN_RUN = """
+import sys
+import numpy as np
+from firmware_model import genome, spec
+from firmware_model.c_impl import CFirmware
+fw = CFirmware(__import__("pathlib").Path(sys.argv[1]))
+words, genomes = fw.vectors(11, 0, 200_000)
+fw.controller_step_batch(words, genomes)
+fw.sigmoid_batch(np.linspace(spec.INT32_MIN, spec.INT32_MAX, 100_001).astype(np.int64).astype(np.int32))
+for t in (0, 1, 8191, 8192, 16383, 16384):
+    fw.threshold_counts(t)
+g = np.full((2, spec.N_GENES), spec.WEIGHT_ONE, dtype=np.int16)
+g[1] = -spec.WEIGHT_ONE
+g[:, spec.THRESHOLD_GENE] = 0
+n = 2
+words = type(words)(np.zeros((n, 12)), np.ones((n, 6)), np.full(n, 4095), np.full(n, 4095))
+fw.inputs_acc_batch(words, g)
+img = genome.pack(genome.quantize(genome.random_genes(np.random.default_rng(0))))
+fw.image_check_batch([img, img[:-1], b"", img + b"x", bytes(98), b"\\xff" * 98])
+print("clean")
+"""
+
+
+def test_no_undefined_behaviour_under_ubsan(tmp_path):
+    """The same C built with -fsanitize=undefined (signed overflow, shifts, bounds abort the process)."""
+    import subprocess
+    import sys
+
+    from firmware_model.c_build import UBSAN_FLAGS
+
+    try:
+        lib = build_host_library(tmp_path, UBSAN_FLAGS)
+    except CBuildError as exc:
+        pytest.skip(f"no UBSan runtime for the host compiler: {exc}")
+    run = subprocess.run([sys.executable, "-c", _UBSAN_RUN, str(lib)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and run.stdout.strip() == "clean", run.stderr[-2000:]
+    assert "runtime error" not in run.stderr

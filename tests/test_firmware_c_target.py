@@ -51,9 +51,10 @@ def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
 
 
 @needs_qemu
-def test_emulated_mcu_digest_equals_the_python_model():
-    seed, count = 0xC0FFEE, 100_000
-    got = c_emulate.run_digest(seed, count)
+@pytest.mark.parametrize(("opt", "count"), [("-O2", 100_000), ("-Os", 20_000), ("-O0", 5_000)])
+def test_emulated_mcu_digest_equals_the_python_model(opt, count):
+    seed = 0xC0FFEE
+    got = c_emulate.run_digest(seed, count, opt=opt)
     words, genomes = c_vectors.vectors(seed, 0, count)
     assert got == {
         "seed": seed,
