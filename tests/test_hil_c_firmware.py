@@ -76,6 +76,7 @@ def test_rover_hil_firmware_impl_c_over_the_broker_equals_rover_eval(tmp_path, b
     a, b = json.loads(hil.stdout), json.loads(fast.stdout)
     assert {k: a[k] for k in b} == b
     assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] == "RUNNING"
+    assert a["firmware_impl"] == "c"
 
 
 def test_impl_c_without_a_working_compiler_is_one_line(tmp_path):

@@ -179,7 +179,7 @@ def _hil(args: argparse.Namespace) -> int:
         firmware_impl=args.firmware_impl,
     )
     extra = {"trace": args.trace} if args.trace else {}
-    out = run.to_json(spec, genome=args.genome, threshold_q14=int(genes[-1]), **extra)
+    out = run.to_json(spec, genome=args.genome, threshold_q14=int(genes[-1]), firmware_impl=args.firmware_impl, **extra)
     injected = args.drop_rate > 0 or args.corrupt_rate > 0
     if not injected and not out["hil"].get("clean", True):
         print(
