@@ -75,7 +75,9 @@ def test_rover_hil_firmware_impl_c_over_the_broker_equals_rover_eval(tmp_path, b
     fast = _rover("eval", str(gfile), *common)
     a, b = json.loads(hil.stdout), json.loads(fast.stdout)
     assert {k: a[k] for k in b} == b
-    assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] == "RUNNING"
+    # clean: no missed / stale command and no SAFE_STOP seen during the run (the ECU state read after it
+    # may already be SAFE_STOP on a loaded machine: its watchdog runs on once the plant stops)
+    assert a["faults"]["plant"]["missed_commands"] == 0 and a["hil"]["clean"] is True
     assert a["firmware_impl"] == "c"
 
 
