@@ -92,8 +92,11 @@ def _compiler_id(cc: str) -> str:
 
 def _compile(cmd: list[str], out: Path) -> Path:
     """Run ``cmd`` writing to a temp name beside ``out``, then rename: concurrent builders never clash."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=out.name + ".", dir=out.parent)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=out.name + ".", dir=out.parent)
+    except OSError as exc:
+        raise CBuildError(f"cannot write the build into {out.parent}: {exc.strerror} (set $ROVER_HIL_CACHE)") from exc
     os.close(fd)
     try:
         run = subprocess.run([*cmd, "-o", tmp], capture_output=True, text=True, check=False)

@@ -50,6 +50,13 @@ def test_build_fails_with_the_compiler_message(tmp_path, monkeypatch):
     assert not list(tmp_path.iterdir())  # no half-written library left behind
 
 
+def test_build_into_an_unwritable_place_is_one_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")  # a file where the cache directory should be
+    with pytest.raises(CBuildError, match="cannot write the build into"):
+        build_host_library(blocker / "cache")
+
+
 def _python_inputs_acc(words: perceptron.SensorWordsBatch, genomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     x = perceptron.inputs_q12_batch(words, perceptron.threshold_counts_batch(genomes))
     xb = np.concatenate([x, np.full((x.shape[0], 1), spec.INPUT_ONE, dtype=np.int32)], axis=1).astype(np.int64)
