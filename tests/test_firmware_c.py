@@ -11,11 +11,12 @@ import zlib
 
 import numpy as np
 import pytest
+import support
 
 from firmware_model import c_header, c_vectors, genome, perceptron, sigmoid, spec
 from firmware_model.c_build import CBuildError, build_host_library, host_compiler
 from firmware_model.errors import BadInputError
-from firmware_model.uds_server import _VERIFY_CODE
+from firmware_model.uds_server import _VERIFY_CODE, VERIFY_RESULTS
 
 pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compiler (cc/gcc or $CC) on PATH")
 
@@ -231,8 +232,11 @@ def _malformed_images(rng: np.random.Generator) -> list[bytes]:
 
 
 def test_malformed_images_get_the_python_parsers_reason_code(cfw):
-    images = _malformed_images(np.random.default_rng(3))
+    shared = support.bad_images()  # the UDS tests' bad images, with the verdict DID 0xF1A3 must name
+    images = _malformed_images(np.random.default_rng(3)) + [img for img, _ in shared.values()]
     py = np.array([_python_code(i) for i in images])
+    c_shared = cfw.image_check_batch([img for img, _ in shared.values()])
+    assert [VERIFY_RESULTS[c] for c in c_shared] == [verdict for _, verdict in shared.values()]
     assert np.array_equal(cfw.image_check_batch(images), py)
     assert set(py.tolist()) == {0, 1, 2, 3, 4, 5}  # every reason occurs
     code, genes = cfw.image_check(images[0])
