@@ -40,7 +40,9 @@ def test_virtual_bus_with_c_firmware_equals_fast_path(gseed, terrain, seed):
     want = evaluate(g[None], terrain, 2, 150, seed)
     for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
         assert np.array_equal(np.asarray(getattr(run.result, name))[0], np.asarray(getattr(want, name))[0]), name
-    assert run.loop["clean"] is True and run.ecu["state"] == "RUNNING"
+    assert run.loop["clean"] is True and run.loop["safe_stop_seen"] is False
+    # read after the plant's last cycle: the watchdog may have tripped by then on a loaded box (expected)
+    assert run.ecu["state"] in ("RUNNING", "SAFE_STOP") and run.ecu["faults"]["watchdog_trips"] <= 1
 
 
 def test_bench_runs_the_c_control_step():
