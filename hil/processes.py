@@ -23,13 +23,17 @@ _PR_SET_PDEATHSIG = 1
 
 
 def terminate_as_interrupt() -> None:
-    """SIGTERM behaves like Ctrl-C (KeyboardInterrupt): finally blocks run and every child is stopped."""
+    """SIGTERM and SIGINT both raise KeyboardInterrupt: finally blocks run and every child is stopped.
+
+    SIGINT is set explicitly: a process started in the background by a non-interactive shell inherits
+    SIGINT *ignored*, and Python then keeps it ignored, so a ``kill -INT`` (or a test's) would do nothing."""
 
     def handler(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
