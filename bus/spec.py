@@ -65,16 +65,28 @@ def parse_socketcand_url(spec: str) -> tuple[str, int, str]:
 
 
 def probe_socketcand(host: str, port: int, timeout: float = PROBE_TIMEOUT_S) -> None:
-    """Connect once and expect ``< hi >``: python-can's client would otherwise retry for 10 s or hang."""
+    """Connect once and expect ``< hi >``: python-can's client would otherwise retry for 10 s or hang.
+
+    Every failure is a :class:`BusSpecError` (exit 2): an unresolvable host, a refused or timed-out
+    connection, and a server that answers but is not socketcand (no ``< hi >`` greeting in time).
+    """
     try:
-        with socket.create_connection((host, port), timeout=timeout) as s:
-            s.settimeout(timeout)
-            hello = s.recv(64)
+        s = socket.create_connection((host, port), timeout=timeout)
+    except socket.gaierror as exc:
+        raise BusSpecError(f"socketcand broker {host}:{port} unreachable (cannot resolve host {host!r})") from exc
     except OSError as exc:
         raise BusSpecError(
             f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); "
             f"start one with 'rover bus serve --port {port}'"
         ) from exc
+    with s:
+        try:
+            s.settimeout(timeout)
+            hello = s.recv(64)
+        except OSError as exc:  # connected, but no greeting: something else listens there
+            raise BusSpecError(
+                f"{host}:{port} is not a socketcand server (no '< hi >' greeting within {timeout:g} s)"
+            ) from exc
     if hello != b"< hi >":
         raise BusSpecError(f"{host}:{port} is not a socketcand server (greeting {hello[:32]!r})")
 

@@ -103,3 +103,52 @@ def make_progress(mode: str) -> Progress:
     if mode == "auto":
         mode = "bar" if sys.stderr.isatty() else "log"
     return {"bar": BarProgress, "log": LogProgress, "none": NullProgress}[mode]()
+
+
+class WorkProgress:
+    """Progress of one long piece of work measured in units (rover-cycles, chunks, cycles) on stderr.
+
+    A tqdm bar on a terminal; otherwise one line per tenth of the work (``desc 30 % (3000/10000 unit) 4 s``);
+    nothing when ``quiet``. :meth:`add` takes units done since the last call; :meth:`close` ends the bar.
+    """
+
+    def __init__(self, desc: str, total: int, unit: str, *, quiet: bool = False, stream: TextIO | None = None) -> None:
+        self._stream = stream or sys.stderr
+        self.desc, self.total, self.unit = desc, max(1, int(total)), unit
+        self.done = 0
+        self._quiet = quiet
+        self._t0 = time.perf_counter()
+        self._next_line = self.total // 10
+        self._bar = None
+        if not quiet and self._stream.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=self.total, file=self._stream, unit=unit, desc=desc, dynamic_ncols=True)
+
+    def add(self, n: int) -> None:
+        self.done += int(n)
+        if self._quiet:
+            return
+        if self._bar is not None:
+            self._bar.update(int(n))
+            return
+        if self.done >= self._next_line and self.done < self.total:
+            self._line()
+            self._next_line = (self.done * 10 // self.total + 1) * self.total // 10
+
+    def _line(self) -> None:
+        pct = 100 * self.done // self.total
+        print(
+            f"{self.desc} {pct} % ({self.done}/{self.total} {self.unit}) {time.perf_counter() - self._t0:.0f} s",
+            file=self._stream,
+            flush=True,
+        )
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        elif not self._quiet:
+            self.done = max(self.done, self.total)
+            self._line()
+        self._quiet = True  # closed: report nothing more

@@ -36,7 +36,7 @@ import numpy as np
 
 from bus.e2e import E2EReceiver
 from bus.messages import EcuStatus, decode_status
-from bus.spec import open_bus, parse_socketcand_url
+from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketcand
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
 from firmware_model.control import DEFAULT_IMPL, make_control_step
@@ -171,12 +171,12 @@ class HilBench:
         """Broker (if needed), recorder, firmware; returns when the ECU's heartbeat is on the bus."""
         if self.spec is not None and self.spec.startswith("socketcand:"):
             host, port, _ = parse_socketcand_url(self.spec)
-            if not listening(host, port):
-                if not is_loopback(host):
-                    raise HilError(
-                        f"no socketcand server at {host}:{port} (rover hil starts its own broker "
-                        "only on a loopback address)"
-                    )
+            if not is_loopback(host):  # someone else's server: a bad bus spec is exit 2, as for every command
+                try:
+                    probe_socketcand(host, port)
+                except BusSpecError as exc:
+                    raise BusSpecError(f"{exc} (rover hil starts its own broker only on a loopback address)") from exc
+            elif not listening(host, port):
                 self.broker = spawn(child_command("broker", {"host": host, "port": port}), stdout=subprocess.DEVNULL)
                 deadline = time.monotonic() + BROKER_START_TIMEOUT_S
                 while not listening(host, port, 0.2):

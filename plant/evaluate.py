@@ -10,7 +10,7 @@ bit: nothing couples rovers). The genomes are the integer images a rover would r
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -114,21 +114,46 @@ def get_terrain(name: str) -> Terrain:
     return load_terrain(name, ARENA_SEED)
 
 
-def run_batch(plant: BatchPlant, genomes_q14: np.ndarray, cycles: int) -> TrialResults:
-    """Drive ``plant`` with one genome per rover (N, 43) for up to ``cycles`` cycles."""
+#: called with the number of rover-cycles just done (progress reporting only; never changes results)
+ProgressFn = Callable[[int], None]
+
+
+def run_batch(
+    plant: BatchPlant, genomes_q14: np.ndarray, cycles: int, progress: ProgressFn | None = None
+) -> TrialResults:
+    """Drive ``plant`` with one genome per rover (N, 43) for up to ``cycles`` cycles.
+
+    ``progress(n)`` is told every 100 cycles how many rover-cycles (rovers x cycles) were done,
+    the skipped ones of finished rovers included, so the total is rovers x ``cycles``.
+    """
     g = np.ascontiguousarray(genomes_q14, dtype=np.int16)
     prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
-    for _ in range(cycles):
+    n_rovers = g.shape[0]
+    reported = 0
+    for c in range(cycles):
         if plant.done.all():
             break
         plant.step(controller_step_batch(plant.sense(), g, prepared))
+        if progress is not None and (c + 1) % 100 == 0:
+            progress(n_rovers * (c + 1 - reported))
+            reported = c + 1
+    if progress is not None and reported < cycles:
+        progress(n_rovers * (cycles - reported))
     return plant.results()
 
 
 def evaluate(
-    genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int, max_batch: int = DEFAULT_MAX_BATCH
+    genomes_q14: np.ndarray,
+    terrain: str,
+    trials: int,
+    cycles: int,
+    seed: int,
+    max_batch: int = DEFAULT_MAX_BATCH,
+    progress: ProgressFn | None = None,
 ) -> EvalResult:
-    """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each (see the module docstring)."""
+    """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each (see the module docstring).
+
+    ``progress`` (see :func:`run_batch`) sees G x ``trials`` x ``cycles`` rover-cycles in all."""
     genomes = np.asarray(genomes_q14)
     if genomes.ndim != 2 or genomes.shape[1] != N_GENES:
         raise ValueError(f"genomes must be (G, {N_GENES}), got {genomes.shape}")
@@ -148,7 +173,7 @@ def evaluate(
     for lo in range(0, n, step):
         sl = slice(lo, min(n, lo + step))
         plant = BatchPlant(terr, seed, rover_trial[sl], cycles)
-        r = run_batch(plant, genomes[rover_genome[sl]], cycles)
+        r = run_batch(plant, genomes[rover_genome[sl]], cycles, progress)
         fit[sl], term[sl], expl[sl], pose[sl], run[sl] = (
             r.fitness,
             r.termination,
@@ -168,6 +193,7 @@ def evaluate(
 __all__ = [
     "EvalResult",
     "JsonValue",
+    "ProgressFn",
     "TrialSpec",
     "evaluate",
     "get_terrain",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from ga_host.cli.common import MAX_CYCLES, MAX_SEED, MAX_TRIALS, check_count, check_out_file, quiet_arg
 from ga_host.cli.outputs import finish_analysis
 from ga_host.cli.registry import Registry, UserError
 
@@ -19,13 +20,14 @@ def _evaluator_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    quiet_arg(p)
 
 
 def register(reg: Registry) -> None:
     p = reg.command(
         "analyze",
         "robustness",
-        "Fig. 5: best controller(s) from random poses on original, rough and obstacles; mean fitness and exploration %",
+        "Fig. 5: best controller(s) from random poses on original, rough and obstacles; mean fitness, exploration %%",
         run_robustness,
         group_help=GROUP_HELP,
     )
@@ -86,11 +88,11 @@ def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...]) -> Evaluator
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
 
 
-def _check_sizes(trials: int, cycles: int | None) -> None:
-    if trials < 1:
-        raise UserError(f"--trials must be >= 1, got {trials}")
-    if cycles is not None and cycles < 1:
-        raise UserError(f"--cycles must be >= 1, got {cycles}")
+def _check_sizes(trials: int, cycles: int | None, seed: int = 0) -> None:
+    check_count("--seed", seed, 0, MAX_SEED)
+    check_count("--trials", trials, 1, MAX_TRIALS)
+    if cycles is not None:
+        check_count("--cycles", cycles, 1, MAX_CYCLES)
 
 
 def run_robustness(args: argparse.Namespace) -> int:
@@ -98,7 +100,8 @@ def run_robustness(args: argparse.Namespace) -> int:
     from ga_host.plots import plot_robustness
     from plant import TERRAIN_NAMES
 
-    _check_sizes(args.trials, args.cycles)
+    _check_sizes(args.trials, args.cycles, args.seed)
+    check_out_file(args.out)
     terrains = tuple(t.strip() for t in args.terrains.split(",") if t.strip())
     bad = [t for t in terrains if t not in TERRAIN_NAMES]
     if bad or not terrains:
@@ -122,7 +125,8 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
     from ga_host.rundir import RunDir, RunDirError
     from plant import TERRAIN_NAMES
 
-    _check_sizes(args.trials, args.cycles)
+    _check_sizes(args.trials, args.cycles, args.seed)
+    check_out_file(args.out)
     if args.terrain is not None and args.terrain not in TERRAIN_NAMES:
         raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAIN_NAMES)})")
     run = RunDir(args.dir)

@@ -5,38 +5,47 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ga_host.cli.common import add_trial_args, load_genome, trial_spec
+from ga_host.cli.common import add_trial_args, load_genome, quiet_arg, trial_spec
 from ga_host.cli.registry import Registry, UserError, print_json
 
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "eval", "fast path: evaluate a genome on N trials (batched, in-process, no bus)", _eval)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary genome image")
+    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
     add_trial_args(p)
     p.add_argument("--max-batch", type=int, default=None, help="split the rovers into plants of at most this size")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    quiet_arg(p)
 
 
 def _eval(args: argparse.Namespace) -> int:
     spec = trial_spec(args)
     if args.max_batch is not None and args.max_batch < 1:
         raise UserError(f"--max-batch must be >= 1, got {args.max_batch}")
-    genes = load_genome(args.genome)
+    genes = load_genome(args.genome, "rover eval")
     import numpy as np
 
+    from ga_host.progress import WorkProgress
     from plant.evaluate import DEFAULT_MAX_BATCH, evaluate, get_terrain, run_json
 
-    print(
-        f"rover eval: {args.trials} trials x {args.cycles} cycles on {args.terrain}, seed {args.seed}", file=sys.stderr
-    )
-    res = evaluate(
-        genes.reshape(1, -1),
-        args.terrain,
-        args.trials,
-        args.cycles,
-        args.seed,
-        max_batch=args.max_batch or DEFAULT_MAX_BATCH,
-    )
+    if not args.quiet:
+        print(
+            f"rover eval: {args.trials} trials x {args.cycles} cycles on {args.terrain}, seed {args.seed}",
+            file=sys.stderr,
+        )
+    bar = WorkProgress("rover eval", args.trials * args.cycles, "rover-cycles", quiet=args.quiet)
+    try:
+        res = evaluate(
+            genes.reshape(1, -1),
+            args.terrain,
+            args.trials,
+            args.cycles,
+            args.seed,
+            max_batch=args.max_batch or DEFAULT_MAX_BATCH,
+            progress=bar.add,
+        )
+    finally:
+        bar.close()
     terr = get_terrain(args.terrain)
     obj = run_json(res, spec, genome=args.genome, threshold_q14=int(genes[-1]))
     causes = obj["causes"]

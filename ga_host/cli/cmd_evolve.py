@@ -85,6 +85,12 @@ def resolve_params(args: argparse.Namespace) -> GAParams:
         params.validate()
     except ValueError as exc:
         raise UserError(str(exc)) from exc
+    from ga_host.cli.common import MAX_CYCLES, MAX_TRIALS, check_count
+
+    check_count("--population", params.population, 1, MAX_TRIALS)
+    check_count("--trials", params.trials, 1, MAX_TRIALS)
+    check_count("--cycles", params.cycles, 1, MAX_CYCLES)
+    check_count("--generations", params.generations, 1, MAX_TRIALS)
     return params
 
 
@@ -103,6 +109,11 @@ def run_evolve(args: argparse.Namespace) -> int:
     run = RunDir(args.out)
     if not args.resume and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
         raise UserError(f"{run.path} already exists and is not empty (use --resume to continue it)")
+    if not args.resume:
+        try:
+            run.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"--out {run.path}: cannot create the run directory ({exc.strerror or exc})") from exc
     try:
         evaluator = make_evaluator(
             args.evaluator, workers=workers, scheduler=args.scheduler, terrains=(params.terrain,), bus=args.bus

@@ -17,10 +17,17 @@ def _random(args: argparse.Namespace) -> int:
     import numpy as np
 
     from firmware_model import genome
+    from ga_host.cli.common import MAX_SEED, check_count, check_out_file
 
+    check_count("--seed", args.seed, 0, MAX_SEED)
+    if args.out:
+        check_out_file(args.out)
     genes = genome.dequantize(genome.quantize(genome.random_genes(np.random.default_rng(args.seed))))
     if args.out:
-        genome.save_file(args.out, genes)
+        try:
+            genome.save_file(args.out, genes)
+        except OSError as exc:
+            raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
         print(f"wrote {args.out}", file=sys.stderr)
     else:
         print(json.dumps(genome.to_json_obj(genes), indent=2))
@@ -29,13 +36,18 @@ def _random(args: argparse.Namespace) -> int:
 
 def _pack(args: argparse.Namespace) -> int:
     from firmware_model import genome
+    from ga_host.cli.common import check_out_file, load_genome
 
+    check_out_file(args.out)
     try:
-        genes_q14 = genome.load_any_q14(args.genome)
+        genes_q14 = load_genome(args.genome, "rover genome pack")
         image = genome.pack(genes_q14)
     except genome.GenomeError as exc:
         raise UserError(str(exc)) from exc
-    Path(args.out).write_bytes(image)
+    try:
+        Path(args.out).write_bytes(image)
+    except OSError as exc:
+        raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
     print(f"wrote {args.out}: {len(image)} bytes, CRC32 {genome.image_crc(image):08X}", file=sys.stderr)
     return 0
 

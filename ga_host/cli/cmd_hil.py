@@ -18,7 +18,15 @@ import sys
 from typing import TYPE_CHECKING
 
 from firmware_model.control import DEFAULT_IMPL, IMPLS
-from ga_host.cli.common import add_trial_args, bus_arg, check_trace_file, load_genome, trial_spec
+from ga_host.cli.common import (
+    add_trial_args,
+    bus_arg,
+    check_out_file,
+    check_trace_file,
+    load_genome,
+    quiet_arg,
+    trial_spec,
+)
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
@@ -130,23 +138,36 @@ def _plant_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_result(out: dict) -> None:
+def _nonzero(counters: dict | None) -> str:
+    """``name=N`` of the counters that are not zero, or ``none``."""
+    items = [f"{k}={v}" for k, v in sorted((counters or {}).items()) if v and k != "frames_sent"]
+    return " ".join(items) or "none"
+
+
+def _print_result(out: dict, verbose: bool = False) -> None:
+    """The run on stdout: fitness, one line per trial, then one line per process (plant, ECU) and the loop;
+    ``verbose`` adds every counter of both."""
     print(
         f"fitness {out['fitness']:.6f}  exploration {100 * out['exploration']:.2f} %  "
-        f"terminations {out['terminations']}"
+        "terminations " + ", ".join(f"{k} {v}" for k, v in out["terminations"].items())
     )
     for i, (f, t) in enumerate(zip(out["trials"], out["causes"], strict=True)):
         print(f"  trial {i:>3}: fitness {f:.6f}  {t}")
     h = out.get("hil") or {}
     lat = h.get("latency_s") or {}
+    faults = out.get("faults", {})
+    plant, ecu = faults.get("plant") or {}, faults.get("ecu") or {}
+    print(f"plant: {plant.get('frames_sent', 0)} frames sent; faults {_nonzero(plant)}")
+    print(f"ECU:   state {out.get('ecu_state')}; faults {_nonzero(ecu)}")
     if h.get("cycles_per_s"):
         p50, p99 = lat.get("p50"), lat.get("p99")
         print(
-            f"loop: {h['cycles']} cycles, {h['cycles_per_s']:.0f} cycles/s, latency p50 "
+            f"loop:  {h['cycles']} cycles, {h['cycles_per_s']:.0f} cycles/s, latency p50 "
             f"{1e3 * (p50 or 0):.3f} ms p99 {1e3 * (p99 or 0):.3f} ms"
         )
-    faults = out.get("faults", {})
-    print(f"faults: plant {faults.get('plant')}; ECU {faults.get('ecu')}; ECU state {out.get('ecu_state')}")
+    if verbose:
+        print(f"plant counters: {plant}")
+        print(f"ECU counters:   {ecu}")
 
 
 # --- rover hil ----------------------------------------------------------------------------------
@@ -163,7 +184,8 @@ def _hil(args: argparse.Namespace) -> int:
 
         if not args.trace.lower().endswith(TRACE_SUFFIXES):
             raise UserError(f"--trace {args.trace}: use one of {', '.join(TRACE_SUFFIXES)}")
-    genes = load_genome(args.genome)
+        check_out_file(args.trace, "--trace")
+    genes = load_genome(args.genome, "rover hil")
     if args.firmware_impl != "python":
         from firmware_model.control import make_control_step
 
@@ -190,7 +212,7 @@ def _hil(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     else:
-        _print_result(out)
+        _print_result(out, args.verbose)
     return 0
 
 
@@ -234,6 +256,8 @@ def _trial_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injection")
     p.add_argument("--start-cycle", type=int, default=0, help="first cycle counter value (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("-v", "--verbose", action="store_true", help="every counter of plant and ECU, and their logs")
+    quiet_arg(p)
 
 
 def register(reg: Registry) -> None:
@@ -268,7 +292,7 @@ def register(reg: Registry) -> None:
         help="seconds to wait for the ECU's first heartbeat (default 5)",
     )
     p = reg.command(None, "hil", "the same trials as 'rover eval', firmware and plant talking over the bus", _hil)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary image")
+    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary image or run directory")
     bus_arg(p)
     _trial_args(p)
     p.add_argument("--trace", metavar="FILE", help="record every frame (.log candump, .asc, .blf)")

@@ -25,9 +25,11 @@ def register(reg: Registry) -> None:
 
 def run_plot(args: argparse.Namespace) -> int:
     from ga_host.analyses import curves_table, runs_curves
+    from ga_host.cli.common import check_out_file
     from ga_host.plots import plot_curves
     from ga_host.rundir import RunDirError
 
+    check_out_file(args.out)
     try:
         res = runs_curves(args.dirs)
     except (RunDirError, ValueError) as exc:

@@ -10,7 +10,7 @@ from ga_host.cli.registry import Registry, UserError
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "render", "arena map, trajectory and visited squares of one trial (PNG)", _render)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file or binary genome image")
+    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
     p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
     p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
@@ -19,13 +19,14 @@ def register(reg: Registry) -> None:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from ga_host.cli.common import check_run_args, load_genome
+    from ga_host.cli.common import check_out_file, check_run_args, load_genome
 
     args.trials = 1
     check_run_args(args)
     if args.trial < 0:
         raise UserError(f"--trial must be >= 0, got {args.trial}")
-    genes = load_genome(args.genome)
+    check_out_file(args.out)
+    genes = load_genome(args.genome, "rover render")
     from plant import TERMINATION_NAMES
     from plant.evaluate import get_terrain
     from plant.render import render_png, trajectory

@@ -15,10 +15,15 @@ GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
 
 
 def _decode(args: argparse.Namespace) -> int:
+    from bus.dbc import load_db
     from bus.trace import decode_trace
 
-    check_trace_file(args.file)
+    known = sorted(m.name for m in load_db().messages)
     wanted = set(args.name or ())
+    unknown = sorted(wanted - set(known))
+    if unknown:
+        raise UserError(f"unknown message {unknown[0]!r} for --name; the DBC has {', '.join(known)}")
+    check_trace_file(args.file)
     frames = []
     try:
         for rec in decode_trace(args.file):

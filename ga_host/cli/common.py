@@ -7,6 +7,8 @@ one line on stderr, exit 2.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,6 +19,18 @@ from plant import TERRAIN_NAMES
 
 if TYPE_CHECKING:  # plant.evaluate imports pymunk: only where a command runs trials
     from plant.evaluate import TrialSpec
+
+
+#: the largest run a command accepts (beyond these a typo, not an experiment: memory is rovers x cycles)
+MAX_TRIALS = 100_000
+MAX_CYCLES = 10_000_000
+MAX_SEED = 2**63 - 1
+
+
+def check_count(flag: str, value: int, lo: int, hi: int) -> None:
+    """``lo <= value <= hi`` or one UserError line naming the flag and the range."""
+    if not lo <= value <= hi:
+        raise UserError(f"{flag} must be in {lo}..{hi}, got {value}")
 
 
 def add_trial_args(p: argparse.ArgumentParser, trials_default: int = 10) -> None:
@@ -31,12 +45,9 @@ def check_run_args(args: argparse.Namespace) -> None:
     """Shared validation of --terrain / --trials / --cycles / --seed (one clear line on error)."""
     if args.terrain not in TERRAIN_NAMES:
         raise UserError(f"unknown terrain {args.terrain!r}; choose from {', '.join(TERRAIN_NAMES)}")
-    if args.trials < 1:
-        raise UserError(f"--trials must be >= 1, got {args.trials}")
-    if args.cycles < 1:
-        raise UserError(f"--cycles must be >= 1, got {args.cycles}")
-    if args.seed < 0:
-        raise UserError(f"--seed must be >= 0, got {args.seed}")
+    check_count("--trials", args.trials, 1, MAX_TRIALS)
+    check_count("--cycles", args.cycles, 1, MAX_CYCLES)
+    check_count("--seed", args.seed, 0, MAX_SEED)
 
 
 def trial_spec(args: argparse.Namespace) -> TrialSpec:
@@ -47,14 +58,56 @@ def trial_spec(args: argparse.Namespace) -> TrialSpec:
     return TrialSpec(args.terrain, args.trials, args.cycles, args.seed)
 
 
-def load_genome(path: str) -> np.ndarray:
-    """GENOME argument -> int16 Q14 genes, or a UserError naming the problem."""
-    from firmware_model.genome import GenomeError, load_any_q14
+def load_genome(path: str, command: str = "rover") -> np.ndarray:
+    """GENOME argument -> int16 Q14 genes, or a UserError naming the problem.
 
+    A run directory of ``rover evolve`` stands for its last generation's best genome; which file
+    that is goes to stderr (``command: DIR: using the last best genome, generation G (FILE)``).
+    """
+    from firmware_model.genome import GenomeError, load_any_q14, quantize
+
+    p = Path(path)
+    if p.is_dir():
+        from ga_host.rundir import RunDir, RunDirError
+
+        run = RunDir(p)
+        try:
+            run.read_config()
+            gen = run.last_generation()
+            genes = quantize(run.load_best_genome(gen))
+        except (RunDirError, GenomeError) as exc:
+            raise UserError(f"{path}: a directory, and not a usable run directory ({exc})") from exc
+        print(
+            f"{command}: {path}: using the last best genome, generation {gen} ({run.best_genome_path(gen)})",
+            file=sys.stderr,
+        )
+        return genes
+    if not p.exists():
+        raise UserError(f"{path}: no such genome file or run directory")
     try:
         return load_any_q14(path)
     except GenomeError as exc:
         raise UserError(f"{path}: {exc}") from exc
+    except UnicodeDecodeError as exc:  # until the genome reader says it itself
+        raise UserError(f"{path}: not a genome file (neither a genome image nor UTF-8 JSON)") from exc
+
+
+def check_out_file(path: str, flag: str = "--out") -> Path:
+    """An output file argument: its directory exists and is writable, and it is not itself a directory."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise UserError(f"{flag} {path}: is a directory")
+    if not parent.is_dir():
+        raise UserError(f"{flag} {path}: no such directory {str(parent)!r}")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UserError(f"{flag} {path}: not writable")
+    return p
+
+
+def quiet_arg(p: argparse.ArgumentParser) -> None:
+    """-q/--quiet: no progress on stderr (results and errors still print)."""
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
 def check_trace_file(path: str) -> None:

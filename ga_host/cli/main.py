@@ -6,19 +6,48 @@ import argparse
 import importlib
 import os
 import pkgutil
+import platform
 import sys
+from typing import NoReturn
 
 from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError
 from ga_host import cli as cli_pkg
 from ga_host.cli.registry import Registry
 
+#: the distributions whose versions ``rover --version`` shows (they decide the numbers and the bus)
+VERSION_DISTS = ("numpy", "pymunk", "python-can", "cantools", "can-isotp", "udsoncan", "matplotlib", "tqdm")
+
+
+def version_text() -> str:
+    """``rover-hil X (python Y; numpy Z, ...)``: one line, read from the installed metadata."""
+    from importlib import metadata
+
+    def ver(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    deps = ", ".join(f"{d} {ver(d)}" for d in VERSION_DISTS)
+    return f"rover-hil {ver('rover-hil')} (python {platform.python_version()}; {deps})"
+
+
+class RoverArgumentParser(argparse.ArgumentParser):
+    """argparse with the project's error convention: a usage error is one line on stderr, exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full ``rover`` parser, every subcommand registered."""
-    parser = argparse.ArgumentParser(
+    """The full ``rover`` parser, every subcommand registered (their parsers share its class)."""
+    parser = RoverArgumentParser(
         prog="rover",
         description="rover-hil: evolved Mars-rover controller as flight software on a bench "
         "(fixed-point firmware, pymunk plant, CAN/UDS bus, GA host).",
+    )
+    parser.add_argument(
+        "--version", action="version", version=version_text(), help="the package's and its key dependencies' versions"
     )
     reg = Registry(parser)
     for mod in sorted(m.name for m in pkgutil.iter_modules(cli_pkg.__path__) if m.name.startswith("cmd_")):

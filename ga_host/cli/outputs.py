@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from ga_host.cli.registry import print_json
+from ga_host.cli.registry import UserError, print_json
 
 
 def finish_analysis(
@@ -16,8 +16,11 @@ def finish_analysis(
     one JSON object (``--json``) or the markdown table and the paths written."""
     from ga_host.analyses import write_outputs
 
-    paths = write_outputs(args.out, res, md, csv)
-    plot(args.out)
+    try:
+        paths = write_outputs(args.out, res, md, csv)
+        plot(args.out)
+    except OSError as exc:
+        raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
     if args.json:
         print_json({**res, "outputs": paths})
     else:
