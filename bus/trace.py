@@ -121,14 +121,31 @@ class TraceRecord:
     name: str | None  #: DBC message name, None for an id the DBC does not know
     signals: dict[str, object]  #: decoded signals (choices as names), empty when undecodable
     e2e: str | None  #: E2E status of a protected message, None otherwise
+    kind: str = "data"  #: one of ``FRAME_KINDS``: a classic data frame, or an error / remote / CAN FD frame
 
     def format(self) -> str:
         """One line: time, id, name, E2E status, signals (like ``cantools decode``)."""
         ident = f"{self.arbitration_id:08X}" if self.is_extended_id else f"{self.arbitration_id:03X}"
         sig = " ".join(f"{k}={v}" for k, v in self.signals.items())
+        if self.kind != "data":
+            what = f"{self.kind.upper()} frame"
+            return f"{self.timestamp:.6f}  {ident:>8}  {what:<13}  {'-':<14}  data={self.data.hex().upper()}"
         if self.name is None:
             sig = f"data={self.data.hex().upper()}"
         return f"{self.timestamp:.6f}  {ident:>8}  {self.name or '?':<13}  {self.e2e or '-':<14}  {sig}"
+
+
+#: what a trace frame can be besides a classic data frame (the DBC describes data frames only)
+FRAME_KINDS = ("data", "error", "remote", "fd")
+
+
+def frame_kind(msg: can.Message) -> str:
+    """``error``, ``remote``, ``fd`` or ``data`` (in that order of precedence)."""
+    if msg.is_error_frame:
+        return "error"
+    if msg.is_remote_frame:
+        return "remote"
+    return "fd" if msg.is_fd else "data"
 
 
 def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iterator[TraceRecord]:
@@ -136,9 +153,11 @@ def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iter
     db = load_db()
     e2e = E2EReceiver()
     for msg in messages:
-        if msg.is_error_frame or msg.is_remote_frame:
-            continue
         data = bytes(msg.data)
+        kind = frame_kind(msg)
+        if kind != "data":  # shown and counted, never decoded with the classic-CAN DBC or E2E-checked
+            yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, None, {}, None, kind)
+            continue
         try:
             dbc_msg = db.get_message_by_frame_id(msg.arbitration_id) if not msg.is_extended_id else None
         except KeyError:
@@ -171,11 +190,13 @@ def decode_trace(path: str | Path) -> Iterator[TraceRecord]:
 
 __all__ = [
     "DEFAULT_TRACE_SUFFIX",
+    "FRAME_KINDS",
     "TRACE_SUFFIXES",
     "TraceRecord",
     "TraceRecorder",
     "decode_messages",
     "decode_trace",
+    "frame_kind",
     "read_trace",
     "record",
 ]

@@ -21,7 +21,7 @@ import can
 from bus.dbc import MOTOR_FRAME, SENSOR_FRAMES, load_db
 from bus.e2e import COUNTER_KEYS, E2EReceiver
 from bus.messages import MotorCommandReceiver, SensorAssembler
-from bus.trace import read_trace
+from bus.trace import FRAME_KINDS, frame_kind, read_trace
 from firmware_model.spec import CYCLE_COUNTER_MOD
 
 
@@ -60,13 +60,16 @@ def message_stats(messages: Iterable[can.Message]) -> dict[str, Any]:
     frames = unknown = unsolicited = unanswered = missing = sets = 0
     last_cycle: int | None = None
     t0 = t1 = None
+    kinds = dict.fromkeys(FRAME_KINDS, 0)
     for msg in messages:
-        if msg.is_error_frame or msg.is_remote_frame:
-            continue
         t = float(msg.timestamp)
         t0 = t if t0 is None else t0
         t1 = t
         frames += 1
+        kind = frame_kind(msg)
+        kinds[kind] += 1
+        if kind != "data":  # counted, kept out of the per-message and cycle views (the DBC has data frames only)
+            continue
         name = None if msg.is_extended_id else names.get(msg.arbitration_id)
         if name is None:
             unknown += 1
@@ -118,6 +121,7 @@ def message_stats(messages: Iterable[can.Message]) -> dict[str, Any]:
         "frames": frames,
         "duration_s": (t1 - t0) if t0 is not None and t1 is not None else 0.0,
         "unknown_frames": unknown,
+        "frame_kinds": kinds,
         "messages": out_messages,
         "e2e": totals,
         "cycles": {

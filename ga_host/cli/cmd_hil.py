@@ -6,8 +6,9 @@
   one line when the ECU is lost or not ready.
 * ``rover hil GENOME --bus SPEC ...`` -- the one-command bench (hil.bench); the JSON of
   ``rover eval`` plus ``faults``, ``ecu_state``, ``hil`` (loop figures) and ``upload``.
-* ``rover trace replay FILE --genome G`` -- a fresh ECU on the recorded sensor frames, every
-  recorded MOTOR_CMD checked (hil.replay); exit 1 on the first mismatch.
+* ``rover trace replay FILE [--genome G]`` -- a fresh ECU on the recorded sensor frames, every
+  recorded MOTOR_CMD checked (hil.replay); the genome is the trace's own UDS download
+  (hil.trace_genome) unless ``--genome`` overrides it; exit 1 on the first mismatch.
 """
 
 from __future__ import annotations
@@ -17,14 +18,16 @@ import logging
 import sys
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from firmware_model.control import DEFAULT_IMPL, IMPLS
 from ga_host.cli.common import (
     add_trial_args,
     bus_arg,
     check_out_file,
-    check_trace_file,
     load_genome,
     quiet_arg,
+    trace_input,
     trial_spec,
 )
 from ga_host.cli.registry import Registry, UserError, print_json
@@ -218,18 +221,48 @@ def _hil(args: argparse.Namespace) -> int:
 
 # --- rover trace replay ---------------------------------------------------------------------------
 def _replay(args: argparse.Namespace) -> int:
+    from bus.trace import read_trace
     from firmware_model.errors import CheckFailedError
-    from hil.replay import replay_trace
+    from hil.replay import replay
+    from hil.trace_genome import TraceGenomeError, trace_genome
 
-    check_trace_file(args.file)
-    genes = load_genome(args.genome)
+    path = trace_input(args.file)
     try:
-        rep = replay_trace(args.file, genes)
+        frames = list(read_trace(path))
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
-    if args.json:
-        print_json(rep.as_dict())
+    if not frames:
+        raise UserError(f"{args.file}: empty trace (no frames)")
+    found = None
+    try:
+        found = trace_genome(frames, args.file)
+    except TraceGenomeError:
+        if args.genome is None:
+            raise
+    if args.genome is not None:
+        genes = load_genome(args.genome, "rover trace replay")
+        if found is not None and not np.array_equal(genes, found.genes_q14):
+            print(
+                f"rover trace replay: warning: --genome {args.genome} (CRC32 {_crc(genes):08X}) differs from the "
+                f"genome the trace downloaded (CRC32 {found.image_crc:08X}); replaying --genome",
+                file=sys.stderr,
+            )
+        source = args.genome
     else:
+        assert found is not None
+        genes = found.genes_q14
+        source = f"the trace's download (CRC32 {found.image_crc:08X})"
+        if not found.consistent:
+            announced = "no ECU_STATUS" if found.announced_crc is None else f"ECU_STATUS {found.announced_crc:08X}"
+            print(
+                f"rover trace replay: warning: the ECU did not announce the downloaded genome ({announced})",
+                file=sys.stderr,
+            )
+    rep = replay(frames, genes)
+    if args.json:
+        print_json({**rep.as_dict(), "genome": source})
+    else:
+        print(f"genome: {source}")
         print(rep.summary())
     if rep.mismatches:
         m = rep.mismatches[0]
@@ -240,6 +273,12 @@ def _replay(args: argparse.Namespace) -> int:
     if rep.commands_checked == 0:
         raise CheckFailedError("trace replay: no MOTOR_CMD frames to check")
     return 0
+
+
+def _crc(genes_q14: np.ndarray) -> int:
+    from firmware_model import genome
+
+    return genome.image_crc(genome.pack(genes_q14))
 
 
 def _trial_args(p: argparse.ArgumentParser) -> None:
@@ -305,6 +344,10 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
-    p.add_argument("--genome", required=True, metavar="G", help="the genome the ECU ran (JSON file or image)")
+    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument(
+        "--genome",
+        metavar="G",
+        help="replay this genome instead of the one the trace downloaded (JSON file, image or run directory)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")

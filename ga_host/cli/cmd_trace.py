@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ga_host.cli.common import check_trace_file
+from ga_host.cli.common import trace_input
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
@@ -23,10 +23,10 @@ def _decode(args: argparse.Namespace) -> int:
     unknown = sorted(wanted - set(known))
     if unknown:
         raise UserError(f"unknown message {unknown[0]!r} for --name; the DBC has {', '.join(known)}")
-    check_trace_file(args.file)
+    path = trace_input(args.file)
     frames = []
     try:
-        for rec in decode_trace(args.file):
+        for rec in decode_trace(path):
             if wanted and rec.name not in wanted:
                 continue
             if args.json:
@@ -37,6 +37,7 @@ def _decode(args: argparse.Namespace) -> int:
                         "extended": rec.is_extended_id,
                         "name": rec.name,
                         "e2e": rec.e2e,
+                        "kind": rec.kind,
                         "signals": rec.signals,
                         "data": rec.data.hex(),
                     }
@@ -64,15 +65,20 @@ def _fmt(v: object, unit: str = "", scale: float = 1.0) -> str:
 def _stats(args: argparse.Namespace) -> int:
     from bus.trace_stats import trace_stats
 
-    check_trace_file(args.file)
+    path = trace_input(args.file)
     try:
-        st = trace_stats(args.file)
+        st = trace_stats(path)
+        st["file"] = args.file
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
     if args.json:
         print_json(st)
         return 0
-    print(f"{st['file']}: {st['frames']} frames over {st['duration_s']:.3f} s, {st['unknown_frames']} unknown ids")
+    k = st["frame_kinds"]
+    print(
+        f"{st['file']}: {st['frames']} frames over {st['duration_s']:.3f} s: {k['data']} data "
+        f"({st['unknown_frames']} of unknown ids), {k['error']} error, {k['remote']} remote, {k['fd']} CAN FD"
+    )
     print(f"{'message':<14} {'id':>6} {'count':>8} {'rate Hz':>9} {'max gap ms':>11}  e2e errors")
     for name, m in st["messages"].items():
         e2e = m["e2e"]
@@ -104,7 +110,7 @@ def register(reg: Registry) -> None:
         _decode,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
+    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
     p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
     p = reg.command(
@@ -114,5 +120,5 @@ def register(reg: Registry) -> None:
         _stats,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf)")
+    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -83,7 +83,7 @@ def load_genome(path: str, command: str = "rover") -> np.ndarray:
         )
         return genes
     if not p.exists():
-        raise UserError(f"{path}: no such genome file or run directory")
+        raise UserError(f"{path}: no such file (a genome file, image or run directory)")
     try:
         return load_any_q14(path)
     except GenomeError as exc:
@@ -119,6 +119,22 @@ def check_trace_file(path: str) -> None:
         raise UserError(f"{path}: unsupported trace extension (use {', '.join(TRACE_SUFFIXES)})")
     if not p.is_file():
         raise UserError(f"{path}: no such trace file")
+
+
+def trace_input(path: str) -> str:
+    """A trace argument as a file python-can can read: ``-`` spools a candump log from stdin to a temporary
+    ``.log`` file (removed at exit); anything else is checked by :func:`check_trace_file`."""
+    if path != "-":
+        check_trace_file(path)
+        return path
+    import atexit
+    import tempfile
+
+    with tempfile.NamedTemporaryFile("w", suffix=".log", prefix="rover-stdin-", delete=False) as fh:
+        for line in sys.stdin:
+            fh.write(line)
+    atexit.register(os.unlink, fh.name)
+    return fh.name
 
 
 def bus_arg(p: argparse.ArgumentParser) -> None:
