@@ -54,7 +54,7 @@ def message(name: str) -> cantools.database.can.Message:
 def cycle_time_s(name: str) -> float:
     """The DBC cycle time (``GenMsgCycleTime``) of a cyclic message, in seconds."""
     ms = message(name).cycle_time
-    if ms is None:
+    if not ms:
         raise ValueError(f"{name} has no cycle time in the DBC")
     return ms / 1000.0
 
@@ -84,7 +84,8 @@ def diag_ids() -> tuple[int, int]:
 
 @dataclass(frozen=True)
 class SignalField:
-    """One unsigned little-endian bit field of a frame."""
+    """One unsigned little-endian bit field of a frame; ``minimum``/``maximum`` are raw integer words (the
+    DBC's physical factor and offset are cantools' business: the codec packs and unpacks the words)."""
 
     name: str
     start: int
@@ -125,17 +126,11 @@ class FrameCodec:
 def _fields_of(msg: cantools.database.can.Message) -> tuple[SignalField, ...]:
     fields = []
     for s in msg.signals:
-        if (
-            s.byte_order != "little_endian"
-            or s.is_signed
-            or s.scale != 1
-            or s.offset != 0
-            or s.is_multiplexer
-            or s.multiplexer_ids
-        ):
-            raise ValueError(f"{msg.name}.{s.name}: fast codec supports unsigned little-endian raw signals only")
-        lo = 0 if s.minimum is None else int(s.minimum)
-        hi = (1 << s.length) - 1 if s.maximum is None else int(s.maximum)
+        if s.byte_order != "little_endian" or s.is_signed or s.is_multiplexer or s.multiplexer_ids:
+            raise ValueError(f"{msg.name}.{s.name}: fast codec supports unsigned little-endian signals only")
+        # the codec works on the raw integer words; the DBC's [min|max] are physical: back to raw
+        lo = 0 if s.minimum is None else round((s.minimum - s.offset) / s.scale)
+        hi = (1 << s.length) - 1 if s.maximum is None else round((s.maximum - s.offset) / s.scale)
         fields.append(SignalField(s.name, s.start, s.length, lo, hi))
     return tuple(fields)
 

@@ -14,6 +14,7 @@ with one receiver state per message).
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -126,13 +127,26 @@ class TraceRecord:
     def format(self) -> str:
         """One line: time, id, name, E2E status, signals (like ``cantools decode``)."""
         ident = f"{self.arbitration_id:08X}" if self.is_extended_id else f"{self.arbitration_id:03X}"
-        sig = " ".join(f"{k}={v}" for k, v in self.signals.items())
+        units = signal_units(self.name) if self.name else {}
+        sig = " ".join(_show(k, v, units.get(k)) for k, v in self.signals.items())
         if self.kind != "data":
             what = f"{self.kind.upper()} frame"
             return f"{self.timestamp:.6f}  {ident:>8}  {what:<13}  {'-':<14}  data={self.data.hex().upper()}"
         if self.name is None:
             sig = f"data={self.data.hex().upper()}"
         return f"{self.timestamp:.6f}  {ident:>8}  {self.name or '?':<13}  {self.e2e or '-':<14}  {sig}"
+
+
+@functools.cache
+def signal_units(message_name: str) -> dict[str, str]:
+    """Signal -> DBC unit (``m/s``, ``deg``, ...) of a message; signals without a unit are left out."""
+    msg = load_db().get_message_by_name(message_name)
+    return {s.name: s.unit for s in msg.signals if s.unit}
+
+
+def _show(name: str, value: object, unit: str | None) -> str:
+    text = f"{value:.6g}" if isinstance(value, float) else str(value)
+    return f"{name}={text} {unit}" if unit and unit != "count" else f"{name}={text}"
 
 
 #: what a trace frame can be besides a classic data frame (the DBC describes data frames only)

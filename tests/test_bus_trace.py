@@ -103,13 +103,15 @@ def test_decode_names_signals_and_e2e(tmp_path: Path) -> None:
     _synthetic(path, cycles=3, corrupt=1)
     recs = list(decode_trace(path))
     assert [r.name for r in recs[:5]] == ["SENS_GROUND_A", "SENS_GROUND_B", "SENS_GROUND_C", "SENS_BODY", "MOTOR_CMD"]
-    assert recs[3].signals["Cycle"] == 0 and recs[3].signals["Speed"] == 2047 and recs[3].signals["Lateral3"] == 1
-    assert recs[4].signals["Speed"] == 16384
+    # decoded in physical units (the DBC's factor and offset): speed word 2047 is -0.5 LSB of 0.244 mm/s
+    assert recs[3].signals["Cycle"] == 0 and recs[3].signals["Lateral3"] == 1
+    assert recs[3].signals["Speed"] == pytest.approx(2047 / 4095 - 0.5, abs=1e-12)
+    assert recs[4].signals["Speed"] == 0.0  # motor word 16384 = stop
     assert [r.e2e for r in recs if r.name == "SENS_GROUND_B"] == ["ok", "wrong_crc", "ok_some_lost"]
     status = next(r for r in recs if r.name == "ECU_STATUS")
     assert status.signals["State"] == "RUNNING" and status.signals["GenomeCRC"] == 0xCAFEBABE
     line = recs[4].format()
-    assert "MOTOR_CMD" in line and "ok" in line and "Steer=100" in line and line.startswith("1000.")
+    assert "MOTOR_CMD" in line and "ok" in line and "Steer=-89.4507 deg" in line and line.startswith("1000.")
 
 
 def test_stats_rates_gaps_latency_and_missing(tmp_path: Path) -> None:
@@ -153,7 +155,7 @@ def test_cantools_decode_reads_our_log(tmp_path: Path) -> None:
             check=True,
         ).stdout
     assert out.count("SENS_GROUND_A(") == 2 and out.count("MOTOR_CMD(") == 2
-    assert "Speed: 16385" in out and "State: RUNNING" in out and "Ground11: 1200" in out
+    assert "Speed: 3.0517578125e-05 m/s" in out and "State: RUNNING" in out and "Ground11: 1200" in out
 
 
 def test_cli_decode_and_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
