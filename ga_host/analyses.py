@@ -230,12 +230,21 @@ def runs_curves(dirs: list[str]) -> dict:
             "min": arr.min(axis=0).tolist(),
             "max": arr.max(axis=0).tolist(),
         }
+    from ga_host.halloffame import HallOfFame
+
+    hofs = [HallOfFame.read(d) for d, _ in runs]
+    hall_of_fame = None
+    if all(h is not None and len(h.history) >= n for h in hofs):
+        arr = np.array([[row["hof_fitness"] for row in h.history[:n]] for h in hofs if h is not None])
+        agg["hall_of_fame"] = {"mean": arr.mean(axis=0).tolist(), "std": arr.std(axis=0).tolist()}
+        hall_of_fame = {d: h.best for (d, _), h in zip(runs, hofs, strict=True) if h is not None}
     return {
         "analysis": "fitness-by-generation",
         "runs": [d for d, _ in runs],
         "generations": n,
         "aggregate": agg,
         "per_run": {d: {k: [row[k] for row in rows] for k in keys} for d, rows in runs},
+        "hall_of_fame": hall_of_fame,
     }
 
 
@@ -252,15 +261,34 @@ def curves_table(res: dict) -> tuple[str, str]:
             f"{a['mean']['std'][i]!r},{a['best_threshold']['mean'][i]!r},{a['best_threshold']['std'][i]!r},"
             f"{a['mean_threshold']['mean'][i]!r}"
         )
-    md = ["| generation | best fitness | mean fitness | best's threshold | mean threshold |", "|---|---|---|---|---|"]
+    several = len(res["runs"]) > 1
+    hof = a.get("hall_of_fame")
+
+    def cell(key: str, i: int) -> str:  # "mean ± sd" over runs; one run has no spread to show
+        m = a[key]["mean"][i]
+        return f"{m:.3f} ± {a[key]['std'][i]:.3f}" if several else f"{m:.3f}"
+
+    head = "| generation | best fitness | mean fitness | best's threshold | mean threshold |"
+    rule = "|---|---|---|---|---|"
+    if hof is not None:
+        head, rule = head + " hall of fame (validation) |", rule + "---|"
+    md = [head, rule]
     picks = sorted({*range(0, len(gens), 10), len(gens) - 1})
     for i in picks:
-        md.append(
-            f"| {gens[i]} | {a['best']['mean'][i]:.3f} ± {a['best']['std'][i]:.3f} | "
-            f"{a['mean']['mean'][i]:.3f} ± {a['mean']['std'][i]:.3f} | "
-            f"{a['best_threshold']['mean'][i]:.3f} ± {a['best_threshold']['std'][i]:.3f} | "
+        line = (
+            f"| {gens[i]} | {cell('best', i)} | {cell('mean', i)} | {cell('best_threshold', i)} | "
             f"{a['mean_threshold']['mean'][i]:.3f} |"
         )
+        if hof is not None:
+            line += f" {cell('hall_of_fame', i)} |"
+        md.append(line)
+    if res.get("hall_of_fame"):
+        for d, b in res["hall_of_fame"].items():
+            if b:
+                md.append(
+                    f"\nHall of fame of {d}: generation {b['generation']}, validation fitness "
+                    f"{b['validation_fitness']:.3f} ({b['genome']})"
+                )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 

@@ -27,6 +27,7 @@ from ga_host.ga import (
     next_trial_seed,
     rank,
 )
+from ga_host.halloffame import HallOfFame
 from ga_host.progress import NullProgress, Progress
 from ga_host.rundir import Checkpoint, RunDir, RunDirError, population_from_q14
 
@@ -46,6 +47,7 @@ class RunSummary:
     best_genome: str
     seconds: float
     seconds_per_generation: float
+    hall_of_fame: dict | None = None  #: best-ever by validation fitness (ga_host.halloffame)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -102,6 +104,10 @@ def evolve(
         run.create(params, evaluator_name)
         rng_ga, rng_trials = make_generators(params.seed)
         pop, start, rows, resumed_from = initial_population(rng_ga, params.population), 0, [], None
+    hof = HallOfFame.resume(run, params, start) if resume else HallOfFame.new(params)
+    if hof.best is None and start > 0:  # a run from before the hall of fame: rebuild it from the stored bests
+        for g0 in range(start):
+            hof.consider(run, g0, run.load_best_genome(g0), rows[g0]["best"], evaluator)
     t_run = time.perf_counter()
     progress.start(params.generations, min(start, params.generations))
     try:
@@ -113,6 +119,7 @@ def evolve(
             stats = generation_stats(g, pop, fit)
             nxt = next_generation(pop, fit, rng_ga, params)
             run.write_best_genome(g, pop[stats.best_index])
+            hof.consider(run, g, pop[stats.best_index], stats.best, evaluator)  # consumes no random stream
             if g == params.generations - 1:
                 run.write_last_population(pop, fit, rank(fit))
             row = {
@@ -159,4 +166,5 @@ def evolve(
         best_genome=str(run.best_genome_path(int(last["generation"]))),
         seconds=elapsed,
         seconds_per_generation=elapsed / ran if ran else 0.0,
+        hall_of_fame=hof.best,
     )

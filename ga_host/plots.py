@@ -47,6 +47,19 @@ def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
         if several and key != "mean_threshold":
             lo, hi = m - np.array(a[key]["std"]), m + np.array(a[key]["std"])
             ax.fill_between(g, lo, hi, color=color, alpha=0.18, lw=0)
+    if "hall_of_fame" in a:
+        m = np.array(a["hall_of_fame"]["mean"])
+        ax.plot(
+            g,
+            m,
+            "-",
+            color="tab:orange",
+            lw=1.6,
+            label="hall of fame, validation trials" + (" (mean of runs)" if several else ""),
+        )
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
     ax.set_ylabel("fitness / threshold")
     ax.set_ylim(0, 1)

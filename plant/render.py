@@ -40,7 +40,10 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
     fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
     extent = (ORIGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M) * 2
     shade = np.clip(terrain.heights, -0.6, 1.6)
-    ax.imshow(shade, origin="lower", extent=extent, cmap="gist_earth", vmin=-0.6, vmax=1.6, interpolation="nearest")
+    img = ax.imshow(
+        shade, origin="lower", extent=extent, cmap="gist_earth", vmin=-0.6, vmax=1.6, interpolation="nearest"
+    )
+    fig.colorbar(img, ax=ax, fraction=0.046, pad=0.02, label="terrain height (m; holes at -3 m shown as -0.6)")
     visited = result.visited[0].reshape(GRID_SQUARES, GRID_SQUARES)
     for ix in range(GRID_SQUARES):
         for iy in range(GRID_SQUARES):
@@ -76,6 +79,20 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
     ax.plot(poses[:, 0], poses[:, 1], color="magenta", linewidth=1.2)
     ax.plot(*poses[0, :2], marker="o", color="white", markeredgecolor="black")
     ax.plot(*poses[-1, :2], marker="X", color="magenta", markeredgecolor="black", markersize=9)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Line2D([], [], color="magenta", lw=1.2, label="trajectory"),
+        Line2D([], [], marker="o", color="white", markeredgecolor="black", ls="", label="start"),
+        Line2D([], [], marker="X", color="magenta", markeredgecolor="black", ls="", label="end"),
+        Patch(facecolor="yellow", alpha=0.25, label="visited square"),
+        Patch(fill=False, hatch="//", edgecolor="0.3", label="obstacle square"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="red", label="rock"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="black", label="hole"),
+        Line2D([], [], color="0.15", lw=3, label="wall"),
+    ]
+    ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_xlim(-1.5, ARENA_SIZE_M + 1.5)
     ax.set_ylim(-1.5, ARENA_SIZE_M + 1.5)
     ax.set_xlabel("x (m)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import TYPE_CHECKING
 
 from ga_host.cli.registry import Registry, UserError, print_json
@@ -53,6 +54,9 @@ def register(reg: Registry) -> None:
     )
     p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
+    p.add_argument(
+        "--force", action="store_true", help="start afresh: replace DIR if it is a run directory (never anything else)"
+    )
     p.add_argument(
         "--progress",
         choices=("auto", "bar", "log", "none"),
@@ -107,8 +111,17 @@ def run_evolve(args: argparse.Namespace) -> int:
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     run = RunDir(args.out)
+    if args.force and args.resume:
+        raise UserError("--force and --resume exclude each other")
+    if args.force and run.path.is_dir() and run.config_path.is_file():
+        import shutil
+
+        shutil.rmtree(run.path)
+        print(f"rover evolve: --force: removed the old run {run.path}", file=sys.stderr)
     if not args.resume and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
-        raise UserError(f"{run.path} already exists and is not empty (use --resume to continue it)")
+        raise UserError(
+            f"{run.path} already exists and is not empty (--resume continues it; --force replaces a run directory)"
+        )
     if not args.resume:
         try:
             run.path.mkdir(parents=True, exist_ok=True)
@@ -145,4 +158,10 @@ def run_evolve(args: argparse.Namespace) -> int:
             f"{summary.out}: {summary.generations} generations, best {summary.best:.4f} mean {summary.mean:.4f} "
             f"threshold {summary.best_threshold:.3f}; {summary.seconds_per_generation:.2f} s/generation"
         )
+        h = summary.hall_of_fame
+        if h is not None:
+            print(
+                f"hall of fame: generation {h['generation']}, validation fitness {h['validation_fitness']:.4f} "
+                f"(its generation's trials {h['generation_fitness']:.4f}): {h['genome']}"
+            )
     return 0

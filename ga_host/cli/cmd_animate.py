@@ -1,0 +1,49 @@
+"""``rover animate GENOME --out trial.gif``: one trial moving (footprint, ground rays by activation, visited
+squares)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ga_host.cli.common import check_count, check_out_file, check_run_args, load_genome
+from ga_host.cli.registry import Registry, UserError
+
+
+def register(reg: Registry) -> None:
+    p = reg.command(None, "animate", "one trial as an animation (.gif, or .mp4 where ffmpeg exists)", _animate)
+    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
+    p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
+    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
+    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
+    p.add_argument("--cycles", type=int, default=600, help="cycles to run (default 600)")
+    p.add_argument("--every", type=int, default=5, help="one frame every N cycles (default 5)")
+    p.add_argument("--out", required=True, metavar="GIF|MP4", help="output animation")
+
+
+def run_animate(args: argparse.Namespace) -> tuple[int, float]:
+    """Write the animation; (frames, fitness of the trial)."""
+    from ga_host.animation import AnimationError, record_trial, write_animation
+    from plant.evaluate import get_terrain
+
+    args.trials = 1
+    check_run_args(args)
+    check_count("--trial", args.trial, 0, 10**9)
+    check_count("--every", args.every, 1, 10**6)
+    check_out_file(args.out)
+    genes = load_genome(args.genome, "rover animate")
+    terr = get_terrain(args.terrain)
+    rec = record_trial(genes, terr, args.seed, args.trial, args.cycles, args.every)
+    try:
+        n = write_animation(terr, rec, args.out, f"{args.terrain}, seed {args.seed}, trial {args.trial}")
+    except AnimationError as exc:
+        raise UserError(str(exc)) from exc
+    except OSError as exc:
+        raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
+    return n, 0.0
+
+
+def _animate(args: argparse.Namespace) -> int:
+    n, _ = run_animate(args)
+    print(f"wrote {args.out}: {n} frames of trial {args.trial} of seed {args.seed} on {args.terrain}", file=sys.stderr)
+    return 0
