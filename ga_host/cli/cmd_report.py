@@ -1,0 +1,60 @@
+"""``rover report RUN_DIR... --out report.html``: one self-contained HTML page (images inlined)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ga_host.cli.common import MAX_CYCLES, MAX_SEED, check_count, check_out_file, quiet_arg
+from ga_host.cli.registry import Registry, UserError
+
+
+def register(reg: Registry) -> None:
+    p = reg.command(
+        None,
+        "report",
+        "one self-contained HTML page: Fig. 4, the run table, the best genome's trajectories and animation",
+        _report,
+    )
+    p.add_argument("dirs", nargs="+", metavar="RUN_DIR", help="run directories of `rover evolve`")
+    p.add_argument("--out", default="report.html", metavar="HTML", help="output file (default report.html)")
+    p.add_argument("--cycles", type=int, default=1000, help="cycles of the trajectories and animation (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="trial seed of the trajectories (default 0)")
+    quiet_arg(p)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from firmware_model.genome import GenomeError
+    from ga_host.html_report import build_report
+    from ga_host.progress import WorkProgress
+    from ga_host.rundir import RunDir, RunDirError
+
+    check_count("--cycles", args.cycles, 1, MAX_CYCLES)
+    check_count("--seed", args.seed, 0, MAX_SEED)
+    check_out_file(args.out)
+    for d in args.dirs:
+        try:
+            RunDir(d).read_config()
+        except RunDirError as exc:
+            raise UserError(str(exc)) from exc
+    bar = WorkProgress("rover report", 5, "steps", quiet=args.quiet)
+    names: list[str] = []
+
+    def step(name: str) -> None:
+        if names:
+            bar.add(1)
+        names.append(name)
+
+    try:
+        page = build_report(args.dirs, args.cycles, args.seed, step)
+    except (RunDirError, GenomeError, ValueError) as exc:
+        raise UserError(str(exc)) from exc
+    finally:
+        bar.close()
+    try:
+        Path(args.out).write_text(page, encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
+    print(f"wrote {args.out}: {len(page) // 1024} KiB, {', '.join(names)}", file=sys.stderr)
+    return 0
