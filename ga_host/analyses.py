@@ -15,7 +15,7 @@ import numpy as np
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
-from ga_host.evaluators import Evaluator, evaluate_many
+from ga_host.evaluators import Evaluator, PartsProgress, evaluate_many
 from ga_host.rundir import RunDir, RunDirError
 
 if TYPE_CHECKING:
@@ -97,13 +97,14 @@ def robustness(
     cycles: int = 10_000,
     seed: int = 1000,
     terrains: tuple[str, ...] = TERRAIN_NAMES,
+    progress: PartsProgress | None = None,
 ) -> dict:
     """Fig. 5: every controller ``trials`` times from random poses on each terrain; mean fitness, exploration."""
     labels = [c[0] for c in controllers]
     genomes_q14 = quantize(np.stack([c[1] for c in controllers]))
     names = termination_names()
     per_terrain = {}
-    results = evaluate_many(evaluator, [(genomes_q14, t, trials, cycles, seed) for t in terrains])
+    results = evaluate_many(evaluator, [(genomes_q14, t, trials, cycles, seed) for t in terrains], progress)
     for terrain, result in zip(terrains, results, strict=True):
         rows = _per_genome(result, names)
         fit = np.array([r["fitness"] for r in rows])
@@ -162,6 +163,7 @@ def threshold_swap(
     cycles: int | None = None,
     seed: int = 1000,
     terrain: str | None = None,
+    progress: PartsProgress | None = None,
 ) -> dict:
     """Fig. 6: best of ``gen`` with its own threshold and with the best threshold of ``threshold_of``, and reverse."""
     params = run.params()
@@ -176,7 +178,8 @@ def threshold_swap(
         (f"gen {threshold_of}, threshold of gen {gen}", threshold_of, ta),
     ]
     genomes = np.stack([with_threshold(a if g == gen else b, t) for _, g, t in cases])
-    rows = _per_genome(evaluator.evaluate(quantize(genomes), terrain, trials, cycles, seed), termination_names())
+    (result,) = evaluate_many(evaluator, [(quantize(genomes), terrain, trials, cycles, seed)], progress)
+    rows = _per_genome(result, termination_names())
     out_cases = [
         {"label": lab, "individual_of": g, "threshold": t, **r} for (lab, g, t), r in zip(cases, rows, strict=True)
     ]

@@ -101,12 +101,31 @@ def _run_jobs(
     return [merge_results(parts[start : start + len(idx)], idx, n) for n, idx, start in plan]
 
 
-def evaluate_many(evaluator: Evaluator, jobs: list[Job]) -> list[EvalResult]:
-    """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another."""
+#: told (parts done, parts in all) as the parts of an evaluation finish -- progress reporting only
+PartsProgress = Callable[[int, int], None]
+
+
+def evaluate_many(evaluator: Evaluator, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
+    """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another.
+
+    ``progress(done, total)``: after each chunk (pool, Dask) or each job (other evaluators)."""
     many = getattr(evaluator, "evaluate_many", None)
     if many is not None:
-        return many(jobs)
-    return [evaluator.evaluate(*job) for job in jobs]
+        return many(jobs, progress) if progress is not None else many(jobs)
+    out = []
+    for i, job in enumerate(jobs):
+        out.append(evaluator.evaluate(*job))
+        if progress is not None:
+            progress(i + 1, len(jobs))
+    return out
+
+
+def _gather_in_order(futures: list[Any], completed: Callable[[list[Any]], Any], progress: PartsProgress | None) -> None:
+    """Wait for every future, telling ``progress`` as each one completes (in completion order)."""
+    if progress is None:
+        return
+    for i, _ in enumerate(completed(futures)):
+        progress(i + 1, len(futures))
 
 
 class InProcessEvaluator:
@@ -157,14 +176,15 @@ class PoolEvaluator:
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
 
-    def evaluate_many(self, jobs: list[Job]) -> list[EvalResult]:
+    def evaluate_many(self, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
         """Several evaluations at once: all their chunks queue on the pool together (no idle tail between)."""
-        return _run_jobs(
-            jobs,
-            self.workers,
-            lambda *a: self._pool.submit(evaluate_chunk, *a),
-            lambda futures: [f.result() for f in futures],
-        )
+        from concurrent.futures import as_completed
+
+        def gather(futures: list[Any]) -> list[Any]:
+            _gather_in_order(futures, as_completed, progress)
+            return [f.result() for f in futures]
+
+        return _run_jobs(jobs, self.workers, lambda *a: self._pool.submit(evaluate_chunk, *a), gather)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -196,11 +216,15 @@ class DaskEvaluator:
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
         return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
 
-    def evaluate_many(self, jobs: list[Job]) -> list[EvalResult]:
+    def evaluate_many(self, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
         """Several evaluations at once: all their chunks go to the cluster together."""
-        return _run_jobs(
-            jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False), self._client.gather
-        )
+        from distributed import as_completed
+
+        def gather(futures: list[Any]) -> list[Any]:
+            _gather_in_order(futures, as_completed, progress)
+            return self._client.gather(futures)
+
+        return _run_jobs(jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False), gather)
 
     def close(self) -> None:
         self._client.close()

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -43,7 +44,7 @@ from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS
-from hil.child import child_command, read_outcome
+from hil.child import PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
 from hil.plant_node import PlantNode
 from hil.plant_run import LoopSummary, PlantOptions, PlantRun
@@ -251,11 +252,15 @@ class HilBench:
         }
 
     # --- the plant -----------------------------------------------------------------------------
-    def run_plant(self, spec: TrialSpec, options: PlantOptions | None = None) -> PlantRun:
-        """The plant in this process on its own bus client; LoopLostError (``plant: ...``) when the ECU is lost."""
+    def run_plant(
+        self, spec: TrialSpec, options: PlantOptions | None = None, progress: TrialProgress | None = None
+    ) -> PlantRun:
+        """The plant in this process on its own bus client; LoopLostError (``plant: ...``) when the ECU is lost.
+        ``progress(done, total)`` after each trial."""
         bus = self.open_bus()
         try:
             node = PlantNode.from_spec(bus, spec, start_cycle=self.next_cycle, **(options or {}))
+            node.on_trial = progress
             try:
                 return node.run()
             except LoopLostError as exc:
@@ -265,22 +270,47 @@ class HilBench:
         finally:
             self._close_bus(bus)
 
-    def run_plant_process(self, spec: TrialSpec, options: PlantOptions | None = None) -> tuple[EvalResult, LoopSummary]:
-        """The plant as a child process (:mod:`hil.child`); its log lines pass through, its outcome comes back
-        as one JSON line; a failure is re-raised here as the same error family with the child's message."""
-        job = {"bus": self.spec, "spec": asdict(spec), "start_cycle": self.next_cycle, "options": dict(options or {})}
+    def run_plant_process(
+        self, spec: TrialSpec, options: PlantOptions | None = None, progress: TrialProgress | None = None
+    ) -> tuple[EvalResult, LoopSummary]:
+        """The plant as a child process (:mod:`hil.child`); its log lines pass through as they come (its
+        per-trial progress lines go to ``progress``), its outcome comes back as one JSON line; a failure is
+        re-raised here as the same error family with the child's message."""
+        job = {
+            "bus": self.spec,
+            "spec": asdict(spec),
+            "start_cycle": self.next_cycle,
+            "options": dict(options or {}),
+            "progress": progress is not None,
+        }
         proc = spawn(child_command("plant", job), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        relay = threading.Thread(target=_relay_stderr, args=(proc, progress), daemon=True)
+        relay.start()
         try:
-            out, err = proc.communicate()
+            assert proc.stdout is not None
+            out = proc.stdout.read()
+            proc.wait()
         finally:
             stop_process(proc)
-        if err:
-            sys.stderr.write(err)
+            relay.join(5)
         outcome = read_outcome(out, proc.returncode)
         result = EvalResult.from_json(outcome["result"])
         loop: LoopSummary = outcome["loop"]
         self.next_cycle = int(loop["next_cycle"])
         return result, loop
+
+
+def _relay_stderr(proc: subprocess.Popen, progress: TrialProgress | None) -> None:
+    """Copy a child's stderr to ours line by line; its progress lines become ``progress(done, total)`` calls."""
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if line.startswith(PROGRESS_PREFIX):
+            if progress is not None:
+                done, total = line[len(PROGRESS_PREFIX) :].split()
+                progress(int(done), int(total))
+            continue
+        sys.stderr.write(line)
+        sys.stderr.flush()
 
 
 def run_hil(
@@ -293,18 +323,20 @@ def run_hil(
     plant_options: PlantOptions | None = None,
     start_cycle: int = 0,
     firmware_impl: str = DEFAULT_IMPL,
+    progress: TrialProgress | None = None,
 ) -> HilRun:
-    """The one-command bench: start, upload, run the trials, read the ECU, stop everything."""
+    """The one-command bench: start, upload, run the trials, read the ECU, stop everything
+    (``progress(done, total)`` after each trial)."""
     image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
     with HilBench(bus_spec, trace=trace, firmware_impl=firmware_impl) as bench:
         in_process = bench.virtual if plant_process is None else not plant_process
         bench.next_cycle = start_cycle
         upload = bench.upload(image)
         if in_process:
-            run = bench.run_plant(spec, plant_options)
+            run = bench.run_plant(spec, plant_options, progress)
             result, loop = run.result, run.summary()
         else:
-            result, loop = bench.run_plant_process(spec, plant_options)
+            result, loop = bench.run_plant_process(spec, plant_options, progress)
         ecu = bench.read_ecu()
     return HilRun(result=result, loop=loop, upload=upload, ecu=ecu)
 

@@ -15,6 +15,8 @@ handled as Ctrl-C (``finally`` blocks run); a child dies with its parent (:func:
 from __future__ import annotations
 
 import json
+import logging
+import os
 import sys
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -32,7 +34,12 @@ FAMILIES: dict[str, type[RoverError]] = {
     cls.__name__: cls for cls in (RoverError, BadInputError, CheckFailedError, LoopLostError)
 }
 
+#: environment variable naming the log level of the bench's children (``rover hil -v`` sets WARNING; default ERROR)
+CHILD_LOG_ENV = "ROVER_CHILD_LOG_LEVEL"
 JobResult = dict[str, Any]  #: a job's JSON results (merged into the outcome line)
+TrialProgress = Callable[[int, int], None]  #: told (trials done, trials in all)
+#: a plant child's progress line on stderr: ``PREFIX DONE TOTAL`` (the bench turns it into a progress call)
+PROGRESS_PREFIX = "@rover-progress "
 
 
 def child_command(job: str, args: Mapping[str, object]) -> list[str]:
@@ -102,6 +109,10 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
     return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict()}
 
 
+def _progress_line(done: int, total: int) -> None:
+    print(f"{PROGRESS_PREFIX}{done} {total}", file=sys.stderr, flush=True)
+
+
 def _plant(args: Mapping[str, Any]) -> JobResult:
     from bus.spec import open_bus
     from hil.plant_node import PlantNode
@@ -111,6 +122,8 @@ def _plant(args: Mapping[str, Any]) -> JobResult:
     bus = open_bus(args.get("bus"))
     try:
         node = PlantNode.from_spec(bus, spec, start_cycle=int(args.get("start_cycle", 0)), **args.get("options", {}))
+        if args.get("progress"):
+            node.on_trial = _progress_line
         run = node.run()
     finally:
         bus.shutdown()
@@ -126,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else argv
     terminate_as_interrupt()
+    # a child's own log lines (a broker's "client ... disconnecting") are detail: errors only unless asked
+    level = os.environ.get(CHILD_LOG_ENV, "ERROR").upper()
+    logging.basicConfig(level=getattr(logging, level, logging.ERROR), stream=sys.stderr, format="%(name)s: %(message)s")
     try:
         if len(argv) != 2 or argv[0] not in JOBS:
             raise BadInputError(f"usage: python -m hil.child {{{'|'.join(JOBS)}}} JOB_JSON (got {argv!r})")

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -129,6 +130,8 @@ class PlantNode:
         self._next_start = 0.0
         #: where the loop's time goes: sense + step (plant_s) vs encode + send + wait for the command (bus_s)
         self.time_split = {"plant_s": 0.0, "bus_s": 0.0}
+        #: told (trials done, trials in all) after each trial -- progress reporting only
+        self.on_trial: Callable[[int, int], None] | None = None
 
     @classmethod
     def from_spec(cls, bus: can.BusABC, spec: TrialSpec, *, start_cycle: int = 0, **options: Any) -> PlantNode:
@@ -339,6 +342,8 @@ class PlantNode:
                 r.final_pose[0],
                 r.cycles_run[0],
             )
+            if self.on_trial is not None:
+                self.on_trial(j + 1, n)
             if self.stop_event.is_set():
                 break
         result = EvalResult(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import TYPE_CHECKING
 
 from ga_host.cli.common import MAX_CYCLES, MAX_SEED, MAX_TRIALS, check_count, check_out_file, quiet_arg
@@ -11,6 +12,7 @@ from ga_host.cli.registry import Registry, UserError
 
 if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
+    from ga_host.progress import WorkProgress
 
 GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6)"
 
@@ -31,6 +33,7 @@ def register(reg: Registry) -> None:
         run_robustness,
         group_help=GROUP_HELP,
     )
+    p.set_defaults(analysis="robustness")
     p.add_argument(
         "paths",
         nargs="+",
@@ -61,6 +64,7 @@ def register(reg: Registry) -> None:
         run_threshold_swap,
         group_help=GROUP_HELP,
     )
+    p.set_defaults(analysis="threshold-swap")
     p.add_argument("dir", metavar="DIR", help="run directory")
     p.add_argument("--gen", type=int, required=True, metavar="G", help="generation of the individual")
     p.add_argument("--threshold-of", type=int, required=True, metavar="H", help="generation whose threshold to use")
@@ -88,6 +92,32 @@ def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...]) -> Evaluator
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
 
 
+class _PartsBar:
+    """The evaluator's ``progress(done, total)`` on a :class:`ga_host.progress.WorkProgress` (made on first call)."""
+
+    def __init__(self, desc: str, quiet: bool) -> None:
+        self.desc, self.quiet = desc, quiet
+        self._bar: WorkProgress | None = None
+
+    def __call__(self, done: int, total: int) -> None:
+        from ga_host.progress import WorkProgress
+
+        if self._bar is None:
+            self._bar = WorkProgress(self.desc, total, "parts", quiet=self.quiet)
+        self._bar.add(done - self._bar.done)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _parts_progress(args: argparse.Namespace, what: str) -> _PartsBar:
+    name = f"rover analyze {args.analysis}"
+    if not args.quiet:
+        print(f"{name}: {what}", file=sys.stderr, flush=True)
+    return _PartsBar(name, args.quiet)
+
+
 def _check_sizes(trials: int, cycles: int | None, seed: int = 0) -> None:
     check_count("--seed", seed, 0, MAX_SEED)
     check_count("--trials", trials, 1, MAX_TRIALS)
@@ -111,10 +141,14 @@ def run_robustness(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from exc
     ev = _evaluator(args, terrains)
+    bar = _parts_progress(args, f"{len(controllers)} controller(s) x {args.trials} trials x {len(terrains)} terrains")
     try:
-        res = robustness(controllers, ev, trials=args.trials, cycles=args.cycles, seed=args.seed, terrains=terrains)
+        res = robustness(
+            controllers, ev, trials=args.trials, cycles=args.cycles, seed=args.seed, terrains=terrains, progress=bar
+        )
     finally:
         ev.close()
+        bar.close()
     md, csv = robustness_table(res)
     return finish_analysis(args, res, md, csv, lambda out: plot_robustness(res, out))
 
@@ -141,6 +175,7 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
     ev = _evaluator(args, (args.terrain or params.terrain,))
+    bar = _parts_progress(args, f"4 cases x {args.trials} trials")
     try:
         res = threshold_swap(
             run,
@@ -151,8 +186,10 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
             cycles=args.cycles,
             seed=args.seed,
             terrain=args.terrain,
+            progress=bar,
         )
     finally:
         ev.close()
+        bar.close()
     md, csv = threshold_swap_table(res)
     return finish_analysis(args, res, md, csv, lambda out: plot_threshold_swap(res, curves, out))

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from typing import TYPE_CHECKING
 
@@ -194,15 +195,25 @@ def _hil(args: argparse.Namespace) -> int:
 
         make_control_step(args.firmware_impl)  # build (or find) the C firmware here: CBuildError (2), one line
     # BusSpecError (2), HilError (1: upload refused, a process failed), LoopLostError (3): one line each
-    run = run_hil(
-        genes,
-        args.bus,
-        spec,
-        trace=args.trace,
-        plant_options=options,
-        start_cycle=args.start_cycle,
-        firmware_impl=args.firmware_impl,
-    )
+    from ga_host.progress import WorkProgress
+    from hil.child import CHILD_LOG_ENV
+
+    if args.verbose:  # the children's log lines too (broker connects and disconnects, ...)
+        os.environ[CHILD_LOG_ENV] = "INFO"
+    bar = WorkProgress("rover hil", spec.trials, "trials", quiet=args.quiet)
+    try:
+        run = run_hil(
+            genes,
+            args.bus,
+            spec,
+            trace=args.trace,
+            plant_options=options,
+            start_cycle=args.start_cycle,
+            firmware_impl=args.firmware_impl,
+            progress=lambda done, total: bar.add(done - bar.done),
+        )
+    finally:
+        bar.close()
     extra = {"trace": args.trace} if args.trace else {}
     out = run.to_json(spec, genome=args.genome, threshold_q14=int(genes[-1]), firmware_impl=args.firmware_impl, **extra)
     injected = args.drop_rate > 0 or args.corrupt_rate > 0
