@@ -108,8 +108,9 @@ def make_progress(mode: str) -> Progress:
 class WorkProgress:
     """Progress of one long piece of work measured in units (rover-cycles, chunks, cycles) on stderr.
 
-    A tqdm bar on a terminal; otherwise one line per tenth of the work (``desc 30 % (3000/10000 unit) 4 s``);
-    nothing when ``quiet``. :meth:`add` takes units done since the last call; :meth:`close` ends the bar.
+    A tqdm bar on a terminal; otherwise one line per tenth of the work (``desc 30 % (3000/10000 unit) 4 s``),
+    the 100 % line when it is complete (never for work that failed half-way); nothing when ``quiet``.
+    :meth:`add` takes units done since the last call; :meth:`close` ends the bar.
     """
 
     def __init__(self, desc: str, total: int, unit: str, *, quiet: bool = False, stream: TextIO | None = None) -> None:
@@ -132,9 +133,11 @@ class WorkProgress:
         if self._bar is not None:
             self._bar.update(int(n))
             return
-        if self.done >= self._next_line and self.done < self.total:
+        if self.done >= self._next_line:  # each tenth once; the last line when the work is complete
             self._line()
-            self._next_line = (self.done * 10 // self.total + 1) * self.total // 10
+            self._next_line = (
+                (self.done * 10 // self.total + 1) * self.total // 10 if self.done < self.total else 1 << 62
+            )
 
     def _line(self) -> None:
         pct = 100 * self.done // self.total
@@ -148,7 +151,4 @@ class WorkProgress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-        elif not self._quiet:
-            self.done = max(self.done, self.total)
-            self._line()
         self._quiet = True  # closed: report nothing more

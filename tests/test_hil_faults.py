@@ -72,7 +72,8 @@ def test_consecutive_lost_sets_trip_the_watchdog_to_safe_stop(faulted):
     assert run.loop["safe_stop_seen"]  # the heartbeat said so during the run
     motors = [r.signals for r in decode_trace(trace) if r.name == "MOTOR_CMD"]
     tail = motors[-20:]
-    assert all((m["Speed"], m["Steer"]) == (MOTOR_NEUTRAL, MOTOR_NEUTRAL) for m in tail)
+    # decoded in physical units: the neutral words (MOTOR_NEUTRAL) are zero speed, straight wheels
+    assert MOTOR_NEUTRAL == 16384 and all((m["Speed"], m["Steer"]) == (0.0, 0.0) for m in tail)
 
 
 def test_faulted_trace_stats_and_replay(faulted):

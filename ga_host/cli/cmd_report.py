@@ -48,6 +48,7 @@ def _report(args: argparse.Namespace) -> int:
 
     try:
         page = build_report(args.dirs, args.cycles, args.seed, step)
+        bar.add(1)  # the last step done
     except (RunDirError, GenomeError, ValueError) as exc:
         raise UserError(str(exc)) from exc
     finally:
