@@ -62,6 +62,31 @@ def test_render_has_a_legend_and_a_colour_bar(run_dir: Path, tmp_path: Path) -> 
     assert _pixels(tmp_path / "map.png").std() > 10
 
 
+def test_fig4_has_integer_generation_ticks(run_dir: Path, tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ga_host.analyses import runs_curves
+    from ga_host.plots import plot_curves
+
+    ticks: list[float] = []
+    real_savefig = plt.Figure.savefig
+
+    def spy(fig: plt.Figure, *a: object, **k: object) -> None:
+        fig.canvas.draw()
+        ticks.extend(t for t in fig.axes[0].get_xticks() if fig.axes[0].get_xlim()[0] <= t <= fig.axes[0].get_xlim()[1])
+        real_savefig(fig, *a, **k)
+
+    plt.Figure.savefig = spy  # type: ignore[method-assign]
+    try:
+        plot_curves(runs_curves([str(run_dir)]), tmp_path / "fig4.png")  # 2 generations: 0 and 1
+    finally:
+        plt.Figure.savefig = real_savefig  # type: ignore[method-assign]
+    assert ticks and all(float(t).is_integer() for t in ticks)
+
+
 def test_animate_writes_a_gif_and_refuses_mp4_without_ffmpeg(run_dir: Path, tmp_path: Path, capsys) -> None:
     from PIL import Image
 
