@@ -1,21 +1,24 @@
 """The socketcand-protocol broker: several processes share one CAN bus over TCP without kernel vcan.
 
-Speaks the subset of linux-can/socketcand's ASCII protocol that python-can's
-``socketcand`` interface uses, so clients cannot tell it from the daemon:
+Speaks linux-can/socketcand's ASCII protocol (``doc/protocol.md``): NO_BUS,
+BCM, RAW, CONTROL and ISO-TP modes (see :mod:`bus.broker_client`), the
+formats of :mod:`bus.broker_protocol`, BCM jobs (:mod:`bus.broker_bcm`), ISO-TP
+on can-isotp (:mod:`bus.broker_isotp`), an opt-in discovery beacon sent only to
+``127.0.0.1``. A frame never goes back to its sender. Handshake replies are
+each one write (python-can reads each with one ``recv`` and compares exactly),
+sockets are TCP_NODELAY, and a raw client gets no frames until ``RAW_GRACE_S``
+after its rawmode ``< ok >`` (frames meanwhile are queued).
 
-* on connect ``< hi >``; ``< open CH >`` -> ``< ok >`` (BCM mode); ``< rawmode >`` -> ``< ok >``;
-  ``< bcmmode >`` -> ``< ok >``; ``< echo >`` -> ``< echo >``; anything else -> ``< error unknown command >``.
-* ``< send ID LEN b0 .. >`` (hex id, 8 hex digits = extended, LEN <= 8, hex bytes) in BCM or raw mode;
-  every other raw-mode client on the same channel receives ``< frame ID SEC.USEC DATA >`` (id ``%03X`` or
-  ``%08X``, data ``%02X`` bytes concatenated). A frame never goes back to its sender.
-
-Every reply of the handshake is its own write, sockets are TCP_NODELAY, and a
-client gets no frames until ``RAW_GRACE_S`` after its rawmode ``< ok >`` (frames
-meanwhile are queued), because python-can reads each handshake reply with one
-``recv`` and compares exactly. A malformed ``send`` or bytes outside ``< .. >``
-get ``< error ... >`` and a disconnect; a vanished client is dropped; each
-client has a bounded output queue and what does not fit is dropped, counted
-and logged, so a slow client never stalls the others. One thread, ``selectors``.
+Bounds against hostile clients (:mod:`bus.broker_limits`): a malformed command
+is logged and counted and the client stays (as upstream); only a command longer
+than upstream's MAXLEN disconnects. Every queued line (frames and replies) is
+charged against one global ``memory_budget_bytes``; over it, the oldest lines of
+the client with the longest queue are dropped and counted, as they are over the
+per-client ``max_queue_bytes``. A client whose own replies pile up unread is not
+read until its queue drains. ``max_connections`` (more are told
+``< error too many connections >`` and closed), ``handshake_timeout_s`` (no
+``open`` in time: closed), accept() errors back off and are logged once, and
+``bitrate`` emulates the bus. One thread, ``selectors``.
 """
 
 from __future__ import annotations
@@ -26,85 +29,77 @@ import selectors
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Callable
 
-from firmware_model.errors import BadInputError
+from bus.broker_client import BCM, CONTROL, ISOTP, RAW, Client, dispatch
+from bus.broker_housekeeping import HousekeepingMixin
+from bus.broker_limits import AcceptBackoff, BusEmulator
+from bus.broker_output import OutputMixin
+from bus.broker_protocol import (
+    MAX_COMMAND_BYTES,
+    CommandError,
+    Frame,
+    format_bcm_frame,
+    format_error,
+    format_frame,
+    format_pdu,
+    parse_send,
+)
 
 log = logging.getLogger("bus.broker")
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29536
 DEFAULT_MAX_QUEUE_BYTES = 8 << 20  #: per client, ~170,000 frames
+DEFAULT_MEMORY_BUDGET_BYTES = 64 << 20  #: all queues of all clients together
+DEFAULT_MAX_CONNECTIONS = 256
+DEFAULT_HANDSHAKE_TIMEOUT_S = 10.0
 RAW_GRACE_S = 0.010
-#: kernel send buffer per client (fixed, so the bounded queue above is the real bound, not TCP autotuning)
-CLIENT_SNDBUF_BYTES = 256 << 10
-MAX_COMMAND_BYTES = 128  #: the longest valid command is ~45 bytes
+BEACON_PORT = 42000  #: upstream's discovery port
 _RECV_BYTES = 1 << 16
-_HEX = frozenset(b"0123456789abcdefABCDEF")
 
 
-class ProtocolError(BadInputError):
-    """A client broke the protocol; it gets ``< error MESSAGE >`` and is disconnected."""
-
-
-@dataclass(eq=False)
-class _Client:
-    sock: socket.socket
-    peer: str
-    inbuf: bytearray = field(default_factory=bytearray)
-    out: bytearray = field(default_factory=bytearray)
-    channel: str | None = None
-    raw: bool = False
-    raw_at: float = 0.0  #: frames flow to this client from this monotonic time on
-    dropped: int = 0
-    want_write: bool = False
-
-
-def parse_send(tokens: list[bytes]) -> tuple[int, bool, bytes]:
-    """``[b'send', ID, LEN, b0, ...]`` -> (can id, extended, data); ProtocolError if malformed."""
-    if len(tokens) < 3:
-        raise ProtocolError("malformed send")
-    tid, tlen, tdata = tokens[1], tokens[2], tokens[3:]
-    if not tid or len(tid) > 8 or not set(tid) <= _HEX or not tlen.isdigit():
-        raise ProtocolError("malformed send")
-    can_id, length = int(tid, 16), int(tlen)
-    extended = len(tid) == 8
-    if length > 8 or length != len(tdata) or can_id > (0x1FFFFFFF if extended else 0x7FF):
-        raise ProtocolError("malformed send")
-    try:
-        data = bytes(int(t, 16) for t in tdata)
-    except ValueError:
-        raise ProtocolError("malformed send") from None
-    if any(len(t) > 2 for t in tdata):
-        raise ProtocolError("malformed send")
-    return can_id, extended, data
-
-
-def format_frame(can_id: int, extended: bool, data: bytes, timestamp: float) -> bytes:
-    """The server's ``< frame ... >`` line for one CAN frame."""
-    sec = int(timestamp)
-    usec = int((timestamp - sec) * 1e6)
-    ident = f"{can_id:08X}" if extended else f"{can_id:03X}"
-    return f"< frame {ident} {sec}.{usec:06d} {data.hex().upper()} >".encode("ascii")
-
-
-class Broker:
+class Broker(HousekeepingMixin, OutputMixin):
     """A socketcand-protocol server; :meth:`start` runs it in a thread, :meth:`serve_forever` in this one."""
 
-    def __init__(
-        self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES
-    ) -> None:
-        self.host = host
-        self.port = port
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES, *,
+                 memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+                 max_connections: int = DEFAULT_MAX_CONNECTIONS,
+                 handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S,
+                 bitrate: int | None = None, beacon_port: int | None = None,
+                 beacon_channels: tuple[str, ...] = ("can0",)) -> None:
+        self.host, self.port = host, port
         self.max_queue_bytes = max_queue_bytes
+        self.memory_budget_bytes = memory_budget_bytes
+        self.max_connections = max_connections
+        self.handshake_timeout_s = handshake_timeout_s
+        self.bitrate = bitrate
+        self.beacon_port = beacon_port
+        self.beacon_channels = beacon_channels
         self._listener: socket.socket | None = None
+        self._listening = False
         self._sel: selectors.BaseSelector | None = None
-        self._clients: dict[socket.socket, _Client] = {}
-        self._dirty: set[_Client] = set()
+        self._clients: dict[socket.socket, Client] = {}
+        self._channels: dict[str, set[Client]] = {}
+        self._timed: set[Client] = set()  #: clients with BCM, ISO-TP or statistics timers
+        self._recheck: set[Client] = set()  #: clients whose read pause may have ended
+        self._dirty: set[Client] = set()
+        self._buses: dict[str, BusEmulator] = {}
+        self._chan_stats: dict[str, list[int]] = {}
+        self._backoff = AcceptBackoff()
+        self._queued = 0
+        self._next_housekeeping = 0.0
+        self._next_beacon = 0.0
+        self._beacon: socket.socket | None = None
+        self._calls: deque[Callable[[], None]] = deque()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake_r, self._wake_w = socket.socketpair()
-        self.stats = {"connections": 0, "frames_in": 0, "frames_out": 0, "dropped": 0, "protocol_errors": 0}
+        self.stats = {"connections": 0, "refused": 0, "handshake_timeouts": 0, "frames_in": 0, "frames_out": 0,
+                      "dropped": 0, "protocol_errors": 0, "bad_commands": 0, "fd_frame": 0, "remote_frame": 0,
+                      "garbage_bytes": 0, "accept_errors": 0, "error_frames": 0, "peak_queued_bytes": 0}
 
     # --- lifecycle -----------------------------------------------------------------
     @property
@@ -126,7 +121,7 @@ class Broker:
         ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             ls.bind((self.host, self.port))
-            ls.listen(64)
+            ls.listen(128)
         except OSError:
             ls.close()
             raise
@@ -134,7 +129,10 @@ class Broker:
         self._listener = ls
         self._sel = selectors.DefaultSelector()
         self._sel.register(ls, selectors.EVENT_READ, None)
+        self._listening = True
         self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        if self.beacon_port is not None:
+            self._beacon = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         log.info("socketcand broker listening on %s:%d", *self.address)
 
     def start(self) -> Broker:
@@ -153,8 +151,7 @@ class Broker:
     def stop(self) -> None:
         """Stop serving, close every socket, join the thread."""
         self._stop.set()
-        with contextlib.suppress(OSError):
-            self._wake_w.send(b"x")
+        self._wake()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=5)
 
@@ -168,78 +165,71 @@ class Broker:
     def client_count(self) -> int:
         return len(self._clients)
 
+    @property
+    def queued_bytes(self) -> int:
+        """Bytes charged against the memory budget right now."""
+        return self._queued
+
+    def inject_error(self, channel: str, error_class: int) -> None:
+        """Put an error frame (``CAN_ERR_*`` class bits) on ``channel``; safe from any thread."""
+        self._calls.append(lambda: self._deliver(None, channel, Frame(error_class, True, bytes(8), True),
+                                                 time.time()))
+        self._wake()
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
     # --- the loop ------------------------------------------------------------------
     def _loop(self) -> None:
         sel = self._sel
         assert sel is not None and self._listener is not None
         try:
             while not self._stop.is_set():
-                timeout = self._grace_timeout()
-                for key, events in sel.select(timeout):
+                for key, events in sel.select(self._timeout(time.monotonic())):
                     obj = key.fileobj
                     if obj is self._listener:
                         self._accept()
                     elif obj is self._wake_r:
                         with contextlib.suppress(OSError):
-                            self._wake_r.recv(64)
+                            self._wake_r.recv(4096)
                     else:
-                        client = self._clients.get(obj) if isinstance(obj, socket.socket) else None
+                        client = self._clients.get(obj)  # type: ignore[call-overload]
                         if client is None:
                             continue
                         if events & selectors.EVENT_READ:
                             self._read(client)
                         if events & selectors.EVENT_WRITE and client.sock in self._clients:
                             self._dirty.add(client)
+                while self._calls:
+                    self._calls.popleft()()
+                self._timers(time.monotonic())
                 self._flush()
         finally:
             for c in list(self._clients.values()):
                 self._drop(c, "broker stopping")
             sel.close()
             self._listener.close()
+            if self._beacon is not None:
+                self._beacon.close()
             self._wake_r.close()
             self._wake_w.close()
             log.info("socketcand broker stopped: %s", self.stats)
 
-    def _grace_timeout(self) -> float | None:
-        pending = [c.raw_at for c in self._dirty if c.raw_at > 0]
-        if not pending:
-            return None
-        return max(0.0, min(pending) - time.monotonic())
+    def _timeout(self, now: float) -> float | None:
+        deadlines = [self._next_housekeeping] if self._clients or not self._listening else []
+        if self._beacon is not None:
+            deadlines.append(self._next_beacon)
+        deadlines.extend(c.raw_at for c in self._dirty if c.raw_at > 0)
+        deadlines.extend(t for bus in self._buses.values() if (t := bus.next_event()) is not None)
+        for c in self._timed:
+            deadlines.extend(t for t in self._client_deadlines(c, now) if t is not None)
+        if self._recheck:
+            return 0.0
+        return max(0.0, min(deadlines) - now) if deadlines else None
 
-    def _accept(self) -> None:
-        assert self._listener is not None and self._sel is not None
-        try:
-            sock, addr = self._listener.accept()
-        except OSError:
-            return
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF_BYTES)
-        sock.setblocking(False)
-        client = _Client(sock, f"{addr[0]}:{addr[1]}")
-        self._clients[sock] = client
-        self._sel.register(sock, selectors.EVENT_READ, None)
-        self.stats["connections"] += 1
-        log.debug("client %s connected", client.peer)
-        self._reply(client, b"< hi >")
-
-    def _reply(self, client: _Client, line: bytes) -> None:
-        """A handshake/control reply, written on its own (after anything already queued)."""
-        if client.out:
-            client.out += line
-            self._dirty.add(client)
-            return
-        try:
-            n = client.sock.send(line)
-        except BlockingIOError:
-            n = 0
-        except OSError as exc:
-            self._drop(client, f"send failed: {exc}")
-            return
-        if n < len(line):
-            client.out += line[n:]
-            self._dirty.add(client)
-
-    def _read(self, client: _Client) -> None:
+    # --- input ---------------------------------------------------------------------
+    def _read(self, client: Client) -> None:
         try:
             chunk = client.sock.recv(_RECV_BYTES)
         except (BlockingIOError, InterruptedError):
@@ -251,137 +241,137 @@ class Broker:
             self._drop(client, "disconnected")
             return
         client.inbuf += chunk
-        try:
-            self._parse(client)
-        except ProtocolError as exc:
-            self.stats["protocol_errors"] += 1
-            log.warning("client %s: %s; disconnecting", client.peer, exc)
-            self._reply(client, f"< error {exc} >".encode("ascii"))
-            self._flush_one(client)
-            self._drop(client, "protocol error")
+        self._parse(client)
 
-    def _parse(self, client: _Client) -> None:
-        buf = client.inbuf
-        pos = 0
-        n = len(buf)
-        while pos < n:
+    def _parse(self, c: Client) -> None:
+        buf = c.inbuf
+        pos, n = 0, len(buf)
+        while pos < n and not self._paused(c):
             start = buf.find(b"<", pos)
-            if start < 0:
-                if buf[pos:].strip():
-                    raise ProtocolError("garbage outside < >")
-                pos = n
-                break
-            if buf[pos:start].strip():
-                raise ProtocolError("garbage outside < >")
+            if start != pos:  # upstream discards what is not inside < >
+                self.stats["garbage_bytes"] += (n if start < 0 else start) - pos
+                if start < 0:
+                    pos = n
+                    break
             end = buf.find(b">", start)
-            if end < 0:
-                if n - start > MAX_COMMAND_BYTES:
-                    raise ProtocolError("command too long")
+            if end < 0 or end - start > MAX_COMMAND_BYTES:
+                if end >= 0 or n - start > MAX_COMMAND_BYTES:
+                    self.stats["protocol_errors"] += 1
+                    log.warning("client %s: command longer than %d bytes; disconnecting", c.peer, MAX_COMMAND_BYTES)
+                    self._reply(c, b"< error command too long >")
+                    self._flush_one(c)
+                    self._drop(c, "protocol error")
+                    return
                 pos = start
                 break
-            if end - start > MAX_COMMAND_BYTES or b"<" in buf[start + 1 : end]:
-                raise ProtocolError("malformed command")
-            self._command(client, bytes(buf[start + 1 : end]).split())
-            if client.sock not in self._clients:
+            self._command(c, bytes(buf[start + 1:end]).split())
+            if c.sock not in self._clients:
                 return
             pos = end + 1
         del buf[:pos]
 
-    def _command(self, client: _Client, tokens: list[bytes]) -> None:
-        cmd = tokens[0] if tokens else b""
-        if cmd == b"send" and client.channel is not None:
-            can_id, extended, data = parse_send(tokens)
-            self._forward(client, format_frame(can_id, extended, data, time.time()))
-        elif cmd == b"echo" and len(tokens) == 1:
-            self._reply(client, b"< echo >")
-        elif cmd == b"open" and len(tokens) == 2 and client.channel is None:
-            name = tokens[1].decode("ascii", "replace")
-            if len(name) > 16:
-                self._reply(client, b"< error channel name too long >")
-                return
-            client.channel = name
-            self._reply(client, b"< ok >")
-        elif cmd == b"rawmode" and len(tokens) == 1 and client.channel is not None:
-            self._reply(client, b"< ok >")
-            client.raw = True
-            client.raw_at = time.monotonic() + RAW_GRACE_S
-        elif cmd == b"bcmmode" and len(tokens) == 1 and client.channel is not None:
-            client.raw = False
-            self._reply(client, b"< ok >")
-        else:
-            self._reply(client, b"< error unknown command >")
-
-    def _forward(self, sender: _Client, line: bytes) -> None:
-        self.stats["frames_in"] += 1
-        for c in self._clients.values():
-            if c is sender or not c.raw or c.channel != sender.channel:
-                continue
-            if len(c.out) + len(line) > self.max_queue_bytes:
-                c.dropped += 1
-                self.stats["dropped"] += 1
-                if c.dropped == 1 or c.dropped % 10000 == 0:
-                    log.warning("client %s is not reading: %d frames dropped so far", c.peer, c.dropped)
-                continue
-            c.out += line
-            self.stats["frames_out"] += 1
-            self._dirty.add(c)
-
-    def _flush(self) -> None:
-        if not self._dirty:
-            return
+    def _command(self, c: Client, tokens: list[bytes]) -> None:
         now = time.monotonic()
-        for c in list(self._dirty):
-            if c.raw_at > now:
-                continue  # rawmode grace: keep queued
-            c.raw_at = 0.0
-            self._dirty.discard(c)
+        try:
+            act = dispatch(c, tokens, now)
+        except CommandError as exc:
+            c.bad += 1
+            self.stats["bad_commands"] += 1
+            if exc.kind != "bad_command":
+                self.stats[exc.kind] += 1
+            if c.bad in (1, 10, 100) or c.bad % 10000 == 0:
+                log.warning("client %s: %s (ignored; %d malformed commands from it so far)", c.peer, exc, c.bad)
+            return
+        if act.reply is not None:
+            self._reply(c, act.reply)
+        if act.close:
             self._flush_one(c)
-
-    def _flush_one(self, c: _Client) -> None:
-        if c.sock not in self._clients:
+            self._drop(c, "refused")
             return
-        if c.out:
-            try:
-                n = c.sock.send(c.out)
-            except (BlockingIOError, InterruptedError):
-                n = 0
-            except OSError as exc:
-                self._drop(c, f"send failed: {exc}")
-                return
-            if n:
-                del c.out[:n]
-        want = bool(c.out)
-        if want != c.want_write:
-            c.want_write = want
-            assert self._sel is not None
-            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
-            self._sel.modify(c.sock, events, None)
+        if act.mode_changed:
+            self._join_channel(c)
+            if c.mode == RAW:
+                c.raw_at = now + RAW_GRACE_S
+        for f in act.frames:
+            self._emit(c, f, now)
+        if act.isotp_poll:
+            self._isotp_poll(c, now)
+        if c.bcm is not None or c.isotp is not None or c.stat_ival > 0 or c.mode in (BCM, ISOTP, CONTROL):
+            self._timed.add(c)
+        else:
+            self._timed.discard(c)
 
-    def _drop(self, client: _Client, why: str) -> None:
-        if self._clients.pop(client.sock, None) is None:
+    def _join_channel(self, c: Client) -> None:
+        assert c.channel is not None
+        self._channels.setdefault(c.channel, set()).add(c)
+        if self.bitrate and c.channel not in self._buses:
+            self._buses[c.channel] = BusEmulator(self.bitrate)
+
+    # --- the bus -------------------------------------------------------------------
+    def _emit(self, sender: Client, frame: Frame, now: float) -> None:
+        """A frame from a client onto its channel: through the bus emulation if any, else at once."""
+        assert sender.channel is not None
+        self.stats["frames_in"] += 1
+        bus = self._buses.get(sender.channel)
+        if bus is None or frame.error:
+            self._deliver(sender, sender.channel, frame, time.time())
             return
-        self._dirty.discard(client)
-        if self._sel is not None:
+        bus.submit(sender, frame, now)
+        if bus.full(sender):
+            self._set_events(sender)
+
+    def _deliver(self, sender: Client | None, channel: str, frame: Frame, timestamp: float) -> None:
+        stats = self._chan_stats.setdefault(channel, [0, 0])
+        stats[0] += len(frame.data)
+        stats[1] += 1
+        if frame.error:
+            self.stats["error_frames"] += 1
+        raw_line: bytes | None = None
+        now = time.monotonic()
+        for c in self._channels.get(channel, ()):
+            if c is sender:
+                continue
+            if c.mode == RAW:
+                if raw_line is None:
+                    raw_line = (format_error(frame.can_id, timestamp) if frame.error
+                                else format_frame(frame.can_id, frame.extended, frame.data, timestamp))
+                self._push(c, raw_line)
+            elif c.mode == BCM and c.bcm is not None:
+                note = c.bcm.on_frame(frame, timestamp, now)
+                if note is not None:
+                    self._push(c, format_bcm_frame(frame.can_id, frame.extended, frame.data, timestamp))
+            elif c.mode == ISOTP and c.isotp is not None and c.isotp.wants(frame):
+                c.isotp.on_frame(frame)
+                self._isotp_poll(c, now)
+
+    def _isotp_poll(self, c: Client, now: float) -> None:
+        assert c.isotp is not None
+        frames, pdus = c.isotp.process()
+        for f in frames:
+            self._emit(c, f, now)
+        for data, ts in pdus:
+            self._push(c, format_pdu(data, ts))
+
+    def _drop(self, c: Client, why: str) -> None:
+        if self._clients.pop(c.sock, None) is None:
+            return
+        self._queued -= c.out.cost()
+        for s in (self._dirty, self._timed, self._recheck):
+            s.discard(c)
+        if c.channel is not None:
+            self._channels.get(c.channel, set()).discard(c)
+            if c.channel in self._buses:
+                self._buses[c.channel].forget(c)
+        if self._sel is not None and c.events:
             with contextlib.suppress(KeyError, ValueError, OSError):
-                self._sel.unregister(client.sock)
+                self._sel.unregister(c.sock)
         with contextlib.suppress(OSError):
-            client.sock.close()
-        level = logging.DEBUG if why in ("disconnected", "broker stopping") else logging.INFO
-        log.log(
-            level,
-            "client %s dropped (%s)%s",
-            client.peer,
-            why,
-            f"; {client.dropped} frames dropped for it" if client.dropped else "",
-        )
+            c.sock.close()
+        quiet = why in ("disconnected", "broker stopping") and not c.dropped and not c.bad
+        level = logging.DEBUG if quiet else logging.INFO
+        log.log(level, "client %s dropped (%s); %d lines dropped for it, %d malformed commands from it",
+                c.peer, why, c.dropped, c.bad)
 
 
-__all__ = [
-    "DEFAULT_HOST",
-    "DEFAULT_MAX_QUEUE_BYTES",
-    "DEFAULT_PORT",
-    "Broker",
-    "ProtocolError",
-    "format_frame",
-    "parse_send",
-]
+__all__ = ["DEFAULT_HOST", "DEFAULT_MAX_QUEUE_BYTES", "DEFAULT_PORT", "Broker", "CommandError", "format_frame",
+           "parse_send"]

@@ -15,8 +15,10 @@ from pathlib import Path
 
 import can
 import pytest
+from broker_raw import Raw
 
 from bus.broker import RAW_GRACE_S, Broker, format_frame, parse_send
+from bus.broker_protocol import MAX_COMMAND_BYTES
 from bus.spec import open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,58 +29,6 @@ def broker() -> Iterator[Broker]:
     b = Broker(port=0).start()
     yield b
     b.stop()
-
-
-class Raw:
-    """A hand-driven socketcand client speaking bytes."""
-
-    def __init__(self, broker: Broker, rcvbuf: int | None = None) -> None:
-        self.sock = socket.socket()
-        if rcvbuf:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-        self.sock.settimeout(5)
-        self.sock.connect(broker.address)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.buf = b""
-
-    def read_until(self, token: bytes, timeout: float = 5.0) -> bytes:
-        deadline = time.monotonic() + timeout
-        while token not in self.buf:
-            self.sock.settimeout(max(0.01, deadline - time.monotonic()))
-            chunk = self.sock.recv(65536)
-            if not chunk:
-                raise ConnectionError(f"closed; got {self.buf!r}")
-            self.buf += chunk
-        i = self.buf.index(token) + len(token)
-        out, self.buf = self.buf[:i], self.buf[i:]
-        return out
-
-    def cmd(self, line: bytes, reply: bytes) -> None:
-        self.sock.sendall(line)
-        assert self.read_until(b">") == reply
-
-    def raw_mode(self, channel: bytes = b"can0") -> Raw:
-        assert self.read_until(b">") == b"< hi >"
-        self.cmd(b"< open " + channel + b" >", b"< ok >")
-        self.cmd(b"< rawmode >", b"< ok >")
-        time.sleep(RAW_GRACE_S * 2)
-        return self
-
-    def closed(self, timeout: float = 5.0) -> bool:
-        self.sock.settimeout(timeout)
-        try:
-            while True:
-                chunk = self.sock.recv(65536)
-                if not chunk:
-                    return True
-                self.buf += chunk
-        except (ConnectionResetError, BrokenPipeError):
-            return True
-        except TimeoutError:
-            return False
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 def test_handshake_replies_are_exact_and_separate(broker: Broker) -> None:
@@ -113,28 +63,49 @@ def test_parse_and_format_helpers() -> None:
     assert format_frame(0x7E8, False, b"\x02\x7e", 12.5) == b"< frame 7E8 12.500000 027E >"
 
 
-@pytest.mark.parametrize(
-    "garbage",
-    [
-        b"hello there\n",
-        b"< send 123 9 1 2 3 4 5 6 7 8 9 >",
-        b"< send 800 1 0 >",
-        b"< send 123 2 1 >",
-        b"< send 12g 1 0 >",
-        b"< send 123 1 100 >",
-        b"<" + b"x" * 300,
-    ],
-)
-def test_garbage_gets_an_error_and_a_disconnect_others_unaffected(broker: Broker, garbage: bytes) -> None:
-    good_tx, good_rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+@pytest.mark.parametrize(("bad", "kind"), [
+    (b"< send 123 9 1 2 3 4 5 6 7 8 9 >", "fd_frame"),
+    (b"< send 125 C 1 2 3 4 5 6 7 8 9 a b c >", "fd_frame"),  # python-can's CAN FD send
+    (b"< send 125 4  >", "remote_frame"),  # python-can's remote frame: DLC without data
+    (b"< send 800 1 0 >", "bad_command"),
+    (b"< send 12g 1 0 >", "bad_command"),
+    (b"< send 123 1 100 >", "bad_command"),
+    (b"< send 123 1 +f >", "bad_command"),  # strict: upstream's sscanf would take +f as 0x0F
+    (b"< send 0x12 1 0 >", "bad_command"),
+])
+def test_malformed_send_is_counted_and_the_client_stays(broker: Broker, bad: bytes, kind: str) -> None:
+    good_rx = Raw(broker).raw_mode()
+    tx = Raw(broker).raw_mode()
+    tx.sock.sendall(bad + b"< send 100 1 7 >")
+    assert good_rx.read_until(b">").endswith(b" 07 >")  # the bad one never reached the bus, the next did
+    tx.cmd(b"< echo >", b"< echo >")  # no reply to the bad send (upstream only logs it), still connected
+    assert broker.stats["bad_commands"] == 1 and broker.stats["frames_in"] == 1
+    if kind != "bad_command":
+        assert broker.stats[kind] == 1
+    for x in (good_rx, tx):
+        x.close()
+
+
+def test_garbage_outside_brackets_is_discarded_as_upstream(broker: Broker) -> None:
+    rx, tx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+    tx.sock.sendall(b"hello there\n< send 100 1 8 > junk")
+    assert rx.read_until(b">").endswith(b" 08 >")
+    tx.cmd(b"< echo >", b"< echo >")
+    assert broker.stats["garbage_bytes"] == len(b"hello there\n") + len(b" junk")
+    rx.close()
+    tx.close()
+
+
+def test_overlong_command_gets_an_error_and_a_disconnect(broker: Broker) -> None:
+    rx, tx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
     bad = Raw(broker).raw_mode()
-    bad.sock.sendall(garbage)
+    bad.sock.sendall(b"<" + b"x" * (MAX_COMMAND_BYTES + 10))
     assert bad.closed()
-    assert re.search(rb"< error [^>]+ >", bad.buf), bad.buf
-    good_tx.sock.sendall(b"< send 100 1 7 >")
-    assert good_rx.read_until(b">").endswith(b" 07 >")
+    assert b"< error command too long >" in bad.buf
+    tx.sock.sendall(b"< send 100 1 7 >")
+    assert rx.read_until(b">").endswith(b" 07 >")
     assert broker.stats["protocol_errors"] == 1
-    for x in (good_tx, good_rx, bad):
+    for x in (rx, tx, bad):
         x.close()
 
 
@@ -153,6 +124,10 @@ def test_many_clients_each_get_everyone_elses_frames(broker: Broker) -> None:
         c.close()
 
 
+def slow_dropped(broker: Broker) -> int:
+    return sum(c.dropped for c in list(broker._clients.values()))
+
+
 def test_slow_client_cannot_stall_the_others() -> None:
     with Broker(port=0, max_queue_bytes=64 * 1024) as broker:
         tx, rx = Raw(broker).raw_mode(), Raw(broker).raw_mode()
@@ -166,7 +141,9 @@ def test_slow_client_cannot_stall_the_others() -> None:
                 assert line.endswith(b" %04X >" % (got & 0xFFFF)), (got, line)
                 got += 1
         assert broker.stats["dropped"] > 0  # the slow client's queue overflowed, counted
-        assert broker.stats["dropped"] == broker.stats["frames_in"] * 2 - broker.stats["frames_out"]
+        assert broker.stats["frames_out"] == broker.stats["frames_in"] * 2  # every frame queued for both
+        assert 0 < slow_dropped(broker) == broker.stats["dropped"]  # only the slow one lost (its oldest) frames
+        assert max(c.out.cost() for c in list(broker._clients.values())) <= 64 * 1024
         assert broker.client_count == 3
         for x in (tx, rx, slow):
             x.close()
@@ -220,14 +197,8 @@ RECEIVER = textwrap.dedent("""
 
 def _python(script: str, *args: str) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen(
-        [sys.executable, "-c", script, *args],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    return subprocess.Popen([sys.executable, "-c", script, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True, env=env, cwd=ROOT)
 
 
 @pytest.mark.timeout(90)
@@ -295,13 +266,8 @@ def test_client_killed_mid_stream(broker: Broker) -> None:
 
 def test_rover_bus_serve_as_a_subprocess() -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
     try:
         line = ""
         while "serving" not in line:

@@ -1,0 +1,159 @@
+"""BCM mode: one client's broadcast-manager jobs, as the kernel's CAN_BCM runs them for upstream socketcand.
+
+Transmission (``add`` = TX_SETUP with SETTIMER|STARTTIMER, ``update`` = TX_SETUP
+without timer flags, ``delete`` = TX_DELETE): a job with a non-zero interval
+sends its frame every interval, the first one interval after ``add`` (no
+TX_ANNOUNCE); interval 0 never sends. ``update`` replaces the data, timers
+untouched; ``update`` of an unknown id makes a job that never sends (the
+kernel's behaviour).
+
+Reception (``subscribe`` = RX_SETUP|RX_FILTER_ID, ``filter`` = RX_SETUP with a
+content mask, ``unsubscribe`` = RX_DELETE): a subscription passes every frame
+of its id; a filter passes the first frame and then each frame whose masked
+data differs from the last one received. A non-zero interval throttles: after
+a notification, further ones wait until the interval has passed and then the
+latest pending frame is sent (the kernel's ``bcm_rx_thr_handler``). One job
+per (id, standard/extended); a new ``add``/``filter`` replaces the old.
+``muxfilter`` is not implemented (answered ``< error unknown command >``).
+All times are the broker's monotonic clock; the caller passes ``now``.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass, field
+
+from bus.broker_protocol import CommandError, Frame, parse_frame_args, parse_id, parse_interval
+
+_Key = tuple[int, bool]
+
+
+@dataclass(slots=True)
+class _TxJob:
+    frame: Frame
+    interval: float
+    due: float = 0.0
+    generation: int = 0
+
+
+@dataclass(slots=True)
+class _RxOp:
+    interval: float
+    mask: bytes | None  #: None = subscribe (RX_FILTER_ID)
+    last: bytes | None = None  #: data of the last frame received (content filter)
+    throttle_until: float = 0.0
+    pending: tuple[Frame, float] | None = None  #: (frame, timestamp) waiting for the throttle
+
+
+@dataclass
+class BcmJobs:
+    """All BCM jobs of one client."""
+
+    tx: dict[_Key, _TxJob] = field(default_factory=dict)
+    rx: dict[_Key, _RxOp] = field(default_factory=dict)
+    _timers: list[tuple[float, int, str, _Key, int]] = field(default_factory=list)
+    _seq: int = 0
+
+    # --- commands (tokens after the command word) ----------------------------------
+    def command(self, cmd: bytes, args: list[bytes], now: float) -> bool:
+        """Run one BCM command; False if ``cmd`` is not one. CommandError if its arguments are malformed."""
+        if cmd == b"add":
+            if len(args) < 4:
+                raise CommandError("malformed add")
+            interval, frame = parse_interval(args[:2]), parse_frame_args(args[2:], "add")
+            job = _TxJob(frame, interval)
+            old = self.tx.get((frame.can_id, frame.extended))
+            job.generation = old.generation + 1 if old else 0
+            self.tx[(frame.can_id, frame.extended)] = job
+            if interval > 0:
+                job.due = now + interval
+                self._timer(job.due, "tx", (frame.can_id, frame.extended), job.generation)
+        elif cmd == b"update":
+            frame = parse_frame_args(args, "update")
+            key = (frame.can_id, frame.extended)
+            if key in self.tx:
+                self.tx[key].frame = frame
+            else:
+                self.tx[key] = _TxJob(frame, 0.0)
+        elif cmd == b"delete":
+            self.tx.pop(self._one_id(args, "delete"), None)
+        elif cmd == b"subscribe":
+            if len(args) != 3:
+                raise CommandError("malformed subscribe")
+            interval, key = parse_interval(args[:2]), parse_id(args[2])
+            self.rx[key] = _RxOp(interval, None)
+        elif cmd == b"filter":
+            if len(args) < 4:
+                raise CommandError("malformed filter")
+            interval, mask = parse_interval(args[:2]), parse_frame_args(args[2:], "filter")
+            self.rx[(mask.can_id, mask.extended)] = _RxOp(interval, mask.data.ljust(8, b"\0"))
+        elif cmd == b"unsubscribe":
+            self.rx.pop(self._one_id(args, "unsubscribe"), None)
+        else:
+            return False
+        return True
+
+    @staticmethod
+    def _one_id(args: list[bytes], what: str) -> _Key:
+        if len(args) != 1:
+            raise CommandError(f"malformed {what}")
+        return parse_id(args[0])
+
+    # --- reception -------------------------------------------------------------------
+    def on_frame(self, frame: Frame, timestamp: float, now: float) -> tuple[Frame, float] | None:
+        """A frame from the bus; returns what to send to the client now, if anything."""
+        if frame.error:
+            return None
+        op = self.rx.get((frame.can_id, frame.extended))
+        if op is None:
+            return None
+        if op.mask is not None:
+            data8 = frame.data.ljust(8, b"\0")
+            if op.last is not None and all(
+                    (a & m) == (b & m) for a, b, m in zip(data8, op.last, op.mask, strict=True)):
+                return None
+            op.last = data8
+        if op.interval <= 0:
+            return frame, timestamp
+        if now < op.throttle_until:
+            if op.pending is None:
+                self._timer(op.throttle_until, "rx", (frame.can_id, frame.extended), 0)
+            op.pending = (frame, timestamp)
+            return None
+        op.throttle_until = now + op.interval
+        return frame, timestamp
+
+    # --- timers ----------------------------------------------------------------------
+    def _timer(self, at: float, kind: str, key: _Key, generation: int) -> None:
+        self._seq += 1
+        heapq.heappush(self._timers, (at, self._seq, kind, key, generation))
+
+    def next_deadline(self) -> float | None:
+        return self._timers[0][0] if self._timers else None
+
+    def due(self, now: float) -> tuple[list[Frame], list[tuple[Frame, float]]]:
+        """(frames the tx jobs send now, throttled notifications released now)."""
+        sends: list[Frame] = []
+        notes: list[tuple[Frame, float]] = []
+        while self._timers and self._timers[0][0] <= now:
+            at, _, kind, key, gen = heapq.heappop(self._timers)
+            if kind == "tx":
+                job = self.tx.get(key)
+                if job is None or job.generation != gen or job.interval <= 0:
+                    continue
+                sends.append(job.frame)
+                job.due = at + job.interval
+                if job.due <= now:  # the loop fell behind: skip missed periods, no burst
+                    job.due = now + job.interval
+                self._timer(job.due, "tx", key, gen)
+            else:
+                op = self.rx.get(key)
+                if op is None or op.pending is None:
+                    continue
+                notes.append(op.pending)
+                op.pending = None
+                op.throttle_until = at + op.interval
+        return sends, notes
+
+
+__all__ = ["BcmJobs"]

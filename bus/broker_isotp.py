@@ -1,0 +1,133 @@
+"""ISO-TP mode: one client's ISO-TP channel, run by can-isotp inside the broker (where upstream uses CAN_ISOTP).
+
+``< isotpconf TX_ID RX_ID FLAGS BS STMIN [WFTMAX TXPAD RXPAD EXT_ADDR RX_EXT_ADDR] >``
+(ids hex, 8 digits = extended; FLAGS, STMIN and the pad/address bytes hex; BS and
+WFTMAX decimal, as upstream's ``sscanf``) opens the channel; ``< sendpdu HEX >``
+sends a PDU; every PDU received is sent to the client as ``< pdu SEC.USEC HEX >``.
+The stack is :class:`isotp.TransportLayerLogic` driven by the broker's loop:
+frames addressed to ``RX_ID`` are fed to it, its frames go onto the bus as
+frames of this client, and :meth:`IsotpChannel.next_deadline` tells the loop
+when its timers (STmin, flow-control and consecutive-frame timeouts) need it.
+
+Flags honoured: LISTEN_MODE (0x001), EXTEND_ADDR (0x002), TX_PADDING (0x004),
+RX_EXT_ADDR (0x200); FORCE_TXSTMIN (0x080) forces our STmin on transmission.
+The other flags (RX padding checks, half duplex, FORCE_RXSTMIN) are accepted and
+ignored. A wrong parameter set (a flag that needs an argument without it) is
+logged and the command ignored, as upstream ("try it once more").
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import isotp
+
+from bus.broker_protocol import CommandError, Frame, dec_int, hex_int, parse_id
+
+CAN_ISOTP_LISTEN_MODE = 0x001
+CAN_ISOTP_EXTEND_ADDR = 0x002
+CAN_ISOTP_TX_PADDING = 0x004
+CAN_ISOTP_RX_PADDING = 0x008
+CAN_ISOTP_FORCE_TXSTMIN = 0x080
+CAN_ISOTP_RX_EXT_ADDR = 0x200
+#: how long the channel may wait for the bus or a peer before can-isotp's own timeouts (ms, can-isotp's unit)
+ISOTP_TIMEOUT_MS = 1000
+_ACTIVE_TICK_S = 0.001  #: poll period while a transfer is in progress (CF pacing, timeouts)
+
+log = logging.getLogger("bus.broker")
+
+
+def _stmin_seconds(stmin: int) -> float:
+    if stmin <= 0x7F:
+        return stmin / 1000
+    if 0xF1 <= stmin <= 0xF9:
+        return (stmin - 0xF0) / 10000
+    return 0.127
+
+
+class IsotpChannel:
+    """One configured ISO-TP channel; feed frames with :meth:`on_frame`, call :meth:`process` when due."""
+
+    def __init__(self, args: list[bytes]) -> None:
+        if len(args) < 5:
+            raise CommandError("malformed isotpconf")
+        (tx_id, tx_ext), (rx_id, rx_ext) = parse_id(args[0]), parse_id(args[1])
+        flags = hex_int(args[2], "flags", 3)
+        bs = dec_int(args[3], "blocksize", 3)
+        stmin = hex_int(args[4], "stmin", 2)
+        opt = args[5:10]
+        need = (10 if flags & CAN_ISOTP_RX_EXT_ADDR else 9 if flags & CAN_ISOTP_EXTEND_ADDR
+                else 8 if flags & CAN_ISOTP_RX_PADDING else 7 if flags & CAN_ISOTP_TX_PADDING else 5)
+        if len(args) < need or len(args) > 10 or bs > 15:
+            raise CommandError("isotpconf: flags need more parameters (or blocksize > 15)")
+        wftmax = dec_int(opt[0], "wftmax", 3) if len(opt) > 0 else 0
+        txpad = hex_int(opt[1], "txpad", 2) if len(opt) > 1 else None
+        ext = hex_int(opt[3], "ext_address", 2) if len(opt) > 3 else None
+        rx_ext = hex_int(opt[4], "rx_ext_address", 2) if len(opt) > 4 else ext
+        if tx_ext != rx_ext:
+            raise CommandError("isotpconf: tx and rx ids must both be standard or both extended")
+        self.tx_id, self.rx_id, self.extended = tx_id, rx_id, tx_ext
+        if flags & CAN_ISOTP_EXTEND_ADDR:
+            mode = isotp.AddressingMode.Extended_29bits if tx_ext else isotp.AddressingMode.Extended_11bits
+            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext, source_address=rx_ext)
+        else:
+            mode = isotp.AddressingMode.Normal_29bits if tx_ext else isotp.AddressingMode.Normal_11bits
+            address = isotp.Address(mode, txid=tx_id, rxid=rx_id)
+        params = {
+            "stmin": stmin, "blocksize": bs, "wftmax": wftmax,
+            "tx_padding": txpad if flags & CAN_ISOTP_TX_PADDING else None,
+            "listen_mode": bool(flags & CAN_ISOTP_LISTEN_MODE),
+            "rx_flowcontrol_timeout": ISOTP_TIMEOUT_MS, "rx_consecutive_frame_timeout": ISOTP_TIMEOUT_MS,
+            "override_receiver_stmin": _stmin_seconds(stmin) if flags & CAN_ISOTP_FORCE_TXSTMIN else None,
+        }
+        if flags & CAN_ISOTP_TX_PADDING:
+            params["tx_data_min_length"] = 8
+        self._rx: list[isotp.CanMessage] = []
+        self._tx: list[Frame] = []
+        self.errors = 0
+        self.stack = isotp.TransportLayerLogic(self._rxfn, self._txfn, address, error_handler=self._error,
+                                               params=params)
+
+    def _rxfn(self) -> isotp.CanMessage | None:
+        return self._rx.pop(0) if self._rx else None
+
+    def _txfn(self, msg: isotp.CanMessage) -> None:
+        self._tx.append(Frame(msg.arbitration_id, bool(msg.is_extended_id), bytes(msg.data)))
+
+    def _error(self, exc: Exception) -> None:
+        self.errors += 1
+        log.debug("isotp channel %03X/%03X: %s", self.tx_id, self.rx_id, exc)
+
+    def wants(self, frame: Frame) -> bool:
+        return not frame.error and frame.can_id == self.rx_id and frame.extended == self.extended
+
+    def on_frame(self, frame: Frame) -> None:
+        self._rx.append(isotp.CanMessage(frame.can_id, len(frame.data), frame.data, extended_id=frame.extended))
+
+    def send(self, pdu: bytes) -> None:
+        try:
+            self.stack.send(pdu)
+        except (RuntimeError, ValueError) as exc:
+            raise CommandError(f"sendpdu: {exc}") from None
+
+    def process(self) -> tuple[list[Frame], list[tuple[bytes, float]]]:
+        """Run the stack; (frames to put on the bus, PDUs received with their timestamps)."""
+        self.stack.process()
+        frames, self._tx = self._tx, []
+        pdus = []
+        while self.stack.available():
+            data = self.stack.recv()
+            if data is not None:
+                pdus.append((bytes(data), time.time()))
+        return frames, pdus
+
+    def next_deadline(self, now: float) -> float | None:
+        s = self.stack
+        if s.is_rx_active() or s.tx_state != s.TxState.IDLE or not s.tx_queue.empty():
+            delay = s.next_cf_delay()
+            return now + (min(delay, _ACTIVE_TICK_S) if delay is not None else _ACTIVE_TICK_S)
+        return None
+
+
+__all__ = ["IsotpChannel"]

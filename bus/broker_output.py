@@ -1,0 +1,139 @@
+"""The broker's output side: per-client queues under the global memory budget, replies, read pausing, writes.
+
+Mixed into :class:`bus.broker.Broker` (it uses the broker's client table,
+selector and stats). Every queued line is charged against
+``memory_budget_bytes``; over it, the oldest lines of the client with the
+longest queue are dropped (and counted) until the total is 7/8 of the budget;
+over ``max_queue_bytes`` a client's own oldest lines go until 3/4 of it. A
+client whose unread replies exceed ``REPLY_BACKLOG_BYTES`` is not read until its
+queue is empty (what a blocking ``send`` does to upstream's per-client process).
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import socket
+import time
+from typing import TYPE_CHECKING
+
+from bus.broker_client import Client
+from bus.broker_limits import BusEmulator
+
+log = logging.getLogger("bus.broker")
+
+REPLY_BACKLOG_BYTES = 64 << 10  #: a client's unread replies beyond this: it is not read until its queue drains
+
+
+class OutputMixin:
+    """Queues, budget and writes of :class:`bus.broker.Broker`."""
+
+    max_queue_bytes: int
+    memory_budget_bytes: int
+    stats: dict[str, int]
+    _clients: dict[socket.socket, Client]
+    _dirty: set[Client]
+    _recheck: set[Client]
+    _buses: dict[str, BusEmulator]
+    _sel: selectors.BaseSelector | None
+    _queued: int
+
+    if TYPE_CHECKING:
+
+        def _drop(self, c: Client, why: str) -> None: ...
+
+    def _push(self, c: Client, line: bytes, reply: bool = False) -> None:
+        cost = c.out.push(line)
+        self._queued += cost
+        if reply:
+            c.reply_cost += cost
+        else:
+            self.stats["frames_out"] += 1
+        self._dirty.add(c)
+        if c.out.cost() > self.max_queue_bytes:
+            self._shed(c, self.max_queue_bytes * 3 // 4)
+        if self._queued > self.memory_budget_bytes:
+            target = self.memory_budget_bytes * 7 // 8
+            while self._queued > target:
+                worst = max(self._clients.values(), key=lambda x: x.out.cost())
+                if not self._shed(worst, max(0, worst.out.cost() - (self._queued - target))):
+                    break
+        self.stats["peak_queued_bytes"] = max(self.stats["peak_queued_bytes"], self._queued)
+
+    def _shed(self, c: Client, target: int) -> int:
+        n, freed = c.out.drop_oldest(target)
+        self._queued -= freed
+        if n:
+            c.dropped += n
+            self.stats["dropped"] += n
+            if c.dropped == n or c.dropped // 100000 != (c.dropped - n) // 100000:
+                log.warning("client %s is not reading: %d lines dropped so far", c.peer, c.dropped)
+        return n
+
+    def _reply(self, c: Client, line: bytes) -> None:
+        """A reply, written on its own if nothing is queued (python-can reads each handshake reply alone)."""
+        if not c.out and c.raw_at == 0.0:
+            try:
+                n = c.sock.send(line)
+            except (BlockingIOError, InterruptedError):
+                n = 0
+            except OSError as exc:
+                self._drop(c, f"send failed: {exc}")
+                return
+            if n == len(line):
+                return
+            line = line[n:]  # the rest is queued as a line of its own
+        self._push(c, line, reply=True)
+        if self._paused(c):
+            self._set_events(c)
+
+    def _paused(self, c: Client) -> bool:
+        if c.reply_cost > REPLY_BACKLOG_BYTES:
+            return True
+        bus = self._buses.get(c.channel) if c.channel else None
+        return bus is not None and bus.full(c)
+
+    def _set_events(self, c: Client) -> None:
+        assert self._sel is not None
+        want = (0 if self._paused(c) else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.out else 0)
+        if want == c.events:
+            return
+        if c.events == 0:
+            self._sel.register(c.sock, want, None)
+        elif want == 0:
+            self._sel.unregister(c.sock)
+        else:
+            self._sel.modify(c.sock, want, None)
+        c.events = want
+
+    def _flush(self) -> None:
+        if not self._dirty:
+            return
+        now = time.monotonic()
+        for c in list(self._dirty):
+            if c.raw_at > now:
+                continue  # rawmode grace: keep queued
+            c.raw_at = 0.0
+            self._dirty.discard(c)
+            self._flush_one(c)
+
+    def _flush_one(self, c: Client) -> None:
+        if c.sock not in self._clients:
+            return
+        if c.out:
+            try:
+                n = c.sock.send(c.out.buf)
+            except (BlockingIOError, InterruptedError):
+                n = 0
+            except OSError as exc:
+                self._drop(c, f"send failed: {exc}")
+                return
+            if n:
+                self._queued -= c.out.consumed(n)
+            if not c.out and c.reply_cost:
+                c.reply_cost = 0
+                self._recheck.add(c)
+        self._set_events(c)
+
+
+__all__ = ["REPLY_BACKLOG_BYTES", "OutputMixin"]
