@@ -79,6 +79,7 @@ class Broker(HousekeepingMixin, OutputMixin):
         self.beacon_port = beacon_port
         self.beacon_channels = beacon_channels
         self._listener: socket.socket | None = None
+        self._bound: tuple[str, int] | None = None
         self._listening = False
         self._sel: selectors.BaseSelector | None = None
         self._clients: dict[socket.socket, Client] = {}
@@ -105,10 +106,7 @@ class Broker(HousekeepingMixin, OutputMixin):
     @property
     def address(self) -> tuple[str, int]:
         """(host, port) actually bound (port 0 in the constructor picks a free one)."""
-        if self._listener is None:
-            return self.host, self.port
-        h, p = self._listener.getsockname()[:2]
-        return h, p
+        return self._bound or (self.host, self.port)
 
     def url(self, channel: str = "can0") -> str:
         """The bus spec clients use: ``socketcand://HOST:PORT/CHANNEL``."""
@@ -127,6 +125,7 @@ class Broker(HousekeepingMixin, OutputMixin):
             raise
         ls.setblocking(False)
         self._listener = ls
+        self._bound = ls.getsockname()[:2]
         self._sel = selectors.DefaultSelector()
         self._sel.register(ls, selectors.EVENT_READ, None)
         self._listening = True

@@ -77,7 +77,7 @@ class HousekeepingMixin:
 
     @staticmethod
     def _client_deadlines(c: Client, now: float) -> tuple[float | None, ...]:
-        return (c.bcm.next_deadline() if c.bcm else None, c.isotp.next_deadline(now) if c.isotp else None,
+        return (c.bcm.next_deadline() if c.bcm else None, c.isotp.due if c.isotp else None,
                 c.stat_next if c.stat_ival > 0 else None)
 
     def _timers(self, now: float) -> None:
@@ -96,7 +96,7 @@ class HousekeepingMixin:
                     self._emit(c, f, now)
                 for f, ts in notes:
                     self._push(c, format_bcm_frame(f.can_id, f.extended, f.data, ts))
-            if c.isotp is not None and (d := c.isotp.next_deadline(now)) is not None and d <= now:
+            if c.isotp is not None and c.isotp.due is not None and c.isotp.due <= now:
                 self._isotp_poll(c, now)
             if c.stat_ival > 0 and c.stat_next <= now:
                 c.stat_next = max(c.stat_next + c.stat_ival, now)

@@ -63,14 +63,15 @@ class IsotpChannel:
             raise CommandError("isotpconf: flags need more parameters (or blocksize > 15)")
         wftmax = dec_int(opt[0], "wftmax", 3) if len(opt) > 0 else 0
         txpad = hex_int(opt[1], "txpad", 2) if len(opt) > 1 else None
-        ext = hex_int(opt[3], "ext_address", 2) if len(opt) > 3 else None
-        rx_ext = hex_int(opt[4], "rx_ext_address", 2) if len(opt) > 4 else ext
+        ext_addr = hex_int(opt[3], "ext_address", 2) if len(opt) > 3 else None
+        rx_ext_addr = hex_int(opt[4], "rx_ext_address", 2) if len(opt) > 4 else ext_addr
         if tx_ext != rx_ext:
             raise CommandError("isotpconf: tx and rx ids must both be standard or both extended")
         self.tx_id, self.rx_id, self.extended = tx_id, rx_id, tx_ext
         if flags & CAN_ISOTP_EXTEND_ADDR:
             mode = isotp.AddressingMode.Extended_29bits if tx_ext else isotp.AddressingMode.Extended_11bits
-            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext, source_address=rx_ext)
+            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext_addr,
+                                    source_address=rx_ext_addr)
         else:
             mode = isotp.AddressingMode.Normal_29bits if tx_ext else isotp.AddressingMode.Normal_11bits
             address = isotp.Address(mode, txid=tx_id, rxid=rx_id)
@@ -79,6 +80,7 @@ class IsotpChannel:
             "tx_padding": txpad if flags & CAN_ISOTP_TX_PADDING else None,
             "listen_mode": bool(flags & CAN_ISOTP_LISTEN_MODE),
             "rx_flowcontrol_timeout": ISOTP_TIMEOUT_MS, "rx_consecutive_frame_timeout": ISOTP_TIMEOUT_MS,
+            "logger_name": "bus.broker.isotp",
             "override_receiver_stmin": _stmin_seconds(stmin) if flags & CAN_ISOTP_FORCE_TXSTMIN else None,
         }
         if flags & CAN_ISOTP_TX_PADDING:
@@ -86,6 +88,7 @@ class IsotpChannel:
         self._rx: list[isotp.CanMessage] = []
         self._tx: list[Frame] = []
         self.errors = 0
+        self.due: float | None = None  #: when :meth:`process` must run again (None: only on new input)
         self.stack = isotp.TransportLayerLogic(self._rxfn, self._txfn, address, error_handler=self._error,
                                                params=params)
 
@@ -116,6 +119,7 @@ class IsotpChannel:
         self.stack.process()
         frames, self._tx = self._tx, []
         pdus = []
+        self.due = self.next_deadline(time.monotonic())
         while self.stack.available():
             data = self.stack.recv()
             if data is not None:
