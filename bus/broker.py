@@ -33,7 +33,7 @@ from collections import deque
 from collections.abc import Callable
 
 from bus.broker_client import BCM, CONTROL, ISOTP, RAW, Client, dispatch
-from bus.broker_housekeeping import HousekeepingMixin
+from bus.broker_housekeeping import CLIENT_SNDBUF_BYTES, HousekeepingMixin
 from bus.broker_limits import AcceptBackoff, BusEmulator
 from bus.broker_output import OutputMixin
 from bus.broker_protocol import (
@@ -69,7 +69,8 @@ class Broker(HousekeepingMixin, OutputMixin):
                  max_connections: int = DEFAULT_MAX_CONNECTIONS,
                  handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S,
                  bitrate: int | None = None, beacon_port: int | None = None,
-                 beacon_channels: tuple[str, ...] = ("can0",)) -> None:
+                 beacon_channels: tuple[str, ...] = ("can0",),
+                 client_sndbuf_bytes: int = CLIENT_SNDBUF_BYTES) -> None:
         self.host, self.port = host, port
         self.max_queue_bytes = max_queue_bytes
         self.memory_budget_bytes = memory_budget_bytes
@@ -78,6 +79,7 @@ class Broker(HousekeepingMixin, OutputMixin):
         self.bitrate = bitrate
         self.beacon_port = beacon_port
         self.beacon_channels = beacon_channels
+        self.client_sndbuf_bytes = client_sndbuf_bytes
         self._listener: socket.socket | None = None
         self._bound: tuple[str, int] | None = None
         self._listening = False

@@ -52,6 +52,7 @@ class Client:
     raw_at: float = 0.0  #: after rawmode, frames flow to this client from this monotonic time on
     dropped: int = 0  #: lines dropped from its queue
     bad: int = 0  #: malformed commands
+    progress_at: float = 0.0  #: monotonic time of its last write, or when its queue last became non-empty
     reply_cost: int = 0  #: reply bytes queued since its queue was last empty
     events: int = 0  #: selector events registered (0 = not registered)
     bcm: BcmJobs | None = None

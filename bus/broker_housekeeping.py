@@ -35,6 +35,7 @@ class HousekeepingMixin:
     handshake_timeout_s: float
     beacon_port: int | None
     beacon_channels: tuple[str, ...]
+    client_sndbuf_bytes: int
     stats: dict[str, int]
     _listener: socket.socket | None
     _listening: bool
@@ -171,9 +172,10 @@ class HousekeepingMixin:
 
     def _add_client(self, sock: socket.socket, peer: str) -> None:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF_BYTES)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.client_sndbuf_bytes)
         sock.setblocking(False)
         client = Client(sock, peer, time.monotonic())
+        client.progress_at = client.connected_at
         self._clients[sock] = client
         self._set_events(client)
         self.stats["connections"] += 1

@@ -2,8 +2,8 @@
 
 Mixed into :class:`bus.broker.Broker` (it uses the broker's client table,
 selector and stats). Every queued line is charged against
-``memory_budget_bytes``; over it, the oldest lines of the client with the
-longest queue are dropped (and counted) until the total is 7/8 of the budget;
+``memory_budget_bytes``; over it, the oldest lines of the slowest client
+(lines queued and no byte written, for the longest time) are dropped (and counted) until the total is 7/8 of the budget;
 over ``max_queue_bytes`` a client's own oldest lines go until 3/4 of it. A
 client whose unread replies exceed ``REPLY_BACKLOG_BYTES`` is not read until its
 queue is empty (what a blocking ``send`` does to upstream's per-client process).
@@ -43,6 +43,8 @@ class OutputMixin:
         def _drop(self, c: Client, why: str) -> None: ...
 
     def _push(self, c: Client, line: bytes, reply: bool = False) -> None:
+        if not c.out:
+            c.progress_at = time.monotonic()  # waiting from now on
         cost = c.out.push(line)
         self._queued += cost
         if reply:
@@ -54,10 +56,17 @@ class OutputMixin:
             self._shed(c, self.max_queue_bytes * 3 // 4)
         if self._queued > self.memory_budget_bytes:
             target = self.memory_budget_bytes * 7 // 8
-            while self._queued > target:
-                worst = max(self._clients.values(), key=lambda x: x.out.cost())
-                if not self._shed(worst, max(0, worst.out.cost() - (self._queued - target))):
+            now = time.monotonic()
+            for x in list(self._dirty):  # first hand what the kernel will take to the clients that read
+                if x.raw_at <= now and x is not c:
+                    self._flush_one(x)
+            while self._queued > target:  # the slowest: queued lines and no write for the longest time
+                waiting = [x for x in self._clients.values() if len(x.out.lens) > 1]
+                if not waiting:
                     break
+                worst = min(waiting, key=lambda x: x.progress_at)
+                if not self._shed(worst, max(0, worst.out.cost() - (self._queued - target))):
+                    worst.progress_at = time.monotonic()  # nothing droppable there: try the next one
         self.stats["peak_queued_bytes"] = max(self.stats["peak_queued_bytes"], self._queued)
 
     def _shed(self, c: Client, target: int) -> int:
@@ -130,6 +139,7 @@ class OutputMixin:
                 return
             if n:
                 self._queued -= c.out.consumed(n)
+                c.progress_at = time.monotonic()
             if not c.out and c.reply_cost:
                 c.reply_cost = 0
                 self._recheck.add(c)
