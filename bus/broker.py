@@ -40,10 +40,7 @@ from bus.broker_protocol import (
     MAX_COMMAND_BYTES,
     CommandError,
     Frame,
-    format_bcm_frame,
-    format_error,
     format_frame,
-    format_pdu,
     parse_send,
 )
 
@@ -63,14 +60,20 @@ _RECV_BYTES = 1 << 16
 class Broker(HousekeepingMixin, OutputMixin):
     """A socketcand-protocol server; :meth:`start` runs it in a thread, :meth:`serve_forever` in this one."""
 
-    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                 max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES, *,
-                 memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
-                 max_connections: int = DEFAULT_MAX_CONNECTIONS,
-                 handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S,
-                 bitrate: int | None = None, beacon_port: int | None = None,
-                 beacon_channels: tuple[str, ...] = ("can0",),
-                 client_sndbuf_bytes: int = CLIENT_SNDBUF_BYTES) -> None:
+    def __init__(
+        self,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        max_queue_bytes: int = DEFAULT_MAX_QUEUE_BYTES,
+        *,
+        memory_budget_bytes: int = DEFAULT_MEMORY_BUDGET_BYTES,
+        max_connections: int = DEFAULT_MAX_CONNECTIONS,
+        handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S,
+        bitrate: int | None = None,
+        beacon_port: int | None = None,
+        beacon_channels: tuple[str, ...] = ("can0",),
+        client_sndbuf_bytes: int = CLIENT_SNDBUF_BYTES,
+    ) -> None:
         self.host, self.port = host, port
         self.max_queue_bytes = max_queue_bytes
         self.memory_budget_bytes = memory_budget_bytes
@@ -100,9 +103,22 @@ class Broker(HousekeepingMixin, OutputMixin):
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake_r, self._wake_w = socket.socketpair()
-        self.stats = {"connections": 0, "refused": 0, "handshake_timeouts": 0, "frames_in": 0, "frames_out": 0,
-                      "dropped": 0, "protocol_errors": 0, "bad_commands": 0, "fd_frame": 0, "remote_frame": 0,
-                      "garbage_bytes": 0, "accept_errors": 0, "error_frames": 0, "peak_queued_bytes": 0}
+        self.stats = {
+            "connections": 0,
+            "refused": 0,
+            "handshake_timeouts": 0,
+            "frames_in": 0,
+            "frames_out": 0,
+            "dropped": 0,
+            "protocol_errors": 0,
+            "bad_commands": 0,
+            "fd_frame": 0,
+            "remote_frame": 0,
+            "garbage_bytes": 0,
+            "accept_errors": 0,
+            "error_frames": 0,
+            "peak_queued_bytes": 0,
+        }
 
     # --- lifecycle -----------------------------------------------------------------
     @property
@@ -173,8 +189,7 @@ class Broker(HousekeepingMixin, OutputMixin):
 
     def inject_error(self, channel: str, error_class: int) -> None:
         """Put an error frame (``CAN_ERR_*`` class bits) on ``channel``; safe from any thread."""
-        self._calls.append(lambda: self._deliver(None, channel, Frame(error_class, True, bytes(8), True),
-                                                 time.time()))
+        self._calls.append(lambda: self._deliver(None, channel, Frame(error_class, True, bytes(8), True), time.time()))
         self._wake()
 
     def _wake(self) -> None:
@@ -265,7 +280,7 @@ class Broker(HousekeepingMixin, OutputMixin):
                     return
                 pos = start
                 break
-            self._command(c, bytes(buf[start + 1:end]).split())
+            self._command(c, bytes(buf[start + 1 : end]).split())
             if c.sock not in self._clients:
                 return
             pos = end + 1
@@ -308,51 +323,6 @@ class Broker(HousekeepingMixin, OutputMixin):
         if self.bitrate and c.channel not in self._buses:
             self._buses[c.channel] = BusEmulator(self.bitrate)
 
-    # --- the bus -------------------------------------------------------------------
-    def _emit(self, sender: Client, frame: Frame, now: float) -> None:
-        """A frame from a client onto its channel: through the bus emulation if any, else at once."""
-        assert sender.channel is not None
-        self.stats["frames_in"] += 1
-        bus = self._buses.get(sender.channel)
-        if bus is None or frame.error:
-            self._deliver(sender, sender.channel, frame, time.time())
-            return
-        bus.submit(sender, frame, now)
-        if bus.full(sender):
-            self._set_events(sender)
-
-    def _deliver(self, sender: Client | None, channel: str, frame: Frame, timestamp: float) -> None:
-        stats = self._chan_stats.setdefault(channel, [0, 0])
-        stats[0] += len(frame.data)
-        stats[1] += 1
-        if frame.error:
-            self.stats["error_frames"] += 1
-        raw_line: bytes | None = None
-        now = time.monotonic()
-        for c in self._channels.get(channel, ()):
-            if c is sender:
-                continue
-            if c.mode == RAW:
-                if raw_line is None:
-                    raw_line = (format_error(frame.can_id, timestamp) if frame.error
-                                else format_frame(frame.can_id, frame.extended, frame.data, timestamp))
-                self._push(c, raw_line)
-            elif c.mode == BCM and c.bcm is not None:
-                note = c.bcm.on_frame(frame, timestamp, now)
-                if note is not None:
-                    self._push(c, format_bcm_frame(frame.can_id, frame.extended, frame.data, timestamp))
-            elif c.mode == ISOTP and c.isotp is not None and c.isotp.wants(frame):
-                c.isotp.on_frame(frame)
-                self._isotp_poll(c, now)
-
-    def _isotp_poll(self, c: Client, now: float) -> None:
-        assert c.isotp is not None
-        frames, pdus = c.isotp.process()
-        for f in frames:
-            self._emit(c, f, now)
-        for data, ts in pdus:
-            self._push(c, format_pdu(data, ts))
-
     def _drop(self, c: Client, why: str) -> None:
         if self._clients.pop(c.sock, None) is None:
             return
@@ -370,9 +340,22 @@ class Broker(HousekeepingMixin, OutputMixin):
             c.sock.close()
         quiet = why in ("disconnected", "broker stopping") and not c.dropped and not c.bad
         level = logging.DEBUG if quiet else logging.INFO
-        log.log(level, "client %s dropped (%s); %d lines dropped for it, %d malformed commands from it",
-                c.peer, why, c.dropped, c.bad)
+        log.log(
+            level,
+            "client %s dropped (%s); %d lines dropped for it, %d malformed commands from it",
+            c.peer,
+            why,
+            c.dropped,
+            c.bad,
+        )
 
 
-__all__ = ["DEFAULT_HOST", "DEFAULT_MAX_QUEUE_BYTES", "DEFAULT_PORT", "Broker", "CommandError", "format_frame",
-           "parse_send"]
+__all__ = [
+    "DEFAULT_HOST",
+    "DEFAULT_MAX_QUEUE_BYTES",
+    "DEFAULT_PORT",
+    "Broker",
+    "CommandError",
+    "format_frame",
+    "parse_send",
+]

@@ -109,8 +109,7 @@ class BcmJobs:
             return None
         if op.mask is not None:
             data8 = frame.data.ljust(8, b"\0")
-            if op.last is not None and all(
-                    (a & m) == (b & m) for a, b, m in zip(data8, op.last, op.mask, strict=True)):
+            if op.last is not None and all((a & m) == (b & m) for a, b, m in zip(data8, op.last, op.mask, strict=True)):
                 return None
             op.last = data8
         if op.interval <= 0:

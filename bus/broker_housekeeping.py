@@ -78,8 +78,11 @@ class HousekeepingMixin:
 
     @staticmethod
     def _client_deadlines(c: Client, now: float) -> tuple[float | None, ...]:
-        return (c.bcm.next_deadline() if c.bcm else None, c.isotp.due if c.isotp else None,
-                c.stat_next if c.stat_ival > 0 else None)
+        return (
+            c.bcm.next_deadline() if c.bcm else None,
+            c.isotp.due if c.isotp else None,
+            c.stat_next if c.stat_ival > 0 else None,
+        )
 
     def _timers(self, now: float) -> None:
         wall = time.time()
@@ -133,8 +136,9 @@ class HousekeepingMixin:
         host, port = self.address
         channels = sorted(set(self.beacon_channels) | set(self._channels))
         with contextlib.suppress(OSError):
-            self._beacon.sendto(beacon_xml(socket.gethostname()[:31], host, port, channels),
-                                ("127.0.0.1", self.beacon_port))
+            self._beacon.sendto(
+                beacon_xml(socket.gethostname()[:31], host, port, channels), ("127.0.0.1", self.beacon_port)
+            )
 
     def _accept(self) -> None:
         assert self._listener is not None and self._sel is not None
@@ -165,8 +169,7 @@ class HousekeepingMixin:
                     sock.send(b"< error too many connections >")
                 sock.close()
                 if self.stats["refused"] in (1, 10, 100) or self.stats["refused"] % 1000 == 0:
-                    log.warning("refused %d connections so far (max %d)", self.stats["refused"],
-                                self.max_connections)
+                    log.warning("refused %d connections so far (max %d)", self.stats["refused"], self.max_connections)
                 continue
             self._add_client(sock, f"{addr[0]}:{addr[1]}")
 

@@ -57,8 +57,17 @@ class IsotpChannel:
         bs = dec_int(args[3], "blocksize", 3)
         stmin = hex_int(args[4], "stmin", 2)
         opt = args[5:10]
-        need = (10 if flags & CAN_ISOTP_RX_EXT_ADDR else 9 if flags & CAN_ISOTP_EXTEND_ADDR
-                else 8 if flags & CAN_ISOTP_RX_PADDING else 7 if flags & CAN_ISOTP_TX_PADDING else 5)
+        need = (
+            10
+            if flags & CAN_ISOTP_RX_EXT_ADDR
+            else 9
+            if flags & CAN_ISOTP_EXTEND_ADDR
+            else 8
+            if flags & CAN_ISOTP_RX_PADDING
+            else 7
+            if flags & CAN_ISOTP_TX_PADDING
+            else 5
+        )
         if len(args) < need or len(args) > 10 or bs > 15:
             raise CommandError("isotpconf: flags need more parameters (or blocksize > 15)")
         wftmax = dec_int(opt[0], "wftmax", 3) if len(opt) > 0 else 0
@@ -70,16 +79,18 @@ class IsotpChannel:
         self.tx_id, self.rx_id, self.extended = tx_id, rx_id, tx_ext
         if flags & CAN_ISOTP_EXTEND_ADDR:
             mode = isotp.AddressingMode.Extended_29bits if tx_ext else isotp.AddressingMode.Extended_11bits
-            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext_addr,
-                                    source_address=rx_ext_addr)
+            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext_addr, source_address=rx_ext_addr)
         else:
             mode = isotp.AddressingMode.Normal_29bits if tx_ext else isotp.AddressingMode.Normal_11bits
             address = isotp.Address(mode, txid=tx_id, rxid=rx_id)
         params = {
-            "stmin": stmin, "blocksize": bs, "wftmax": wftmax,
+            "stmin": stmin,
+            "blocksize": bs,
+            "wftmax": wftmax,
             "tx_padding": txpad if flags & CAN_ISOTP_TX_PADDING else None,
             "listen_mode": bool(flags & CAN_ISOTP_LISTEN_MODE),
-            "rx_flowcontrol_timeout": ISOTP_TIMEOUT_MS, "rx_consecutive_frame_timeout": ISOTP_TIMEOUT_MS,
+            "rx_flowcontrol_timeout": ISOTP_TIMEOUT_MS,
+            "rx_consecutive_frame_timeout": ISOTP_TIMEOUT_MS,
             "logger_name": "bus.broker.isotp",
             "override_receiver_stmin": _stmin_seconds(stmin) if flags & CAN_ISOTP_FORCE_TXSTMIN else None,
         }
@@ -89,10 +100,11 @@ class IsotpChannel:
         self._tx: list[Frame] = []
         self.errors = 0
         self.due: float | None = None  #: when :meth:`process` must run again (None: only on new input)
-        self.stack = isotp.TransportLayerLogic(self._rxfn, self._txfn, address, error_handler=self._error,
-                                               params=params)
+        self.stack = isotp.TransportLayerLogic(
+            self._rxfn, self._txfn, address, error_handler=self._error, params=params
+        )
 
-    def _rxfn(self) -> isotp.CanMessage | None:
+    def _rxfn(self, timeout: float = 0.0) -> isotp.CanMessage | None:  # never blocks: the loop fed it
         return self._rx.pop(0) if self._rx else None
 
     def _txfn(self, msg: isotp.CanMessage) -> None:

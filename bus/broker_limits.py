@@ -77,7 +77,7 @@ class OutQueue:
             cost -= k + LINE_OVERHEAD_BYTES
             n += 1
         if n:
-            del self.buf[start:start + size]
+            del self.buf[start : start + size]
             first = lens.popleft() if keep else None
             for _ in range(n):
                 lens.popleft()
@@ -186,5 +186,14 @@ class AcceptBackoff:
         self.resume_at = 0.0
 
 
-__all__ = ["BACKOFF_MAX_S", "BACKOFF_MIN_S", "BITRATES", "LINE_OVERHEAD_BYTES", "TX_QUEUE_FRAMES", "AcceptBackoff",
-           "BusEmulator", "OutQueue", "frame_bits"]
+__all__ = [
+    "BACKOFF_MAX_S",
+    "BACKOFF_MIN_S",
+    "BITRATES",
+    "LINE_OVERHEAD_BYTES",
+    "TX_QUEUE_FRAMES",
+    "AcceptBackoff",
+    "BusEmulator",
+    "OutQueue",
+    "frame_bits",
+]

@@ -1,4 +1,4 @@
-"""The broker's output side: per-client queues under the global memory budget, replies, read pausing, writes.
+"""The broker's output side: delivery of frames (bus emulation, per mode), queues under the memory budget, writes.
 
 Mixed into :class:`bus.broker.Broker` (it uses the broker's client table,
 selector and stats). Every queued line is charged against
@@ -7,6 +7,8 @@ selector and stats). Every queued line is charged against
 over ``max_queue_bytes`` a client's own oldest lines go until 3/4 of it. A
 client whose unread replies exceed ``REPLY_BACKLOG_BYTES`` is not read until its
 queue is empty (what a blocking ``send`` does to upstream's per-client process).
+Delivery: raw clients get every frame (``< frame >`` / ``< error >``), BCM clients
+what their jobs pass, ISO-TP clients feed their channel; never the sender.
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ import socket
 import time
 from typing import TYPE_CHECKING
 
-from bus.broker_client import Client
+from bus.broker_client import BCM, ISOTP, RAW, Client
 from bus.broker_limits import BusEmulator
+from bus.broker_protocol import Frame, format_bcm_frame, format_error, format_frame, format_pdu
 
 log = logging.getLogger("bus.broker")
 
@@ -37,10 +40,59 @@ class OutputMixin:
     _buses: dict[str, BusEmulator]
     _sel: selectors.BaseSelector | None
     _queued: int
+    _channels: dict[str, set[Client]]
+    _chan_stats: dict[str, list[int]]
 
     if TYPE_CHECKING:
 
         def _drop(self, c: Client, why: str) -> None: ...
+
+    def _emit(self, sender: Client, frame: Frame, now: float) -> None:
+        """A frame from a client onto its channel: through the bus emulation if any, else at once."""
+        assert sender.channel is not None
+        self.stats["frames_in"] += 1
+        bus = self._buses.get(sender.channel)
+        if bus is None or frame.error:
+            self._deliver(sender, sender.channel, frame, time.time())
+            return
+        bus.submit(sender, frame, now)
+        if bus.full(sender):
+            self._set_events(sender)
+
+    def _deliver(self, sender: Client | None, channel: str, frame: Frame, timestamp: float) -> None:
+        stats = self._chan_stats.setdefault(channel, [0, 0])
+        stats[0] += len(frame.data)
+        stats[1] += 1
+        if frame.error:
+            self.stats["error_frames"] += 1
+        raw_line: bytes | None = None
+        now = time.monotonic()
+        for c in self._channels.get(channel, ()):
+            if c is sender:
+                continue
+            if c.mode == RAW:
+                if raw_line is None:
+                    raw_line = (
+                        format_error(frame.can_id, timestamp)
+                        if frame.error
+                        else format_frame(frame.can_id, frame.extended, frame.data, timestamp)
+                    )
+                self._push(c, raw_line)
+            elif c.mode == BCM and c.bcm is not None:
+                note = c.bcm.on_frame(frame, timestamp, now)
+                if note is not None:
+                    self._push(c, format_bcm_frame(frame.can_id, frame.extended, frame.data, timestamp))
+            elif c.mode == ISOTP and c.isotp is not None and c.isotp.wants(frame):
+                c.isotp.on_frame(frame)
+                self._isotp_poll(c, now)
+
+    def _isotp_poll(self, c: Client, now: float) -> None:
+        assert c.isotp is not None
+        frames, pdus = c.isotp.process()
+        for f in frames:
+            self._emit(c, f, now)
+        for data, ts in pdus:
+            self._push(c, format_pdu(data, ts))
 
     def _push(self, c: Client, line: bytes, reply: bool = False) -> None:
         if not c.out:

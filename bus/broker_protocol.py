@@ -21,6 +21,8 @@ import re
 from dataclasses import dataclass
 from xml.sax.saxutils import quoteattr
 
+from firmware_model.errors import BadInputError
+
 SFF_MASK = 0x7FF
 EFF_MASK = 0x1FFFFFFF
 MAX_DLC = 8
@@ -32,7 +34,7 @@ _HEX_RE = re.compile(rb"[0-9A-Fa-f]+")
 _DEC_RE = re.compile(rb"[0-9]+")
 
 
-class CommandError(ValueError):
+class CommandError(BadInputError, ValueError):
     """A command that does not parse; ``kind`` says how it is counted (``bad_command``, ``fd_frame``, ...)."""
 
     def __init__(self, message: str, kind: str = "bad_command") -> None:
@@ -78,8 +80,10 @@ def parse_frame_args(tokens: list[bytes], what: str) -> Frame:
     can_id, extended = parse_id(tokens[0])
     tdlc, tdata = tokens[1], tokens[2:]
     if not _DEC_RE.fullmatch(tdlc):
-        raise CommandError(f"{what}: CAN FD length {tdlc[:8]!r} (classic CAN only)",
-                           "fd_frame" if _HEX_RE.fullmatch(tdlc) else "bad_command")
+        raise CommandError(
+            f"{what}: CAN FD length {tdlc[:8]!r} (classic CAN only)",
+            "fd_frame" if _HEX_RE.fullmatch(tdlc) else "bad_command",
+        )
     dlc = int(tdlc) if len(tdlc) <= 2 else MAX_DLC + 1
     if dlc > MAX_DLC or len(tdata) > MAX_DLC:
         raise CommandError(f"{what}: CAN FD length {tdlc[:8]!r} (classic CAN only)", "fd_frame")
@@ -141,8 +145,10 @@ def format_stat(rbytes: int, rpackets: int, tbytes: int, tpackets: int) -> bytes
 def beacon_xml(name: str, host: str, port: int, channels: list[str], description: str = "rover-hil broker") -> bytes:
     """The discovery beacon, as upstream's ``beacon.c`` builds it (type ``SocketCAN``)."""
     buses = "".join(f"<Bus name={quoteattr(ch)}/>" for ch in channels)
-    return (f"<CANBeacon name={quoteattr(name)} type=\"SocketCAN\" description={quoteattr(description)}>\n"
-            f"<URL>can://{host}:{port}</URL>{buses}</CANBeacon>").encode()
+    return (
+        f'<CANBeacon name={quoteattr(name)} type="SocketCAN" description={quoteattr(description)}>\n'
+        f"<URL>can://{host}:{port}</URL>{buses}</CANBeacon>"
+    ).encode()
 
 
 def parse_send(tokens: list[bytes]) -> tuple[int, bool, bytes]:
@@ -151,7 +157,26 @@ def parse_send(tokens: list[bytes]) -> tuple[int, bool, bytes]:
     return f.can_id, f.extended, f.data
 
 
-__all__ = ["EFF_MASK", "ISOTP_MAX_PDU", "MAX_CHANNEL_NAME", "MAX_COMMAND_BYTES", "MAX_DLC", "SFF_MASK",
-           "CommandError", "Frame", "beacon_xml", "dec_int", "format_bcm_frame", "format_error", "format_frame",
-           "format_pdu", "format_stat", "hex_int", "parse_frame_args", "parse_id", "parse_interval", "parse_pdu",
-           "parse_send"]
+__all__ = [
+    "EFF_MASK",
+    "ISOTP_MAX_PDU",
+    "MAX_CHANNEL_NAME",
+    "MAX_COMMAND_BYTES",
+    "MAX_DLC",
+    "SFF_MASK",
+    "CommandError",
+    "Frame",
+    "beacon_xml",
+    "dec_int",
+    "format_bcm_frame",
+    "format_error",
+    "format_frame",
+    "format_pdu",
+    "format_stat",
+    "hex_int",
+    "parse_frame_args",
+    "parse_id",
+    "parse_interval",
+    "parse_pdu",
+    "parse_send",
+]

@@ -10,25 +10,17 @@ import subprocess
 import sys
 import textwrap
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import can
 import pytest
-from broker_raw import Raw
+from support import Raw
 
 from bus.broker import RAW_GRACE_S, Broker, format_frame, parse_send
 from bus.broker_protocol import MAX_COMMAND_BYTES
 from bus.spec import open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture
-def broker() -> Iterator[Broker]:
-    b = Broker(port=0).start()
-    yield b
-    b.stop()
 
 
 def test_handshake_replies_are_exact_and_separate(broker: Broker) -> None:
@@ -63,16 +55,19 @@ def test_parse_and_format_helpers() -> None:
     assert format_frame(0x7E8, False, b"\x02\x7e", 12.5) == b"< frame 7E8 12.500000 027E >"
 
 
-@pytest.mark.parametrize(("bad", "kind"), [
-    (b"< send 123 9 1 2 3 4 5 6 7 8 9 >", "fd_frame"),
-    (b"< send 125 C 1 2 3 4 5 6 7 8 9 a b c >", "fd_frame"),  # python-can's CAN FD send
-    (b"< send 125 4  >", "remote_frame"),  # python-can's remote frame: DLC without data
-    (b"< send 800 1 0 >", "bad_command"),
-    (b"< send 12g 1 0 >", "bad_command"),
-    (b"< send 123 1 100 >", "bad_command"),
-    (b"< send 123 1 +f >", "bad_command"),  # strict: upstream's sscanf would take +f as 0x0F
-    (b"< send 0x12 1 0 >", "bad_command"),
-])
+@pytest.mark.parametrize(
+    ("bad", "kind"),
+    [
+        (b"< send 123 9 1 2 3 4 5 6 7 8 9 >", "fd_frame"),
+        (b"< send 125 C 1 2 3 4 5 6 7 8 9 a b c >", "fd_frame"),  # python-can's CAN FD send
+        (b"< send 125 4  >", "remote_frame"),  # python-can's remote frame: DLC without data
+        (b"< send 800 1 0 >", "bad_command"),
+        (b"< send 12g 1 0 >", "bad_command"),
+        (b"< send 123 1 100 >", "bad_command"),
+        (b"< send 123 1 +f >", "bad_command"),  # strict: upstream's sscanf would take +f as 0x0F
+        (b"< send 0x12 1 0 >", "bad_command"),
+    ],
+)
 def test_malformed_send_is_counted_and_the_client_stays(broker: Broker, bad: bytes, kind: str) -> None:
     good_rx = Raw(broker).raw_mode()
     tx = Raw(broker).raw_mode()
@@ -197,8 +192,14 @@ RECEIVER = textwrap.dedent("""
 
 def _python(script: str, *args: str) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-c", script, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True, env=env, cwd=ROOT)
+    return subprocess.Popen(
+        [sys.executable, "-c", script, *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
 
 
 @pytest.mark.timeout(90)
@@ -266,8 +267,13 @@ def test_client_killed_mid_stream(broker: Broker) -> None:
 
 def test_rover_bus_serve_as_a_subprocess() -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     try:
         line = ""
         while "serving" not in line:

@@ -13,19 +13,18 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from broker_raw import Raw
-from test_uds_server import GOOD
+from support import GOOD, Raw
 from udsoncan.client import Client
 from udsoncan.connections import BaseConnection
 
 from bus.broker import Broker
-from bus.ecu_node import EcuNode
 from bus.isotp_link import ISOTP_PADDING, diag_ids
 from bus.spec import open_bus
 from firmware_model.ecu import Ecu, Flash
 from firmware_model.genome import image_crc as genome_crc
 from firmware_model.spec import DID_ACTIVE_CRC, DID_ECU_STATE, DID_FAULTS, DID_SOFTWARE_VERSION, DID_VERIFY_RESULT
-from ga_host.uds_client import client_config
+from hil.ecu_node import EcuNode
+from hil.tester import client_config
 
 PDU_LINE = re.compile(rb"< pdu (\d+)\.(\d{6}) ([0-9A-F]*) >")
 
@@ -107,7 +106,6 @@ def ecu_on_broker() -> Iterator[tuple[Broker, Ecu]]:
     with Broker(port=0) as br:
         bus = open_bus(br.url("uds"))
         node = EcuNode(bus, ecu).start()
-        time.sleep(0.05)  # the broker's raw-mode grace before frames flow to the new client
         try:
             yield br, ecu
         finally:

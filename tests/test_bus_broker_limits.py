@@ -20,7 +20,7 @@ from pathlib import Path
 
 import can
 import pytest
-from broker_raw import Raw
+from support import Raw
 
 from bus.broker import Broker
 from bus.broker_limits import LINE_OVERHEAD_BYTES, TX_QUEUE_FRAMES, BusEmulator, OutQueue, frame_bits
@@ -45,8 +45,12 @@ def pump(tx: Raw, rx: Raw, n: int, batch: int = 500, can_id: int = 0x100) -> Non
     """tx sends n numbered frames; rx reads every one, in order, batch by batch."""
     got = 0
     for start in range(0, n, batch):
-        tx.sock.sendall(b"".join(b"< send %03X 2 %x %x >" % (can_id, i >> 8 & 0xFF, i & 0xFF)
-                                 for i in range(start, min(n, start + batch))))
+        tx.sock.sendall(
+            b"".join(
+                b"< send %03X 2 %x %x >" % (can_id, i >> 8 & 0xFF, i & 0xFF)
+                for i in range(start, min(n, start + batch))
+            )
+        )
         while got < min(n, start + batch):
             line = rx.read_until(b">", timeout=10)
             assert line.endswith(b" %04X >" % (got & 0xFFFF)), (got, line)
@@ -74,8 +78,14 @@ def test_arbitration_lowest_id_first_and_bit_rate() -> None:
         bus.submit(sender, Frame(can_id, can_id > 0x7FF, bytes(8)), 0.0)
     bus.submit("d", Frame(0x050, False, b""), 0.0)  # d's second frame waits behind its first (FIFO per sender)
     done = bus.complete(1.0)
-    assert [(s, f.can_id) for s, f, _ in done] == [("a", 0x700), ("d", 0x100), ("d", 0x050), ("c", 0x200),
-                                                   ("b", 0x300), ("e", 0x1FFFFFFF)]
+    assert [(s, f.can_id) for s, f, _ in done] == [
+        ("a", 0x700),
+        ("d", 0x100),
+        ("d", 0x050),
+        ("c", 0x200),
+        ("b", 0x300),
+        ("e", 0x1FFFFFFF),
+    ]
     ends = [t for _, _, t in done]
     bits = [frame_bits(f) for _, f, _ in done]
     assert ends[-1] == pytest.approx(sum(bits) / 500_000)  # back to back, never faster than the bit rate
@@ -149,7 +159,6 @@ def test_max_connections_refused_cleanly_then_room_again() -> None:
         assert wait_for(lambda: broker.client_count == 2)
         bus = open_bus(broker.url())
         try:
-            time.sleep(0.05)
             clients[0].sock.sendall(b"< send 123 1 1 >")
             got = bus.recv(5)
             assert got is not None and got.arbitration_id == 0x123
@@ -171,8 +180,14 @@ def test_out_of_file_descriptors_backs_off_logs_once_and_recovers() -> None:
         resource.setrlimit(resource.RLIMIT_NOFILE, (limit, limit))
 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT, preexec_fn=low_fd_limit)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        preexec_fn=low_fd_limit,
+    )
     socks: list[socket.socket] = []
     try:
         line = ""
@@ -235,14 +250,14 @@ def test_flooder_on_an_emulated_bus_cannot_overtake_lower_ids() -> None:
 
 
 def test_python_can_pair_unaffected_by_a_crowd_of_hostile_clients() -> None:
-    with Broker(port=0, memory_budget_bytes=1 << 20, handshake_timeout_s=0.5,
-                client_sndbuf_bytes=SMALL_SNDBUF) as broker:
+    with Broker(
+        port=0, memory_budget_bytes=1 << 20, handshake_timeout_s=0.5, client_sndbuf_bytes=SMALL_SNDBUF
+    ) as broker:
         a, b = open_bus(broker.url()), open_bus(broker.url())
         crowd = [Raw(broker, rcvbuf=4096).raw_mode() for _ in range(30)]  # never read
         stallers = [Raw(broker) for _ in range(5)]  # never open a bus
         junk = Raw(broker).raw_mode()
         try:
-            time.sleep(0.05)
             for i in range(3000):
                 junk.sock.sendall(b"<><send 1 9 >< send 7E0 8 2 10 3 0 0 0 0 0 >")
                 a.send(can.Message(arbitration_id=0x100, data=i.to_bytes(4, "little"), is_extended_id=False))

@@ -5,23 +5,15 @@ from __future__ import annotations
 import re
 import socket
 import time
-from collections.abc import Iterator
 
 import can
 import pytest
-from broker_raw import Raw
+from support import Raw
 
 from bus.broker import BEACON_PORT, Broker
 from bus.spec import open_bus
 
 BCM_LINE = re.compile(rb"< frame ([0-9A-F]+) (\d+)\.(\d{6}) ((?:[0-9A-F]{2} )*) >")
-
-
-@pytest.fixture
-def broker() -> Iterator[Broker]:
-    b = Broker(port=0).start()
-    yield b
-    b.stop()
 
 
 def bcm_frame(line: bytes) -> tuple[int, bytes]:
@@ -103,8 +95,14 @@ def test_bcm_jobs_end_when_the_client_leaves_bcm_mode(broker: Broker) -> None:
 
 def test_bcm_malformed_commands_are_ignored(broker: Broker) -> None:
     bcm = Raw(broker).opened()
-    for bad in (b"< add 1 >", b"< subscribe 0 x 123 >", b"< filter 0 0 123 2 FF >", b"< delete >",
-                b"< add 0 -1 123 0 >", b"< unsubscribe 1 2 >"):
+    for bad in (
+        b"< add 1 >",
+        b"< subscribe 0 x 123 >",
+        b"< filter 0 0 123 2 FF >",
+        b"< delete >",
+        b"< add 0 -1 123 0 >",
+        b"< unsubscribe 1 2 >",
+    ):
         bcm.sock.sendall(bad)
     bcm.cmd(b"< echo >", b"< echo >")
     assert broker.stats["bad_commands"] == 6
@@ -155,7 +153,6 @@ def test_error_frames_reach_raw_clients_as_upstream_prints_them(broker: Broker) 
     assert re.fullmatch(rb"< error 040 \d+\.\d{6} >", rx.line())
     bus = open_bus(broker.url())
     try:
-        time.sleep(0.05)  # the raw-mode grace before frames flow to a new python-can client
         plant.sock.sendall(b"< senderror 80 >")
         msg = bus.recv(5)
         assert msg is not None and msg.is_error_frame and msg.arbitration_id == 0x80
@@ -167,13 +164,15 @@ def test_error_frames_reach_raw_clients_as_upstream_prints_them(broker: Broker) 
 def test_python_can_client_sees_frames_and_survives_fd_and_remote_sends(broker: Broker) -> None:
     a, b = open_bus(broker.url()), open_bus(broker.url())
     try:
-        time.sleep(0.05)
         a.send(can.Message(arbitration_id=0x125, is_fd=True, data=bytes(range(12)), is_extended_id=False))
         a.send(can.Message(arbitration_id=0x125, is_remote_frame=True, dlc=4, is_extended_id=False))
         a.send(can.Message(arbitration_id=0x1ABCDEF0, data=b"\x01\x02", is_extended_id=True))
         got = b.recv(5)
         assert got is not None and (got.arbitration_id, got.is_extended_id, bytes(got.data)) == (
-            0x1ABCDEF0, True, b"\x01\x02")
+            0x1ABCDEF0,
+            True,
+            b"\x01\x02",
+        )
         assert broker.stats["fd_frame"] == 1 and broker.stats["remote_frame"] == 1
     finally:
         a.shutdown()
@@ -194,8 +193,8 @@ def test_beacon_found_by_python_can_detect_beacon(monkeypatch: pytest.MonkeyPatc
     with Broker(port=0, beacon_port=port, beacon_channels=("can0", "can1")) as b:
         found = pc.detect_beacon(timeout_ms=8000)
     assert sorted(found, key=lambda d: d["channel"]) == [
-        {"interface": "socketcand", "host": "127.0.0.1", "port": b.address[1], "channel": ch}
-        for ch in ("can0", "can1")]
+        {"interface": "socketcand", "host": "127.0.0.1", "port": b.address[1], "channel": ch} for ch in ("can0", "can1")
+    ]
 
 
 def test_no_beacon_by_default() -> None:

@@ -17,8 +17,11 @@ def _serve(args: argparse.Namespace) -> int:
     from bus.broker import BEACON_PORT, Broker
     from bus.broker_limits import BITRATES
 
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
     if not 0 <= args.port <= 65535:
         raise UserError(f"--port {args.port}: must be 0..65535")
     if args.max_queue_kib < 1:
@@ -27,10 +30,16 @@ def _serve(args: argparse.Namespace) -> int:
         raise UserError("--memory-budget-mib and --max-connections must be at least 1, --handshake-timeout > 0")
     if args.bitrate is not None and args.bitrate not in BITRATES:
         raise UserError(f"--bitrate {args.bitrate}: one of {', '.join(map(str, BITRATES))}")
-    broker = Broker(args.host, args.port, max_queue_bytes=args.max_queue_kib * 1024,
-                    memory_budget_bytes=args.memory_budget_mib << 20, max_connections=args.max_connections,
-                    handshake_timeout_s=args.handshake_timeout, bitrate=args.bitrate,
-                    beacon_port=(args.beacon_port or BEACON_PORT) if args.beacon else None)
+    broker = Broker(
+        args.host,
+        args.port,
+        max_queue_bytes=args.max_queue_kib * 1024,
+        memory_budget_bytes=args.memory_budget_mib << 20,
+        max_connections=args.max_connections,
+        handshake_timeout_s=args.handshake_timeout,
+        bitrate=args.bitrate,
+        beacon_port=(args.beacon_port or BEACON_PORT) if args.beacon else None,
+    )
     try:
         broker.bind()
     except OSError as exc:
@@ -38,8 +47,7 @@ def _serve(args: argparse.Namespace) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
     signal.signal(signal.SIGTERM, lambda *_: broker.stop())
-    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr,
-          flush=True)
+    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
     try:
         broker.serve_forever()
     except KeyboardInterrupt:
@@ -52,33 +60,59 @@ def _dbc(args: argparse.Namespace) -> int:
     from bus.dbc import dbc_path, load_db
 
     if args.json:
-        print_json({"path": dbc_path(), "messages": {m.name: {"id": m.frame_id, "length": m.length,
-                                                               "cycle_time_ms": m.cycle_time}
-                                                      for m in load_db().messages}})
+        print_json(
+            {
+                "path": dbc_path(),
+                "messages": {
+                    m.name: {"id": m.frame_id, "length": m.length, "cycle_time_ms": m.cycle_time}
+                    for m in load_db().messages
+                },
+            }
+        )
     else:
         print(dbc_path())
     return 0
 
 
 def register(reg: Registry) -> None:
-    p = reg.command("bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc,
-                    group_help=GROUP_HELP)
+    p = reg.command(
+        "bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc, group_help=GROUP_HELP
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object: path and messages")
-    p = reg.command("bus", "serve", "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
-                    _serve, group_help=GROUP_HELP)
+    p = reg.command(
+        "bus",
+        "serve",
+        "socketcand-protocol broker: python-can 'socketcand' clients share a bus",
+        _serve,
+        group_help=GROUP_HELP,
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
     p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 = any free port)")
-    p.add_argument("--max-queue-kib", type=int, default=8192,
-                   help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)")
-    p.add_argument("--memory-budget-mib", type=int, default=64,
-                   help="all clients' queues together; beyond it the slowest client's oldest lines go (default 64)")
+    p.add_argument(
+        "--max-queue-kib",
+        type=int,
+        default=8192,
+        help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)",
+    )
+    p.add_argument(
+        "--memory-budget-mib",
+        type=int,
+        default=64,
+        help="all clients' queues together; beyond it the slowest client's oldest lines go (default 64)",
+    )
     p.add_argument("--max-connections", type=int, default=256, help="more are refused with an error (default 256)")
-    p.add_argument("--handshake-timeout", type=float, default=10.0,
-                   help="seconds a client has to '< open >' a bus (default 10)")
-    p.add_argument("--bitrate", type=int, default=None,
-                   help="emulate a CAN bus of this bit rate (125000|250000|500000|1000000): frames leave no faster, "
-                        "lowest id first (default: no emulation)")
-    p.add_argument("--beacon", action="store_true",
-                   help="send socketcand's discovery beacon, to 127.0.0.1 only (never broadcast)")
+    p.add_argument(
+        "--handshake-timeout", type=float, default=10.0, help="seconds a client has to '< open >' a bus (default 10)"
+    )
+    p.add_argument(
+        "--bitrate",
+        type=int,
+        default=None,
+        help="emulate a CAN bus of this bit rate (125000|250000|500000|1000000): frames leave no faster, "
+        "lowest id first (default: no emulation)",
+    )
+    p.add_argument(
+        "--beacon", action="store_true", help="send socketcand's discovery beacon, to 127.0.0.1 only (never broadcast)"
+    )
     p.add_argument("--beacon-port", type=int, default=None, help="UDP port of the beacon (default 42000)")
     p.add_argument("-v", "--verbose", action="store_true", help="log every connect and disconnect")
