@@ -48,8 +48,8 @@ log = logging.getLogger("bus.broker")
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 29536
-DEFAULT_MAX_QUEUE_BYTES = 8 << 20  #: per client, ~170,000 frames
-DEFAULT_MEMORY_BUDGET_BYTES = 64 << 20  #: all queues of all clients together
+DEFAULT_MAX_QUEUE_BYTES = 1 << 20  #: per client beyond its kernel buffers, ~22,000 frames (~5 s of a full 500k bus)
+DEFAULT_MEMORY_BUDGET_BYTES = 32 << 20  #: all queues of all clients together
 DEFAULT_MAX_CONNECTIONS = 256
 DEFAULT_HANDSHAKE_TIMEOUT_S = 10.0
 RAW_GRACE_S = 0.010
@@ -98,6 +98,8 @@ class Broker(HousekeepingMixin, OutputMixin):
         self._queued = 0
         self._next_housekeeping = 0.0
         self._next_beacon = 0.0
+        self._trimmed_at_drops = 0
+        self._next_trim = 0.0
         self._beacon: socket.socket | None = None
         self._calls: deque[Callable[[], None]] = deque()
         self._thread: threading.Thread | None = None
@@ -216,6 +218,7 @@ class Broker(HousekeepingMixin, OutputMixin):
                         if events & selectors.EVENT_READ:
                             self._read(client)
                         if events & selectors.EVENT_WRITE and client.sock in self._clients:
+                            client.stalled = False
                             self._dirty.add(client)
                 while self._calls:
                     self._calls.popleft()()

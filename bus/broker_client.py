@@ -50,7 +50,9 @@ class Client:
     channel: str | None = None
     mode: str = NO_BUS
     raw_at: float = 0.0  #: after rawmode, frames flow to this client from this monotonic time on
-    dropped: int = 0  #: lines dropped from its queue
+    dropped: int = 0  #: lines dropped for it (its backlog when shed, new frames while stalled)
+    stalled: bool = False  #: shed, and its socket has not been writable since: frames for it are dropped
+    stalls: int = 0
     bad: int = 0  #: malformed commands
     progress_at: float = 0.0  #: monotonic time of its last write, or when its queue last became non-empty
     reply_cost: int = 0  #: reply bytes queued since its queue was last empty

@@ -10,6 +10,8 @@ back-off. The beacon (opt-in) goes to ``127.0.0.1:beacon_port`` only, every
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import logging
 import selectors
 import socket
@@ -24,8 +26,25 @@ log = logging.getLogger("bus.broker")
 
 BEACON_INTERVAL_S = 3.0  #: upstream's period
 HOUSEKEEPING_S = 0.25
-CLIENT_SNDBUF_BYTES = 256 << 10  #: kernel send buffer per client (fixed, so the queues above are the real bound)
+CLIENT_SNDBUF_BYTES = 128 << 10  #: kernel send buffer per client (fixed, so the queues above are the real bound)
+TRIM_PERIOD_S = 5.0  #: at most this often, and only after queues were shed: malloc_trim(0)
 _ACCEPT_ERRNOS = frozenset({24, 23, 105, 12})  # EMFILE, ENFILE, ENOBUFS, ENOMEM
+
+
+def _malloc_trim() -> None:
+    """glibc's malloc_trim(0), where there is one (elsewhere nothing)."""
+    global _libc
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            _libc.malloc_trim.argtypes = [ctypes.c_size_t]
+        except (OSError, AttributeError):
+            _libc = False
+    if isinstance(_libc, ctypes.CDLL):
+        _libc.malloc_trim(0)
+
+
+_libc: ctypes.CDLL | bool | None = None
 
 
 class HousekeepingMixin:
@@ -50,6 +69,8 @@ class HousekeepingMixin:
     _next_housekeeping: float
     _next_beacon: float
     _beacon: socket.socket | None
+    _trimmed_at_drops: int
+    _next_trim: float
 
     if TYPE_CHECKING:
 
@@ -120,6 +141,10 @@ class HousekeepingMixin:
             self._send_beacon()
 
     def _housekeeping(self, now: float) -> None:
+        if self.stats["dropped"] != self._trimmed_at_drops and now >= self._next_trim:
+            # queues were shed: hand the freed memory back to the system (glibc keeps it otherwise)
+            self._trimmed_at_drops, self._next_trim = self.stats["dropped"], now + TRIM_PERIOD_S
+            _malloc_trim()
         if not self._listening and now >= self._backoff.resume_at:
             assert self._sel is not None and self._listener is not None
             self._sel.register(self._listener, selectors.EVENT_READ, None)

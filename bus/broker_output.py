@@ -2,11 +2,14 @@
 
 Mixed into :class:`bus.broker.Broker` (it uses the broker's client table,
 selector and stats). Every queued line is charged against
-``memory_budget_bytes``; over it, the oldest lines of the slowest client
-(lines queued and no byte written, for the longest time) are dropped (and counted) until the total is 7/8 of the budget;
-over ``max_queue_bytes`` a client's own oldest lines go until 3/4 of it. A
-client whose unread replies exceed ``REPLY_BACKLOG_BYTES`` is not read until its
-queue is empty (what a blocking ``send`` does to upstream's per-client process).
+``memory_budget_bytes``; over it, the slowest clients (lines queued and no byte
+written, for the longest time) are shed until the total is 7/8 of the budget;
+a client over ``max_queue_bytes`` is shed too. Shedding drops the client's
+backlog, oldest first (never a line half written), and stalls it: frames for
+it are dropped and counted, at no cost, until its socket is writable again,
+then it gets fresh frames. A client whose unread replies exceed
+``REPLY_BACKLOG_BYTES`` is not read until its queue is empty (what a blocking
+``send`` does to upstream's per-client process).
 Delivery: raw clients get every frame (``< frame >`` / ``< error >``), BCM clients
 what their jobs pass, ISO-TP clients feed their channel; never the sender.
 """
@@ -20,7 +23,7 @@ import time
 from typing import TYPE_CHECKING
 
 from bus.broker_client import BCM, ISOTP, RAW, Client
-from bus.broker_limits import BusEmulator
+from bus.broker_limits import LINE_OVERHEAD_BYTES, BusEmulator
 from bus.broker_protocol import Frame, format_bcm_frame, format_error, format_frame, format_pdu
 
 log = logging.getLogger("bus.broker")
@@ -67,17 +70,22 @@ class OutputMixin:
             self.stats["error_frames"] += 1
         raw_line: bytes | None = None
         now = time.monotonic()
+        stalled = pushed = 0
         for c in self._channels.get(channel, ()):
             if c is sender:
                 continue
-            if c.mode == RAW:
+            if c.stalled:  # the cheap path: hundreds of clients that do not read cost a counter each
+                c.dropped += 1
+                stalled += 1
+            elif c.mode == RAW:
                 if raw_line is None:
                     raw_line = (
                         format_error(frame.can_id, timestamp)
                         if frame.error
                         else format_frame(frame.can_id, frame.extended, frame.data, timestamp)
                     )
-                self._push(c, raw_line)
+                pushed += 1
+                self._enqueue(c, raw_line, False)
             elif c.mode == BCM and c.bcm is not None:
                 note = c.bcm.on_frame(frame, timestamp, now)
                 if note is not None:
@@ -85,6 +93,9 @@ class OutputMixin:
             elif c.mode == ISOTP and c.isotp is not None and c.isotp.wants(frame):
                 c.isotp.on_frame(frame)
                 self._isotp_poll(c, now)
+        if stalled:
+            self.stats["dropped"] += stalled
+        self.stats["frames_out"] += stalled + pushed
 
     def _isotp_poll(self, c: Client, now: float) -> None:
         assert c.isotp is not None
@@ -95,41 +106,64 @@ class OutputMixin:
             self._push(c, format_pdu(data, ts))
 
     def _push(self, c: Client, line: bytes, reply: bool = False) -> None:
-        if not c.out:
+        """Queue one line for ``c`` (a frame line unless ``reply``)."""
+        if not reply:
+            self.stats["frames_out"] += 1
+            if c.stalled:  # shed and its socket has not taken a byte since: new frames go too
+                c.dropped += 1
+                self.stats["dropped"] += 1
+                return
+        self._enqueue(c, line, reply)
+
+    def _enqueue(self, c: Client, line: bytes, reply: bool) -> None:
+        """The hot path (a frame times every client): no stats, the bounds checked."""
+        out = c.out
+        if not out.lens:
             c.progress_at = time.monotonic()  # waiting from now on
-        cost = c.out.push(line)
+        out.buf += line
+        out.lens.append(len(line))
+        cost = len(line) + LINE_OVERHEAD_BYTES
         self._queued += cost
         if reply:
             c.reply_cost += cost
-        else:
-            self.stats["frames_out"] += 1
-        self._dirty.add(c)
-        if c.out.cost() > self.max_queue_bytes:
-            self._shed(c, self.max_queue_bytes * 3 // 4)
+        if not c.events & selectors.EVENT_WRITE:  # else the selector says when it can take more
+            self._dirty.add(c)
+        if len(out.buf) > self.max_queue_bytes:
+            self._shed(c)
         if self._queued > self.memory_budget_bytes:
-            target = self.memory_budget_bytes * 7 // 8
-            now = time.monotonic()
-            for x in list(self._dirty):  # first hand what the kernel will take to the clients that read
-                if x.raw_at <= now and x is not c:
-                    self._flush_one(x)
-            while self._queued > target:  # the slowest: queued lines and no write for the longest time
-                waiting = [x for x in self._clients.values() if len(x.out.lens) > 1]
-                if not waiting:
-                    break
-                worst = min(waiting, key=lambda x: x.progress_at)
-                if not self._shed(worst, max(0, worst.out.cost() - (self._queued - target))):
-                    worst.progress_at = time.monotonic()  # nothing droppable there: try the next one
-        self.stats["peak_queued_bytes"] = max(self.stats["peak_queued_bytes"], self._queued)
+            self._over_budget(c)
+        if self._queued > self.stats["peak_queued_bytes"]:
+            self.stats["peak_queued_bytes"] = self._queued
 
-    def _shed(self, c: Client, target: int) -> int:
-        n, freed = c.out.drop_oldest(target)
+    def _over_budget(self, c: Client) -> None:
+        now = time.monotonic()
+        for x in list(self._dirty):  # first hand what the kernel will take to the clients that read
+            if x.raw_at <= now and x is not c:
+                self._flush_one(x)
+        target = self.memory_budget_bytes * 7 // 8
+        while self._queued > target:  # the slowest: queued lines and no write for the longest time
+            waiting = [x for x in self._clients.values() if len(x.out.lens) > 1]
+            if not waiting:
+                break
+            self._shed(min(waiting, key=lambda x: x.progress_at))
+
+    def _shed(self, c: Client) -> None:
+        """Drop the client's backlog, oldest first (all but a line being written), and stall it."""
+        n, freed = c.out.drop_oldest(0)
         self._queued -= freed
-        if n:
-            c.dropped += n
-            self.stats["dropped"] += n
-            if c.dropped == n or c.dropped // 100000 != (c.dropped - n) // 100000:
-                log.warning("client %s is not reading: %d lines dropped so far", c.peer, c.dropped)
-        return n
+        c.dropped += n
+        self.stats["dropped"] += n
+        if not c.stalled:
+            c.stalled = True
+            c.stalls += 1
+            if c.stalls in (1, 10, 100) or c.stalls % 1000 == 0:
+                log.warning(
+                    "client %s is not reading: backlog dropped (%d lines dropped so far, stall %d)",
+                    c.peer,
+                    c.dropped,
+                    c.stalls,
+                )
+        self._set_events(c)
 
     def _reply(self, c: Client, line: bytes) -> None:
         """A reply, written on its own if nothing is queued (python-can reads each handshake reply alone)."""
@@ -156,7 +190,7 @@ class OutputMixin:
 
     def _set_events(self, c: Client) -> None:
         assert self._sel is not None
-        want = (0 if self._paused(c) else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.out else 0)
+        want = (0 if self._paused(c) else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.out or c.stalled else 0)
         if want == c.events:
             return
         if c.events == 0:

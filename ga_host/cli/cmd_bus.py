@@ -91,14 +91,14 @@ def register(reg: Registry) -> None:
     p.add_argument(
         "--max-queue-kib",
         type=int,
-        default=8192,
-        help="per-client output queue bound; frames beyond it are dropped and counted (default 8192)",
+        default=1024,
+        help="per-client output queue bound; frames beyond it are dropped and counted (default 1024)",
     )
     p.add_argument(
         "--memory-budget-mib",
         type=int,
-        default=64,
-        help="all clients' queues together; beyond it the slowest client's oldest lines go (default 64)",
+        default=32,
+        help="all clients' queues together; beyond it the slowest client's oldest lines go (default 32)",
     )
     p.add_argument("--max-connections", type=int, default=256, help="more are refused with an error (default 256)")
     p.add_argument(
