@@ -12,9 +12,10 @@ after its rawmode ``< ok >`` (frames meanwhile are queued).
 Bounds against hostile clients (:mod:`bus.broker_limits`): a malformed command
 is logged and counted and the client stays (as upstream); only a command longer
 than upstream's MAXLEN disconnects. Every queued line (frames and replies) is
-charged against one global ``memory_budget_bytes``; over it, the oldest lines of
-the client with the longest queue are dropped and counted, as they are over the
-per-client ``max_queue_bytes``. A client whose own replies pile up unread is not
+charged against one global ``memory_budget_bytes``; over it, the slowest client
+is shed (its backlog dropped oldest first, then frames for it dropped and counted
+until its socket takes data again: :mod:`bus.broker_output`), as is a client over
+the per-client ``max_queue_bytes``. A client whose own replies pile up unread is not
 read until its queue drains. ``max_connections`` (more are told
 ``< error too many connections >`` and closed), ``handshake_timeout_s`` (no
 ``open`` in time: closed), accept() errors back off and are logged once, and

@@ -130,9 +130,10 @@ class HousekeepingMixin:
         for c in list(self._recheck):
             self._recheck.discard(c)
             if c.sock in self._clients:
-                self._set_events(c)
                 if not self._paused(c) and c.inbuf:
-                    self._parse(c)
+                    self._parse(c)  # what it sent before it was paused, first
+                if c.sock in self._clients:
+                    self._set_events(c)
         if now >= self._next_housekeeping:
             self._next_housekeeping = now + HOUSEKEEPING_S
             self._housekeeping(now)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 from bus.broker_client import BCM, ISOTP, RAW, Client
 from bus.broker_limits import LINE_OVERHEAD_BYTES, BusEmulator
-from bus.broker_protocol import Frame, format_bcm_frame, format_error, format_frame, format_pdu
+from bus.broker_protocol import MAX_COMMAND_BYTES, Frame, format_bcm_frame, format_error, format_frame, format_pdu
 
 log = logging.getLogger("bus.broker")
 
@@ -190,7 +190,9 @@ class OutputMixin:
 
     def _set_events(self, c: Client) -> None:
         assert self._sel is not None
-        want = (0 if self._paused(c) else selectors.EVENT_READ) | (selectors.EVENT_WRITE if c.out or c.stalled else 0)
+        # not read while paused, nor while it holds unparsed input beyond one partial command: input stays bounded
+        readable = not self._paused(c) and len(c.inbuf) <= MAX_COMMAND_BYTES
+        want = (selectors.EVENT_READ if readable else 0) | (selectors.EVENT_WRITE if c.out or c.stalled else 0)
         if want == c.events:
             return
         if c.events == 0:

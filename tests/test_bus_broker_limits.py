@@ -7,6 +7,7 @@ staller, connection limit, file-descriptor exhaustion, a flooder on an emulated
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import resource
@@ -25,7 +26,7 @@ from support import Raw
 from bus.broker import Broker
 from bus.broker_limits import LINE_OVERHEAD_BYTES, TX_QUEUE_FRAMES, BusEmulator, OutQueue, frame_bits
 from bus.broker_output import REPLY_BACKLOG_BYTES
-from bus.broker_protocol import Frame
+from bus.broker_protocol import MAX_COMMAND_BYTES, Frame
 from bus.spec import BusSpecError, open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,6 +248,20 @@ def test_flooder_on_an_emulated_bus_cannot_overtake_lower_ids() -> None:
         spacing = frame_bits(Frame(0x7DF, False, bytes(8))) / bitrate
         assert stamps[-1] - stamps[0] >= 0.99 * spacing * (len(stamps) - 1)  # never faster than the bus
         assert broker.stats["dropped"] == 0
+
+
+def test_sender_held_back_by_the_bus_keeps_bounded_input() -> None:
+    with Broker(port=0, bitrate=125_000) as broker:
+        rx, flood = Raw(broker).raw_mode(), Raw(broker).raw_mode()
+        flood.sock.setblocking(False)
+        chunk, lines = b"< send 7FF 8 1 2 3 4 5 6 7 8 >" * 2000, 0
+        while lines < 300:  # the flooder offers far more than the bus carries meanwhile
+            with contextlib.suppress(BlockingIOError):
+                flood.sock.send(chunk)
+            rx.line()
+            lines += 1
+        (fc,) = [c for c in broker._clients.values() if c.peer == "{}:{}".format(*flood.sock.getsockname())]
+        assert len(fc.inbuf) <= (1 << 16) + MAX_COMMAND_BYTES  # TCP holds the rest: back-pressure, not memory
 
 
 def test_python_can_pair_unaffected_by_a_crowd_of_hostile_clients() -> None:
