@@ -233,7 +233,13 @@ class Soak:
                 self.hil_errors.append(p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"rc {p.returncode}")
                 continue
             got = json.loads(p.stdout)
-            self.hil["ok" if {k: got[k] for k in expected} == expected else "differ"] += 1
+            same = {k: got[k] for k in expected} == expected
+            self.hil["ok" if same else "differ"] += 1
+            if not same:
+                keys = [k for k in expected if got[k] != expected[k]]
+                self.hil_errors.append(
+                    f"differs in {keys}; ecu_state {got.get('ecu_state')}, faults {got.get('faults')}"
+                )
 
     # --- the run -------------------------------------------------------------------------
     def run(self) -> dict:

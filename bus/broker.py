@@ -7,7 +7,9 @@ on can-isotp (:mod:`bus.broker_isotp`), an opt-in discovery beacon sent only to
 ``127.0.0.1``. A frame never goes back to its sender. Handshake replies are
 each one write (python-can reads each with one ``recv`` and compares exactly),
 sockets are TCP_NODELAY, and a raw client gets no frames until ``RAW_GRACE_S``
-after its rawmode ``< ok >`` (frames meanwhile are queued).
+after its rawmode ``< ok >`` or its next command, whichever is first (frames
+meanwhile are queued): python-can's handshake ``recv`` must see ``< ok >`` alone,
+and a loaded box may take a while to schedule it.
 
 Bounds against hostile clients (:mod:`bus.broker_limits`): a malformed command
 is logged and counted and the client stays (as upstream); only a command longer
@@ -53,7 +55,7 @@ DEFAULT_MAX_QUEUE_BYTES = 1 << 20  #: per client beyond its kernel buffers, ~22,
 DEFAULT_MEMORY_BUDGET_BYTES = 32 << 20  #: all queues of all clients together
 DEFAULT_MAX_CONNECTIONS = 256
 DEFAULT_HANDSHAKE_TIMEOUT_S = 10.0
-RAW_GRACE_S = 0.010
+RAW_GRACE_S = 0.25  #: or until the client's next command (proof it has read the < ok >)
 BEACON_PORT = 42000  #: upstream's discovery port
 _RECV_BYTES = 1 << 16
 
@@ -292,6 +294,8 @@ class Broker(HousekeepingMixin, OutputMixin):
 
     def _command(self, c: Client, tokens: list[bytes]) -> None:
         now = time.monotonic()
+        if c.raw_at:  # it sent something after rawmode: it has read its < ok >, frames may flow
+            c.raw_at = 0.0
         try:
             act = dispatch(c, tokens, now)
         except CommandError as exc:

@@ -242,7 +242,8 @@ class Raw:
 
     def raw_mode(self, channel: bytes = b"can0") -> Raw:
         self.opened(channel)
-        self.cmd(b"< rawmode >", b"< ok >")  # frames sent meanwhile are queued for it: no wait needed
+        self.cmd(b"< rawmode >", b"< ok >")
+        self.cmd(b"< echo >", b"< echo >")  # a command after rawmode ends the broker's grace: frames flow now
         return self
 
     def closed(self, timeout: float = 5.0) -> bool:

@@ -16,7 +16,7 @@ import can
 import pytest
 from support import Raw
 
-from bus.broker import RAW_GRACE_S, Broker, format_frame, parse_send
+from bus.broker import Broker, format_frame, parse_send
 from bus.broker_protocol import MAX_COMMAND_BYTES
 from bus.spec import open_bus
 
@@ -210,7 +210,6 @@ def test_two_processes_exchange_100000_frames_in_order(broker: Broker) -> None:
     try:
         assert rx.stdout.readline().strip() == "ready"
         assert tx.stdout.readline().strip() == "ready"
-        time.sleep(RAW_GRACE_S * 3)
         t0 = time.perf_counter()
         tx.stdin.write("go\n")
         tx.stdin.flush()
@@ -237,7 +236,6 @@ def test_client_killed_mid_stream(broker: Broker) -> None:
     try:
         assert victim.stdout.readline().strip() == "ready"
         assert tx.stdout.readline().strip() == "ready"
-        time.sleep(RAW_GRACE_S * 3)
         tx.stdin.write("go\n")
         tx.stdin.flush()
         assert watcher.recv(5) is not None  # the stream is flowing
@@ -282,7 +280,6 @@ def test_rover_bus_serve_as_a_subprocess() -> None:
         port = int(re.search(r"127\.0\.0\.1:(\d+)/", line).group(1))
         a, b = open_bus(f"socketcand://127.0.0.1:{port}/x"), open_bus(f"socketcand://127.0.0.1:{port}/x")
         try:
-            time.sleep(RAW_GRACE_S * 2)
             a.send(can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False))
             got = b.recv(5)
             assert got is not None and got.arbitration_id == 0x110 and not got.is_extended_id
