@@ -10,8 +10,9 @@ lateral bits pass through, the 2 proprioceptive words are scaled to [0, 1];
     motor_j = sigmoid_lut(acc_j)                    uint16 Q15
 
 Two forms, equal bit for bit: :func:`controller_step` (one rover, Python ints,
-counting its operations when asked) and :func:`controller_step_batch` (numpy
-int arrays, N rovers with N genomes).
+counting its operations when asked) and :func:`controller_step_batch` (N rovers
+with N genomes: int arrays through the compiled loop of
+:mod:`firmware_model.batch_kernel`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 
 from firmware_model.fixedpoint import shr_round, shr_round_array
 from firmware_model.opcount import OpCounter
-from firmware_model.sigmoid import sigmoid_q26_to_q15, sigmoid_q26_to_q15_batch
+from firmware_model.sigmoid import sigmoid_q26_to_q15
 from firmware_model.spec import (
     ADC_MAX,
     GENES_PER_NEURON,
@@ -153,13 +154,11 @@ def controller_step_batch(
     w, thr = (
         prepared if prepared is not None else (weights_with_bias_q14(genomes_q14), threshold_counts_batch(genomes_q14))
     )
-    x = inputs_q12_batch(words, thr)
-    n = x.shape[0]
-    xb = np.empty((n, N_INPUTS + 1), dtype=np.int64)
-    xb[:, :N_INPUTS] = x
-    xb[:, N_INPUTS] = INPUT_ONE
-    acc = np.einsum("nji,ni->nj", w, xb)  # exact in int64; |acc| < 2**31 (proved in tests)
-    return sigmoid_q26_to_q15_batch(acc)
+    from firmware_model.batch_kernel import controller_kernel  # numba: imported by batch users only, not the ECU
+
+    out = np.empty((genomes_q14.shape[0], N_OUTPUTS), dtype=np.int32)
+    controller_kernel(words.ground, words.lateral, words.speed, words.wheel, w, thr, out)  # exact int64 sums
+    return out
 
 
 __all__ = [

@@ -166,6 +166,9 @@ class PoolEvaluator:
         self.workers = workers
         for k in SINGLE_THREAD_ENV:
             os.environ.setdefault(k, "1")
+        from plant.evaluate import compile_kernels
+
+        compile_kernels()  # here once (or loaded from the disk cache), not in every worker at the same time
         self._pool = ProcessPoolExecutor(
             max_workers=workers,
             mp_context=_pool_context(start_method),

@@ -56,7 +56,7 @@ from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from hil.plant_run import PlantFaults, PlantRun
-from plant.evaluate import EvalResult, TrialSpec, get_terrain
+from plant.evaluate import EvalResult, TrialSpec, compile_kernels, get_terrain
 from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
@@ -324,6 +324,7 @@ class PlantNode:
 
     def run(self) -> PlantRun:
         """Run every trial (see the module docstring); raises EcuLostError / EcuNotReadyError."""
+        compile_kernels()  # before the ECU's clock starts: a first run compiles (later ones load) the kernels
         self.wait_for_ecu()
         n = len(self.trial_indices)
         fit, expl, run = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)

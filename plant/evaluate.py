@@ -142,6 +142,18 @@ def run_batch(
     return plant.results()
 
 
+def compile_kernels() -> None:
+    """Compile every numba kernel of the cycle, or load them from numba's on-disk cache: a 2-rover, 2-cycle batch.
+
+    A parent calls it before starting worker processes, so the workers load the cache
+    instead of all compiling the same kernels at once (the first run on a fresh install).
+    """
+    from plant.terrain import flat_terrain
+
+    plant = BatchPlant(flat_terrain(name="compile"), 0, np.arange(2), 2)
+    run_batch(plant, np.zeros((2, N_GENES), dtype=np.int16), 2)
+
+
 def evaluate(
     genomes_q14: np.ndarray,
     terrain: str,
@@ -195,6 +207,7 @@ __all__ = [
     "JsonValue",
     "ProgressFn",
     "TrialSpec",
+    "compile_kernels",
     "evaluate",
     "get_terrain",
     "load_terrain",

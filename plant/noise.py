@@ -16,17 +16,17 @@ scaled to unit variance (Irwin-Hall, bounded at +-3.46 sigma).
 
 from __future__ import annotations
 
-import functools
 import sys
 import zlib
 
 import numpy as np
 
+from plant.step_kernels import cycle_normals_block as _normals_kernel
+
 _M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
 assert sys.byteorder == "little", "cycle_normals reads the 16-bit fields of a hash through a little-endian view"
 
 
@@ -52,20 +52,6 @@ def trial_rng(key: int) -> np.random.Generator:
     return np.random.Generator(np.random.Philox(key=int(key)))
 
 
-def _splitmix64_inplace(z: np.ndarray) -> np.ndarray:
-    """:func:`splitmix64` of a uint64 array, in place (array arithmetic wraps without warnings)."""
-    z += _GOLDEN
-    t = z >> _S30
-    z ^= t
-    z *= _C1
-    np.right_shift(z, _S27, out=t)
-    z ^= t
-    z *= _C2
-    np.right_shift(z, _S31, out=t)
-    z ^= t
-    return z
-
-
 def cycle_normals(keys: np.ndarray, cycle: int, channels: int, stream: int) -> np.ndarray:
     """(N, channels) unit-variance noise for ``cycle``: a pure function of (key, cycle, stream, channel)."""
     return cycle_normals_block(keys, cycle, 1, channels, stream)[0]
@@ -75,7 +61,8 @@ def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int
     """(cycles, N, channels): :func:`cycle_normals` of ``cycle``, ``cycle + 1``, ... in one pass.
 
     Every value is the same pure function of (key, cycle, stream, channel), so a block
-    equals the cycles one by one, bit for bit (integer hashing, then elementwise float ops).
+    equals the cycles one by one, bit for bit (integer hashing, then elementwise float ops:
+    the compiled loop :func:`plant.step_kernels.cycle_normals_block`).
     """
     salt = np.array(
         [
@@ -84,22 +71,7 @@ def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int
         ],
         dtype=np.uint64,
     )  # wrapping, as uint64
-    base = _splitmix64_inplace(np.bitwise_xor(np.asarray(keys, dtype=np.uint64)[None, :], salt[:, None]))
-    h = _splitmix64_inplace(base[:, :, None] + _channel_offsets(channels))
-    # the four 16-bit fields of each hash (little-endian uint16 view: low field first), summed in
-    # float64 -- exact: every partial sum is an integer < 2**18
-    f = h.view(np.uint16).reshape((*h.shape, 4))
-    s = np.add(f[..., 0], f[..., 1], dtype=np.float64)
-    s += f[..., 2]
-    s += f[..., 3]
-    # four U[0, 65535] -> mean 131070, variance 4 * (65536**2 - 1) / 12
-    s -= 131070.0
-    s *= 1.0 / 37837.22
-    return s
-
-
-@functools.lru_cache(maxsize=8)
-def _channel_offsets(channels: int) -> np.ndarray:
-    offsets = np.arange(1, channels + 1, dtype=np.uint64)
-    offsets.setflags(write=False)
-    return offsets
+    k = np.ascontiguousarray(keys, dtype=np.uint64).reshape(-1)
+    out = np.empty((int(cycles), k.size, int(channels)))
+    _normals_kernel(k, salt, int(channels), out)
+    return out

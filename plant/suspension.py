@@ -30,6 +30,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from plant.rover import (
     BOGIE_LIMIT_DEG,
@@ -58,7 +59,8 @@ _TRACK_HALF_M = float(np.mean(np.abs(WHEEL_XY[:, 1])))  #: 1.107 m
 _COS_TILT_MIN = float(np.cos(np.deg2rad(TIPOVER_TILT_DEG)))
 _BOGIE_LIMIT = float(np.deg2rad(BOGIE_LIMIT_DEG))
 _ROCKER_LIMIT = float(np.deg2rad(ROCKER_LIMIT_DEG))
-_ROCKER_SIGNS = np.array([1.0, -1.0])  #: left, right rocker = +-rock (exact: a product by +-1)
+_MR_X = MIDDLE_X_M - REAR_X_M  #: rear wheel -> middle wheel (the bogie's base)
+_ROLL_BASE_M = 2.0 * _TRACK_HALF_M
 
 
 class Suspension(NamedTuple):
@@ -73,32 +75,84 @@ class Suspension(NamedTuple):
     over_limit: np.ndarray  #: (N,) bool: tipped over or a suspension limit exceeded
 
 
-def _sides(zf: np.ndarray, zm: np.ndarray, zr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Both sides at once: (2, N) wheel-centre heights (row 0 left, 1 right) -> beta, rho, pivot height."""
-    beta = np.arctan2(zm - zr, MIDDLE_X_M - REAR_X_M)
-    zb = zr + _RB_X * np.sin(beta) + _RB_Z * np.cos(beta)
-    rho = np.arctan2(zf - zb, _FB_X) - _RHO0
-    zp = zb + _BP_X * np.sin(rho) + _BP_Z * np.cos(rho)
-    return beta, rho, zp
+@njit(cache=True)
+def _wheels(g: np.ndarray, zf: np.ndarray, zr: np.ndarray, dz: np.ndarray, over_hole: np.ndarray) -> None:
+    """(N, 6) terrain heights -> (2, N) front and rear wheel-centre heights, middle - rear, and the hole flag."""
+    for i in range(g.shape[0]):
+        hole = False
+        for side in range(2):
+            m, r = g[i, 3 * side + 1] + WHEEL_RADIUS_M, g[i, 3 * side + 2] + WHEEL_RADIUS_M
+            zf[side, i], zr[side, i], dz[side, i] = g[i, 3 * side] + WHEEL_RADIUS_M, r, m - r
+        for w in range(N_WHEELS):
+            hole |= g[i, w] < HOLE_DEPTH_M
+        over_hole[i] = hole
+
+
+@njit(cache=True)
+def _bogie_pivots(
+    zr: np.ndarray, sin_beta: np.ndarray, cos_beta: np.ndarray, zf: np.ndarray, zb: np.ndarray, rise: np.ndarray
+) -> None:
+    """Bogie pivot heights ``zb = zr + rb_x sin(beta) + rb_z cos(beta)`` and the rocker's rise ``zf - zb``."""
+    for side in range(2):
+        for i in range(zr.shape[1]):
+            b = zr[side, i] + _RB_X * sin_beta[side, i] + _RB_Z * cos_beta[side, i]
+            zb[side, i], rise[side, i] = b, zf[side, i] - b
+
+
+@njit(cache=True)
+def _body(
+    zb: np.ndarray,
+    beta: np.ndarray,
+    rho: np.ndarray,
+    sin_rho: np.ndarray,
+    cos_rho: np.ndarray,
+    pitch: np.ndarray,
+    z_body: np.ndarray,
+    roll_rise: np.ndarray,
+    bogie: np.ndarray,
+    rocker: np.ndarray,
+    over_joint: np.ndarray,
+) -> None:
+    """Rocker pivots -> pitch, body height, roll rise (left - right pivot), joint angles and their limits."""
+    for i in range(zb.shape[1]):
+        zp0 = zb[0, i] + _BP_X * sin_rho[0, i] + _BP_Z * cos_rho[0, i]
+        zp1 = zb[1, i] + _BP_X * sin_rho[1, i] + _BP_Z * cos_rho[1, i]
+        pitch[i] = 0.5 * (rho[0, i] + rho[1, i])
+        roll_rise[i] = zp0 - zp1
+        z_body[i] = 0.5 * (zp0 + zp1) - _PIVOT_Z_FLAT
+        rock = 0.5 * (rho[0, i] - rho[1, i])
+        b0, b1 = beta[0, i] - rho[0, i], beta[1, i] - rho[1, i]
+        bogie[i, 0], bogie[i, 1] = b0, b1
+        rocker[i, 0], rocker[i, 1] = rock * 1.0, rock * -1.0
+        over_joint[i] = abs(b0) > _BOGIE_LIMIT or abs(b1) > _BOGIE_LIMIT or abs(rock) > _ROCKER_LIMIT
+
+
+@njit(cache=True)
+def _tilt(cos_pitch: np.ndarray, cos_roll: np.ndarray, over_limit: np.ndarray) -> None:
+    """Tipped over (``cos(pitch) cos(roll)`` below cos 45 deg) or a joint past its limit (already in ``over_limit``)."""
+    for i in range(cos_pitch.shape[0]):
+        over_limit[i] = cos_pitch[i] * cos_roll[i] < _COS_TILT_MIN or over_limit[i]
 
 
 def solve(ground_z: np.ndarray) -> Suspension:
-    """(N, 6) terrain heights under the wheels (order of ``rover.WHEEL_XY``) -> :class:`Suspension`."""
+    """(N, 6) terrain heights under the wheels (order of ``rover.WHEEL_XY``) -> :class:`Suspension`.
+
+    The arithmetic runs in compiled loops; the ``arctan2``, ``sin`` and ``cos`` passes over
+    both sides at once ((2, N) arrays) stay numpy's.
+    """
     g = np.ascontiguousarray(ground_z, dtype=np.float64)
-    wz = g + WHEEL_RADIUS_M
-    # (3, 2, N): front / middle / rear x left / right x rover, each (2, N) block contiguous
-    w = np.ascontiguousarray(wz.reshape(-1, 2, 3).transpose(2, 1, 0))
-    beta, rho, zp = _sides(w[0], w[1], w[2])
-    pitch = 0.5 * (rho[0] + rho[1])
-    roll = np.arctan2(zp[0] - zp[1], 2.0 * _TRACK_HALF_M)
-    z_body = 0.5 * (zp[0] + zp[1]) - _PIVOT_Z_FLAT
-    rock = 0.5 * (rho[0] - rho[1])
-    bogie = beta - rho  # (2, N)
-    tilt_cos = np.cos(pitch) * np.cos(roll)
-    over_limit = (
-        (tilt_cos < _COS_TILT_MIN) | (np.abs(bogie) > _BOGIE_LIMIT).any(axis=0) | (np.abs(rock) > _ROCKER_LIMIT)
-    )
-    low = np.zeros((g.shape[0], 8), dtype=bool)  # the 6 wheels' flags + 2 pad bytes: one word per rover
-    np.less(g, HOLE_DEPTH_M, out=low[:, :N_WHEELS])
-    over_hole = low.view(np.uint64)[:, 0] != 0  # = any(axis=1)
-    return Suspension(z_body, pitch, roll, bogie.T, np.multiply.outer(rock, _ROCKER_SIGNS), over_hole, over_limit)
+    n = g.shape[0]
+    zf, zr, dz = np.empty((2, n)), np.empty((2, n)), np.empty((2, n))
+    over_hole = np.empty(n, dtype=bool)
+    _wheels(g, zf, zr, dz, over_hole)
+    beta = np.arctan2(dz, _MR_X)
+    zb, rise = dz, zf  # reused: dz and zf are read before they are written, element by element
+    _bogie_pivots(zr, np.sin(beta), np.cos(beta), zf, zb, rise)
+    rho = np.arctan2(rise, _FB_X)
+    rho -= _RHO0
+    pitch, z_body, roll_rise = np.empty(n), np.empty(n), np.empty(n)
+    bogie, rocker, over_limit = np.empty((n, 2)), np.empty((n, 2)), np.empty(n, dtype=bool)
+    _body(zb, beta, rho, np.sin(rho), np.cos(rho), pitch, z_body, roll_rise, bogie, rocker, over_limit)
+    roll = np.arctan2(roll_rise, _ROLL_BASE_M)
+    _tilt(np.cos(pitch), np.cos(roll), over_limit)
+    return Suspension(z_body, pitch, roll, bogie, rocker, over_hole, over_limit)

@@ -13,7 +13,9 @@ One cycle (``CYCLE_PERIOD_S``):
 
 Pymunk layout, chosen by measurement: the rovers are *static* bodies placed by the batch
 setter (``reindex_static`` each cycle) and every rock and wall is a shape of one immovable
-dynamic body, with Chipmunk's spatial hash as index. Each step the hash queries the few
+dynamic body, with Chipmunk's spatial hash as index. Only the live rovers near a rock or
+wall (``NEAR_IN_M``, from the clearance field) are in the Space: the others cannot touch
+one this cycle, so the contacts are the same and the static index stays small. Each step the hash queries the few
 obstacle shapes against the rovers; rover-rover pairs are never formed (a dynamic-rover
 Space formed ~5,000 filtered pairs per step for 100 genomes starting trial i from the same
 pose, 2.5 ms/step at N = 1000; this layout: ~0.5 ms). Crash = a ``begin`` callback (one
@@ -45,22 +47,22 @@ import pymunk
 import pymunk.batch as pb
 
 from firmware_model.perceptron import SensorWordsBatch
-from firmware_model.spec import CYCLE_PERIOD_S, FITNESS_STEER_ZERO_DEG, GRID_SQUARE_M, GRID_SQUARES, VMAX_M_S
-from plant import TERMINATION_CODES, clip, words
+from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES
+from plant import TERMINATION_CODES
 from plant import noise as pnoise
-from plant.motion import actuate_both, body_rates
+from plant.kernels import ground_counts, ground_down, ground_march, lateral_bits_into, space_membership, wheel_heights
 from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
     BODY_LENGTH_M,
     BODY_WIDTH_M,
-    GROUND_NOISE_SIGMA,
     N_GROUND_RAYS,
-    WHEEL_XY,
+    N_LATERAL_SENSORS,
+    N_WHEELS,
 )
-from plant.sensors import ground_ranges_xy, lateral_bits_xy, reading_at
+from plant.step_kernels import account, actuate, move, proprio_words, visit_all
 from plant.suspension import solve
-from plant.terrain import Terrain
+from plant.terrain import CLEARANCE_CAP_M, Terrain
 
 ROVER_COLLISION_TYPE = 1
 OBSTACLE_COLLISION_TYPE = 2
@@ -72,10 +74,15 @@ _NOISE_BLOCK_MAX_CYCLES = 64  #: ground noise is drawn for up to this many cycle
 _NOISE_BLOCK_VALUES = 65536  #: ... and at most this many values per block
 _POSE_FIELDS = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 SPATIAL_HASH_CELL_M = 8.0
+#: a rover enters the Space nearer than this to a rock or wall (its farthest corner + nearest-node rounding of the
+#: clearance look-up + a cycle's motion, with room to spare) and leaves it farther than NEAR_OUT_M
+NEAR_IN_M = BODY_HALF_DIAGONAL_M + 0.5
+NEAR_OUT_M = NEAR_IN_M + 1.0
+assert NEAR_OUT_M < CLEARANCE_CAP_M, "the clearance field is capped: membership needs its thresholds below the cap"
+_NEAR_IN_F32, _NEAR_OUT_F32 = np.float32(NEAR_IN_M), np.float32(NEAR_OUT_M)
+SENSE_CHUNK = 256  #: rovers sensed per pass (3072 rays: the per-ray arrays of a pass stay in the core's cache)
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
 OBSTACLE_MOMENT = 1e15
-_WHEEL_X = WHEEL_XY[:, 0].copy()
-_WHEEL_Y_SIGNED = np.stack([-WHEEL_XY[:, 1], WHEEL_XY[:, 1]])[:, None, :]  #: (2, 1, 6): -wy for x, +wy for y
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
 
 
@@ -145,9 +152,23 @@ class BatchPlant:
         self.visited = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)
         self.cycle = 0
         self._crashed = np.zeros(n, dtype=bool)
+        self._heights_flat = terrain.heights_flat
+        self._clear_flat = terrain.obstacle_clearance.reshape(-1)
+        self._d_abs, self._d_min, self._tan_d = np.zeros(n), np.zeros(n), np.zeros(n)  # steering scratch
+        self.wheel_ground = np.zeros((n, N_WHEELS))
+        k = min(n, SENSE_CHUNK)
+        self._ray_scratch = (
+            np.empty(k),
+            np.empty(k),
+            np.empty((k, N_GROUND_RAYS)),
+            np.empty((k, N_GROUND_RAYS)),
+            np.empty((k, N_GROUND_RAYS)),
+            np.zeros((k, N_GROUND_RAYS), dtype=bool),
+        )
+        self._live_rows = np.arange(n, dtype=np.int64)  #: the live rovers: the per-cycle passes run over these only
         self._build_space(poses)
         self._update_suspension()
-        self._visit(None)
+        visit_all(self._xy, self.visited)
 
     # --- pymunk ---------------------------------------------------------------------------
     def _build_space(self, poses: np.ndarray) -> None:
@@ -178,7 +199,6 @@ class BatchPlant:
             b.angle = float(h)
             s = pymunk.Poly(b, corners)
             s.collision_type, s.filter = ROVER_COLLISION_TYPE, _ROVER_FILTER
-            space.add(b, s)
             self._bodies.append(b)
             self._shapes.append(s)
         ids = np.array([b.id for b in self._bodies], dtype=np.uint64)
@@ -188,8 +208,27 @@ class BatchPlant:
         space.on_collision(ROVER_COLLISION_TYPE, OBSTACLE_COLLISION_TYPE, begin=self._on_contact)
         self._ids_buf = pb.Buffer()
         self._pose_buf = pb.Buffer()
-        self._in_space = np.ones(self.n, dtype=bool)
+        self._in_space = np.zeros(self.n, dtype=bool)
+        self._changed = np.empty(self.n, dtype=np.int64)
+        self._update_membership()
         self._refresh_order()
+
+    def _update_membership(self) -> bool:
+        """Only live rovers near a collision shape are in the Space; True when some entered or left.
+
+        A rover farther than ``NEAR_IN_M`` from every rock and wall (clearance at its centre)
+        cannot touch one this cycle, so leaving it out changes no contact; with it the static
+        index, rebuilt every cycle, holds only the few rovers near obstacles.
+        """
+        k = space_membership(
+            self._clear_flat, self._xy, self._live_rows, self._in_space, _NEAR_IN_F32, _NEAR_OUT_F32, self._changed
+        )
+        for i in self._changed[:k].tolist():
+            if self._in_space[i]:
+                self.space.add(self._bodies[i], self._shapes[i])
+            else:
+                self.space.remove(self._shapes[i], self._bodies[i])
+        return k > 0
 
     def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         for s in arbiter.shapes:
@@ -235,24 +274,25 @@ class BatchPlant:
         Only live rovers are sensed; a terminated rover reads zeros on its IR sensors (its
         words are never used: the plant ignores its motor words).
         """
-        if self.done.any():
-            live = np.flatnonzero(~self.done)
-            xy, cs, sel = self._xy[:, live], self._cs[:, live], (lambda a: a[live])
-        else:
-            live, xy, cs, sel = None, self._xy, self._cs, (lambda a: a)
-        slant, has_return = ground_ranges_xy(self.terrain, xy, cs, sel(self.z_body), sel(self.pitch), sel(self.roll))
-        r = reading_at(slant)
-        r += GROUND_NOISE_SIGMA * sel(self._ground_noise())
-        clip(r, 0.0, 1.0, out=r)
-        ground = words.ground_counts(r, has_return)
-        lateral = lateral_bits_xy(self.terrain, xy, cs)
-        if live is not None:
-            ground_all = np.zeros((self.n, ground.shape[1]), dtype=ground.dtype)
-            ground_all[live] = ground
-            lateral_all = np.zeros((self.n, lateral.shape[1]), dtype=lateral.dtype)
-            lateral_all[live] = lateral
-            ground, lateral = ground_all, lateral_all
-        speed, wheel = words.proprio_words(self.forward, self.delta)
+        n, rows = self.n, self._live_rows
+        noise = self._ground_noise()
+        ground = np.zeros((n, N_GROUND_RAYS), dtype=np.int32)
+        pitch, sin_pitch, down, tan_down, cos_down, has_return = self._ray_scratch
+        for lo in range(0, rows.size, SENSE_CHUNK):  # live rovers in chunks: the ray arrays stay in cache
+            hi = min(rows.size, lo + SENSE_CHUNK)
+            m = hi - lo
+            ground_down(self.pitch, self.roll, rows, lo, hi, down, pitch)
+            sp = np.sin(pitch[:m], out=sin_pitch[:m])
+            td = np.tan(down[:m], out=tan_down[:m])
+            cd = np.cos(down[:m], out=cos_down[:m])
+            ground_march(
+                self._heights_flat, self._xy, self._cs, self.z_body, rows, lo, hi, sp, td, cd, cd, has_return
+            )  # slant written over the cos, ray by ray after reading it
+            ground_counts(cd, has_return, rows, lo, hi, noise, ground)
+        lateral = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
+        lateral_bits_into(self._clear_flat, self._xy, self._cs, rows, lateral)
+        speed, wheel = np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32)
+        proprio_words(self.forward, self.delta, speed, wheel)
         return SensorWordsBatch(ground=ground, lateral=lateral, speed=speed, wheel=wheel)
 
     def _ground_noise(self) -> np.ndarray:
@@ -267,57 +307,39 @@ class BatchPlant:
 
     def step(self, motor_words: np.ndarray) -> None:
         """Apply (N, 2) motor words (speed, steering) for one cycle; terminated rovers ignore theirs."""
-        m = np.asarray(motor_words).reshape(self.n, 2)
-        any_done = bool(self.done.any())
+        m = np.ascontiguousarray(motor_words, dtype=np.float64).reshape(self.n, 2)
         live = ~self.done
-        actuate_both(self._vd, words.motor_commands(m).T)
-        if any_done:
-            self._vd[:, self.done] = 0.0
-        fwd, omega = body_rates(self.v, self.delta)
-        self.forward = fwd
-        # planar motion (what Chipmunk's integrator would do for a free body: p += v dt, a += w dt)
-        self._xy += fwd * self._cs * CYCLE_PERIOD_S  # x += fwd cos dt, y += fwd sin dt
-        self.heading += omega * CYCLE_PERIOD_S
+        # motor words -> actuators -> (numpy tan) -> steering kinematics and planar motion
+        # (what Chipmunk's integrator would do for a free body: p += v dt, a += w dt)
+        actuate(m, self.done, self._vd, self._d_abs, self._d_min)
+        move(
+            self._vd, self._d_abs, np.tan(self._d_min, out=self._tan_d), self._xy, self._cs, self.heading, self.forward
+        )
         np.cos(self.heading, out=self.cos_h)
         np.sin(self.heading, out=self.sin_h)
+        if self._update_membership():
+            self._refresh_order()
         self._write_poses()
         self.space.step(CYCLE_PERIOD_S)
         self.cycle += 1
         self._update_suspension()
         self._terminate(live)
-        sp = clip(fwd * (1.0 / VMAX_M_S), 0.0, 1.0)
-        st = clip(1.0 - np.abs(self.delta) * (1.0 / FITNESS_STEER_ZERO_DEG), 0.0, 1.0)
-        sp *= st
-        self.cycles_run += live
-        if self.done.any():
-            alive = ~self.done
-            self.fitness_sum += np.where(alive, sp, 0.0)
-            self._visit(np.flatnonzero(alive))
-        else:
-            self.fitness_sum += sp
-            self._visit(None)
+        account(self.forward, self.delta, self._xy, live, self.done, self.fitness_sum, self.cycles_run, self.visited)
 
     def _update_suspension(self) -> None:
-        """Rocker-bogie of the live rovers (terminated rovers keep their last state)."""
-        if self.done.any():
-            idx = np.flatnonzero(~self.done)
-            xy, cs = self._xy[:, idx], self._cs[:, idx]
-        else:
-            idx, xy, cs = None, self._xy, self._cs
-        # wheel points (x + c wx - s wy, y + s wx + c wy), as sums: a - b is a + (-b) exactly
-        w = xy[:, :, None] + cs[:, :, None] * _WHEEL_X
-        w += cs[::-1, :, None] * _WHEEL_Y_SIGNED
-        ground = self.terrain.height_at_xy(w)
-        sus = solve(ground)
-        if idx is None:
-            self.wheel_ground, self.z_body, self.pitch, self.roll = ground, sus.z_body, sus.pitch, sus.roll
+        """Rocker-bogie from the terrain under the wheels (terminated rovers keep their wheel heights and state)."""
+        rows = self._live_rows
+        wheel_heights(self._heights_flat, self._xy, self._cs, rows, self.wheel_ground)
+        if rows.size == self.n:
+            sus = solve(self.wheel_ground)
+            self.z_body, self.pitch, self.roll = sus.z_body, sus.pitch, sus.roll
             self.over_hole, self.over_limit = sus.over_hole, sus.over_limit
             return
-        self.wheel_ground[idx] = ground
-        self.z_body[idx], self.pitch[idx], self.roll[idx] = sus.z_body, sus.pitch, sus.roll
+        sus = solve(self.wheel_ground[rows])
+        self.z_body[rows], self.pitch[rows], self.roll[rows] = sus.z_body, sus.pitch, sus.roll
         self.over_hole = np.zeros(self.n, dtype=bool)
         self.over_limit = np.zeros(self.n, dtype=bool)
-        self.over_hole[idx], self.over_limit[idx] = sus.over_hole, sus.over_limit
+        self.over_hole[rows], self.over_limit[rows] = sus.over_hole, sus.over_limit
 
     def _terminate(self, live: np.ndarray) -> None:
         if not (live & (self._crashed | self.over_hole | self.over_limit)).any():
@@ -332,18 +354,11 @@ class BatchPlant:
         self.termination[hole] = _HOLE
         self.termination[tip] = _TIPOVER
         self.done |= ended
+        self._live_rows = np.flatnonzero(~self.done)
         for i in np.flatnonzero(ended & self._in_space):
             self.space.remove(self._shapes[i], self._bodies[i])
             self._in_space[i] = False
         self._refresh_order()
-
-    def _visit(self, idx: np.ndarray | None) -> None:
-        """Mark the squares under rovers ``idx`` (None: every rover)."""
-        xy, rows = (self._xy, self._rows) if idx is None else (self._xy[:, idx], idx)
-        sxy = clip((xy * (1.0 / GRID_SQUARE_M)).astype(np.int64), 0, GRID_SQUARES - 1)
-        cell = sxy[0] * GRID_SQUARES
-        cell += sxy[1]
-        self.visited[rows, cell] = True
 
     # --- outcome --------------------------------------------------------------------------
     @property

@@ -209,23 +209,6 @@ def test_sensing_trace_is_bit_identical_to_the_golden_run(terrain, n, seed):
     assert trace_digest(terrain, n, seed) == TRACE_GOLDEN[terrain, n, seed]
 
 
-def test_first_below_bit_form_equals_argmax():
-    from plant.sensors import _BITS_SEARCH_MIN_RAYS, RAY_STEPS, _first_below
-
-    rng = np.random.default_rng(0)
-    m = 4 * _BITS_SEARCH_MIN_RAYS
-    below = rng.random((RAY_STEPS, m)) < rng.random(m)  # per-ray densities from none to all
-    below[:, :3] = False
-    below[:, 3:5] = True
-    below[:-1, 5] = False
-    below[-1, 5] = True
-    first, hit = _first_below(below)
-    assert first.tolist() == below.argmax(axis=0).tolist() and hit.tolist() == below.any(axis=0).tolist()
-    small_first, small_hit = _first_below(below[:, : _BITS_SEARCH_MIN_RAYS - 1])
-    assert small_first.tolist() == first[: _BITS_SEARCH_MIN_RAYS - 1].tolist()
-    assert small_hit.tolist() == hit[: _BITS_SEARCH_MIN_RAYS - 1].tolist()
-
-
 if __name__ == "__main__":
     print("EVAL_GOLDEN = {")
     allc = set()

@@ -1,0 +1,270 @@
+"""Compiled (numba) kernels of the plant's per-cycle arithmetic: ground rays, lateral cones, wheel heights, words.
+
+Each kernel is one loop over rovers doing *exactly* the floating-point operations of the
+numpy passes it replaced, in the same order and precision, so results are the same bit for
+bit (``tests/test_plant_golden.py``). Two rules keep it so:
+
+* transcendentals (``sin``, ``cos``, ``tan``, ``arctan2``, ``exp``) stay in vectorised numpy
+  passes outside the kernels: numpy's SIMD versions and libm (what compiled code calls)
+  differ in the last bit for a few percent of values. The kernels take their results as inputs.
+* thresholds are compared in the precision numpy compared them: a float32 array against a
+  Python float compares in float32 (NEP 50), so those thresholds are float32 constants here.
+
+No ``fastmath`` (it would reorder and contract into fused multiply-adds). The kernels run
+over ``rows``, the indices of the live rovers (terminated rovers are compacted out of the
+work; their outputs are left as they are: zeros for freshly allocated outputs). They are
+compiled on first use and cached on disk (``cache=True``; numba puts the cache next to this
+file or, if that is read-only, under ``NUMBA_CACHE_DIR`` / the user's cache directory).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from firmware_model.spec import ADC_MAX
+from plant.rover import (
+    GROUND_AZIMUTH_DEG,
+    GROUND_DOWN_DEG,
+    GROUND_NOISE_SIGMA,
+    GROUND_RANGE_MAX_CM,
+    GROUND_RANGE_MIN_CM,
+    LATERAL_AXIS_DEG,
+    LATERAL_MOUNT_XY,
+    LATERAL_OPENING_DEG,
+    LATERAL_RANGE_M,
+    MAST_HEIGHT_M,
+    MAST_X_M,
+    N_GROUND_RAYS,
+    N_LATERAL_SENSORS,
+    WHEEL_XY,
+)
+from plant.terrain import CELL_M, N_NODES, ORIGIN_M
+
+# --- ground rays ----------------------------------------------------------------------------
+RAY_U0_M = 0.7  #: first march step (horizontal from the mast): the ray is 1.5 m above ground there
+RAY_STEP_M = 0.25
+RAY_STEPS = 14  #: last step 3.95 m: past the 5.53 m slant reach at 45 deg (3.91 m)
+U_F32 = (RAY_U0_M + RAY_STEP_M * np.arange(RAY_STEPS)).astype(np.float32)  #: march steps (m)
+U_CELLS_F32 = (U_F32 / CELL_M).astype(np.float32)  #: march steps (cells)
+_U_F64 = U_F32.astype(np.float64)
+AZ_RAD = np.deg2rad(GROUND_AZIMUTH_DEG)
+COS_AZ, SIN_AZ = np.cos(AZ_RAD), np.sin(AZ_RAD)
+_NEG_SIN_AZ = -SIN_AZ
+DOWN_RAD = float(np.deg2rad(GROUND_DOWN_DEG))
+D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
+D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
+_MARGIN_M = float(U_F32[-1]) + 0.3
+MAST_LO_M, MAST_HI_M = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
+_INV_CELL = 1.0 / CELL_M
+
+
+def volts_at(d_m: np.ndarray) -> np.ndarray:
+    """The GP2Y0A700 fit V = 265 / d_cm + 0.10 (valid 105..553 cm)."""
+    return 265.0 / (np.asarray(d_m) * 100.0) + 0.10
+
+
+V_FAR = float(volts_at(np.array(D_MAX_M)))
+V_NEAR = float(volts_at(np.array(D_MIN_M)))
+_V_SPAN = V_NEAR - V_FAR
+
+
+@njit(cache=True)
+def ground_down(
+    pitch: np.ndarray, roll: np.ndarray, rows: np.ndarray, lo: int, hi: int, down: np.ndarray, pitch_out: np.ndarray
+) -> None:
+    """The 12 rays' down angles ``45 deg - pitch cos(az) - roll sin(az)`` of rovers ``rows[lo:hi]`` into rows 0..
+    of ``down``, their pitch into ``pitch_out`` (for numpy's ``tan``, ``cos`` and ``sin``).
+
+    The rovers' own arrays are indexed by rover, the ray scratch by k - lo: a batch is
+    sensed in cache-sized chunks of its live rovers.
+    """
+    for k in range(lo, hi):
+        i = rows[k]
+        p, r = pitch[i], roll[i]
+        pitch_out[k - lo] = p
+        for j in range(N_GROUND_RAYS):
+            down[k - lo, j] = DOWN_RAD - p * COS_AZ[j] - r * SIN_AZ[j]
+
+
+@njit(cache=True)
+def ground_march(
+    heights_flat: np.ndarray,
+    xy: np.ndarray,
+    cs: np.ndarray,
+    z_body: np.ndarray,
+    rows: np.ndarray,
+    lo: int,
+    hi: int,
+    sin_pitch: np.ndarray,
+    tan_down: np.ndarray,
+    cos_down: np.ndarray,
+    slant: np.ndarray,
+    has_return: np.ndarray,
+) -> None:
+    """Slant range (m) and return flag of the 12 rays of rovers ``rows[lo:hi]`` into rows 0.. of ``slant`` /
+    ``has_return`` (the per-ray inputs ``sin_pitch``, ``tan_down``, ``cos_down`` are indexed by k - lo too).
+
+    Per ray: march the 14 steps (nearest node, float32 as the heightmap) until the first
+    step at or below the terrain; place the hit by linear interpolation of the height gap
+    from the step before (no interpolation when the first step is already below); no step
+    below = no return (the range then reads the first step).
+    """
+    for k in range(lo, hi):
+        i, r = rows[k], k - lo
+        x, y, c, s = xy[0, i], xy[1, i], cs[0, i], cs[1, i]
+        # mast origin clipped so every march sample stays on the map, as nearest-node coordinates
+        mx = min(max(x + c * MAST_X_M, MAST_LO_M), MAST_HI_M)
+        my = min(max(y + s * MAST_X_M, MAST_LO_M), MAST_HI_M)
+        ox = np.float32((mx - ORIGIN_M) * _INV_CELL + 0.5)
+        oy = np.float32((my - ORIGIN_M) * _INV_CELL + 0.5)
+        z0 = np.float32(z_body[i] + MAST_HEIGHT_M + MAST_X_M * sin_pitch[r])
+        for j in range(N_GROUND_RAYS):
+            dx = np.float32(c * COS_AZ[j] + s * _NEG_SIN_AZ[j])
+            dy = np.float32(s * COS_AZ[j] + c * SIN_AZ[j])
+            slope = np.float32(tan_down[r, j])
+            first = -1
+            g_prev = np.float32(0.0)
+            gap = np.float32(0.0)
+            for q in range(RAY_STEPS):
+                ix = np.int32(U_CELLS_F32[q] * dx + ox)
+                iy = np.int32(U_CELLS_F32[q] * dy + oy)
+                gap = (z0 - heights_flat[iy * N_NODES + ix]) - U_F32[q] * slope
+                if gap <= 0:
+                    first = q
+                    break
+                g_prev = gap
+            if first > 0:
+                g0 = np.float64(g_prev)
+                denom = g0 - np.float64(gap)
+                frac = g0 / denom * RAY_STEP_M if denom > 0 else 0.0
+                u_hit = _U_F64[first - 1] + frac
+            else:  # below at step 0, or no step below: the first step, not interpolated
+                u_hit = _U_F64[0] + 0.0
+            d = u_hit / cos_down[r, j]
+            slant[r, j] = d
+            has_return[r, j] = first >= 0 and d <= D_MAX_M
+
+
+@njit(cache=True)
+def ground_counts(
+    slant: np.ndarray, has_return: np.ndarray, rows: np.ndarray, lo: int, hi: int, noise: np.ndarray, counts: np.ndarray
+) -> None:
+    """Slant ranges + unit noise -> uint12 ground counts of rovers ``rows[lo:hi]`` (0 where there is no return).
+
+    ``slant`` and ``has_return`` are indexed by k - lo, ``noise`` and ``counts`` by rover.
+
+    Reading ``r = clip((V(max(d, d_min)) - V_far) / (V_near - V_far), 0, 1)``, plus
+    ``sigma * noise``, clipped again, then ``clip(floor(r * 4095 + 0.5), 1, 4095)``.
+    """
+    for k in range(lo, hi):
+        i = rows[k]
+        for j in range(N_GROUND_RAYS):
+            if not has_return[k - lo, j]:
+                counts[i, j] = 0
+                continue
+            d = max(slant[k - lo, j], D_MIN_M)
+            r = min(max((265.0 / (d * 100.0) + 0.10 - V_FAR) / _V_SPAN, 0.0), 1.0)
+            r = min(max(r + GROUND_NOISE_SIGMA * noise[i, j], 0.0), 1.0)
+            counts[i, j] = np.int32(min(max(np.floor(r * ADC_MAX + 0.5), 1.0), float(ADC_MAX)))
+
+
+# --- lateral cones ----------------------------------------------------------------------------
+LATERAL_DISK_M = 0.45
+_RANGES = np.array([0.45, 1.15, 1.85, LATERAL_RANGE_M - LATERAL_DISK_M])
+_SPREAD = np.deg2rad(np.array([-LATERAL_OPENING_DEG / 4, LATERAL_OPENING_DEG / 4]))
+_ang = np.deg2rad(LATERAL_AXIS_DEG)[:, None, None] + _SPREAD[None, :, None]  # (6, 2, 1)
+_PX = (LATERAL_MOUNT_XY[:, 0, None, None] + _RANGES[None, None, :] * np.cos(_ang)).reshape(-1)
+_PY = (LATERAL_MOUNT_XY[:, 1, None, None] + _RANGES[None, None, :] * np.sin(_ang)).reshape(-1)
+_NEG_PY = -_PY
+LATERAL_POINTS = _PX.size // N_LATERAL_SENSORS  #: 8 disks per sensor
+LATERAL_POINTS_XY = np.stack([_PX, _PY], axis=1)  #: (48, 2) body-frame disk centres, sensor-major
+#: farthest any disk reaches from the rover centre (+ nearest-node rounding of both look-ups)
+LATERAL_REACH_M = float(np.max(np.hypot(_PX, _PY)) + LATERAL_DISK_M + 2 * CELL_M)
+# the clearance field is float32: numpy compared it with these thresholds in float32
+_REACH_F32 = np.float32(LATERAL_REACH_M)
+_DISK_F32 = np.float32(LATERAL_DISK_M)
+_DISK_ORIGIN = ORIGIN_M - 0.5 * CELL_M  #: nearest-node offset of the disk look-ups
+
+
+@njit(cache=True)
+def lateral_bits_into(
+    clear_flat: np.ndarray, xy: np.ndarray, cs: np.ndarray, rows: np.ndarray, out: np.ndarray
+) -> None:
+    """(N, 6) int32 lateral bits of rovers ``rows``: 1 when any of a sensor's 8 disks is nearer a shape than its radius.
+
+    Only rovers with a collision shape within ``LATERAL_REACH_M`` of their centre (one
+    clearance look-up) test their disks; the others read zeros.
+    """
+    top = N_NODES - 1
+    for i in rows:
+        x, y, c, s = xy[0, i], xy[1, i], cs[0, i], cs[1, i]
+        cx = min(max(int((x - ORIGIN_M) * _INV_CELL + 0.5), 0), top)
+        cy = min(max(int((y - ORIGIN_M) * _INV_CELL + 0.5), 0), top)
+        for q in range(N_LATERAL_SENSORS):
+            out[i, q] = 0
+        if not clear_flat[cy * N_NODES + cx] < _REACH_F32:
+            continue
+        for q in range(N_LATERAL_SENSORS):
+            for p in range(q * LATERAL_POINTS, (q + 1) * LATERAL_POINTS):
+                gx = (((c * _PX[p] + s * _NEG_PY[p]) + x) - _DISK_ORIGIN) * _INV_CELL
+                gy = (((s * _PX[p] + c * _PY[p]) + y) - _DISK_ORIGIN) * _INV_CELL
+                ix = min(max(int(gx), 0), top)
+                iy = min(max(int(gy), 0), top)
+                if clear_flat[iy * N_NODES + ix] < _DISK_F32:
+                    out[i, q] = 1
+                    break
+
+
+# --- wheels: terrain heights under the six wheels --------------------------------------------
+_WHEEL_X = WHEEL_XY[:, 0].copy()
+_WHEEL_Y = WHEEL_XY[:, 1].copy()
+_NEG_WHEEL_Y = -_WHEEL_Y
+_N_WHEELS = _WHEEL_X.size
+_GRID_TOP = N_NODES - 1.000001
+
+
+@njit(cache=True)
+def wheel_heights(heights_flat: np.ndarray, xy: np.ndarray, cs: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+    """(N, 6) bilinear terrain height under each wheel of rovers ``rows`` (wheel points fixed in the body frame)."""
+    for i in rows:
+        x, y, c, s = xy[0, i], xy[1, i], cs[0, i], cs[1, i]
+        for w in range(_N_WHEELS):
+            gx = min(max(((x + c * _WHEEL_X[w]) + s * _NEG_WHEEL_Y[w] - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
+            gy = min(max(((y + s * _WHEEL_X[w]) + c * _WHEEL_Y[w] - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
+            ix, iy = np.int64(gx), np.int64(gy)
+            fx, fy = gx - ix, gy - iy
+            base = iy * N_NODES + ix
+            h00 = np.float64(heights_flat[base])
+            h01 = np.float64(heights_flat[base + 1])
+            h10 = np.float64(heights_flat[base + N_NODES])
+            h11 = np.float64(heights_flat[base + N_NODES + 1])
+            r0 = h00 * (1 - fx) + h01 * fx
+            r1 = h10 * (1 - fx) + h11 * fx
+            out[i, w] = r0 * (1 - fy) + r1 * fy
+
+
+# --- which rovers pymunk needs ----------------------------------------------------------------
+@njit(cache=True)
+def space_membership(
+    clear_flat: np.ndarray,
+    xy: np.ndarray,
+    rows: np.ndarray,
+    in_space: np.ndarray,
+    near_in: np.float32,
+    near_out: np.float32,
+    changed: np.ndarray,
+) -> int:
+    """Flip ``in_space`` of rovers ``rows`` that came nearer than ``near_in`` to a collision shape (add) or went
+    farther than ``near_out`` (remove), from the clearance at their centre; their indices into ``changed``."""
+    top = N_NODES - 1
+    k = 0
+    for i in rows:
+        cx = min(max(int((xy[0, i] - ORIGIN_M) * _INV_CELL + 0.5), 0), top)
+        cy = min(max(int((xy[1, i] - ORIGIN_M) * _INV_CELL + 0.5), 0), top)
+        c = clear_flat[cy * N_NODES + cx]
+        if (c < near_in) != in_space[i] and (c > near_out or c < near_in):
+            in_space[i] = not in_space[i]
+            changed[k] = i
+            k += 1
+    return k
