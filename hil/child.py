@@ -161,5 +161,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def exit_now(code: int) -> None:
+    """End the child without the interpreter's teardown, once its outcome line is out and its bus closed.
+
+    With the plant's compiled kernels loaded the teardown takes 0.1-0.3 s, and the bench reads
+    the ECU by UDS only after the child has ended: the ECU's watchdog (3 cycles, 0.3 s) must not
+    run out in between. Logging is flushed first; every job closes its bus in a ``finally``.
+    """
+    import logging
+    import os
+
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())
