@@ -20,7 +20,8 @@ Baseline: a ``git worktree`` of the baseline commit with its own venv, e.g.
     git worktree add ../base 2e49008 && (cd ../base && python3 -m venv .venv && .venv/bin/pip install -e .)
     .venv/bin/python benchmarks/compare.py --baseline ../base [--repeats 3] [--only fast,n1]
 
-Exit codes: 0 done; 2 bad arguments (a checkout without ``.venv/bin/python``); 1 a measurement failed.
+Exit codes: 0 done; 2 bad arguments (a checkout without ``.venv/bin/python``); 1 a figure's measurement failed
+(the others are still printed).
 """
 
 from __future__ import annotations
@@ -161,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cycles", type=int, default=300, help="cycles of the N = 1000 runs (N = 1: x10)")
     ap.add_argument("--hil-cycles", type=int, default=3000)
     ap.add_argument("--only", default="fast,scaling,n1,generation,hil")
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    ap.add_argument("--json-out", type=Path, help="also write the JSON object to this file")
     args = ap.parse_args(argv)
     groups = [g for g in args.only.split(",") if g]
     bad = [g for g in groups if g not in (*SNIPPETS, "generation", "hil")]
@@ -176,8 +178,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     runs: dict[str, dict[str, list[float]]] = {"baseline": {}, "new": {}}
-    try:
-        for g in groups:
+    failed: list[str] = []
+    for g in groups:
+        before = {side: {k: list(v) for k, v in r.items()} for side, r in runs.items()}
+        try:
             for rep in range(args.repeats):
                 for side, tree in trees.items():  # interleaved: baseline, new, baseline, new, ...
                     for k, v in measure(tree, g, args).items():
@@ -185,12 +189,13 @@ def main(argv: list[str] | None = None) -> int:
                     print(
                         f"  {g} repeat {rep} {side} done (load {os.getloadavg()[0]:.1f})", file=sys.stderr, flush=True
                     )
-    except (RuntimeError, subprocess.TimeoutExpired) as e:
-        print(f"compare: measurement failed: {e}", file=sys.stderr)
-        return 1
+        except (RuntimeError, subprocess.TimeoutExpired) as e:  # report it, go on with the other figures
+            print(f"compare: {g}: measurement failed: {e}", file=sys.stderr)
+            failed.append(g)
+            runs = before  # a figure counts only with every repeat on both sides
     rows = []
     for k, (label, unit, higher) in FIGURES.items():
-        if k not in runs["new"]:
+        if k not in runs["new"] or k not in runs["baseline"]:
             continue
         b, n = statistics.median(runs["baseline"][k]), statistics.median(runs["new"][k])
         speed = (n / b if higher else b / n) if b and n else float("nan")
@@ -208,20 +213,20 @@ def main(argv: list[str] | None = None) -> int:
             }
         )
     load = os.getloadavg()
+    doc = {
+        "baseline": str(trees["baseline"]),
+        "new": str(trees["new"]),
+        "repeats": args.repeats,
+        "load_average": load,
+        "cores": os.cpu_count(),
+        "figures": rows,
+        "failed": failed,
+    }
+    if args.json_out is not None:
+        args.json_out.write_text(json.dumps(doc, indent=2) + "\n")
     if args.json:
-        print(
-            json.dumps(
-                {
-                    "baseline": str(trees["baseline"]),
-                    "new": str(trees["new"]),
-                    "repeats": args.repeats,
-                    "load_average": load,
-                    "figures": rows,
-                },
-                indent=2,
-            )
-        )
-        return 0
+        print(json.dumps(doc, indent=2))
+        return 1 if failed else 0
     print(f"baseline {trees['baseline']}  vs  new {trees['new']}: medians of {args.repeats} interleaved repeats")
     print(f"{'figure':52s} {'baseline':>12s} {'new':>12s} {'unit':>14s} {'speed-up':>9s}")
     for r in rows:
@@ -230,7 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         "(speed-up: new over baseline for rates, baseline over new for costs; "
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores)"
     )
-    return 0
+    if failed:
+        print(f"compare: failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

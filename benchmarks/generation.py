@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.genome import quantize
-from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, default_workers, fitness_of
+from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, default_workers
 from ga_host.ga import initial_population, make_generators
 
 
@@ -57,7 +57,7 @@ def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float
             cpus.append(_cpu_seconds(ev) - c)
             print(
                 f"  workers={workers} repeat {rep}: {times[-1]:.2f} s wall, {cpus[-1]:.2f} s CPU "
-                f"(mean cycles run {np.mean(res.cycles_run):.0f}, best {fitness_of(res).max():.3f}, "
+                f"(mean cycles run {np.mean(res.cycles_run):.0f}, best {res.mean_fitness.max():.3f}, "
                 f"load {os.getloadavg()[0]:.1f})",
                 file=sys.stderr,
                 flush=True,

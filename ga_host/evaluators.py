@@ -57,10 +57,11 @@ def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False) -> None:
         import signal
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from plant.evaluate import prepare_terrain  # cached per process
+    from plant.evaluate import compile_kernels, prepare_terrain  # cached per process
 
     for t in terrains:
         prepare_terrain(t)
+    compile_kernels()  # loaded from numba's disk cache (a pool's parent compiled them first)
 
 
 def split_strided(n_items: int, n_chunks: int) -> list[np.ndarray]:

@@ -10,6 +10,7 @@ bit: nothing couples rovers). The genomes are the integer images a rover would r
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
@@ -142,11 +143,13 @@ def run_batch(
     return plant.results()
 
 
+@functools.cache
 def compile_kernels() -> None:
     """Compile every numba kernel of the cycle, or load them from numba's on-disk cache: a 2-rover, 2-cycle batch.
 
     A parent calls it before starting worker processes, so the workers load the cache
-    instead of all compiling the same kernels at once (the first run on a fresh install).
+    instead of all compiling the same kernels at once (the first run on a fresh install);
+    the HIL plant before the ECU's clock starts. Once per process (later calls return at once).
     """
     from plant.terrain import flat_terrain
 
