@@ -73,14 +73,15 @@ def rss():
     return int(open("/proc/self/statm").read().split()[1]) * 4096
 cycles = int(sys.argv[1])
 _, w1, _ = batch(1000, cycles)
+_, w5, _ = batch(5000, cycles)
+per1000 = w1 / (1000 * cycles)  # the cycles only: set-up (start poses, bodies) is per batch, not per cycle
+per5000 = w5 / (5000 * cycles)
 r0 = rss()
-tracemalloc.start()
-_, w5, plant = batch(5000, cycles)
+tracemalloc.start()  # memory in a run of its own: tracing slows every allocation
+_, _, plant = batch(5000, 5)
 peak = tracemalloc.get_traced_memory()[1]
 tracemalloc.stop()
 grow = rss() - r0
-per1000 = w1 / (1000 * cycles)  # the cycles only: set-up (start poses, bodies) is per batch, not per cycle
-per5000 = w5 / (5000 * cycles)
 print(json.dumps({"n5000_per_rover_cost_over_n1000": per5000 / per1000,
                   "bytes_per_rover_traced": peak / 5000, "bytes_per_rover_rss": max(0, grow) / 5000}))
 """,

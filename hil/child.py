@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def exit_now(code: int) -> None:
-    """End the child without the interpreter's teardown, once its outcome line is out and its bus closed.
+    """End the plant child without the interpreter's teardown, once its outcome line is out and its bus closed.
 
     With the plant's compiled kernels loaded the teardown takes 0.1-0.3 s, and the bench reads
     the ECU by UDS only after the child has ended: the ECU's watchdog (3 cycles, 0.3 s) must not
@@ -178,4 +178,7 @@ def exit_now(code: int) -> None:
 
 
 if __name__ == "__main__":
-    exit_now(main())
+    code = main()
+    if sys.argv[1:2] == ["plant"]:
+        exit_now(code)  # the bench reads the ECU as soon as the plant has ended
+    sys.exit(code)
