@@ -148,6 +148,15 @@ def account(
         visit(xy, i, visited)
 
 
+@njit(cache=True)
+def any_ended(live: np.ndarray, crashed: np.ndarray, over_hole: np.ndarray, over_limit: np.ndarray) -> bool:
+    """True when a rover live at the cycle's start crashed, is over a hole or past a limit (it ends now)."""
+    for i in range(live.shape[0]):  # noqa: SIM110 (a loop numba compiles; no generator)
+        if live[i] and (crashed[i] or over_hole[i] or over_limit[i]):
+            return True
+    return False
+
+
 # --- counter-based noise ------------------------------------------------------------------------
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _C1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -60,7 +60,7 @@ from plant.rover import (
     N_LATERAL_SENSORS,
     N_WHEELS,
 )
-from plant.step_kernels import account, actuate, move, proprio_words, visit_all
+from plant.step_kernels import account, actuate, any_ended, move, proprio_words, visit_all
 from plant.suspension import solve
 from plant.terrain import CLEARANCE_CAP_M, Terrain
 
@@ -320,7 +320,8 @@ class BatchPlant:
         if self._update_membership():
             self._refresh_order()
         self._write_poses()
-        self.space.step(CYCLE_PERIOD_S)
+        if self._order_idx.size:  # no rover in the Space: no contact possible, and the obstacle body never moves
+            self.space.step(CYCLE_PERIOD_S)
         self.cycle += 1
         self._update_suspension()
         self._terminate(live)
@@ -342,7 +343,7 @@ class BatchPlant:
         self.over_hole[rows], self.over_limit[rows] = sus.over_hole, sus.over_limit
 
     def _terminate(self, live: np.ndarray) -> None:
-        if not (live & (self._crashed | self.over_hole | self.over_limit)).any():
+        if not any_ended(live, self._crashed, self.over_hole, self.over_limit):
             return  # (the usual cycle: nobody ends)
         crash = live & self._crashed
         hole = live & ~crash & self.over_hole
