@@ -10,13 +10,23 @@ broker client, or another ``virtual`` bus on the channel) sees every frame the
 others send. :func:`decode_trace` yields one :class:`TraceRecord` per frame:
 time, id, DBC message name, decoded signals, E2E status (checked in trace order
 with one receiver state per message).
+
+Reading is streamed and bounded (:func:`read_trace`): text traces line by line, each line at most
+``MAX_TRACE_LINE_CHARS`` characters; a last line cut short (a trace copied while it was being
+written, a full disk) is reported as a warning and skipped, every earlier frame kept; anything
+else unreadable (a bad line inside the trace, a garbage ``.blf``, non-UTF-8 text) is one
+:class:`TraceError` line naming the file and line.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
+import re
+import struct
 import time
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,9 +35,21 @@ import cantools.database
 
 from bus.dbc import load_db
 from bus.e2e import E2EReceiver, protected_data_id
+from firmware_model.errors import BadInputError
+
+log = logging.getLogger(__name__)
 
 DEFAULT_TRACE_SUFFIX = ".log"
 TRACE_SUFFIXES = (".log", ".asc", ".blf")
+MAX_TRACE_LINE_CHARS = 4096  #: a candump / ASC line is < 200 characters; longer ones are refused
+#: one complete candump line: (time) channel id#data [R|T], data an even number of hex digits or R[dlc]
+_CANDUMP_LINE = re.compile(
+    r"^\s*\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{3,8}#(#[0-9A-Fa-f])?(R\d*|([0-9A-Fa-f]{2})*)(\s+[RTrt])?\s*$"
+)
+
+
+class TraceError(BadInputError, ValueError):
+    """A trace file that cannot be read; the message is one line naming the file (and line)."""
 
 
 def _check_suffix(path: str | Path) -> Path:
@@ -99,14 +121,93 @@ def record(source: can.BusABC | can.Notifier | None, path: str | Path) -> TraceR
     return TraceRecorder(path, source)
 
 
-def read_trace(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a trace file, in file order."""
+class _BoundedLines:
+    """A text file's lines for python-can's readers, each at most ``MAX_TRACE_LINE_CHARS``; an incomplete last
+    line (no newline at the end of the file) that is not a whole frame is held back and reported."""
+
+    def __init__(self, path: Path, candump: bool) -> None:
+        self.path = path
+        self._fh = open(path, encoding="utf-8", newline="")  # noqa: SIM115 - closed by close()
+        self._candump = candump
+        self.number = 0  #: lines read so far
+        self.cut: str | None = None  #: the held-back last line's description
+        self.incomplete_last = False  #: the line being parsed is the file's last and has no newline
+
+    def __iter__(self) -> Iterator[str]:
+        while True:
+            try:
+                line = self._fh.readline(MAX_TRACE_LINE_CHARS + 1)
+            except UnicodeDecodeError as exc:
+                raise TraceError(f"trace {self.path}: line {self.number + 1} is not UTF-8 text") from exc
+            if not line:
+                return
+            self.number += 1
+            if len(line) > MAX_TRACE_LINE_CHARS:
+                raise TraceError(
+                    f"trace {self.path}: line {self.number} is longer than {MAX_TRACE_LINE_CHARS} characters"
+                )
+            self.incomplete_last = not line.endswith("\n")
+            if self.incomplete_last and line.strip() and self._candump and not _CANDUMP_LINE.match(line):
+                self.cut = f"line {self.number} ({line.strip()[:40]!r})"
+                return
+            yield line
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _warn_cut(message: str) -> None:
+    log.warning("%s", message)
+
+
+def read_trace(path: str | Path, on_cut: Callable[[str], None] = _warn_cut) -> Iterator[can.Message]:
+    """The frames of a trace file, in file order, streamed. A last line cut short is skipped and reported to
+    ``on_cut`` (default: a logged warning) with the earlier frames kept; any other unreadable content raises
+    :class:`TraceError` (one line)."""
     p = _check_suffix(path)
     if not p.exists():
         raise FileNotFoundError(f"no such trace: {p}")
-    reader = can.LogReader(str(p))
+    if not p.is_file():
+        raise TraceError(f"trace {p}: not a regular file")
+    suffix = p.suffix.lower()
+    if suffix == ".blf":
+        yield from _read_blf(p)
+        return
+    lines = _BoundedLines(p, candump=suffix == ".log")
+    reader: can.io.generic.MessageReader
+    reader = can.CanutilsLogReader(lines) if suffix == ".log" else can.ASCReader(lines)  # type: ignore[arg-type]
+    frames = 0
+    try:
+        it = iter(reader)
+        while True:
+            try:
+                msg = next(it)
+            except StopIteration:
+                break
+            except (ValueError, IndexError, KeyError) as exc:
+                if isinstance(exc, TraceError):
+                    raise
+                if lines.incomplete_last:
+                    lines.cut = f"line {lines.number}"
+                    break
+                raise TraceError(f"trace {p}: line {lines.number} is not a {suffix} frame: {exc}") from exc
+            frames += 1
+            yield msg
+    finally:
+        reader.stop()
+    if lines.cut is not None:
+        on_cut(f"trace {p}: the last {lines.cut} is cut short: skipped, the {frames} frames before it kept")
+
+
+def _read_blf(p: Path) -> Iterator[can.Message]:
+    try:
+        reader = can.BLFReader(str(p))
+    except (can.io.blf.BLFParseError, struct.error, zlib.error, ValueError, EOFError) as exc:
+        raise TraceError(f"trace {p}: not a BLF file ({exc})") from exc
     try:
         yield from reader
+    except (can.io.blf.BLFParseError, struct.error, zlib.error, ValueError, EOFError) as exc:
+        raise TraceError(f"trace {p}: damaged BLF data ({exc})") from exc
     finally:
         reader.stop()
 
@@ -205,7 +306,9 @@ def decode_trace(path: str | Path) -> Iterator[TraceRecord]:
 __all__ = [
     "DEFAULT_TRACE_SUFFIX",
     "FRAME_KINDS",
+    "MAX_TRACE_LINE_CHARS",
     "TRACE_SUFFIXES",
+    "TraceError",
     "TraceRecord",
     "TraceRecorder",
     "decode_messages",

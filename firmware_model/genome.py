@@ -16,6 +16,11 @@ JSON genome file (human-editable)::
 
     {"format": "rover-genome", "version": 1,
      "weights": [[20 floats], [20 floats]], "biases": [b_speed, b_steer], "threshold": t}
+
+Reading a genome file is bounded: a file above ``MAX_GENOME_FILE_BYTES`` (64 KiB; a genome file
+is about 2 KiB) is refused from its size before a byte is read, and whatever its content
+(not UTF-8, UTF-16, huge integers, deep nesting, wrong types) the result is a genes array or
+one :class:`GenomeError` line, never another exception.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ _GENES = struct.Struct(f"<{N_GENES}h")
 _CRC = struct.Struct("<I")
 IMAGE_SIZE = _HEADER.size + _GENES.size + _CRC.size  #: 98 bytes
 FILE_FORMAT = "rover-genome"
+MAX_GENOME_FILE_BYTES = 64 * 1024  #: larger genome files (JSON or image) are refused before reading
 
 #: integer range of each gene in Q14: weights/biases [-1, 1], threshold [0, 1]
 GENE_MIN_Q14 = np.array([-WEIGHT_ONE] * THRESHOLD_GENE + [0], dtype=np.int32)
@@ -174,8 +180,10 @@ def from_json_obj(obj: dict) -> np.ndarray:
             genes.extend(float(x) for x in weights[j])
             genes.append(float(biases[j]))
         genes.append(float(thr))
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise GenomeError(f"malformed genome file: {exc}") from exc
+    except (KeyError, TypeError, AttributeError, ValueError, OverflowError) as exc:
+        if isinstance(exc, GenomeError):
+            raise
+        raise GenomeError(f"malformed genome file: {_one_line(exc)}") from exc
     g = np.array(genes)
     if not np.all(np.isfinite(g)):
         raise GeneRangeError("genome has a non-finite gene")
@@ -191,24 +199,60 @@ def save_file(path: str | Path, genes: np.ndarray) -> None:
     Path(path).write_text(json.dumps(to_json_obj(genes), indent=2) + "\n")
 
 
-def load_file(path: str | Path) -> np.ndarray:
-    """Read a JSON genome file -> float genes."""
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def read_bounded(path: str | Path, limit: int = MAX_GENOME_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes; GenomeError (refused from its size, before
+    reading) otherwise."""
+    p = Path(path)
     try:
-        obj = json.loads(Path(path).read_text())
+        st = p.stat()
+        if not p.is_file():
+            raise GenomeError(f"not a regular file: {path}")
+        if st.st_size > limit:
+            raise GenomeError(f"{path} is {st.st_size} bytes; a genome file is at most {limit} bytes")
+        with open(p, "rb") as fh:
+            data = fh.read(limit + 1)
+    except FileNotFoundError as exc:
+        raise GenomeError(f"no such file: {path}") from exc
     except OSError as exc:
-        raise GenomeError(f"cannot read {path}: {exc.strerror}") from exc
+        raise GenomeError(f"cannot read {path}: {exc.strerror or exc}") from exc
+    if len(data) > limit:  # grew while we looked
+        raise GenomeError(f"{path} is over {limit} bytes; a genome file is at most {limit} bytes")
+    return data
+
+
+def parse_json_bytes(data: bytes, path: str | Path) -> np.ndarray:
+    """The bytes of a JSON genome file -> float genes (GenomeError for anything else)."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise GenomeError(f"{path} is not UTF-8 text (byte {exc.start}): not a genome file") from exc
+    try:
+        obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise GenomeError(f"{path} is not JSON: {exc}") from exc
+    except (ValueError, RecursionError) as exc:  # integer string too long, nesting too deep
+        raise GenomeError(f"{path} is not a genome file: {_one_line(exc)}") from exc
     if not isinstance(obj, dict):
         raise GenomeError(f"{path}: not a genome file")
-    return from_json_obj(obj)
+    try:
+        return from_json_obj(obj)
+    except RecursionError as exc:
+        raise GenomeError(f"{path}: malformed genome file (nested too deep)") from exc
+
+
+def load_file(path: str | Path) -> np.ndarray:
+    """Read a JSON genome file -> float genes."""
+    return parse_json_bytes(read_bounded(path), path)
 
 
 def load_any_q14(path: str | Path) -> np.ndarray:
     """A genome file (JSON) or image (binary) -> verified int16 Q14 genes (what the rover runs)."""
-    data = Path(path).read_bytes() if Path(path).is_file() else None
-    if data is None:
-        raise GenomeError(f"no such file: {path}")
+    data = read_bounded(path)
     if data[:4] == GENOME_MAGIC:
         return unpack(data)
-    return quantize(load_file(path))
+    return quantize(parse_json_bytes(data, path))

@@ -13,6 +13,10 @@ Layout::
 Generations are numbered from 0 (the random initial population). Everything that
 decides the result is in the checkpoint; on resume generations.csv is rewritten from it,
 so a kill between writing a row and writing the checkpoint cannot leave a stray row.
+
+A checkpoint is validated in full when it is read (:func:`parse_checkpoint`: generation range,
+one row per generation numbered 0.., population shape and gene ranges, both generators'
+states), so a hand-edited or damaged one is refused with one line before anything is written.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import platform
 from collections.abc import Mapping
@@ -31,10 +36,13 @@ from typing import Any
 import numpy as np
 
 from firmware_model.errors import BadInputError
-from firmware_model.genome import dequantize, load_file, save_file, to_json_obj
+from firmware_model.genome import GENE_MAX_Q14, GENE_MIN_Q14, dequantize, load_file, save_file, to_json_obj
+from firmware_model.spec import N_GENES
 from ga_host.ga import GAParams
 
 CSV_COLUMNS = ("generation", "best", "mean", "std", "best_threshold", "mean_threshold", "seconds")
+ROW_INT_FIELDS = ("trial_seed", "best_index")  #: per-row integers the checkpoint keeps besides the CSV columns
+MAX_CHECKPOINT_BYTES = 256 * 1024 * 1024  #: larger checkpoint files are refused before reading
 CHECKPOINT_FORMAT = "rover-checkpoint"
 CHECKPOINT_VERSION = 1
 #: parameters that may differ between a run and its resumption (they do not change results)
@@ -230,25 +238,103 @@ class RunDir:
         atomic_write_text(self.checkpoint_path, json.dumps(obj) + "\n")
 
     def read_checkpoint(self) -> Checkpoint | None:
-        """The checkpoint, or None if the run has not finished a generation yet."""
-        if not self.checkpoint_path.is_file():
+        """The checkpoint (validated in full: :func:`parse_checkpoint`), or None if the run has not finished
+        a generation yet."""
+        p = self.checkpoint_path
+        if not p.exists() and not p.is_symlink():
             return None
         try:
-            obj = json.loads(self.checkpoint_path.read_text())
-            if obj.get("format") != CHECKPOINT_FORMAT or obj.get("version") != CHECKPOINT_VERSION:
-                raise RunDirError(f"{self.checkpoint_path}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} file")
-            return Checkpoint(
-                params=obj["params"],
-                next_generation=int(obj["next_generation"]),
-                population_q14=np.array(obj["population_q14"], dtype=np.int16),
-                rng_ga_state=obj["rng_ga"],
-                rng_trials_state=obj["rng_trials"],
-                rows=obj["rows"],
-            )
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, RunDirError):
-                raise
-            raise RunDirError(f"{self.checkpoint_path} is corrupt: {exc}") from exc
+            if not p.is_file():
+                raise RunDirError(f"{p} is not a regular file")
+            if p.stat().st_size > MAX_CHECKPOINT_BYTES:
+                raise RunDirError(f"{p} is over {MAX_CHECKPOINT_BYTES} bytes: not a checkpoint")
+            obj = json.loads(p.read_bytes().decode("utf-8"))
+        except OSError as exc:
+            raise RunDirError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+        except (ValueError, RecursionError) as exc:  # JSON, UTF-8, integer digits, nesting
+            raise RunDirError(f"{p} is corrupt: {' '.join(str(exc).split())[:160]}") from exc
+        return parse_checkpoint(obj, str(p))
+
+
+def _int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_rng_state(state: object, what: str) -> None:
+    if not isinstance(state, dict) or state.get("bit_generator") != "PCG64":
+        raise RunDirError(f"{what}: not a PCG64 generator state")
+    try:
+        np.random.PCG64().state = state  # type: ignore[assignment]
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:
+        raise RunDirError(f"{what}: bad generator state ({exc})") from exc
+
+
+def _check_rows(rows: object, next_generation: int, where: str) -> list[dict]:
+    if not isinstance(rows, list) or len(rows) != next_generation:
+        n = len(rows) if isinstance(rows, list) else type(rows).__name__
+        raise RunDirError(f"{where}: {n} rows for next_generation {next_generation} (one per generation)")
+    for i, row in enumerate(rows):
+        if not isinstance(row, dict):
+            raise RunDirError(f"{where}: row {i} is not an object")
+        if row.get("generation") != i or not _int(row.get("generation")):
+            raise RunDirError(f"{where}: row {i} has generation {row.get('generation')!r}, expected {i}")
+        for k in CSV_COLUMNS[1:]:
+            v = row.get(k)
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+                raise RunDirError(f"{where}: row {i}: {k} = {v!r} is not a finite number")
+        for k in ROW_INT_FIELDS:
+            if k in row and (not _int(row[k]) or row[k] < 0):
+                raise RunDirError(f"{where}: row {i}: {k} = {row[k]!r} is not an integer >= 0")
+    return rows
+
+
+def parse_checkpoint(obj: object, where: str) -> Checkpoint:
+    """A checkpoint's JSON object -> :class:`Checkpoint`, every field checked; RunDirError (one line) for the
+    first bad one."""
+    if not isinstance(obj, dict):
+        raise RunDirError(f"{where}: a checkpoint is a JSON object, got {type(obj).__name__}")
+    if obj.get("format") != CHECKPOINT_FORMAT or obj.get("version") != CHECKPOINT_VERSION:
+        raise RunDirError(f"{where}: not a {CHECKPOINT_FORMAT} v{CHECKPOINT_VERSION} file")
+    missing = [
+        k for k in ("params", "next_generation", "population_q14", "rng_ga", "rng_trials", "rows") if k not in obj
+    ]
+    if missing:
+        raise RunDirError(f"{where} is corrupt: missing {', '.join(missing)}")
+    params = obj["params"]
+    try:
+        if not isinstance(params, dict):
+            raise TypeError("not an object")
+        ga = GAParams(**params)
+        ga.validate()
+    except (TypeError, ValueError) as exc:
+        raise RunDirError(f"{where}: bad params ({exc})") from exc
+    nxt = obj["next_generation"]
+    if not _int(nxt) or not 1 <= nxt <= ga.generations:
+        raise RunDirError(f"{where}: next_generation {nxt!r} outside 1..{ga.generations}")
+    pop = obj["population_q14"]
+    if (
+        not isinstance(pop, list)
+        or len(pop) != ga.population
+        or not all(isinstance(r, list) and len(r) == N_GENES and all(_int(x) for x in r) for r in pop)
+    ):
+        raise RunDirError(f"{where}: population_q14 is not {ga.population} rows of {N_GENES} integer genes")
+    arr = np.array(pop, dtype=object).astype(np.int64) if pop else np.zeros((0, N_GENES), np.int64)
+    bad = np.argwhere((arr < GENE_MIN_Q14) | (arr > GENE_MAX_Q14))
+    if bad.size:
+        r, c = bad[0]
+        raise RunDirError(
+            f"{where}: individual {r} gene {c} = {arr[r, c]} outside [{GENE_MIN_Q14[c]}, {GENE_MAX_Q14[c]}]"
+        )
+    _check_rng_state(obj["rng_ga"], f"{where}: rng_ga")
+    _check_rng_state(obj["rng_trials"], f"{where}: rng_trials")
+    return Checkpoint(
+        params=params,
+        next_generation=nxt,
+        population_q14=arr.astype(np.int16),
+        rng_ga_state=obj["rng_ga"],
+        rng_trials_state=obj["rng_trials"],
+        rows=_check_rows(obj["rows"], nxt, where),
+    )
 
 
 def check_same_run(stored: GAParams, asked: dict, what: str) -> None:

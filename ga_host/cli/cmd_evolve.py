@@ -146,6 +146,9 @@ def run_evolve(args: argparse.Namespace) -> int:
         )
     except RunDirError as exc:
         raise UserError(str(exc)) from exc
+    except OSError as exc:  # an unwritable run directory, a full disk (ENOSPC, EFBIG), a file where a dir goes
+        where = exc.filename or run.path
+        raise UserError(f"{run.path}: cannot write {where}: {exc.strerror or exc}") from exc
     finally:
         evaluator.close()
     out = summary.to_dict()
