@@ -89,6 +89,9 @@ DID_ACTIVE_CRC = 0xF1A0  #: CRC32 of the active genome image, 4 bytes big-endian
 DID_ECU_STATE = 0xF1A1  #: EcuState, 1 byte
 DID_FAULTS = 0xF1A2  #: fault counters, 1 byte each (FaultCounters field order)
 DID_VERIFY_RESULT = 0xF1A3  #: result of the last image verification, 1 byte (0 = none / ok)
+#: UDS history since power-on: ECUResets, then requested session changes, uint16 big-endian each (saturating);
+#: a bench compares it before and after a run to find resets and session changes it did not make
+DID_UDS_HISTORY = 0xF1A4
 
 # --- arena -------------------------------------------------------------------
 ARENA_SIZE_M = 60.0

@@ -8,7 +8,7 @@ Services (SID: sessions where supported; D default, P programming, E extended)::
 
     0x10 DiagnosticSessionControl  D P E  0x01 default / 0x02 programming / 0x03 extended
     0x11 ECUReset                  D P E  0x01 hardReset (flash = active genome survives)
-    0x22 ReadDataByIdentifier      D P E  0xF186 session, 0xF195, 0xF1A0, 0xF1A1, 0xF1A2, 0xF1A3
+    0x22 ReadDataByIdentifier      D P E  0xF186 session, 0xF195, 0xF1A0, 0xF1A1, 0xF1A2, 0xF1A3, 0xF1A4
     0x27 SecurityAccess            - P E  level 1: seed 0x01 / key 0x02 (firmware_model.uds_security)
     0x31 RoutineControl            - P E  start 0x01 of 0xFF01 (programming session): verify + activate
     0x34 RequestDownload           - P -  dfi 0x00, address UDS_DOWNLOAD_ADDRESS, size IMAGE_SIZE
@@ -42,6 +42,7 @@ from firmware_model.spec import (
     DID_ECU_STATE,
     DID_FAULTS,
     DID_SOFTWARE_VERSION,
+    DID_UDS_HISTORY,
     DID_VERIFY_RESULT,
     SOFTWARE_VERSION,
     UDS_DOWNLOAD_ADDRESS,
@@ -111,7 +112,13 @@ class ServerCounters:
     s3_timeouts: int = 0
     downloads_abandoned: int = 0
     activations: int = 0
+    resets: int = 0  #: ECUResets served (DID 0xF1A4)
+    session_changes: int = 0  #: DiagnosticSessionControl requests that changed the session (DID 0xF1A4)
     nrcs: dict[int, int] = field(default_factory=dict)
+
+    def history(self) -> bytes:
+        """DID 0xF1A4: resets, session changes (uint16 big-endian each, saturating)."""
+        return min(self.resets, 0xFFFF).to_bytes(2, "big") + min(self.session_changes, 0xFFFF).to_bytes(2, "big")
 
 
 class UdsServer:
@@ -212,6 +219,8 @@ class UdsServer:
             raise NrcError(Nrc.IncorrectMessageLengthOrInvalidFormat)
         if sub not in SESSIONS:
             raise NrcError(Nrc.SubFunctionNotSupported)
+        if sub != self.session:
+            self.counters.session_changes += 1
         self._enter_session(sub)
         timing = P2_SERVER_MAX_MS.to_bytes(2, "big") + (P2_STAR_SERVER_MAX_MS // 10).to_bytes(2, "big")
         return bytes((SID_SESSION + POSITIVE_OFFSET, sub)) + timing
@@ -224,6 +233,7 @@ class UdsServer:
             raise NrcError(Nrc.SubFunctionNotSupported)
         if self.download is not None:
             self.counters.downloads_abandoned += 1
+        self.counters.resets += 1
         self.download = None
         self.session = DEFAULT_SESSION
         self.verify_result = 0
@@ -278,6 +288,8 @@ class UdsServer:
             return bytes((self.verify_result,))
         if did == DID_ACTIVE_SESSION:
             return bytes((self.session,))
+        if did == DID_UDS_HISTORY:
+            return self.counters.history()
         return None
 
     def _request_download(self, req: bytes, now: float) -> bytes:

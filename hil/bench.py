@@ -43,7 +43,7 @@ from firmware_model import genome
 from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError
-from firmware_model.spec import DID_ECU_STATE, DID_FAULTS
+from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.child import PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
 from hil.plant_node import PlantNode
@@ -82,6 +82,11 @@ class EcuReadout(TypedDict):
 
     state: str  #: DID 0xF1A1 as a state name
     faults: dict[str, int]  #: DID 0xF1A2, by counter name
+    history: dict[str, int]  #: DID 0xF1A4: ECUResets and session changes since power-on
+
+
+#: ECU fault counters that make a run not clean (a clean run leaves them at 0)
+DISTURBING_ECU_FAULTS = ("e2e_crc", "e2e_sequence", "stale_cycles", "watchdog_trips")
 
 
 @dataclass
@@ -92,18 +97,42 @@ class HilRun:
     loop: LoopSummary  #: the plant's loop figures (cycles/s, latency, plant-side faults)
     upload: UploadSummary
     ecu: EcuReadout
+    foreign_uds: dict[str, int]  #: ECUResets / session changes during the plant run, none of them the bench's
+
+    def disturbances(self) -> list[str]:
+        """Why this run is not the fast path's (empty: clean): what the plant saw, what the ECU counted, and UDS
+        traffic the bench did not send."""
+        out = []
+        f = self.loop["faults"]
+        for name in ("frames_dropped", "frames_corrupted", "missed_commands", "stale_commands", "cycle_jumps"):
+            if f.get(name):
+                out.append(f"{name.replace('_', ' ')} {f[name]}")
+        if f.get("command_e2e_errors"):
+            out.append(f"MOTOR_CMD E2E errors {f['command_e2e_errors']}")
+        if self.loop.get("safe_stop_seen") or self.ecu["state"] == "SAFE_STOP":
+            out.append("the ECU went to SAFE_STOP")
+        for name in DISTURBING_ECU_FAULTS:
+            if self.ecu["faults"].get(name):
+                out.append(f"ECU {name.replace('_', ' ')} {self.ecu['faults'][name]}")
+        for name, n in self.foreign_uds.items():
+            if n:
+                out.append(f"{n} {name.replace('_', ' ')} not made by the bench")
+        return out
 
     def to_json(self, spec: TrialSpec, **extra: JsonValue) -> dict[str, JsonValue]:
         """``rover eval``'s JSON of these trials plus ``faults``, ``ecu_state``, ``hil`` and ``upload``."""
         loop = dict(self.loop)
         plant_faults = loop.pop("faults")
+        reasons = self.disturbances()
         return run_json(
             self.result,
             spec,
-            faults={"plant": plant_faults, "ecu": self.ecu["faults"]},
+            faults={"plant": plant_faults, "ecu": self.ecu["faults"], "foreign_uds": self.foreign_uds},
             ecu_state=self.ecu["state"],
             hil=loop,
             upload=dict(self.upload),
+            clean=not reasons,
+            disturbances=reasons,
             **extra,
         )
 
@@ -241,14 +270,16 @@ class HilBench:
         return report.summary_json()
 
     def read_ecu(self) -> EcuReadout:
-        """ECU state (DID 0xF1A1) and fault counters (DID 0xF1A2) by UDS."""
+        """ECU state (DID 0xF1A1), fault counters (DID 0xF1A2) and UDS history (DID 0xF1A4) by UDS."""
         with self.host_bus() as bus, open_client(bus) as client:
-            values = client.read_data_by_identifier([DID_ECU_STATE, DID_FAULTS]).service_data.values
+            values = client.read_data_by_identifier([DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY]).service_data.values
         state = values[DID_ECU_STATE]
         state = int(state[0] if isinstance(state, tuple) else state)
+        resets, sessions = values[DID_UDS_HISTORY]
         return {
             "state": EcuState.name_of(state),
             "faults": FaultCounters.from_bytes(bytes(values[DID_FAULTS])).as_dict(),
+            "history": {"resets": int(resets), "session_changes": int(sessions)},
         }
 
     # --- the plant -----------------------------------------------------------------------------
@@ -332,13 +363,16 @@ def run_hil(
         in_process = bench.virtual if plant_process is None else not plant_process
         bench.next_cycle = start_cycle
         upload = bench.upload(image)
+        before = bench.read_ecu()["history"]  # the bench sends no reset or session change from here on
         if in_process:
             run = bench.run_plant(spec, plant_options, progress)
             result, loop = run.result, run.summary()
         else:
             result, loop = bench.run_plant_process(spec, plant_options, progress)
+        bench.check_alive()
         ecu = bench.read_ecu()
-    return HilRun(result=result, loop=loop, upload=upload, ecu=ecu)
+    foreign = {k: ecu["history"][k] - before[k] for k in before}
+    return HilRun(result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign)
 
 
 class HilEvaluator:

@@ -126,6 +126,7 @@ class PlantNode:
         self.ecu_state: int | None = None
         self.ecu_faults: dict[str, int] | None = None
         self.safe_stop_seen = False
+        self._answered = False  #: a command of this run arrived (heartbeat cycles are comparable from then on)
         self.lost_plant: BatchPlant | None = None  #: the trial in flight when the ECU was lost
         self._next_start = 0.0
         #: where the loop's time goes: sense + step (plant_s) vs encode + send + wait for the command (bus_s)
@@ -149,6 +150,7 @@ class PlantNode:
                 self.faults.command_e2e_errors += 1
                 return None
             self._last_alive = now
+            self._answered = True
             return cmd
         if aid in self._status_ids:
             st = decode_status(msg, self._status_rx)
@@ -156,6 +158,9 @@ class PlantNode:
                 return None
             self._last_alive = now
             if isinstance(st, EcuStatus):
+                ahead = (st.last_cycle - self.cycle) % CYCLE_COUNTER_MOD
+                if self._answered and 0 < ahead < CYCLE_COUNTER_MOD // 2:
+                    self.faults.cycle_jumps += 1  # the ECU took a cycle this plant has not sent yet
                 self.ecu_state = st.state
                 if st.state == EcuState.SAFE_STOP:
                     self.safe_stop_seen = True

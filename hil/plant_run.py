@@ -25,6 +25,7 @@ class PlantFaults:
     stale_commands: int = 0  #: valid commands for another cycle than the one awaited
     commands_for_faulted_cycles: int = 0  #: answers to sets the ECU must have refused (must be 0)
     command_e2e_errors: int = 0  #: MOTOR_CMD frames refused by the plant's E2E check
+    cycle_jumps: int = 0  #: heartbeats whose last cycle is ahead of every cycle the plant sent (a forged set)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -108,6 +109,7 @@ class PlantRun:
             or f.missed_commands
             or f.stale_commands
             or f.command_e2e_errors
+            or f.cycle_jumps
             or self.safe_stop_seen
         )
 

@@ -47,6 +47,7 @@ from firmware_model.spec import (
     DID_ECU_STATE,
     DID_FAULTS,
     DID_SOFTWARE_VERSION,
+    DID_UDS_HISTORY,
     DID_VERIFY_RESULT,
     UDS_DOWNLOAD_ADDRESS,
     UDS_ROUTINE_ACTIVATE,
@@ -95,6 +96,7 @@ DID_CODECS: dict[int, Any] = {
     DID_FAULTS: _Raw(len(FaultCounters().as_bytes())),
     DID_VERIFY_RESULT: "B",
     DID_ACTIVE_SESSION: "B",
+    DID_UDS_HISTORY: ">HH",
 }
 
 

@@ -236,6 +236,7 @@ def test_faulted_run_is_the_same_over_virtual_and_over_the_broker_processes(faul
                 str(opts["corrupt_rate"]),
                 "--fault-seed",
                 str(opts["fault_seed"]),
+                "--allow-faults",
                 "--json",
             ],
             capture_output=True,

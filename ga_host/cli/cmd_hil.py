@@ -5,7 +5,10 @@
 * ``rover plant run --bus SPEC ...`` -- the plant as its own process (hil.plant_node); exit 3 with
   one line when the ECU is lost or not ready.
 * ``rover hil GENOME --bus SPEC ...`` -- the one-command bench (hil.bench); the JSON of
-  ``rover eval`` plus ``faults``, ``ecu_state``, ``hil`` (loop figures) and ``upload``.
+  ``rover eval`` plus ``faults``, ``ecu_state``, ``hil`` (loop figures), ``upload``, ``clean`` and
+  ``disturbances``. A run that was not clean (watchdog trip / SAFE_STOP, E2E errors, missed or
+  stale commands, a cycle jump, an ECUReset or session change the bench did not make) prints
+  its JSON and then exits 1 with one line saying why, unless ``--allow-faults``.
 * ``rover trace replay FILE [--genome G]`` -- a fresh ECU on the recorded sensor frames, every
   recorded MOTOR_CMD checked (hil.replay); the genome is the trace's own UDS download
   (hil.trace_genome) unless ``--genome`` overrides it; exit 1 on the first mismatch.
@@ -176,6 +179,7 @@ def _print_result(out: dict, verbose: bool = False) -> None:
 
 # --- rover hil ----------------------------------------------------------------------------------
 def _hil(args: argparse.Namespace) -> int:
+    from firmware_model.errors import CheckFailedError
     from hil.bench import run_hil
     from hil.processes import terminate_as_interrupt
 
@@ -216,17 +220,16 @@ def _hil(args: argparse.Namespace) -> int:
         bar.close()
     extra = {"trace": args.trace} if args.trace else {}
     out = run.to_json(spec, genome=args.genome, threshold_q14=int(genes[-1]), firmware_impl=args.firmware_impl, **extra)
-    injected = args.drop_rate > 0 or args.corrupt_rate > 0
-    if not injected and not out["hil"].get("clean", True):
-        print(
-            "rover hil: warning: the loop was not clean (missed or stale commands, or the ECU's watchdog "
-            "tripped: a stalled bench?); these trials may differ from 'rover eval'",
-            file=sys.stderr,
-        )
     if args.json:
         print_json(out)
     else:
         _print_result(out, args.verbose)
+    reasons = run.disturbances()
+    if reasons and not args.allow_faults:
+        raise CheckFailedError(
+            f"the HIL run was not clean ({'; '.join(reasons)}): its trials may differ from 'rover eval' "
+            "(--allow-faults accepts a disturbed run)"
+        )
     return 0
 
 
@@ -351,6 +354,11 @@ def register(reg: Registry) -> None:
         choices=IMPLS,
         default=DEFAULT_IMPL,
         help="the ECU's control step: python (default) or c (the C firmware, host-built)",
+    )
+    p.add_argument(
+        "--allow-faults",
+        action="store_true",
+        help="exit 0 from a disturbed run (fault injection): by default a run that was not clean exits 1",
     )
     p = reg.command(
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
