@@ -9,6 +9,11 @@ genomes into chunks and running the chunks anywhere cannot change a result.
 Chunks are strided (genome ``k`` goes to chunk ``k % n``), which spreads the offspring
 of each parent -- similar survival times, hence similar costs -- over the chunks.
 
+Pool workers die with the process that made the pool, also when it is SIGKILLed: their parent
+is the forkserver, not that process, so ``PR_SET_PDEATHSIG`` cannot see it die; each worker
+waits on a pidfd of it instead (:func:`die_with`). With the workers gone the forkserver and the
+resource tracker (whose pipes the workers hold) end too, and the caller's stdout/stderr close.
+
 A new kind of evaluator (e.g. the HIL loop over a bus) plugs in with
 :func:`register_evaluator`; the CLI offers every registered name under ``--evaluator``.
 """
@@ -18,6 +23,10 @@ from __future__ import annotations
 import dataclasses
 import multiprocessing
 import os
+import select
+import signal
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from typing import TYPE_CHECKING, Any, Protocol
@@ -47,12 +56,39 @@ def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: i
     return evaluate(np.ascontiguousarray(genomes_q14, dtype=np.int16), terrain, trials, cycles, seed)
 
 
-def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False) -> None:
-    """Worker initializer: import the plant and build the terrains once per process, not per chunk.
+def die_with(pid: int) -> None:
+    """Kill this process as soon as process ``pid`` has ended (a daemon thread waits on a pidfd of it; without
+    ``os.pidfd_open`` it polls every 0.2 s)."""
+
+    def watch() -> None:
+        try:
+            fd = os.pidfd_open(pid)
+        except (AttributeError, OSError):  # gone already (ProcessLookupError), or no pidfd on this kernel
+            fd = None
+        if fd is not None:
+            select.select([fd], [], [])
+        else:
+            with_pid = True
+            while with_pid:
+                try:
+                    os.kill(pid, 0)
+                    time.sleep(0.2)
+                except ProcessLookupError:
+                    with_pid = False
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name=f"die-with-{pid}", daemon=True).start()
+
+
+def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False, owner_pid: int | None = None) -> None:
+    """Worker initializer: die with ``owner_pid`` (:func:`die_with`), import the plant and build the terrains
+    once per process, not per chunk.
 
     Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
     alone handles it (shuts the pool down, exits 130) -- no traceback per worker.
     """
+    if owner_pid is not None:
+        die_with(owner_pid)
     if ignore_sigint:
         import signal
 
@@ -174,7 +210,7 @@ class PoolEvaluator:
             max_workers=workers,
             mp_context=_pool_context(start_method),
             initializer=warm_worker,
-            initargs=(tuple(terrains), True),
+            initargs=(tuple(terrains), True, os.getpid()),
         )
 
     def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:

@@ -5,17 +5,21 @@ every exit path (normal end, error, Ctrl-C, SIGTERM -- the CLI turns SIGTERM int
 KeyboardInterrupt -- and, for child processes, the death of this process through
 ``PR_SET_PDEATHSIG``):
 
-* ``socketcand://HOST:PORT/CH``: a broker if none listens there, then the firmware as its
-  own process; the plant runs as its own process (:meth:`HilBench.run_plant_process`) or,
-  for the GA's evaluator, in this process (:meth:`HilBench.run_plant`). Child processes
-  start from :mod:`hil.child`'s entry point (never the ``rover`` CLI) and report their
-  outcome as one JSON line and an exit code of the error family.
+* ``socketcand://HOST:PORT/CH``: a broker if none listens there (it ends itself once it has had
+  no client for a second, so it outlives this bench while another bench uses it and never takes
+  that bench's bus away), then the firmware as its own process; the plant runs as its own
+  process (:meth:`HilBench.run_plant_process`) or, for the GA's evaluator, in this process
+  (:meth:`HilBench.run_plant`). Child processes start from :mod:`hil.child`'s entry point (never
+  the ``rover`` CLI) and report their outcome as one JSON line and an exit code of the error family.
 * ``virtual[:CH]`` (python-can keeps it inside one process): the ECU node in threads
   of this process, the plant in the calling thread.
 * any other spec (``socketcan:vcan0``, a real interface): the firmware as a process.
 
 The genome goes in by UDS (:func:`hil.tester.upload_image`); with a trace path a
 separate bus client records every frame with python-can's Logger (:mod:`bus.trace`).
+Isolation (:mod:`hil.isolation`): a ``socketcand`` spec without a channel gets a channel of this
+bench's own; on any channel the bench refuses to start when another ECU already sends there.
+
 Results come back as the fast path's :class:`plant.evaluate.EvalResult`, so
 ``rover hil`` prints the same JSON as ``rover eval`` (:func:`plant.evaluate.run_json`).
 """
@@ -44,8 +48,9 @@ from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
-from hil.child import PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
+from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
+from hil.isolation import own_channel, refuse_busy_channel
 from hil.plant_node import PlantNode
 from hil.plant_run import LoopSummary, PlantOptions, PlantRun
 from hil.processes import is_loopback, listening, spawn, stop_process
@@ -85,8 +90,10 @@ class EcuReadout(TypedDict):
     history: dict[str, int]  #: DID 0xF1A4: ECUResets and session changes since power-on
 
 
-#: ECU fault counters that make a run not clean (a clean run leaves them at 0)
-DISTURBING_ECU_FAULTS = ("e2e_crc", "e2e_sequence", "stale_cycles", "watchdog_trips")
+#: ECU fault counters that make a run not clean (a clean run leaves them at 0). Not the watchdog's: once the
+#: plant has sent its last set the ECU's watchdog trips by design while the bench reads it; a trip *during*
+#: the run is the SAFE_STOP heartbeat the plant saw (``safe_stop_seen``)
+DISTURBING_ECU_FAULTS = ("e2e_crc", "e2e_sequence", "stale_cycles")
 
 
 @dataclass
@@ -109,7 +116,7 @@ class HilRun:
                 out.append(f"{name.replace('_', ' ')} {f[name]}")
         if f.get("command_e2e_errors"):
             out.append(f"MOTOR_CMD E2E errors {f['command_e2e_errors']}")
-        if self.loop.get("safe_stop_seen") or self.ecu["state"] == "SAFE_STOP":
+        if self.loop.get("safe_stop_seen"):
             out.append("the ECU went to SAFE_STOP")
         for name in DISTURBING_ECU_FAULTS:
             if self.ecu["faults"].get(name):
@@ -150,7 +157,7 @@ class HilBench:
         firmware_impl: str = DEFAULT_IMPL,
     ) -> None:
         self.firmware_impl = firmware_impl  #: the ECU's control step: "python" or "c" (firmware_model.control)
-        self.spec = resolve_spec(bus_spec)  #: None: python-can's configuration, which the children read too
+        self.spec = own_channel(resolve_spec(bus_spec))  #: None: python-can's configuration (children read it)
         self.virtual = self.spec is not None and (self.spec == "virtual" or self.spec.startswith("virtual:"))
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
         if self.virtual and self.firmware_process:
@@ -207,13 +214,19 @@ class HilBench:
                 except BusSpecError as exc:
                     raise BusSpecError(f"{exc} (rover hil starts its own broker only on a loopback address)") from exc
             elif not listening(host, port):
-                self.broker = spawn(child_command("broker", {"host": host, "port": port}), stdout=subprocess.DEVNULL)
+                broker = spawn(
+                    child_command("broker", {"host": host, "port": port}),
+                    die_with_parent=False,  # it ends itself when idle: another bench may be using it
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+                self.broker = broker
                 deadline = time.monotonic() + BROKER_START_TIMEOUT_S
                 while not listening(host, port, 0.2):
-                    if self.broker.poll() is not None or time.monotonic() > deadline:
+                    if time.monotonic() > deadline or (broker.poll() is not None and not listening(host, port)):
                         raise HilError(f"could not start a broker on {host}:{port}")
                     time.sleep(0.05)
-        self._close_bus(self.open_bus())  # a bad spec fails here, before any process is started
+        self.refuse_busy_channel()  # a bad spec fails here, before any process is started
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
         if self.firmware_process:
@@ -235,7 +248,15 @@ class HilBench:
             self.recorder = None
         for bus in list(self._buses):
             self._close_bus(bus)
-        stop_process(self.broker)
+        broker, self.broker = self.broker, None
+        if broker is not None:  # it ends itself once idle; still running after that: another bench uses it
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                broker.wait(BROKER_IDLE_EXIT_S + 2.0)
+
+    def refuse_busy_channel(self) -> None:
+        """ChannelBusyError when an ECU already sends on this bench's channel (before ours is started)."""
+        with self.host_bus() as bus:
+            refuse_busy_channel(bus, self.spec)
 
     def check_alive(self) -> None:
         """HilError if the firmware process has gone."""
@@ -405,4 +426,12 @@ class HilEvaluator:
             self._started = False
 
 
-__all__ = ["EcuReadout", "HilBench", "HilError", "HilEvaluator", "HilRun", "resolve_spec", "run_hil"]
+__all__ = [
+    "EcuReadout",
+    "HilBench",
+    "HilError",
+    "HilEvaluator",
+    "HilRun",
+    "resolve_spec",
+    "run_hil",
+]

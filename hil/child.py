@@ -74,17 +74,39 @@ def read_outcome(stdout: str, returncode: int | None) -> JobResult:
 
 
 # --- the jobs ----------------------------------------------------------------------------------
+#: a bench's broker ends itself this long after its last client left (or if none came after start)
+BROKER_IDLE_EXIT_S = 1.0
+BROKER_FIRST_CLIENT_S = 30.0
+
+
 def _broker(args: Mapping[str, Any]) -> JobResult:
+    """A broker that stays while it has clients and ends itself when idle (``idle_exit_s``): it outlives the
+    bench that started it while another bench uses it, and never outlives its last client for long."""
+    import time
+
     from bus.broker import Broker
 
     broker = Broker(str(args["host"]), int(args["port"]))
+    idle_exit_s = float(args.get("idle_exit_s", BROKER_IDLE_EXIT_S))
     try:
-        broker.bind()
+        broker.start()
     except OSError as exc:
         raise BadInputError(f"cannot listen on {args['host']}:{args['port']}: {exc.strerror or exc}") from exc
+    started = idle_since = time.monotonic()
     try:
-        broker.serve_forever()
+        while True:
+            time.sleep(0.1)  # a housekeeping period, not a synchronisation
+            now = time.monotonic()
+            if broker.client_count:
+                idle_since = now
+            elif broker.stats["connections"] == 0:
+                if now - started > BROKER_FIRST_CLIENT_S:
+                    break
+            elif now - idle_since > idle_exit_s:
+                break
     except KeyboardInterrupt:
+        pass
+    finally:
         broker.stop()
     return {"stats": dict(broker.stats)}
 

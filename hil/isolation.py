@@ -1,0 +1,52 @@
+"""Bench isolation: a channel of the bench's own, and no start on a channel where another ECU already talks.
+
+Two ECUs on one channel would both answer on 0x7E8 and both send MOTOR_CMD, and the upload would
+fail with another bench's NRC. So a ``socketcand://HOST:PORT`` spec without a channel gets
+``hil<pid>`` (:func:`own_channel`), and before its firmware starts a bench listens for
+``BUSY_LISTEN_S`` (over three heartbeat periods) and refuses (:class:`ChannelBusyError`, exit 2)
+if any frame only an ECU sends is on the channel (:func:`refuse_busy_channel`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import urllib.parse
+
+import can
+
+from bus import dbc
+from firmware_model.errors import BadInputError
+
+BUSY_LISTEN_S = 0.35  #: > 3 heartbeat periods: an ECU on the channel shows itself within this
+#: the frames only an ECU sends (MOTOR_CMD, ECU_STATUS, ECU_FAULTS, DIAG_RESP)
+ECU_FRAME_IDS = frozenset(dbc.frame_id(n) for n in ("MOTOR_CMD", *dbc.STATUS_FRAMES)) | {dbc.diag_ids()[1]}
+
+
+class ChannelBusyError(BadInputError):
+    """Another ECU already sends on the bench's channel (two ECUs would answer on one set of ids)."""
+
+
+def own_channel(spec: str | None) -> str | None:
+    """A ``socketcand://HOST:PORT`` spec without a channel -> the same with this process's own channel."""
+    if spec is None or not spec.startswith("socketcand:"):
+        return spec
+    url = urllib.parse.urlsplit(spec)
+    if url.path.strip("/"):
+        return spec
+    return urllib.parse.urlunsplit(url._replace(path=f"/hil{os.getpid()}"))
+
+
+def refuse_busy_channel(bus: can.BusABC, spec: str | None, listen_s: float = BUSY_LISTEN_S) -> None:
+    """Listen on ``bus`` for ``listen_s``; ChannelBusyError at the first frame only an ECU sends."""
+    deadline = time.monotonic() + listen_s
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(left)
+        if msg is not None and msg.arbitration_id in ECU_FRAME_IDS and not msg.is_extended_id:
+            raise ChannelBusyError(
+                f"another ECU is sending on {spec or 'the bus'} (0x{msg.arbitration_id:X}): use a channel of "
+                "your own (socketcand://HOST:PORT without a channel picks one)"
+            )
+
+
+__all__ = ["BUSY_LISTEN_S", "ECU_FRAME_IDS", "ChannelBusyError", "own_channel", "refuse_busy_channel"]
