@@ -3,7 +3,9 @@
 Both sides use this module: the ECU (``firmware_model.uds_server``) to check a
 key, the tester (``hil.tester``) to compute it. The algorithm is
 deliberately simple and public -- it stands in for an OEM secret, it does not
-protect anything::
+protect anything (anyone who reads this file computes every key: what SecurityAccess
+guards here is an emulator's flash against an *accidental* download, not against an
+attacker)::
 
     key = (rotl32(seed XOR 0x5EC0DE01, 7) + 0x1F2E3D4C) mod 2**32
 
@@ -12,8 +14,11 @@ key ``99 72 79 F2``.
 
 ISO 14229-1 behaviour of the ECU side (:class:`SecurityAccess`):
 
-- requestSeed (0x01) while locked sends a fresh non-zero seed; while unlocked
-  it sends the all-zero seed.
+- requestSeed (0x01) while locked sends a fresh non-zero seed -- from :mod:`secrets` by
+  default (:func:`secret_seed`), so seeds do not repeat across resets and restarts and a key
+  sniffed once does not answer a later seed; :class:`XorShift32` is the reproducible source
+  for tests (``rover firmware run --seed-source xorshift:N``). While unlocked it sends the
+  all-zero seed.
 - sendKey (0x02) must answer the last seed sent (else requestSequenceError
   0x24); a seed is good for one key only.
 - a wrong key is invalidKey 0x35; the ``max_attempts``-th wrong key in a row is
@@ -22,11 +27,14 @@ ISO 14229-1 behaviour of the ECU side (:class:`SecurityAccess`):
   passed one more attempt is allowed (a wrong key then restarts the delay); a
   correct key clears the counter.
 - the attempt counter and the delay survive ECUReset and session changes (a
-  reset must not buy a tester fresh attempts); the unlocked state does not.
+  reset must not buy a tester fresh attempts); the unlocked state does not. They are
+  part of the flash (:meth:`SecurityAccess.persistent` / :meth:`SecurityAccess.restore`):
+  ``hil.flash_file`` keeps them with the active image across restarts of the firmware process.
 """
 
 from __future__ import annotations
 
+import secrets
 from collections.abc import Callable
 
 from udsoncan.ResponseCode import ResponseCode
@@ -74,6 +82,25 @@ def udsoncan_security_algo(level: int, seed: bytes, params: object = None) -> by
     return key_for_seed(bytes(seed))
 
 
+def secret_seed() -> int:
+    """The default seed source: 32 bits from the operating system's CSPRNG."""
+    return secrets.randbits(32)
+
+
+def parse_seed_source(spec: str) -> Callable[[], int]:
+    """``secrets`` (the default) or ``xorshift[:STATE]`` (reproducible, for tests) -> a seed source;
+    ValueError for anything else."""
+    if spec == "secrets":
+        return secret_seed
+    name, _, state = spec.partition(":")
+    if name == "xorshift":
+        try:
+            return XorShift32(int(state, 0)) if state else XorShift32()
+        except ValueError:
+            pass
+    raise ValueError(f"seed source {spec!r}: use 'secrets' or 'xorshift[:STATE]'")
+
+
 class XorShift32:
     """Deterministic non-zero 32-bit seed source (Marsaglia xorshift32), as a small MCU would have.
 
@@ -104,13 +131,24 @@ class SecurityAccess:
     ) -> None:
         if max_attempts < 1:
             raise ValueError("max_attempts must be >= 1")
-        self._seed_source: Callable[[], int] = seed_source if seed_source is not None else XorShift32()
+        self._seed_source: Callable[[], int] = seed_source if seed_source is not None else secret_seed
         self.max_attempts = max_attempts
         self.delay_s = delay_s
         self.unlocked = False
         self.failed_attempts = 0
         self.delay_until: float | None = None
         self._pending_seed: int | None = None
+
+    def persistent(self, now: float) -> tuple[int, float]:
+        """What lives in flash: (wrong keys in a row, seconds of delay left at ``now``)."""
+        left = 0.0 if self.delay_until is None else max(0.0, self.delay_until - now)
+        return self.failed_attempts, left
+
+    def restore(self, failed_attempts: int, delay_left_s: float, now: float) -> None:
+        """Back from flash after a power-on: the attempt counter and what was left of the delay."""
+        self.failed_attempts = max(0, min(int(failed_attempts), self.max_attempts))
+        left = min(max(0.0, float(delay_left_s)), self.delay_s)
+        self.delay_until = now + left if left > 0 else None
 
     def lock(self) -> None:
         """Relock (session change, S3 timeout, reset); attempts and delay are kept."""

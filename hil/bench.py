@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator, Mapping
@@ -169,6 +170,7 @@ class HilBench:
         self.node: EcuNode | None = None  #: the ECU when it runs in this process
         self.recorder: TraceRecorder | None = None
         self._buses: list[can.BusABC] = []
+        self._flash_dir: tempfile.TemporaryDirectory[str] | None = None
         self.next_cycle = 0  #: the cycle counter runs on across plant runs on this bench
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -230,7 +232,12 @@ class HilBench:
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
         if self.firmware_process:
-            job = {"bus": self.spec, "impl": self.firmware_impl}
+            self._flash_dir = tempfile.TemporaryDirectory(prefix="rover-bench-flash-")  # this bench's own flash
+            job = {
+                "bus": self.spec,
+                "impl": self.firmware_impl,
+                "flash": str(Path(self._flash_dir.name) / "flash.json"),
+            }
             self.firmware = spawn(child_command("firmware", job), stdout=subprocess.DEVNULL)
         else:
             ecu = Ecu(control=make_control_step(self.firmware_impl))
@@ -243,6 +250,9 @@ class HilBench:
             self.node.stop()
             self.node = None
         stop_process(self.firmware)
+        if self._flash_dir is not None:
+            self._flash_dir.cleanup()
+            self._flash_dir = None
         if self.recorder is not None:
             self.recorder.stop()
             self.recorder = None

@@ -112,14 +112,24 @@ def _broker(args: Mapping[str, Any]) -> JobResult:
 
 
 def _firmware(args: Mapping[str, Any]) -> JobResult:
+    import time
+    from pathlib import Path
+
     from bus.spec import open_bus
     from firmware_model.control import DEFAULT_IMPL, make_control_step
     from firmware_model.ecu import Ecu
+    from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
+    from hil.flash_file import ecu_with_flash
 
     control = make_control_step(str(args.get("impl", DEFAULT_IMPL)))  # CBuildError: a BadInputError
+    seeds = parse_seed_source(str(args.get("seed_source", "secrets")))
+    if args.get("flash"):
+        ecu, server = ecu_with_flash(Path(args["flash"]), time.monotonic(), seeds, control=control)
+    else:
+        ecu, server = Ecu(control=control), None
     bus = open_bus(args.get("bus"))
-    node = EcuNode(bus, ecu=Ecu(control=control))
+    node = EcuNode(bus, ecu, server=server, uds_options={"seed_source": seeds})
     try:
         node.start()
         run_until_failed(node)

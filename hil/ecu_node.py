@@ -111,6 +111,7 @@ class EcuNode:
         status_period_s: float = STATUS_PERIOD_S,
         faults_period_s: float = FAULTS_PERIOD_S,
         uds_options: dict[str, Any] | None = None,
+        server: UdsServer | None = None,
     ) -> None:
         self.bus = bus
         self.ecu = ecu if ecu is not None else Ecu()
@@ -120,7 +121,9 @@ class EcuNode:
         self.status_period_s = status_period_s
         self.faults_period_s = faults_period_s
         self.assembler = SensorAssembler(CountingReceiver(self._count_e2e_failure))
-        self.server: UdsServer | None = UdsServer(self.ecu, now=clock(), **(uds_options or {})) if uds else None
+        if server is None and uds:
+            server = UdsServer(self.ecu, now=clock(), **(uds_options or {}))
+        self.server: UdsServer | None = server  #: e.g. hil.flash_file's, which keeps the flash in a file
         self.stats = {
             "frames": 0,
             "sets": 0,

@@ -11,6 +11,12 @@ from support import child_pids
 from bus.broker import Broker
 
 
+@pytest.fixture(autouse=True)
+def hermetic_state(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Per-user state (``rover firmware run``'s default flash file) in a fresh directory for every test."""
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
 @pytest.fixture
 def broker() -> Iterator[Broker]:
     """A socketcand broker on a free loopback port, stopped after the test."""

@@ -84,16 +84,26 @@ def _plant_options(args: argparse.Namespace) -> PlantOptions:
 
 # --- rover firmware run -------------------------------------------------------------------------
 def _firmware_run(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
     from firmware_model.control import make_control_step
-    from firmware_model.ecu import Ecu
+    from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
+    from hil.flash_file import default_flash_path, ecu_with_flash
     from hil.processes import terminate_as_interrupt
 
     terminate_as_interrupt()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    try:
+        seeds = parse_seed_source(args.seed_source)
+    except ValueError as exc:
+        raise UserError(f"--seed-source: {exc}") from exc
     control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
+    flash = Path(args.flash) if args.flash else default_flash_path()
+    ecu, server = ecu_with_flash(flash, time.monotonic(), seeds, control=control)
     bus = _open(args.bus)
-    node = EcuNode(bus, ecu=Ecu(control=control))
+    node = EcuNode(bus, ecu, server=server)
     try:
         node.start()
         print(
@@ -326,6 +336,18 @@ def register(reg: Registry) -> None:
         choices=IMPLS,
         default=DEFAULT_IMPL,
         help="control step: python (the model, default) or c (the C firmware, host-built)",
+    )
+    p.add_argument(
+        "--flash",
+        metavar="FILE",
+        help="the ECU's flash (active genome, SecurityAccess attempts and delay), kept across restarts "
+        "(default $XDG_STATE_HOME/rover-hil/flash.json, i.e. ~/.local/state/rover-hil/flash.json)",
+    )
+    p.add_argument(
+        "--seed-source",
+        default="secrets",
+        metavar="SRC",
+        help="SecurityAccess seeds: secrets (default, unpredictable) or xorshift[:STATE] (reproducible, tests)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     p = reg.command(
