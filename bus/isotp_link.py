@@ -13,7 +13,9 @@ already have, or let :class:`UdsEcuEndpoint` create and own one.
 :class:`UdsEcuEndpoint` runs :class:`firmware_model.uds_server.UdsServer`
 on a bus in a thread: every received ISO-TP payload is answered, and between
 requests the server's timers (S3, transfer-abandon) are polled, so a tester
-that vanishes mid-download gets its staged bytes discarded on time.
+that vanishes mid-download gets its staged bytes discarded on time. Functional
+requests (single frames on ``UDS_FUNCTIONAL_REQUEST_ID`` 0x7DF, e.g. a flash tool's
+``3E 80``) go to :meth:`UdsServer.handle_functional`; answers leave on the response id.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import can
 import isotp
 
 from bus import dbc
+from firmware_model.spec import UDS_FUNCTIONAL_REQUEST_ID
 
 if TYPE_CHECKING:
     from firmware_model.uds_server import UdsServer
@@ -127,6 +130,7 @@ class UdsEcuEndpoint:
         self._notifier = notifier
         self._own_notifier = notifier is None
         self._stack: isotp.NotifierBasedCanStack | None = None
+        self._functional: isotp.NotifierBasedCanStack | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
 
@@ -151,6 +155,15 @@ class UdsEcuEndpoint:
             params={"logger_name": ECU_STACK_LOGGER},
         )
         self._stack.start()
+        self._functional = make_stack(
+            self.bus,
+            self._notifier,
+            txid=self.response_id,
+            rxid=UDS_FUNCTIONAL_REQUEST_ID,
+            error_handler=self._on_isotp_error,
+            params={"logger_name": ECU_STACK_LOGGER},
+        )
+        self._functional.start()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="uds-ecu", daemon=True)
         self._thread.start()
@@ -162,9 +175,10 @@ class UdsEcuEndpoint:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-        if self._stack is not None:
-            self._stack.stop()
-            self._stack = None
+        for stack in (self._stack, self._functional):
+            if stack is not None:
+                stack.stop()
+        self._stack = self._functional = None
         if self._own_notifier and self._notifier is not None:
             self._notifier.stop(timeout=1.0)
             self._notifier = None
@@ -182,8 +196,13 @@ class UdsEcuEndpoint:
     def _run(self) -> None:
         stack = self._stack
         assert stack is not None
+        functional = self._functional
+        assert functional is not None
         while not self._stop.is_set():
             payload = stack.recv(block=True, timeout=self.poll_interval)
+            handle = self.server.handle
+            if payload is None and (payload := functional.recv(block=False)) is not None:
+                handle = self.server.handle_functional
             now = self.clock()
             with self.lock:
                 if payload is None:
@@ -191,7 +210,7 @@ class UdsEcuEndpoint:
                     continue
                 self.requests += 1
                 try:
-                    response = self.server.handle(bytes(payload), now)
+                    response = handle(bytes(payload), now)
                 except Exception:  # an ECU must not go silent; the fuzz tests keep this path unused
                     self.server_errors += 1
                     log.exception("UDS server failed on request %s", bytes(payload).hex())

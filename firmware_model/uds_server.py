@@ -16,6 +16,11 @@ Services (SID: sessions where supported; D default, P programming, E extended)::
     0x37 RequestTransferExit       - P -
     0x3E TesterPresent             D P E  0x00 (0x80: suppress the positive response)
 
+Functional requests (CAN id 0x7DF, :meth:`UdsServer.handle_functional`): TesterPresent and
+DiagnosticSessionControl are served as if physical; any other service gets no answer, and
+neither do the negative responses ISO 14229-1 suppresses for functional requests (0x11, 0x12,
+0x31, 0x7E, 0x7F) nor suppressed positive ones (``3E 80`` keeps the session alive, silently).
+
 Checks follow ISO 14229-1's general order: unknown SID 0x11, SID not in this
 session 0x7F, then (sub-function services) length 0x13, sub-function 0x12,
 then the service's own checks. The suppressPosRspMsgIndicationBit (0x80 of the
@@ -121,6 +126,11 @@ class ServerCounters:
         return min(self.resets, 0xFFFF).to_bytes(2, "big") + min(self.session_changes, 0xFFFF).to_bytes(2, "big")
 
 
+#: services served on the functional id, and the NRCs never sent to a functional request (ISO 14229-1 7.5)
+FUNCTIONAL_SERVICES = frozenset((SID_SESSION, SID_TESTER_PRESENT))
+FUNCTIONAL_SILENT_NRCS = frozenset((0x11, 0x12, 0x31, 0x7E, 0x7F))
+
+
 class UdsServer:
     """ISO 14229-1 server of the rover ECU (physical addressing)."""
 
@@ -157,6 +167,17 @@ class UdsServer:
         }
 
     # --- entry points --------------------------------------------------------------
+    def handle_functional(self, request: bytes, now: float) -> bytes | None:
+        """One functionally addressed request (0x7DF) -> its response, or None (not served there, suppressed)."""
+        request = bytes(request)
+        if not request or request[0] not in FUNCTIONAL_SERVICES:
+            self.poll(now)
+            return None
+        response = self.handle(request, now)
+        if response is not None and response[0] == NEGATIVE_RESPONSE and response[2] in FUNCTIONAL_SILENT_NRCS:
+            return None
+        return response
+
     def handle(self, request: bytes, now: float) -> bytes | None:
         """One request -> its response; None when there is nothing to send (suppressed or empty)."""
         self.poll(now)
