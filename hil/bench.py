@@ -35,7 +35,7 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TypedDict
+from typing import IO, TypedDict
 
 import can
 import numpy as np
@@ -47,7 +47,7 @@ from bus.trace import TraceRecorder, record
 from firmware_model import genome
 from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
-from firmware_model.errors import CheckFailedError, LoopLostError
+from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
@@ -171,6 +171,7 @@ class HilBench:
         self.recorder: TraceRecorder | None = None
         self._buses: list[can.BusABC] = []
         self._flash_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._firmware_out: IO[str] | None = None  #: the firmware's outcome line and logs
         self.next_cycle = 0  #: the cycle counter runs on across plant runs on this bench
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -238,7 +239,8 @@ class HilBench:
                 "impl": self.firmware_impl,
                 "flash": str(Path(self._flash_dir.name) / "flash.json"),
             }
-            self.firmware = spawn(child_command("firmware", job), stdout=subprocess.DEVNULL)
+            self._firmware_out = open(Path(self._flash_dir.name) / "firmware.out", "w+")  # noqa: SIM115
+            self.firmware = spawn(child_command("firmware", job), stdout=self._firmware_out, stderr=subprocess.STDOUT)
         else:
             ecu = Ecu(control=make_control_step(self.firmware_impl))
             self.node = EcuNode(self.open_bus(), ecu=ecu).start()
@@ -250,6 +252,9 @@ class HilBench:
             self.node.stop()
             self.node = None
         stop_process(self.firmware)
+        if self._firmware_out is not None:
+            self._firmware_out.close()
+            self._firmware_out = None
         if self._flash_dir is not None:
             self._flash_dir.cleanup()
             self._flash_dir = None
@@ -271,7 +276,14 @@ class HilBench:
     def check_alive(self) -> None:
         """HilError if the firmware process has gone."""
         if self.firmware is not None and self.firmware.poll() is not None:
-            raise HilError(f"the firmware process exited (code {self.firmware.returncode})")
+            why = ""
+            if self._firmware_out is not None:
+                self._firmware_out.seek(0)
+                try:
+                    read_outcome(self._firmware_out.read(), self.firmware.returncode)
+                except RoverError as exc:
+                    why = f": {exc}"
+            raise HilError(f"the firmware process exited (code {self.firmware.returncode}){why}")
 
     def wait_for_heartbeat(self, timeout_s: float) -> int:
         """Wait for an E2E-valid ECU_STATUS; returns the ECU state."""

@@ -21,6 +21,8 @@ import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
+import can
+
 from firmware_model.errors import (
     EXIT_INTERRUPTED,
     BadInputError,
@@ -182,8 +184,11 @@ def main(argv: list[str] | None = None) -> int:
         except json.JSONDecodeError as exc:
             raise BadInputError(f"job is not JSON: {exc}") from exc
         result = JOBS[argv[0]](args)
-    except RoverError as exc:
-        print(f"hil.child {argv[0] if argv else ''}: {exc}", file=sys.stderr)
+    except (can.CanError, OSError) as exc:  # the bus failed under the job (e.g. the broker was killed)
+        lost = LoopLostError(f"{argv[0]}: the bus failed: {exc}")
+        print(outcome_line(error=lost), flush=True)
+        return lost.exit_code
+    except RoverError as exc:  # the outcome line carries it: the parent prints it once
         print(outcome_line(error=exc), flush=True)
         return exc.exit_code
     except KeyboardInterrupt:

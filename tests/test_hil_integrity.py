@@ -78,8 +78,8 @@ def finish(proc: subprocess.Popen) -> tuple[int, dict, str]:
     return proc.returncode, json.loads(out), err
 
 
-def plant_pid(parent: int) -> int:
-    """The bench's plant child process (``python -m hil.child plant ...``) of ``parent``."""
+def plant_pid(parent: int, job: bytes = b"plant") -> int:
+    """The bench's plant (or other ``job``) child process (``python -m hil.child JOB ...``) of ``parent``."""
     deadline = time.monotonic() + DEADLINE_S
     while time.monotonic() < deadline:
         for d in os.listdir("/proc"):
@@ -90,7 +90,7 @@ def plant_pid(parent: int) -> int:
                 ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
             except (OSError, IndexError, ValueError):
                 continue
-            if ppid == parent and b"hil.child" in cmd and b"plant" in cmd:
+            if ppid == parent and b"hil.child" in cmd and job in cmd:
                 return int(d)
         time.sleep(0.02)
     raise AssertionError("no plant process")
@@ -185,3 +185,26 @@ def test_allow_faults_accepts_a_disturbed_run(broker: Broker, tmp_path: Path) ->
                 proc.wait()
     assert rc == EXIT_OK, err
     assert out["clean"] is False and out["faults"]["foreign_uds"]["resets"] == 1
+
+
+def test_broker_killed_mid_run_is_one_line_loop_lost(tmp_path: Path) -> None:
+    """The broker the bench started is SIGKILLed under a running loop: one line, exit 3, no child traceback."""
+    from support import free_port
+
+    url = f"socketcand://127.0.0.1:{free_port()}/brokerkill"
+    proc = start_hil(tmp_path, url)
+    try:
+        broker_pid = plant_pid(proc.pid, b"broker")
+        plant_pid(proc.pid)  # the loop is under way once the plant process exists
+        with open_bus(url) as bus:
+            wait_for(bus, motor_cmd, "the loop to run")
+        os.kill(broker_pid, signal.SIGKILL)
+        _out, err = proc.communicate(timeout=DEADLINE_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 3, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rover: error: plant: the bus failed"), err
