@@ -33,9 +33,9 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
-from typing import IO, TypedDict
+from typing import IO
 
 import can
 import numpy as np
@@ -51,12 +51,13 @@ from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
+from hil.hil_run import EcuReadout, HilRun
 from hil.isolation import own_channel, refuse_busy_channel
 from hil.plant_node import PlantNode
 from hil.plant_run import LoopSummary, PlantOptions, PlantRun
 from hil.processes import is_loopback, listening, spawn, stop_process
 from hil.tester import UploadSummary, open_client, upload_image
-from plant.evaluate import EvalResult, JsonValue, TrialSpec, run_json
+from plant.evaluate import EvalResult, TrialSpec
 
 BROKER_START_TIMEOUT_S = 10.0
 FIRMWARE_START_TIMEOUT_S = 20.0  #: interpreter start + imports on a loaded 2-core box
@@ -81,68 +82,6 @@ def resolve_spec(spec: str | None) -> str | None:
         channel = config.get("channel") if config else None
         return f"virtual:{channel}" if channel else "virtual"
     return None
-
-
-class EcuReadout(TypedDict):
-    """What the bench reads from the ECU by UDS after a run."""
-
-    state: str  #: DID 0xF1A1 as a state name
-    faults: dict[str, int]  #: DID 0xF1A2, by counter name
-    history: dict[str, int]  #: DID 0xF1A4: ECUResets and session changes since power-on
-
-
-#: ECU fault counters that make a run not clean (a clean run leaves them at 0). Not the watchdog's: once the
-#: plant has sent its last set the ECU's watchdog trips by design while the bench reads it; a trip *during*
-#: the run is the SAFE_STOP heartbeat the plant saw (``safe_stop_seen``)
-DISTURBING_ECU_FAULTS = ("e2e_crc", "e2e_sequence", "stale_cycles")
-
-
-@dataclass
-class HilRun:
-    """One genome's bench run: the trials, the loop figures, the upload and what the ECU reports after."""
-
-    result: EvalResult  #: one genome row
-    loop: LoopSummary  #: the plant's loop figures (cycles/s, latency, plant-side faults)
-    upload: UploadSummary
-    ecu: EcuReadout
-    foreign_uds: dict[str, int]  #: ECUResets / session changes during the plant run, none of them the bench's
-
-    def disturbances(self) -> list[str]:
-        """Why this run is not the fast path's (empty: clean): what the plant saw, what the ECU counted, and UDS
-        traffic the bench did not send."""
-        out = []
-        f = self.loop["faults"]
-        for name in ("frames_dropped", "frames_corrupted", "missed_commands", "stale_commands", "cycle_jumps"):
-            if f.get(name):
-                out.append(f"{name.replace('_', ' ')} {f[name]}")
-        if f.get("command_e2e_errors"):
-            out.append(f"MOTOR_CMD E2E errors {f['command_e2e_errors']}")
-        if self.loop.get("safe_stop_seen"):
-            out.append("the ECU went to SAFE_STOP")
-        for name in DISTURBING_ECU_FAULTS:
-            if self.ecu["faults"].get(name):
-                out.append(f"ECU {name.replace('_', ' ')} {self.ecu['faults'][name]}")
-        for name, n in self.foreign_uds.items():
-            if n:
-                out.append(f"{n} {name.replace('_', ' ')} not made by the bench")
-        return out
-
-    def to_json(self, spec: TrialSpec, **extra: JsonValue) -> dict[str, JsonValue]:
-        """``rover eval``'s JSON of these trials plus ``faults``, ``ecu_state``, ``hil`` and ``upload``."""
-        loop = dict(self.loop)
-        plant_faults = loop.pop("faults")
-        reasons = self.disturbances()
-        return run_json(
-            self.result,
-            spec,
-            faults={"plant": plant_faults, "ecu": self.ecu["faults"], "foreign_uds": self.foreign_uds},
-            ecu_state=self.ecu["state"],
-            hil=loop,
-            upload=dict(self.upload),
-            clean=not reasons,
-            disturbances=reasons,
-            **extra,
-        )
 
 
 class HilBench:
