@@ -62,6 +62,7 @@ def start_hil(tmp_path: Path, url: str, *extra: str) -> subprocess.Popen:
             "--cycles",
             str(RUN_CYCLES),
             "--realtime",
+            "--quiet",
             "--json",
             *list(extra),
         ],

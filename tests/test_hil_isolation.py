@@ -27,7 +27,20 @@ def hil(tmp_path: Path, url: str, cycles: int) -> subprocess.Popen:
     g = tmp_path / "g.json"
     if not g.exists():
         genome.save_file(g, genome.random_genes(np.random.default_rng(0)))
-    argv = [*ROVER, "hil", str(g), "--bus", url, "--trials", "1", "--cycles", str(cycles), "--realtime", "--json"]
+    argv = [
+        *ROVER,
+        "hil",
+        str(g),
+        "--bus",
+        url,
+        "--trials",
+        "1",
+        "--cycles",
+        str(cycles),
+        "--realtime",
+        "--quiet",
+        "--json",
+    ]
     return subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
