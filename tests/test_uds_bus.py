@@ -14,6 +14,7 @@ import udsoncan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from support import GOOD, NEW, WORDS, bad_images
+from support import wait_until as await_condition
 from udsoncan.exceptions import NegativeResponseException
 
 from bus.broker import Broker
@@ -65,6 +66,15 @@ def broker() -> Iterator[Broker]:
         yield br
 
 
+def _wait_forwarding(a: can.BusABC, a_to_b: Callable[[], object], b: can.BusABC, b_to_a: Callable[[], object]) -> None:
+    """Send a probe (an id nobody uses) each way until it arrives, then drop what the probes left queued."""
+    probe = can.Message(arbitration_id=0x7FF, data=b"probe", is_extended_id=False)
+    await_condition(lambda: (a.send(probe), a_to_b())[1] is not None, 10.0, "the broker forwarding tester -> ECU")
+    await_condition(lambda: (b.send(probe), b_to_a())[1] is not None, 10.0, "the broker forwarding ECU -> tester")
+    while a_to_b() is not None or b_to_a() is not None:
+        pass
+
+
 @pytest.fixture(params=["virtual", "broker"])
 def rig(request) -> Iterator[Rig]:
     name = f"uds{next(_channels)}"
@@ -88,8 +98,8 @@ def rig(request) -> Iterator[Rig]:
     notifier = can.Notifier(ecu_bus, [hil_reader], timeout=0.05)
     endpoint = UdsEcuEndpoint(ecu_bus, server, notifier=notifier, clock=clock)
     endpoint.start()
-    if request.param == "broker":
-        time.sleep(0.05)  # the broker starts forwarding to a new client after its rawmode grace period
+    if request.param == "broker":  # forwarding both ways once each client has sent a command: probe until it does
+        _wait_forwarding(tester_bus, lambda: hil_reader.get_message(0.05), ecu_bus, lambda: tester_bus.recv(0.05))
     try:
         yield Rig(ecu, server, endpoint, tester_bus, clock, hil_reader, new_bus)
     finally:
