@@ -6,17 +6,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ga_host.cli.common import check_count, check_out_file, check_run_args, load_genome
+from ga_host.cli.common import add_one_trial_args, check_count, check_out_file, check_run_args, load_genome
 from ga_host.cli.registry import Registry, UserError
 
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "animate", "one trial as an animation (.gif, or .mp4 where ffmpeg exists)", _animate)
     p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
-    p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
-    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
-    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
-    p.add_argument("--cycles", type=int, default=600, help="cycles to run (default 600)")
+    add_one_trial_args(p, cycles_default=600)
     p.add_argument("--every", type=int, default=5, help="one frame every N cycles (default 5)")
     p.add_argument("--out", required=True, metavar="GIF|MP4", help="output animation")
 

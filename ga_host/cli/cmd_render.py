@@ -5,16 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ga_host.cli.common import add_one_trial_args
 from ga_host.cli.registry import Registry, UserError
 
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "render", "arena map, trajectory and visited squares of one trial (PNG)", _render)
     p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
-    p.add_argument("--terrain", default="original", help="original, rough or obstacles (default original)")
-    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
-    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
-    p.add_argument("--cycles", type=int, default=3000, help="cycles to run (default 3000)")
+    add_one_trial_args(p, cycles_default=3000)
     p.add_argument("--out", required=True, metavar="PNG", help="output image")
 
 

@@ -33,6 +33,14 @@ def check_count(flag: str, value: int, lo: int, hi: int) -> None:
         raise UserError(f"{flag} must be in {lo}..{hi}, got {value}")
 
 
+def add_one_trial_args(p: argparse.ArgumentParser, cycles_default: int) -> None:
+    """--terrain / --seed / --trial / --cycles: one trial (trial I of seed S, as in ``rover eval``)."""
+    p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
+    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
+    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
+    p.add_argument("--cycles", type=int, default=cycles_default, help=f"cycles to run (default {cycles_default})")
+
+
 def add_trial_args(p: argparse.ArgumentParser, trials_default: int = 10) -> None:
     """--terrain / --trials / --cycles / --seed: which trials (trial i of seed S is the same everywhere)."""
     p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
