@@ -11,10 +11,13 @@ from __future__ import annotations
 import os
 import socket
 import struct
+import subprocess
+import sys
 import time
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -261,3 +264,18 @@ class Raw:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def rover_bus_serve(*args: str, **popen: Any) -> subprocess.Popen[str]:
+    """``rover bus serve --port 0 ARGS`` as a child of this interpreter, from this checkout, stderr piped (the
+    broker prints the URL it serves there)."""
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    return subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0", *args],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=root,
+        **popen,
+    )

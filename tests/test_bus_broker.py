@@ -14,7 +14,7 @@ from pathlib import Path
 
 import can
 import pytest
-from support import Raw
+from support import Raw, rover_bus_serve
 
 from bus.broker import Broker, format_frame, parse_send
 from bus.broker_protocol import MAX_COMMAND_BYTES
@@ -264,14 +264,7 @@ def test_client_killed_mid_stream(broker: Broker) -> None:
 
 
 def test_rover_bus_serve_as_a_subprocess() -> None:
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-    )
+    proc = rover_bus_serve()
     try:
         line = ""
         while "serving" not in line:

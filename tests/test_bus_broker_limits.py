@@ -14,14 +14,12 @@ import resource
 import selectors
 import signal
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import can
 import pytest
-from support import Raw
+from support import Raw, rover_bus_serve
 
 from bus.broker import Broker
 from bus.broker_limits import LINE_OVERHEAD_BYTES, TX_QUEUE_FRAMES, BusEmulator, OutQueue, frame_bits
@@ -180,15 +178,7 @@ def test_out_of_file_descriptors_backs_off_logs_once_and_recovers() -> None:
     def low_fd_limit() -> None:
         resource.setrlimit(resource.RLIMIT_NOFILE, (limit, limit))
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ga_host.cli.main", "bus", "serve", "--port", "0"],
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=ROOT,
-        preexec_fn=low_fd_limit,
-    )
+    proc = rover_bus_serve(preexec_fn=low_fd_limit)
     socks: list[socket.socket] = []
     try:
         line = ""
