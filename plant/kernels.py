@@ -29,6 +29,7 @@ from plant.rover import (
     GROUND_NOISE_SIGMA,
     GROUND_RANGE_MAX_CM,
     GROUND_RANGE_MIN_CM,
+    GROUND_REACH_BELOW_M,
     LATERAL_AXIS_DEG,
     LATERAL_MOUNT_XY,
     LATERAL_OPENING_DEG,
@@ -37,6 +38,7 @@ from plant.rover import (
     MAST_X_M,
     N_GROUND_RAYS,
     N_LATERAL_SENSORS,
+    WHEEL_WIDTH_M,
     WHEEL_XY,
 )
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M
@@ -44,7 +46,7 @@ from plant.terrain import CELL_M, N_NODES, ORIGIN_M
 # --- ground rays ----------------------------------------------------------------------------
 RAY_U0_M = 0.7  #: first march step (horizontal from the mast): the ray is 1.5 m above ground there
 RAY_STEP_M = 0.25
-RAY_STEPS = 14  #: last step 3.95 m: past the 5.53 m slant reach at 45 deg (3.91 m)
+RAY_STEPS = 12  #: last step 3.45 m: past the reach's horizontal extent (2.6 m at 45 deg, 3.2 m at 30 deg)
 U_F32 = (RAY_U0_M + RAY_STEP_M * np.arange(RAY_STEPS)).astype(np.float32)  #: march steps (m)
 U_CELLS_F32 = (U_F32 / CELL_M).astype(np.float32)  #: march steps (cells)
 _U_F64 = U_F32.astype(np.float64)
@@ -54,6 +56,9 @@ _NEG_SIN_AZ = -SIN_AZ
 DOWN_RAD = float(np.deg2rad(GROUND_DOWN_DEG))
 D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
 D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
+#: slant reach: on flat ground a ray returns down to GROUND_REACH_BELOW_M below ground level (3.68 m)
+D_REACH_M = float((MAST_HEIGHT_M + GROUND_REACH_BELOW_M) / np.sin(np.deg2rad(GROUND_DOWN_DEG)))
+assert D_REACH_M <= D_MAX_M
 _MARGIN_M = float(U_F32[-1]) + 0.3
 MAST_LO_M, MAST_HI_M = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
 _INV_CELL = 1.0 / CELL_M
@@ -108,7 +113,7 @@ def ground_march(
     Per ray: march the 14 steps (nearest node, float32 as the heightmap) until the first
     step at or below the terrain; place the hit by linear interpolation of the height gap
     from the step before (no interpolation when the first step is already below); no step
-    below = no return (the range then reads the first step).
+    below, or a hit farther than ``D_REACH_M`` = no return (the range then reads the first step / the hit).
     """
     for k in range(lo, hi):
         i, r = rows[k], k - lo
@@ -143,7 +148,7 @@ def ground_march(
                 u_hit = _U_F64[0] + 0.0
             d = u_hit / cos_down[r, j]
             slant[r, j] = d
-            has_return[r, j] = first >= 0 and d <= D_MAX_M
+            has_return[r, j] = first >= 0 and d <= D_REACH_M
 
 
 @njit(cache=True)
@@ -224,24 +229,42 @@ _N_WHEELS = _WHEEL_X.size
 _GRID_TOP = N_NODES - 1.000001
 
 
+#: lateral offsets of the hole test's samples across a wheel: inner edge, centre, outer edge (sign: away from body)
+_WHEEL_EDGE_M = 0.5 * WHEEL_WIDTH_M
+
+
 @njit(cache=True)
-def wheel_heights(heights_flat: np.ndarray, xy: np.ndarray, cs: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
-    """(N, 6) bilinear terrain height under each wheel of rovers ``rows`` (wheel points fixed in the body frame)."""
+def _bilinear_flat(heights_flat: np.ndarray, wx: float, wy: float) -> float:
+    gx = min(max((wx - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
+    gy = min(max((wy - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
+    ix, iy = np.int64(gx), np.int64(gy)
+    fx, fy = gx - ix, gy - iy
+    base = iy * N_NODES + ix
+    h00 = np.float64(heights_flat[base])
+    h01 = np.float64(heights_flat[base + 1])
+    h10 = np.float64(heights_flat[base + N_NODES])
+    h11 = np.float64(heights_flat[base + N_NODES + 1])
+    r0 = h00 * (1 - fx) + h01 * fx
+    r1 = h10 * (1 - fx) + h11 * fx
+    return r0 * (1 - fy) + r1 * fy
+
+
+@njit(cache=True)
+def wheel_heights(
+    heights_flat: np.ndarray, xy: np.ndarray, cs: np.ndarray, rows: np.ndarray, out: np.ndarray, low: np.ndarray
+) -> None:
+    """(N, 6) bilinear terrain height under each wheel centre of rovers ``rows`` (wheel points fixed in the body
+    frame) into ``out``, and the lowest of centre, inner and outer edge (``WHEEL_WIDTH_M`` apart) into ``low``."""
     for i in rows:
         x, y, c, s = xy[0, i], xy[1, i], cs[0, i], cs[1, i]
         for w in range(_N_WHEELS):
-            gx = min(max(((x + c * _WHEEL_X[w]) + s * _NEG_WHEEL_Y[w] - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
-            gy = min(max(((y + s * _WHEEL_X[w]) + c * _WHEEL_Y[w] - ORIGIN_M) * _INV_CELL, 0.0), _GRID_TOP)
-            ix, iy = np.int64(gx), np.int64(gy)
-            fx, fy = gx - ix, gy - iy
-            base = iy * N_NODES + ix
-            h00 = np.float64(heights_flat[base])
-            h01 = np.float64(heights_flat[base + 1])
-            h10 = np.float64(heights_flat[base + N_NODES])
-            h11 = np.float64(heights_flat[base + N_NODES + 1])
-            r0 = h00 * (1 - fx) + h01 * fx
-            r1 = h10 * (1 - fx) + h11 * fx
-            out[i, w] = r0 * (1 - fy) + r1 * fy
+            wx = (x + c * _WHEEL_X[w]) + s * _NEG_WHEEL_Y[w]
+            wy = (y + s * _WHEEL_X[w]) + c * _WHEEL_Y[w]
+            h = _bilinear_flat(heights_flat, wx, wy)
+            out[i, w] = h
+            for e in (-_WHEEL_EDGE_M, _WHEEL_EDGE_M):  # the wheel's axis is the body's y axis
+                h = min(h, _bilinear_flat(heights_flat, wx - s * e, wy + c * e))
+            low[i, w] = h
 
 
 # --- which rovers pymunk needs ----------------------------------------------------------------

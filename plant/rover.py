@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 WHEEL_RADIUS_M = 0.25
+WHEEL_WIDTH_M = 0.40  #: the hole test samples the terrain across the whole width
 #: wheel centres (x, y); order: left front, left middle, left rear, right front, right middle, right rear
 WHEEL_XY = np.array(
     [
@@ -70,7 +71,8 @@ MAST_HEIGHT_M = 2.2
 GROUND_DOWN_DEG = 45.0
 GROUND_AZIMUTH_DEG = np.linspace(-40.0, 40.0, N_GROUND_RAYS)  #: sensor 0 = rightmost, 11 = leftmost
 GROUND_RANGE_MIN_CM = 105.0
-GROUND_RANGE_MAX_CM = 553.0
+GROUND_RANGE_MAX_CM = 553.0  #: the datasheet range the reading is normalised over ...
+GROUND_REACH_BELOW_M = 0.4  #: ... but a ray returns only down to this depth below ground level (paper II.A)
 GROUND_NOISE_SIGMA = 0.01  #: Gaussian-like noise on the normalised reading (~41 counts)
 
 # --- lateral sensors (Sharp GP2Y3A003-like, binary) ---

@@ -35,6 +35,7 @@ from plant import clip
 from plant.kernels import (
     D_MAX_M,
     D_MIN_M,
+    D_REACH_M,
     LATERAL_DISK_M,
     LATERAL_POINTS,
     LATERAL_POINTS_XY,
@@ -115,6 +116,7 @@ def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndar
 
 __all__ = [
     "D_MAX_M",
+    "D_REACH_M",
     "LATERAL_DISK_M",
     "LATERAL_POINTS",
     "LATERAL_POINTS_XY",

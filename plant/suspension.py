@@ -22,7 +22,7 @@ Accuracy of the small-angle form: on a uniform slope the pitch is exact at 0 deg
 Angles in radians, positive pitch = nose up, positive roll = left side up. Limits
 (:mod:`plant.rover`): tilt (from pitch and roll) over 45 deg, a bogie more than 35 deg off its
 rocker, or a rocker more than 25 deg off the body end the trial as ``tipover``; a wheel over
-terrain lower than -1 m (a hole or cliff) ends it as ``hole``.
+terrain lower than -1 m (a hole or cliff) anywhere across its width ends it as ``hole``.
 """
 
 from __future__ import annotations
@@ -76,15 +76,18 @@ class Suspension(NamedTuple):
 
 
 @njit(cache=True)
-def _wheels(g: np.ndarray, zf: np.ndarray, zr: np.ndarray, dz: np.ndarray, over_hole: np.ndarray) -> None:
-    """(N, 6) terrain heights -> (2, N) front and rear wheel-centre heights, middle - rear, and the hole flag."""
+def _wheels(
+    g: np.ndarray, low: np.ndarray, zf: np.ndarray, zr: np.ndarray, dz: np.ndarray, over_hole: np.ndarray
+) -> None:
+    """(N, 6) terrain heights -> (2, N) front and rear wheel-centre heights, middle - rear; the hole flag from
+    ``low`` (the lowest terrain across each wheel's width)."""
     for i in range(g.shape[0]):
         hole = False
         for side in range(2):
             m, r = g[i, 3 * side + 1] + WHEEL_RADIUS_M, g[i, 3 * side + 2] + WHEEL_RADIUS_M
             zf[side, i], zr[side, i], dz[side, i] = g[i, 3 * side] + WHEEL_RADIUS_M, r, m - r
         for w in range(N_WHEELS):
-            hole |= g[i, w] < HOLE_DEPTH_M
+            hole |= low[i, w] < HOLE_DEPTH_M
         over_hole[i] = hole
 
 
@@ -134,8 +137,10 @@ def _tilt(cos_pitch: np.ndarray, cos_roll: np.ndarray, over_limit: np.ndarray) -
         over_limit[i] = cos_pitch[i] * cos_roll[i] < _COS_TILT_MIN or over_limit[i]
 
 
-def solve(ground_z: np.ndarray) -> Suspension:
+def solve(ground_z: np.ndarray, low_z: np.ndarray | None = None) -> Suspension:
     """(N, 6) terrain heights under the wheels (order of ``rover.WHEEL_XY``) -> :class:`Suspension`.
+
+    ``low_z`` (N, 6): the lowest terrain across each wheel's width, for the hole test (default ``ground_z``).
 
     The arithmetic runs in compiled loops; the ``arctan2``, ``sin`` and ``cos`` passes over
     both sides at once ((2, N) arrays) stay numpy's.
@@ -144,7 +149,7 @@ def solve(ground_z: np.ndarray) -> Suspension:
     n = g.shape[0]
     zf, zr, dz = np.empty((2, n)), np.empty((2, n)), np.empty((2, n))
     over_hole = np.empty(n, dtype=bool)
-    _wheels(g, zf, zr, dz, over_hole)
+    _wheels(g, g if low_z is None else np.ascontiguousarray(low_z, dtype=np.float64), zf, zr, dz, over_hole)
     beta = np.arctan2(dz, _MR_X)
     zb, rise = dz, zf  # reused: dz and zf are read before they are written, element by element
     _bogie_pivots(zr, np.sin(beta), np.cos(beta), zf, zb, rise)

@@ -63,11 +63,17 @@ class Terrain:
     holes: np.ndarray  #: (J, 3) x, y, radius
     walls: np.ndarray  #: (M, 5) x0, y0, x1, y1, radius
     obstacle_squares: np.ndarray  #: (20, 20) bool [ix, iy]: square covered by a rock or hole
+    rough_patches: np.ndarray  #: (P, 4) x, y, radius, amplitude of the rough patches (heightmap only)
 
     @property
     def n_obstacle_squares(self) -> int:
         """Squares of the 20 x 20 grid covered by obstacles (paper eq. 3's S_obstacles)."""
         return int(self.obstacle_squares.sum())
+
+    @property
+    def dangerous_patches(self) -> np.ndarray:
+        """(Q, 4) the rough patches rough enough to tip the rover over."""
+        return self.rough_patches[self.rough_patches[:, 3] >= RECIPE.dangerous_patch_amp_m]
 
     @property
     def heights_flat(self) -> np.ndarray:
@@ -83,7 +89,8 @@ class Terrain:
         return bilinear_xy(self.heights, xy)
 
     def hazard_distance(self, x: float, y: float) -> float:
-        """Distance (m) from a point to the nearest collision shape, hole or cliff edge (for start poses)."""
+        """Distance (m) from a point to the nearest collision shape, hole, cliff edge or dangerous rough patch
+        (for start poses)."""
         d = min(ARENA_SIZE_M - float(x), float(y))  # east and south cliffs
         for cx, cy, r, _h in self.rocks:
             d = min(d, float(np.hypot(x - cx, y - cy) - r))
@@ -91,6 +98,8 @@ class Terrain:
             d = min(d, float(np.hypot(x - cx, y - cy) - r))
         for x0, y0, x1, y1, r in self.walls:
             d = min(d, float(_segment_distance(np.array([x]), np.array([y]), x0, y0, x1, y1)[0] - r))
+        for cx, cy, r, _amp in self.dangerous_patches:
+            d = min(d, float(np.hypot(x - cx, y - cy) - r))
         return d
 
 
@@ -156,31 +165,164 @@ def disk_squares(cx: float, cy: float, r: float) -> set[tuple[int, int]]:
     return out
 
 
+@dataclass(frozen=True)
+class TerrainRecipe:
+    """Every parameter of the named arenas' generator, in one table (``docs/parameters.md`` gives the reasons).
+
+    Lengths in metres. ``(lo, hi)`` pairs are uniform ranges drawn per item from the arena seed.
+    """
+
+    undulations: int = 4  #: sines of gentle ground undulation ...
+    undulation_amp_m: tuple[float, float] = (0.1, 0.2)  #: ... of this amplitude ...
+    undulation_wavelength_m: tuple[float, float] = (15.0, 40.0)  #: ... and wavelength
+    background_rough_m: float = 0.02  #: value-noise roughness everywhere (0.5 m scale)
+    small_rocks: int = 260  #: climbable rocks (heightmap only; MSL climbs about a wheel diameter) ...
+    small_rock_radius_m: tuple[float, float] = (0.2, 0.5)
+    small_rock_height_m: tuple[float, float] = (0.08, 0.35)
+    rock_radius_m: tuple[float, float] = (0.5, 1.3)  #: collision rocks (pymunk circles), several sizes ...
+    rock_height_m: tuple[float, float] = (0.6, 1.5)  #: ... all taller than the 0.5 m climbable limit
+    rock_field_size: tuple[int, int] = (2, 5)  #: rocks of a rock field (overlapping: one obstacle)
+    p_hole: float = 0.15  #: each placement: a hole with this probability ...
+    p_rock_field: float = 0.5  #: ... a rock field with this, else a single rock
+    hole_radius_m: tuple[float, float] = (1.6, 2.2)  #: wider than the rover's wheel track: it cannot straddle one
+    hole_second_lobe_p: float = 0.3  #: irregular holes: a second, overlapping lobe
+    min_holes: int = 2  #: holes placed first (each arena has at least this many)
+    min_passage_m: float = 4.0  #: obstacles (and the arena border) are this far apart or overlap (one obstacle)
+    mild_patches: int = 8  #: rough patches the rover can cross ...
+    mild_patch_radius_m: tuple[float, float] = (3.0, 6.0)
+    mild_patch_amp_m: float = 0.15  #: ... value-noise amplitude (sd ~0.1 m, peaks ~0.3 m: under the climb limit)
+    dangerous_patches: int = 3  #: rough patches that tip the rover over (bogie / rocker limits) ...
+    dangerous_patch_radius_m: tuple[float, float] = (2.5, 4.0)
+    dangerous_patch_amp_m: float = 0.45  #: ... value-noise amplitude (sd ~0.3 m, peaks over 0.6 m)
+    patch_noise_step_m: float = 0.4  #: spacing of the patches' random heights
+    patch_floor_m: float = -0.6  #: roughness never digs deeper than this (a hole is < -1 m)
+    rough_extra_m: tuple[float, float] = (0.04, 0.03)  #: ``rough``: extra layers at 0.5 m and 0.2 m ...
+    rough_patch_gain: float = 1.5  #: ... and its mild patches this much rougher
+    extra_small_rocks: int = 200  #: ``obstacles``: extra climbable rocks besides the extra collision obstacles
+
+
+RECIPE = TerrainRecipe()
+
+
+def _arena_gap(x: float, y: float, r: float) -> float:
+    """Distance from a disk to the arena border (walls west and north, cliffs east and south)."""
+    return min(x, y, ARENA_SIZE_M - x, ARENA_SIZE_M - y) - r
+
+
+def passage_violations(disks: np.ndarray, min_passage_m: float = RECIPE.min_passage_m) -> list[str]:
+    """Pairs of obstacle disks (x, y, r) closer than ``min_passage_m`` without overlapping, and disks nearer the
+    border than that: every such gap is a passage too narrow for the rover (empty list: none)."""
+    out = []
+    d = np.asarray(disks, dtype=np.float64).reshape(-1, 3)
+    for i, (x, y, r) in enumerate(d):
+        if _arena_gap(x, y, r) < min_passage_m:
+            out.append(f"disk {i} at ({x:.1f}, {y:.1f}) r {r:.2f}: {_arena_gap(x, y, r):.2f} m from the border")
+        gaps = np.hypot(d[i + 1 :, 0] - x, d[i + 1 :, 1] - y) - r - d[i + 1 :, 2]
+        for j in np.flatnonzero((gaps > 0) & (gaps < min_passage_m)):
+            out.append(f"disks {i} and {i + 1 + j}: gap {gaps[j]:.2f} m")
+    return out
+
+
+def _fits(parts: list[tuple[float, float, float]], same_kind: np.ndarray, other_kind: np.ndarray) -> bool:
+    """The gap rule for new disks: the border and other obstacles ``min_passage_m`` away; disks of the same kind
+    may instead overlap (they join one obstacle); a rock never touches a hole."""
+    gap_min = RECIPE.min_passage_m
+    for k, (x, y, r) in enumerate(parts):
+        if _arena_gap(x, y, r) < gap_min:
+            return False
+        same_kind = np.vstack([same_kind, np.array(parts[:k], dtype=np.float64).reshape(-1, 3)])
+        if same_kind.size:
+            g = np.hypot(same_kind[:, 0] - x, same_kind[:, 1] - y) - r - same_kind[:, 2]
+            if np.any((g > 0) & (g < gap_min)):
+                return False
+        if other_kind.size and np.any(
+            np.hypot(other_kind[:, 0] - x, other_kind[:, 1] - y) - r - other_kind[:, 2] < gap_min
+        ):
+            return False
+    return True
+
+
+def _candidate(rng: np.random.Generator, hole: bool) -> tuple[bool, list[tuple[float, ...]]]:
+    """One placement: (is_hole, disks) -- a hole (maybe two-lobed; always when ``hole``), a rock field or a rock."""
+    x, y = rng.uniform(0.0, ARENA_SIZE_M, size=2)
+    kind = rng.random()
+    if hole or kind < RECIPE.p_hole:
+        r = rng.uniform(*RECIPE.hole_radius_m)
+        holes = [(x, y, r)]
+        if rng.random() < RECIPE.hole_second_lobe_p:
+            a = rng.uniform(0, 2 * np.pi)
+            holes.append((x + 0.8 * r * np.cos(a), y + 0.8 * r * np.sin(a), r * rng.uniform(0.6, 0.9)))
+        return True, holes  # type: ignore[return-value]
+    n = (
+        int(rng.integers(RECIPE.rock_field_size[0], RECIPE.rock_field_size[1] + 1))
+        if kind < (RECIPE.p_hole + RECIPE.p_rock_field)
+        else 1
+    )
+    rocks = [(x, y, rng.uniform(*RECIPE.rock_radius_m), rng.uniform(*RECIPE.rock_height_m))]
+    while len(rocks) < n:  # each next rock overlaps one already in the field
+        px, py, pr, _ = rocks[int(rng.integers(len(rocks)))]
+        r = rng.uniform(*RECIPE.rock_radius_m)
+        a = rng.uniform(0, 2 * np.pi)
+        d = (pr + r) * rng.uniform(0.5, 0.9)
+        rocks.append((px + d * np.cos(a), py + d * np.sin(a), r, rng.uniform(*RECIPE.rock_height_m)))
+    return False, rocks
+
+
 def _place_obstacles(
-    rng: np.random.Generator, target: int, rocks: list, holes: list, covered: set[tuple[int, int]]
+    rng: np.random.Generator, target: int, rocks: list, holes: list, covered: set[tuple[int, int]], min_holes: int = 0
 ) -> None:
-    """Add collision rocks and holes (seeded order) until ``target`` squares are covered."""
-    attempts = 0
-    while len(covered) < target and attempts < 20000:
-        attempts += 1
-        is_hole = rng.random() < 0.2
-        x, y = rng.uniform(3.0, ARENA_SIZE_M - 3.0, size=2)
-        if is_hole:
-            r = rng.uniform(1.0, 2.2)
-            parts = [(x, y, r)]
-            if rng.random() < 0.5:  # irregular: a second lobe
-                a = rng.uniform(0, 2 * np.pi)
-                parts.append((x + 0.8 * r * np.cos(a), y + 0.8 * r * np.sin(a), r * rng.uniform(0.5, 0.9)))
-        else:
-            r = rng.uniform(0.55, 1.2)
-            parts = [(x, y, r, rng.uniform(0.6, 1.4))]  # type: ignore[list-item]  # 4-tuples: climbable rock
+    """Add collision rocks and holes (seeded order, ``min_holes`` holes first) until exactly ``target`` squares are
+    covered.
+
+    A placement that would overshoot the target or break the gap rule (:func:`_fits`) is
+    skipped; ``RuntimeError`` if the target is not reached (never on the tested arena seeds).
+    """
+    n_holes = 0
+    for _ in range(50000):
+        if len(covered) >= target:
+            return
+        is_hole, parts = _candidate(rng, hole=n_holes < min_holes)
         new = set()
         for p in parts:
             new |= disk_squares(p[0], p[1], p[2])
         if len(covered | new) > target:
             continue
+        rock_disks = np.array([r[:3] for r in rocks], dtype=np.float64).reshape(-1, 3)
+        hole_disks = np.array(holes, dtype=np.float64).reshape(-1, 3)
+        same, other = (hole_disks, rock_disks) if is_hole else (rock_disks, hole_disks)
+        if not _fits([p[:3] for p in parts], same, other):  # type: ignore[misc]
+            continue
         covered |= new
+        n_holes += is_hole
         (holes if is_hole else rocks).extend(parts)
+    raise RuntimeError(f"obstacle placement did not reach {target} squares (reached {len(covered)})")
+
+
+def _rough_patches(rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
+    """(x, y, radius, amplitude) of the mild and the dangerous rough patches."""
+    out = []
+    for count, radius, amp in (
+        (RECIPE.mild_patches, RECIPE.mild_patch_radius_m, RECIPE.mild_patch_amp_m),
+        (RECIPE.dangerous_patches, RECIPE.dangerous_patch_radius_m, RECIPE.dangerous_patch_amp_m),
+    ):
+        for _ in range(count):
+            r = rng.uniform(*radius)
+            x, y = rng.uniform(r, ARENA_SIZE_M - r, size=2)
+            out.append((float(x), float(y), float(r), float(amp)))
+    return out
+
+
+def _add_patches(
+    h: np.ndarray, X: np.ndarray, Y: np.ndarray, patches: list, rng: np.random.Generator, gain: float
+) -> None:
+    """Value-noise roughness inside each patch, tapered to zero over its outer 30 % (mild ones times ``gain``)."""
+    noise = _value_noise(rng, RECIPE.patch_noise_step_m)
+    for cx, cy, r, amp in patches:
+        sy, sx = _window(cx, cy, r)
+        d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) / r
+        taper = np.clip((1.0 - d) / 0.3, 0.0, 1.0)
+        a = amp * (gain if amp <= RECIPE.mild_patch_amp_m else 1.0)
+        h[sy, sx] += np.maximum(a * taper * noise[sy, sx], RECIPE.patch_floor_m)
 
 
 def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
@@ -188,34 +330,37 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     check_terrain(name)
     # independent streams: ground, layout, roughness and extra obstacles never shift each other
     ss = np.random.SeedSequence([seed, 0x7E77A1])
-    ground_ss, layout_ss, rough_ss, extra_ss = ss.spawn(4)
+    ground_ss, layout_ss, rough_ss, extra_ss, patch_ss = ss.spawn(5)
     coords = _node_coords()
     X, Y = np.meshgrid(coords, coords)  # [iy, ix]
 
     g = np.random.default_rng(ground_ss)
     h = np.zeros((N_NODES, N_NODES))
-    for _ in range(4):  # gentle undulation, 0.1-0.2 m over 15-40 m
-        k = 2 * np.pi / g.uniform(15.0, 40.0)
+    for _ in range(RECIPE.undulations):  # gentle undulation
+        k = 2 * np.pi / g.uniform(*RECIPE.undulation_wavelength_m)
         a = g.uniform(0, 2 * np.pi)
-        h += g.uniform(0.1, 0.2) * np.sin(k * (np.cos(a) * X + np.sin(a) * Y) + g.uniform(0, 2 * np.pi))
-    h += 0.02 * _value_noise(g, 0.5)
-    small = []
-    for _ in range(260):  # climbable rocks, heightmap only
-        small.append((*g.uniform(0.0, ARENA_SIZE_M, 2), g.uniform(0.2, 0.5), g.uniform(0.08, 0.35)))
+        h += g.uniform(*RECIPE.undulation_amp_m) * np.sin(k * (np.cos(a) * X + np.sin(a) * Y) + g.uniform(0, 2 * np.pi))
+    h += RECIPE.background_rough_m * _value_noise(g, 0.5)
+    small = [_small_rock(g) for _ in range(RECIPE.small_rocks)]
 
     rocks: list = []
     holes: list = []
     covered: set[tuple[int, int]] = set()
-    _place_obstacles(np.random.default_rng(layout_ss), OBSTACLE_SQUARE_TARGET["original"], rocks, holes, covered)
+    _place_obstacles(
+        np.random.default_rng(layout_ss), OBSTACLE_SQUARE_TARGET["original"], rocks, holes, covered, RECIPE.min_holes
+    )
     if name == "obstacles":
         xr = np.random.default_rng(extra_ss)
         _place_obstacles(xr, OBSTACLE_SQUARE_TARGET["obstacles"], rocks, holes, covered)
-        for _ in range(200):
-            small.append((*xr.uniform(0.0, ARENA_SIZE_M, 2), xr.uniform(0.2, 0.5), xr.uniform(0.08, 0.35)))
+        small += [_small_rock(xr) for _ in range(RECIPE.extra_small_rocks)]
+    pr = np.random.default_rng(patch_ss)
+    patches = _rough_patches(pr)
+    gain = 1.0
     if name == "rough":
         r = np.random.default_rng(rough_ss)
-        h += 0.04 * _value_noise(r, 0.5) + 0.03 * _value_noise(r, 0.2)
-
+        h += RECIPE.rough_extra_m[0] * _value_noise(r, 0.5) + RECIPE.rough_extra_m[1] * _value_noise(r, 0.2)
+        gain = RECIPE.rough_patch_gain
+    _add_patches(h, X, Y, patches, pr, gain)
     for cx, cy, r, hh in small + rocks:  # spherical-ish caps
         sy, sx = _window(cx, cy, r)
         d2 = ((X[sy, sx] - cx) ** 2 + (Y[sy, sx] - cy) ** 2) / (r * r)
@@ -240,7 +385,13 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
         sy, sx = _window(cx, cy, r + CLEARANCE_CAP_M)
         d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) - r
         np.minimum(clear[sy, sx], d, out=clear[sy, sx])
-    return _assemble(name, seed, h, clear, rocks, holes, walls, covered)
+    return _assemble(name, seed, h, clear, rocks, holes, walls, covered, patches)
+
+
+def _small_rock(rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """A climbable rock (x, y, radius, height), heightmap only."""
+    x, y = rng.uniform(0.0, ARENA_SIZE_M, 2)
+    return (float(x), float(y), rng.uniform(*RECIPE.small_rock_radius_m), rng.uniform(*RECIPE.small_rock_height_m))
 
 
 def _assemble(
@@ -252,6 +403,7 @@ def _assemble(
     holes: list,
     walls: list,
     covered: Iterable[tuple[int, int]],
+    patches: Iterable[tuple[float, ...]] = (),
 ) -> Terrain:
     """The :class:`Terrain` of a generated or hand-built arena (arrays in their stored dtypes and shapes)."""
     squares = np.zeros((GRID_SQUARES, GRID_SQUARES), dtype=bool)
@@ -266,6 +418,7 @@ def _assemble(
         holes=np.array(holes, dtype=np.float64).reshape(-1, 3),
         walls=np.array(walls, dtype=np.float64).reshape(-1, 5),
         obstacle_squares=squares,
+        rough_patches=np.array(list(patches), dtype=np.float64).reshape(-1, 4),
     )
 
 

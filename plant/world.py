@@ -34,8 +34,9 @@ the number of calls, not by their size.
 Fitness (paper eq. 2): per cycle ``Sp * St`` with ``Sp = clip(forward speed / VMAX, 0, 1)``
 and ``St = clip(1 - |wheel angle| / 30 deg, 0, 1)``, added while the rover is alive at the
 end of the cycle; per-trial fitness = sum / S (S = the trial's planned cycles), so
-F = mean over trials. Exploration (eq. 3): 3 m squares visited by the rover centre /
-(400 - the terrain's obstacle squares).
+F = mean over trials. Exploration (eq. 3): the 3 m squares the rover's footprint (2.9 x 2.7 m)
+touched, obstacle squares left out, / (400 - the terrain's obstacle squares); the centre-point
+figure (squares under the rover's centre) beside it.
 """
 
 from __future__ import annotations
@@ -102,10 +103,12 @@ class TrialResults:
 
     fitness: np.ndarray  #: (N,) sum of Sp * St over alive cycles / S
     termination: np.ndarray  #: (N,) int8 codes, ``plant.TERMINATION_NAMES``
-    exploration: np.ndarray  #: (N,) eq. 3 fraction
+    exploration: np.ndarray  #: (N,) eq. 3 fraction: squares the footprint touched (obstacle squares left out)
+    exploration_centre: np.ndarray  #: (N,) the same with the square under the rover's centre only
     final_pose: np.ndarray  #: (N, 3) x, y, heading
     cycles_run: np.ndarray  #: (N,) cycles stepped until termination or the end
-    visited: np.ndarray  #: (N, 400) bool exploration squares (ix * 20 + iy)
+    visited: np.ndarray  #: (N, 400) bool exploration squares the footprint touched (ix * 20 + iy)
+    visited_centre: np.ndarray  #: (N, 400) bool exploration squares under the centre
 
 
 class BatchPlant:
@@ -149,13 +152,16 @@ class BatchPlant:
         self.termination = np.zeros(n, dtype=np.int8)
         self.cycles_run = np.zeros(n, dtype=np.int32)
         self.fitness_sum = np.zeros(n)
-        self.visited = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)
+        self.visited = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)  #: squares the footprint touched
+        self.visited_centre = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)  #: squares under the centre
+        self._obstacle_flat = np.ascontiguousarray(terrain.obstacle_squares.reshape(-1))
         self.cycle = 0
         self._crashed = np.zeros(n, dtype=bool)
         self._heights_flat = terrain.heights_flat
         self._clear_flat = terrain.obstacle_clearance.reshape(-1)
         self._d_abs, self._d_min, self._tan_d = np.zeros(n), np.zeros(n), np.zeros(n)  # steering scratch
         self.wheel_ground = np.zeros((n, N_WHEELS))
+        self.wheel_low = np.zeros((n, N_WHEELS))  #: lowest terrain across each wheel's width (the hole test)
         k = min(n, SENSE_CHUNK)
         self._ray_scratch = (
             np.empty(k),
@@ -168,7 +174,7 @@ class BatchPlant:
         self._live_rows = np.arange(n, dtype=np.int64)  #: the live rovers: the per-cycle passes run over these only
         self._build_space(poses)
         self._update_suspension()
-        visit_all(self._xy, self.visited)
+        visit_all(self._xy, self._cs, self._obstacle_flat, self.visited, self.visited_centre)
 
     # --- pymunk ---------------------------------------------------------------------------
     def _build_space(self, poses: np.ndarray) -> None:
@@ -325,18 +331,30 @@ class BatchPlant:
         self.cycle += 1
         self._update_suspension()
         self._terminate(live)
-        account(self.forward, self.delta, self._xy, live, self.done, self.fitness_sum, self.cycles_run, self.visited)
+        account(
+            self.forward,
+            self.delta,
+            self._xy,
+            self._cs,
+            live,
+            self.done,
+            self.fitness_sum,
+            self.cycles_run,
+            self._obstacle_flat,
+            self.visited,
+            self.visited_centre,
+        )
 
     def _update_suspension(self) -> None:
         """Rocker-bogie from the terrain under the wheels (terminated rovers keep their wheel heights and state)."""
         rows = self._live_rows
-        wheel_heights(self._heights_flat, self._xy, self._cs, rows, self.wheel_ground)
+        wheel_heights(self._heights_flat, self._xy, self._cs, rows, self.wheel_ground, self.wheel_low)
         if rows.size == self.n:
-            sus = solve(self.wheel_ground)
+            sus = solve(self.wheel_ground, self.wheel_low)
             self.z_body, self.pitch, self.roll = sus.z_body, sus.pitch, sus.roll
             self.over_hole, self.over_limit = sus.over_hole, sus.over_limit
             return
-        sus = solve(self.wheel_ground[rows])
+        sus = solve(self.wheel_ground[rows], self.wheel_low[rows])
         self.z_body[rows], self.pitch[rows], self.roll[rows] = sus.z_body, sus.pitch, sus.roll
         self.over_hole = np.zeros(self.n, dtype=bool)
         self.over_limit = np.zeros(self.n, dtype=bool)
@@ -374,7 +392,9 @@ class BatchPlant:
             fitness=self.fitness_sum / max(1, self.cycles_planned),
             termination=self.termination.copy(),
             exploration=self.visited.sum(axis=1) / free,
+            exploration_centre=self.visited_centre.sum(axis=1) / free,
             final_pose=self.pose,
             cycles_run=self.cycles_run.copy(),
             visited=self.visited.copy(),
+            visited_centre=self.visited_centre.copy(),
         )

@@ -15,9 +15,9 @@ from plant import clip
 from plant import noise as pnoise
 from plant.evaluate import get_terrain
 from plant.kernels import COS_AZ, DOWN_RAD, RAY_STEP_M, SIN_AZ, U_CELLS_F32, U_F32, ground_counts, wheel_heights
-from plant.rover import GROUND_NOISE_SIGMA, MAST_HEIGHT_M, MAST_X_M, WHEEL_XY
+from plant.rover import GROUND_NOISE_SIGMA, MAST_HEIGHT_M, MAST_X_M, WHEEL_WIDTH_M, WHEEL_XY
 from plant.sensors import (
-    D_MAX_M,
+    D_REACH_M,
     LATERAL_DISK_M,
     LATERAL_POINTS_XY,
     LATERAL_REACH_M,
@@ -60,7 +60,7 @@ def ref_ground_ranges(terrain, xy, cs, z_body, pitch, roll):
     frac = np.divide(g0, denom, out=np.zeros(m), where=after & (denom > 0)) * RAY_STEP_M
     u_hit = U_F32.astype(np.float64)[prev] + frac
     slant = u_hit.reshape(n, 12) / np.cos(down)
-    return slant, hit.reshape(n, 12) & (slant <= D_MAX_M)
+    return slant, hit.reshape(n, 12) & (slant <= D_REACH_M)
 
 
 def ref_lateral(terrain, xy, cs):
@@ -128,11 +128,15 @@ def test_lateral_bits_equal_the_numpy_disks(n):
 def test_wheel_heights_equal_the_bilinear_numpy_pass():
     terr = get_terrain("rough")
     xy, cs, *_ = _poses(2000, 3)
-    out = np.zeros((2000, 6))
-    wheel_heights(terr.heights_flat, xy, cs, np.arange(2000), out)
+    out, low = np.zeros((2000, 6)), np.zeros((2000, 6))
+    wheel_heights(terr.heights_flat, xy, cs, np.arange(2000), out, low)
     w = xy[:, :, None] + cs[:, :, None] * WHEEL_XY[:, 0]
     w += cs[::-1, :, None] * np.stack([-WHEEL_XY[:, 1], WHEEL_XY[:, 1]])[:, None, :]
     assert out.tobytes() == terr.height_at_xy(w).tobytes()
+    across = cs[::-1, :, None] * np.array([-1.0, 1.0])[:, None, None]  # the body's y axis: (-sin, cos)
+    edges = [terr.height_at_xy(w + e * across) for e in (-WHEEL_WIDTH_M / 2, WHEEL_WIDTH_M / 2)]
+    np.testing.assert_allclose(low, np.minimum(out, np.minimum(*edges)), rtol=0, atol=1e-12)
+    assert (low <= out).all() and (low < out).any()
 
 
 def test_noise_kernel_equals_the_numpy_hash():

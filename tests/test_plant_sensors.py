@@ -67,7 +67,7 @@ def test_rock_seen_at_any_heading():
 
 
 def test_hole_ahead_gives_no_return():
-    hole = flat_terrain(holes=[(X0 + 3.5, Y0, 2.0)])
+    hole = flat_terrain(holes=[(X0 + 4.0, Y0, 1.6)])
     _slant, ret = _rays(hole)
     assert not ret[0, 4:8].any()
     counts = _plant(hole).sense().ground[0]
