@@ -1,6 +1,7 @@
 """The world: arena and terrain, rover motion (pymunk), rocker-bogie, IR sensors, fitness.
 
-Modules: ``terrain`` (arenas), ``rover`` (geometry and parameters), ``words`` (integer words
+Modules: ``terrain`` (the terrain type, sampling, hand-built scenes), ``arena`` (the named
+arenas: recipe and generator), ``rover`` (geometry and parameters), ``words`` (integer words
 <-> physical units), ``sensors`` (ground rays, lateral cones), ``suspension`` (analytic
 rocker-bogie), ``motion`` (actuators, steering kinematics), ``noise`` (per-trial randomness),
 ``world`` (``BatchPlant``: N rovers in one pymunk Space), ``evaluate`` (the fast path),
@@ -43,7 +44,7 @@ except ImportError:  # pragma: no cover - a numpy that moved it: same values, tw
         return np.minimum(np.maximum(a, lo, out=out), hi, out=out)
 
 
-#: the paper's three terrains (``plant.terrain`` builds them)
+#: the paper's three terrains (``plant.arena`` builds them)
 TERRAIN_NAMES = ("original", "rough", "obstacles")
 
 

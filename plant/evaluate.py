@@ -20,7 +20,8 @@ import numpy as np
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
 from firmware_model.spec import N_GENES
 from plant import TERMINATION_CODES, TERMINATION_NAMES
-from plant.terrain import ARENA_SEED, Terrain, load_terrain
+from plant.arena import load_terrain
+from plant.terrain import ARENA_SEED, Terrain
 from plant.world import BatchPlant, TrialResults
 
 DEFAULT_MAX_BATCH = 4000

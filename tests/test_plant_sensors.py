@@ -8,8 +8,9 @@ import pytest
 from support import ground_ranges, lateral_bits
 
 from firmware_model.spec import ADC_MAX
+from plant.arena import load_terrain
 from plant.sensors import D_MAX_M, reading_at
-from plant.terrain import CELL_M, N_NODES, ORIGIN_M, flat_terrain, load_terrain
+from plant.terrain import CELL_M, N_NODES, ORIGIN_M, flat_terrain
 from plant.world import BatchPlant
 
 N = 4
