@@ -1,10 +1,10 @@
 """Golden digests of the plant: every output bit of ``evaluate`` and of per-cycle sensing stays as it was.
 
-The digests were generated once from the plant as committed before any speed work
-(commit 44e53cf) and hard-coded here, so a change that alters a single bit of a fitness,
+The digests were generated once from the plant as committed after issue 12 (the paper's
+world: a physics change on purpose) and hard-coded here, so a change that alters a single bit of a fitness,
 a final pose, a termination, a sensor word or the live rovers' float state fails. A
-10-run evolution ran on that plant: its genomes and results stay valid only while this
-holds. Regenerate (only for an intended physics change) with
+10-run evolution ran on that plant (``docs/runs``): its genomes and results stay valid only while
+this holds. Regenerate (only for an intended physics change) with
 ``.venv/bin/python tests/test_plant_golden.py``. The digests pin this project's environment
 (numpy 2.4.6; one table per machine class, :func:`cpu_class`: numpy's sin/cos/tan/arctan2 differ in the last bit
 between AVX-512 and other x86-64 CPUs, which moves every digest at once).
@@ -123,6 +123,7 @@ def trace_digest(terrain: str, n: int, seed: int, cycles: int = 150) -> str:
         ):
             h.update(np.ascontiguousarray(getattr(plant, name)[live], dtype=np.float64).tobytes())
         h.update(plant.done.tobytes() + plant.termination.tobytes() + plant.visited.tobytes())
+        h.update(plant.visited_centre.tobytes() + plant.wheel_low[live].tobytes())
         plant.step(controller_step_batch(w, g, prepared))
     return h.hexdigest()
 
@@ -138,48 +139,40 @@ def cpu_class() -> str:
     return "x86-64-avx512" if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags else "baseline"
 
 
-#: per machine class: both tables generated from the unmodified plant (commit 44e53cf on an AVX-512 box;
-#: commit 2e49008 -- bit-identical to it there -- on an AMD EPYC without AVX-512)
-GOLDEN = {
-    "x86-64-avx512": (
-        {
-            ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
-            ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
-            ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
-            ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
-            ("obstacles", 3): "61e7bbfe90e9e3d2bc054faa61451426080b5873e4854179b2f4b9ddec3cd9f7",
-            ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
-        },
-        {
-            ("original", 1, 5): "ff54bab9813ca2461f133d1256eed693c2168a2c9316e80f98462a521f9440ac",
-            ("rough", 1, 2): "3eec4797fc23aa3d8e4d93b164bfc3ede4a97fc3979de4c49f921b1fe0ebacc8",
-            ("obstacles", 7, 4): "9353f685e6d27f3f58adb20611d415ebdfa0304441b1a6fbdffc1b9124fc6ccf",
-            ("original", 7, 9): "a3026851771b623aa197bb39a861cdc81729e35e9adffb8d084590fe76512bac",
-            ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
-        },
-    ),
+#: per machine class, generated once from the issue-12 plant (the paper's world; commit after a8821cf) with
+#: ``.venv/bin/python tests/test_plant_golden.py``. The earlier tables (commit 44e53cf's plant on an AVX-512 box,
+#: 2e49008 on an AMD EPYC) are in git history; no AVX-512 machine has generated this plant's table yet.
+GOLDEN: dict[str, tuple[dict, dict] | None] = {
+    "x86-64-avx512": None,
     "baseline": (
         {
-            ("original", 3): "1259a0cd9eac61f252ab3c6aba6640fdc40e0745ba1a4ab50aeb79df97167a5a",
-            ("original", 11): "bcb7d1031cad002077a12796a6bca6bd3e60e2c06012954093c1f018f09ff6e9",
-            ("rough", 3): "95218b6c98e8ed203e4ca80f7128274f3d9fd4edf15a7608e158cfaa334e4fae",
-            ("rough", 11): "9697b0fa73454c63abc70d2dc1e677cdf309dd020f76855ffdfea0ee9d59b1c4",
-            ("obstacles", 3): "8a756f46a17f07a3f3dd25a96cf459fce6f6d601158293dd27330315036673b5",
-            ("obstacles", 11): "f26d36a1dab3d9723f525330a288c02aa5d6e974f7c77444bcf382c1e8353e36",
+            ("original", 3): "b8fe77dbad0c0b3a80933282523d00b331912e2fca936dbab2695cf2778ce6d1",
+            ("original", 11): "a60a38cdf71d85029a71e08f90312eb31c3a81728af6d67f2b4c4b6ed9121bbd",
+            ("rough", 3): "3403579e8e74f773491550abb0921d585edb996c7123eb53c6df3a0ad400f975",
+            ("rough", 11): "02a7cbe8b51918e2bdd3fb5d838b3443e65ed598bec3858e3e3f737a12ef4022",
+            ("obstacles", 3): "c745bd3526e775872a9495e85203fa669b62b591692171febee9781db8e04343",
+            ("obstacles", 11): "58373ee722786495778fd035c900feba0e76c51958f63bbacd5ab5fd312d4bb5",
         },
         {
-            ("original", 1, 5): "be0ca151e1f04ffcdc915a20626bf6ab04c15c14a69cc43461612a95e1bdf419",
-            ("rough", 1, 2): "c2f1bf05a54ab89c46c0d238a305960a6b907da1c9924fbe06efd2180e84990c",
-            ("obstacles", 7, 4): "a889f8efa16033e5122c4460107fc0f0998cd860e6dfced2b13bf5a3ff4b155f",
-            ("original", 7, 9): "d8c6d7b0c1aa70e448bcba33c7195da64c73f5284368969cc64e624170c9795d",
-            ("scene", 7, 1): "a7da0b7591de0d5dfdf251b2b54a12e8532828524a8d578b41f9823c76ed5158",
+            ("original", 1, 5): "229fdebacc2fd261a8512712c9110f376d3cfa3ecbe5d20be120792fbc886c7a",
+            ("rough", 1, 2): "86d256e4356dda85cda04b39fc2945e7a865188f9de8a4e9d2119fbdbc6e481c",
+            ("obstacles", 7, 4): "95b9ec0979a31d690e464008e4c96855facf79ff7bb79d41e9e0aed15eba17fe",
+            ("original", 7, 9): "adf0e59c4202708a49583cb7398fda439743e96884f6fc612a2a7daba7761642",
+            ("scene", 7, 1): "3a3aa8b6bbe43c35726157280a5607aef84acb1436a4d4cbc7891baeef2e57e0",
         },
     ),
 }
-EVAL_GOLDEN, TRACE_GOLDEN = GOLDEN[cpu_class()]
+_TABLES = GOLDEN[cpu_class()]
+EVAL_GOLDEN, TRACE_GOLDEN = _TABLES if _TABLES is not None else ({}, {})
+needs_table = pytest.mark.skipif(
+    _TABLES is None,
+    reason=f"no golden digests for machine class {cpu_class()!r} yet: generate them on one "
+    "(python tests/test_plant_golden.py) and add the table",
+)
 TRACE_CASES = [("original", 1, 5), ("rough", 1, 2), ("obstacles", 7, 4), ("original", 7, 9), ("scene", 7, 1)]
 
 
+@needs_table
 @pytest.mark.parametrize("terrain", TERRAIN_NAMES)
 @pytest.mark.parametrize("seed", SEEDS)
 def test_evaluate_is_bit_identical_to_the_golden_run(terrain, seed):
@@ -204,6 +197,7 @@ def test_golden_runs_exercise_every_termination_cause():
     assert plant.termination[:4].tolist() == [3, 1, 2, 1] and lateral > 0
 
 
+@needs_table
 @pytest.mark.parametrize(("terrain", "n", "seed"), TRACE_CASES)
 def test_sensing_trace_is_bit_identical_to_the_golden_run(terrain, n, seed):
     assert trace_digest(terrain, n, seed) == TRACE_GOLDEN[terrain, n, seed]
