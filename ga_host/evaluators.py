@@ -1,9 +1,9 @@
 """Evaluators: where a batch of genomes is run -- in this process, a local process pool, or a Dask cluster.
 
 Every evaluator has the fast path's signature,
-``evaluate(genomes_q14 (G, 43) int16, terrain, trials, cycles, seed) -> EvalResult``, and
-returns the same bytes whichever it is: the plant guarantees that trial ``i`` of seed ``S``
-is the same trial for every genome, batch size and process, so splitting a generation's
+``evaluate(genomes_q14 (G, 43) int16, terrain, trials, cycles, seed, *, arena_seed=ARENA_SEED) -> EvalResult``,
+and returns the same bytes whichever it is: the plant guarantees that trial ``i`` of seed ``S`` in
+arena ``arena_seed`` is the same trial for every genome, batch size and process, so splitting a generation's
 genomes into chunks and running the chunks anywhere cannot change a result.
 
 Chunks are strided (genome ``k`` goes to chunk ``k % n``), which spreads the offspring
@@ -29,9 +29,11 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
+
+from plant.terrain import ARENA_SEED  # numpy only: the plant's heavy modules load where trials run
 
 if TYPE_CHECKING:  # plant.evaluate imports pymunk: workers import it when they run
     from plant.evaluate import EvalResult
@@ -40,8 +42,18 @@ if TYPE_CHECKING:  # plant.evaluate imports pymunk: workers import it when they 
 class Evaluator(Protocol):
     """Runs genomes on the plant: the interface every evaluator implements."""
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
-        """(G, 43) int16 genomes -> the plant's ``EvalResult`` with per-genome rows in input order."""
+    def evaluate(
+        self,
+        genomes_q14: np.ndarray,
+        terrain: str,
+        trials: int,
+        cycles: int,
+        seed: int,
+        *,
+        arena_seed: int = ARENA_SEED,
+    ) -> EvalResult:
+        """(G, 43) int16 genomes -> the plant's ``EvalResult`` with per-genome rows in input order
+        (``arena_seed``: which arena of the named terrain; default its fixed arena)."""
         ...
 
     def close(self) -> None:
@@ -49,11 +61,14 @@ class Evaluator(Protocol):
         ...
 
 
-def evaluate_chunk(genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
+def evaluate_chunk(
+    genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int, arena_seed: int = ARENA_SEED
+) -> EvalResult:
     """The unit of work sent to a worker (a module-level function so it pickles by name)."""
     from plant.evaluate import evaluate
 
-    return evaluate(np.ascontiguousarray(genomes_q14, dtype=np.int16), terrain, trials, cycles, seed)
+    g = np.ascontiguousarray(genomes_q14, dtype=np.int16)
+    return evaluate(g, terrain, trials, cycles, seed, arena_seed=arena_seed)
 
 
 def die_with(pid: int) -> None:
@@ -80,9 +95,18 @@ def die_with(pid: int) -> None:
     threading.Thread(target=watch, name=f"die-with-{pid}", daemon=True).start()
 
 
-def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False, owner_pid: int | None = None) -> None:
-    """Worker initializer: die with ``owner_pid`` (:func:`die_with`), import the plant and build the terrains
-    once per process, not per chunk.
+#: the arenas a worker builds before its first chunk: terrain names (their fixed arena) or (name, arena seed)
+WarmTerrains = tuple[str | tuple[str, int], ...]
+
+
+def terrain_arenas(terrains: tuple[str, ...], arena_seeds: tuple[int, ...] = (ARENA_SEED,)) -> WarmTerrains:
+    """Every (terrain, arena seed) pair of ``terrains`` x ``arena_seeds`` (the ``terrains`` option of an evaluator)."""
+    return tuple((t, a) for a in arena_seeds for t in terrains)
+
+
+def warm_worker(terrains: WarmTerrains, ignore_sigint: bool = False, owner_pid: int | None = None) -> None:
+    """Worker initializer: die with ``owner_pid`` (:func:`die_with`), import the plant and build the arenas
+    (a name: its fixed arena; a (name, arena seed) pair: that arena) once per process, not per chunk.
 
     Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
     alone handles it (shuts the pool down, exits 130) -- no traceback per worker.
@@ -96,7 +120,8 @@ def warm_worker(terrains: tuple[str, ...], ignore_sigint: bool = False, owner_pi
     from plant.evaluate import compile_kernels, prepare_terrain  # cached per process
 
     for t in terrains:
-        prepare_terrain(t)
+        name, arena = (t, ARENA_SEED) if isinstance(t, str) else t
+        prepare_terrain(name, arena)
     compile_kernels()  # loaded from numba's disk cache (a pool's parent compiled them first)
 
 
@@ -119,21 +144,37 @@ def merge_results(parts: list[EvalResult], index_sets: list[np.ndarray], n_items
     return type(first)(**merged)
 
 
-#: one evaluation: (genomes_q14, terrain, trials, cycles, seed)
-Job = tuple[np.ndarray, str, int, int, int]
+class Job(NamedTuple):
+    """One evaluation (a plain 5-tuple without the arena seed means the terrain's fixed arena)."""
+
+    genomes_q14: np.ndarray
+    terrain: str
+    trials: int
+    cycles: int
+    seed: int
+    arena_seed: int = ARENA_SEED
+
+    def run(self, evaluator: Evaluator) -> EvalResult:
+        """This job on ``evaluator`` (its ``evaluate``)."""
+        g, t, n, c, s, a = self
+        return evaluator.evaluate(g, t, n, c, s, arena_seed=a)
+
+
+#: what callers may pass as a job: a :class:`Job` or the plain tuple (5 or 6 items)
+JobLike = Job | tuple[Any, ...]
 
 
 def _run_jobs(
-    jobs: list[Job], n_chunks: int, submit: Callable[..., Any], gather: Callable[[list[Any]], list[Any]]
+    jobs: list[JobLike], n_chunks: int, submit: Callable[..., Any], gather: Callable[[list[Any]], list[Any]]
 ) -> list[EvalResult]:
     """Split every job in strided chunks, submit them all, gather, and reassemble each job's result."""
     plan: list[tuple[int, list[np.ndarray], int]] = []
     futures: list[Any] = []  #: whatever the executor returns (concurrent or Dask futures)
-    for genomes, terrain, trials, cycles, seed in jobs:
+    for genomes, terrain, trials, cycles, seed, arena_seed in (Job(*j) for j in jobs):
         g = np.asarray(genomes, dtype=np.int16)
         index_sets = split_strided(len(g), n_chunks)
         plan.append((len(g), index_sets, len(futures)))
-        futures += [submit(g[idx], terrain, trials, cycles, seed) for idx in index_sets]
+        futures += [submit(g[idx], terrain, trials, cycles, seed, arena_seed) for idx in index_sets]
     parts = gather(futures)
     return [merge_results(parts[start : start + len(idx)], idx, n) for n, idx, start in plan]
 
@@ -142,7 +183,7 @@ def _run_jobs(
 PartsProgress = Callable[[int, int], None]
 
 
-def evaluate_many(evaluator: Evaluator, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
+def evaluate_many(evaluator: Evaluator, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
     """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another.
 
     ``progress(done, total)``: after each chunk (pool, Dask) or each job (other evaluators)."""
@@ -151,7 +192,7 @@ def evaluate_many(evaluator: Evaluator, jobs: list[Job], progress: PartsProgress
         return many(jobs, progress) if progress is not None else many(jobs)
     out = []
     for i, job in enumerate(jobs):
-        out.append(evaluator.evaluate(*job))
+        out.append(Job(*job).run(evaluator))
         if progress is not None:
             progress(i + 1, len(jobs))
     return out
@@ -170,8 +211,17 @@ class InProcessEvaluator:
 
     name = "in-process"
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
-        return evaluate_chunk(genomes_q14, terrain, trials, cycles, seed)
+    def evaluate(
+        self,
+        genomes_q14: np.ndarray,
+        terrain: str,
+        trials: int,
+        cycles: int,
+        seed: int,
+        *,
+        arena_seed: int = ARENA_SEED,
+    ) -> EvalResult:
+        return evaluate_chunk(genomes_q14, terrain, trials, cycles, seed, arena_seed)
 
     def close(self) -> None:
         pass
@@ -188,7 +238,26 @@ def _pool_context(start_method: str | None = None) -> multiprocessing.context.Ba
 SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-class PoolEvaluator:
+class _ManyJobs:
+    """An evaluator whose ``evaluate`` is one job of its ``evaluate_many`` (pool, Dask)."""
+
+    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
+        raise NotImplementedError
+
+    def evaluate(
+        self,
+        genomes_q14: np.ndarray,
+        terrain: str,
+        trials: int,
+        cycles: int,
+        seed: int,
+        *,
+        arena_seed: int = ARENA_SEED,
+    ) -> EvalResult:
+        return self.evaluate_many([Job(genomes_q14, terrain, trials, cycles, seed, arena_seed)])[0]
+
+
+class PoolEvaluator(_ManyJobs):
     """A persistent pool of ``workers`` local processes; each generation is split in ``workers`` chunks.
 
     Workers start with one BLAS thread each (``SINGLE_THREAD_ENV`` set in this process's
@@ -197,7 +266,7 @@ class PoolEvaluator:
 
     name = "process-pool"
 
-    def __init__(self, workers: int, terrains: tuple[str, ...] = (), start_method: str | None = None) -> None:
+    def __init__(self, workers: int, terrains: WarmTerrains = (), start_method: str | None = None) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers = workers
@@ -213,10 +282,7 @@ class PoolEvaluator:
             initargs=(tuple(terrains), True, os.getpid()),
         )
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
-        return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
-
-    def evaluate_many(self, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
+    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
         """Several evaluations at once: all their chunks queue on the pool together (no idle tail between)."""
         from concurrent.futures import as_completed
 
@@ -234,12 +300,12 @@ class PoolEvaluator:
 CONNECT_TIMEOUT_S = 10
 
 
-class DaskEvaluator:
+class DaskEvaluator(_ManyJobs):
     """Sends the same chunks to a ``dask.distributed`` scheduler at ``address`` (one chunk per worker thread)."""
 
     name = "dask"
 
-    def __init__(self, address: str, chunks: int | None = None, terrains: tuple[str, ...] = ()) -> None:
+    def __init__(self, address: str, chunks: int | None = None, terrains: WarmTerrains = ()) -> None:
         from distributed import Client
 
         self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
@@ -253,10 +319,7 @@ class DaskEvaluator:
         threads = sum(self._client.nthreads().values())
         return max(1, threads)
 
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
-        return self.evaluate_many([(genomes_q14, terrain, trials, cycles, seed)])[0]
-
-    def evaluate_many(self, jobs: list[Job], progress: PartsProgress | None = None) -> list[EvalResult]:
+    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
         """Several evaluations at once: all their chunks go to the cluster together."""
         from distributed import as_completed
 
@@ -286,7 +349,8 @@ _discovered = False
 def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
     """Make ``--evaluator NAME`` available; ``factory(**options)`` builds the evaluator.
 
-    Options passed by the CLI: ``workers``, ``scheduler``, ``terrains`` and ``bus`` (a bus
+    Options passed by the CLI: ``workers``, ``scheduler``, ``terrains`` (the arenas to warm: names or
+    (name, arena seed) pairs, see :func:`terrain_arenas`) and ``bus`` (a bus
     spec, for evaluators that run over CAN); a factory takes what it needs and ignores the rest.
     """
     _FACTORIES[name] = factory
@@ -321,7 +385,7 @@ def evaluator_names() -> tuple[str, ...]:
 
 
 def _fast_factory(
-    workers: int = 1, scheduler: str | None = None, terrains: tuple[str, ...] = (), bus: str | None = None, **_: object
+    workers: int = 1, scheduler: str | None = None, terrains: WarmTerrains = (), bus: str | None = None, **_: object
 ) -> Evaluator:
     if bus is not None:
         raise ValueError("--bus is for an evaluator that runs over CAN (e.g. --evaluator hil), not the fast path")

@@ -21,7 +21,8 @@ Isolation (:mod:`hil.isolation`): a ``socketcand`` spec without a channel gets a
 bench's own; on any channel the bench refuses to start when another ECU already sends there.
 
 Results come back as the fast path's :class:`plant.evaluate.EvalResult`, so
-``rover hil`` prints the same JSON as ``rover eval`` (:func:`plant.evaluate.run_json`).
+``rover hil`` prints the same JSON as ``rover eval`` (:func:`plant.evaluate.run_json`). The GA's
+evaluator over a bench is :class:`ga_host.evaluator_hil.HilEvaluator`.
 """
 
 from __future__ import annotations
@@ -357,41 +358,10 @@ def run_hil(
     return HilRun(result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign)
 
 
-class HilEvaluator:
-    """The GA's ``--evaluator hil --bus SPEC``: every genome uploaded by UDS and run on the bench, one by one.
-
-    The bench (broker, firmware) stays up across calls; the plant runs in this process.
-    Same signature and result type as the fast path's evaluators.
-    """
-
-    name = "hil"
-
-    def __init__(self, bus: str = "virtual:hil", trace: str | Path | None = None) -> None:
-        self._bench = HilBench(bus, trace=trace)
-        self._started = False
-
-    def evaluate(self, genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int) -> EvalResult:
-        if not self._started:
-            self._bench.__enter__()
-            self._started = True
-        spec = TrialSpec(terrain, trials, cycles, seed)
-        rows = []
-        for g in np.asarray(genomes_q14, dtype=np.int16):
-            self._bench.upload(genome.pack(g), reset_first=True)
-            rows.append(self._bench.run_plant(spec).result)
-        return EvalResult.concat(rows)
-
-    def close(self) -> None:
-        if self._started:
-            self._bench.close()
-            self._started = False
-
-
 __all__ = [
     "EcuReadout",
     "HilBench",
     "HilError",
-    "HilEvaluator",
     "HilRun",
     "resolve_spec",
     "run_hil",

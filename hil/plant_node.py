@@ -1,7 +1,7 @@
 """The plant as a node on a CAN bus: N = 1 rover of the fast path's plant, closed through the ECU.
 
-Trials run one after the other, trial ``i`` of seed ``S`` exactly as ``rover eval``
-runs it (a :class:`plant.world.BatchPlant` holding that one trial). Per cycle:
+Trials run one after the other, trial ``i`` of seed ``S`` in arena ``arena_seed`` exactly as
+``rover eval`` runs it (a :class:`plant.world.BatchPlant` holding that one trial, on the same arena). Per cycle:
 
 1. ``sense()`` -> the four E2E-protected sensor frames of cycle k (``bus.messages``), sent;
 2. wait for the ``MOTOR_CMD`` answering cycle k (E2E-checked; commands for other cycles
@@ -56,7 +56,7 @@ from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from hil.plant_run import PlantFaults, PlantRun
-from plant.evaluate import EvalResult, TrialSpec, compile_kernels, get_terrain
+from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels, get_terrain
 from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
@@ -96,6 +96,7 @@ class PlantNode:
         start_cycle: int = 0,
         trial_indices: list[int] | None = None,
         stop: threading.Event | None = None,
+        arena_seed: int = ARENA_SEED,
     ) -> None:
         if trials < 1 or cycles < 1:
             raise ValueError("trials and cycles must be >= 1")
@@ -104,7 +105,7 @@ class PlantNode:
         if not (0.0 <= drop_rate <= 1.0 and 0.0 <= corrupt_rate <= 1.0 and drop_rate + corrupt_rate <= 1.0):
             raise ValueError("drop and corrupt rates must be in [0, 1] and sum to at most 1")
         self.bus = bus
-        self.terrain = get_terrain(terrain)
+        self.terrain = get_terrain(terrain, arena_seed)
         self.seed, self.cycles, self.realtime = seed, cycles, realtime
         self.trial_indices = list(range(trials)) if trial_indices is None else list(trial_indices)
         self.timeout_s, self.startup_timeout_s = timeout_s, startup_timeout_s
@@ -138,7 +139,16 @@ class PlantNode:
     def from_spec(cls, bus: can.BusABC, spec: TrialSpec, *, start_cycle: int = 0, **options: Any) -> PlantNode:
         """The node running the trials of ``spec`` (options: :class:`hil.plant_run.PlantOptions` and
         ``startup_timeout_s``)."""
-        return cls(bus, spec.terrain, spec.seed, spec.trials, spec.cycles, start_cycle=start_cycle, **options)
+        return cls(
+            bus,
+            spec.terrain,
+            spec.seed,
+            spec.trials,
+            spec.cycles,
+            start_cycle=start_cycle,
+            arena_seed=spec.arena_seed,
+            **options,
+        )
 
     # --- receiving --------------------------------------------------------------------------
     def _handle(self, msg: can.Message, now: float) -> tuple[int, int, int] | None:
@@ -332,7 +342,7 @@ class PlantNode:
         compile_kernels()  # before the ECU's clock starts: a first run compiles (later ones load) the kernels
         self.wait_for_ecu()
         n = len(self.trial_indices)
-        fit, expl, run = np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)
+        fit, expl, centre, run = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)
         term, pose = np.zeros(n, dtype=np.int8), np.zeros((n, 3))
         latencies: list[float] = []
         total = 0
@@ -341,10 +351,11 @@ class PlantNode:
             plant, cycles_run = self._run_trial(trial, latencies)
             total += cycles_run
             r = plant.results()
-            fit[j], term[j], expl[j], pose[j], run[j] = (
+            fit[j], term[j], expl[j], centre[j], pose[j], run[j] = (
                 r.fitness[0],
                 r.termination[0],
                 r.exploration[0],
+                r.exploration_centre[0],
                 r.final_pose[0],
                 r.cycles_run[0],
             )
@@ -356,6 +367,7 @@ class PlantNode:
             fitness=fit[None],
             termination=term[None],
             exploration=expl[None],
+            exploration_centre=centre[None],
             final_pose=pose[None],
             cycles_run=run[None],
         )

@@ -1,10 +1,11 @@
 """The fast evaluation path: G genomes x T trials as one plant batch + the firmware's batch controller.
 
-``evaluate(genomes_q14, terrain, trials, cycles, seed)`` runs rover ``g * T + t`` = genome g on
-trial t (trial t of seed S: the same start pose and noise for every genome, batch size and
-process) and loops ``sense -> controller_step_batch -> step`` until every rover is done or
-``cycles`` have run. ``max_batch`` splits the rovers into several plants (same results, bit for
-bit: nothing couples rovers). The genomes are the integer images a rover would run
+``evaluate(genomes_q14, terrain, trials, cycles, seed, arena_seed=ARENA_SEED)`` runs rover ``g * T + t``
+= genome g on trial t (trial t of seed S: the same start pose and noise for every genome, batch size
+and process) in arena ``arena_seed`` of the named terrain (default: the terrain's fixed arena), and
+loops ``sense -> controller_step_batch -> step`` until every rover is done or ``cycles`` have run.
+``max_batch`` splits the rovers into several plants (same results, bit for bit: nothing couples
+rovers). The genomes are the integer images a rover would run
 (``firmware_model.genome.quantize`` output).
 """
 
@@ -38,15 +39,17 @@ class TrialSpec:
     trials: int
     cycles: int
     seed: int
+    arena_seed: int = ARENA_SEED  #: which arena of the named terrain (default: its fixed arena)
 
     def to_json(self) -> dict[str, JsonValue]:
         """The keys ``rover eval``, ``rover hil`` and ``rover plant run`` print around the results."""
         return {
             "terrain": self.terrain,
+            "arena_seed": self.arena_seed,
             "seed": self.seed,
             "cycles": self.cycles,
             "n_trials": self.trials,
-            "obstacle_squares": get_terrain(self.terrain).n_obstacle_squares,
+            "obstacle_squares": get_terrain(self.terrain, self.arena_seed).n_obstacle_squares,
         }
 
 
@@ -61,7 +64,8 @@ class EvalResult:
 
     fitness: np.ndarray  #: (G, T) float64: sum over cycles of Sp*St / S; paper eq. 2 F = fitness.mean(axis=1)
     termination: np.ndarray  #: (G, T) int8 codes into ``plant.TERMINATION_NAMES``
-    exploration: np.ndarray  #: (G, T) float64 eq. 3 fraction
+    exploration: np.ndarray  #: (G, T) float64 eq. 3 fraction: squares the rover's footprint touched
+    exploration_centre: np.ndarray  #: (G, T) float64 the same with the square under the rover's centre
     final_pose: np.ndarray  #: (G, T, 3) float64 x, y, heading
     cycles_run: np.ndarray  #: (G, T) int32
 
@@ -78,6 +82,8 @@ class EvalResult:
             "trials": [float(x) for x in self.fitness[g]],
             "exploration": float(np.asarray(self.exploration[g], dtype=np.float64).mean()),
             "exploration_trials": [float(x) for x in self.exploration[g]],
+            "exploration_centre": float(np.asarray(self.exploration_centre[g], dtype=np.float64).mean()),
+            "exploration_centre_trials": [float(x) for x in self.exploration_centre[g]],
             "terminations": dict(self.termination_counts(g)),
             "causes": [TERMINATION_NAMES[int(c)] for c in self.termination[g]],
             "cycles_run": [int(c) for c in self.cycles_run[g]],
@@ -91,6 +97,7 @@ class EvalResult:
             fitness=np.array([obj["trials"]], dtype=np.float64),
             termination=np.array([[TERMINATION_CODES[t] for t in obj["causes"]]], dtype=np.int8),
             exploration=np.array([obj["exploration_trials"]], dtype=np.float64),
+            exploration_centre=np.array([obj["exploration_centre_trials"]], dtype=np.float64),
             final_pose=np.array([obj["final_poses"]], dtype=np.float64).reshape(1, -1, 3),
             cycles_run=np.array([obj["cycles_run"]], dtype=np.int32),
         )
@@ -106,14 +113,15 @@ class EvalResult:
         return {name: int(counts[i]) for i, name in enumerate(TERMINATION_NAMES)}
 
 
-def prepare_terrain(name: str) -> Terrain:
-    """Build (and cache) a named terrain in this process -- for worker initialisers."""
-    return get_terrain(name)
+def prepare_terrain(name: str, arena_seed: int = ARENA_SEED) -> Terrain:
+    """Build (and cache) a named terrain's arena in this process -- for worker initialisers."""
+    return get_terrain(name, arena_seed)
 
 
-def get_terrain(name: str) -> Terrain:
-    """The named terrain (cached); :class:`plant.UnknownTerrainError` naming the choices for an unknown name."""
-    return load_terrain(name, ARENA_SEED)
+def get_terrain(name: str, arena_seed: int = ARENA_SEED) -> Terrain:
+    """The named terrain's arena ``arena_seed`` (cached; default: the terrain's fixed arena);
+    :class:`plant.UnknownTerrainError` naming the choices for an unknown name."""
+    return load_terrain(name, arena_seed)
 
 
 #: called with the number of rover-cycles just done (progress reporting only; never changes results)
@@ -166,8 +174,11 @@ def evaluate(
     seed: int,
     max_batch: int = DEFAULT_MAX_BATCH,
     progress: ProgressFn | None = None,
+    *,
+    arena_seed: int = ARENA_SEED,
 ) -> EvalResult:
-    """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each (see the module docstring).
+    """Evaluate G genomes on ``trials`` trials of ``cycles`` cycles each in arena ``arena_seed`` of
+    ``terrain`` (see the module docstring).
 
     ``progress`` (see :func:`run_batch`) sees G x ``trials`` x ``cycles`` rover-cycles in all."""
     genomes = np.asarray(genomes_q14)
@@ -175,7 +186,7 @@ def evaluate(
         raise ValueError(f"genomes must be (G, {N_GENES}), got {genomes.shape}")
     if trials < 1 or cycles < 1:
         raise ValueError("trials and cycles must be >= 1")
-    terr = get_terrain(terrain)
+    terr = get_terrain(terrain, arena_seed)
     n_gen = genomes.shape[0]
     n = n_gen * trials
     rover_genome = np.repeat(np.arange(n_gen), trials)
@@ -183,6 +194,7 @@ def evaluate(
     fit = np.zeros(n)
     term = np.zeros(n, dtype=np.int8)
     expl = np.zeros(n)
+    centre = np.zeros(n)
     pose = np.zeros((n, 3))
     run = np.zeros(n, dtype=np.int32)
     step = max(1, int(max_batch))
@@ -190,10 +202,11 @@ def evaluate(
         sl = slice(lo, min(n, lo + step))
         plant = BatchPlant(terr, seed, rover_trial[sl], cycles)
         r = run_batch(plant, genomes[rover_genome[sl]], cycles, progress)
-        fit[sl], term[sl], expl[sl], pose[sl], run[sl] = (
+        fit[sl], term[sl], expl[sl], centre[sl], pose[sl], run[sl] = (
             r.fitness,
             r.termination,
             r.exploration,
+            r.exploration_centre,
             r.final_pose,
             r.cycles_run,
         )
@@ -201,12 +214,14 @@ def evaluate(
         fitness=fit.reshape(n_gen, trials),
         termination=term.reshape(n_gen, trials),
         exploration=expl.reshape(n_gen, trials),
+        exploration_centre=centre.reshape(n_gen, trials),
         final_pose=pose.reshape(n_gen, trials, 3),
         cycles_run=run.reshape(n_gen, trials),
     )
 
 
 __all__ = [
+    "ARENA_SEED",
     "EvalResult",
     "JsonValue",
     "ProgressFn",

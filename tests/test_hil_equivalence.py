@@ -1,9 +1,9 @@
 """The central promise: the HIL loop over a bus gives bit-identical trials to the fast path (``rover eval``).
 
-Per-trial fitness, termination causes, final poses, exploration and cycles run are
+Per-trial fitness, termination causes, final poses, exploration (footprint and centre) and cycles run are
 compared with ``==`` (no tolerance) against ``plant.evaluate.evaluate``, for random
-genomes (some crash, fall into holes or tip over within the cycles run), several
-seeds and all three terrains: over ``virtual`` (ECU in threads), over the broker
+genomes (some crash, fall into holes or tip over within the cycles run), several seeds, all three
+terrains and other arenas than the fixed one (``--arena-seed``): over ``virtual`` (ECU in threads), over the broker
 (firmware and plant as separate processes) and -- where the kernel has AF_CAN --
 over kernel SocketCAN.
 """
@@ -22,8 +22,11 @@ from support import child_pids, free_port, wait_until
 
 from bus.spec import socketcan_supported
 from firmware_model import genome
-from hil.bench import HilEvaluator, run_hil
+from ga_host.cli.main import main
+from ga_host.evaluator_hil import HilEvaluator
+from hil.bench import run_hil
 from plant.evaluate import TrialSpec, evaluate
+from plant.terrain import ARENA_SEED
 
 ROOT = Path(__file__).resolve().parents[1]
 #: genome seeds: 0 and 3 and 10 drive into crashes / holes / tip-overs in 300 cycles, 5 barely moves
@@ -35,7 +38,7 @@ def _genome(seed: int) -> np.ndarray:
 
 
 def _assert_same(hil_result, fast_result, g: int = 0) -> None:
-    for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
+    for name in ("fitness", "termination", "final_pose", "exploration", "exploration_centre", "cycles_run"):
         a, b = np.asarray(getattr(hil_result, name))[0], np.asarray(getattr(fast_result, name))[g]
         assert a.dtype == b.dtype or name == "termination", name
         assert np.array_equal(a, b), f"{name}: hil {a} != fast {b}"
@@ -65,8 +68,8 @@ def test_broker_processes_equal_fast_path(broker):
     """Firmware and plant as separate processes through the socketcand broker."""
     g = _genome(3)
     before = child_pids()
-    run = run_hil(g, broker.url("eq"), TrialSpec("obstacles", 3, 200, 21))
-    _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21))
+    run = run_hil(g, broker.url("eq"), TrialSpec("obstacles", 3, 200, 21, arena_seed=ARENA_SEED + 3))
+    _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21, arena_seed=ARENA_SEED + 3))
     assert run.loop["faults"]["frames_sent"] == 4 * int(run.result.cycles_run.sum())
     assert broker.stats["dropped"] == 0
     assert child_pids() <= before
@@ -93,6 +96,26 @@ def test_rover_hil_cli_prints_rover_eval_json(broker, tmp_path):
     assert a["faults"]["plant"]["missed_commands"] == 0 and a["ecu_state"] in ("RUNNING", "SAFE_STOP")
 
 
+def test_arena_seed_7_rover_eval_and_rover_hil_agree_exactly(tmp_path, capsys):
+    """``rover eval --arena-seed 7`` and ``rover hil --arena-seed 7`` (virtual bus): the same JSON results, and
+    not the fixed arena's (the HIL plant builds the arena the fast path does)."""
+    gfile = tmp_path / "g.json"
+    genome.save_file(gfile, genome.random_genes(np.random.default_rng(3)))
+    common = ["--terrain", "obstacles", "--trials", "2", "--cycles", "200", "--seed", "6", "--json", "-q"]
+
+    def run(*argv: str) -> dict:
+        assert main(list(argv)) == 0
+        return json.loads(capsys.readouterr().out)
+
+    fast = run("eval", str(gfile), *common, "--arena-seed", "7")
+    hil = run("hil", str(gfile), "--bus", "virtual:arena7", *common, "--arena-seed", "7")
+    assert fast["arena_seed"] == hil["arena_seed"] == 7
+    assert {k: hil[k] for k in fast} == fast
+    fixed = run("eval", str(gfile), *common)
+    assert fixed["arena_seed"] == ARENA_SEED
+    assert fixed["final_poses"] != fast["final_poses"]
+
+
 def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
     """No broker listening: ``run_hil`` starts one, then firmware and plant, and stops all three."""
     import socket
@@ -112,11 +135,11 @@ def test_hil_evaluator_matches_fast_evaluator():
     gs = np.stack([_genome(s) for s in (0, 3, 10)])
     ev = HilEvaluator("virtual:heval")
     try:
-        got = ev.evaluate(gs, "original", 2, 120, 8)
+        got = ev.evaluate(gs, "original", 2, 120, 8, arena_seed=9)
     finally:
         ev.close()
-    want = evaluate(gs, "original", 2, 120, 8)
-    for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
+    want = evaluate(gs, "original", 2, 120, 8, arena_seed=9)
+    for name in ("fitness", "termination", "final_pose", "exploration", "exploration_centre", "cycles_run"):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name
     assert got.to_json(1) == want.to_json(1)
 

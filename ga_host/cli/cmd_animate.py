@@ -29,10 +29,12 @@ def run_animate(args: argparse.Namespace) -> tuple[int, float]:
     check_count("--every", args.every, 1, 10**6)
     check_out_file(args.out)
     genes = load_genome(args.genome, "rover animate")
-    terr = get_terrain(args.terrain)
+    terr = get_terrain(args.terrain, args.arena_seed)
     rec = record_trial(genes, terr, args.seed, args.trial, args.cycles, args.every)
     try:
-        n = write_animation(terr, rec, args.out, f"{args.terrain}, seed {args.seed}, trial {args.trial}")
+        n = write_animation(
+            terr, rec, args.out, f"{args.terrain} (arena {args.arena_seed}), seed {args.seed}, trial {args.trial}"
+        )
     except AnimationError as exc:
         raise UserError(str(exc)) from exc
     except OSError as exc:
@@ -42,5 +44,9 @@ def run_animate(args: argparse.Namespace) -> tuple[int, float]:
 
 def _animate(args: argparse.Namespace) -> int:
     n, _ = run_animate(args)
-    print(f"wrote {args.out}: {n} frames of trial {args.trial} of seed {args.seed} on {args.terrain}", file=sys.stderr)
+    print(
+        f"wrote {args.out}: {n} frames of trial {args.trial} of seed {args.seed} on {args.terrain} "
+        f"(arena {args.arena_seed})",
+        file=sys.stderr,
+    )
     return 0

@@ -30,7 +30,8 @@ def _eval(args: argparse.Namespace) -> int:
 
     if not args.quiet:
         print(
-            f"rover eval: {args.trials} trials x {args.cycles} cycles on {args.terrain}, seed {args.seed}",
+            f"rover eval: {args.trials} trials x {args.cycles} cycles on {args.terrain} (arena {spec.arena_seed}), "
+            f"seed {args.seed}",
             file=sys.stderr,
         )
     bar = WorkProgress("rover eval", args.trials * args.cycles, "rover-cycles", quiet=args.quiet)
@@ -43,10 +44,11 @@ def _eval(args: argparse.Namespace) -> int:
             args.seed,
             max_batch=args.max_batch or DEFAULT_MAX_BATCH,
             progress=bar.add,
+            arena_seed=spec.arena_seed,
         )
     finally:
         bar.close()
-    terr = get_terrain(args.terrain)
+    terr = get_terrain(args.terrain, spec.arena_seed)
     obj = run_json(res, spec, genome=args.genome, threshold_q14=int(genes[-1]))
     causes = obj["causes"]
     if args.json:
@@ -54,7 +56,10 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     t = obj["terminations"]
     print(f"fitness     {obj['fitness']:.4f}  (paper eq. 2, mean of {args.trials} trials)")
-    print(f"exploration {100 * obj['exploration']:.1f} %  (eq. 3; {400 - terr.n_obstacle_squares} free squares)")
+    print(
+        f"exploration {100 * obj['exploration']:.1f} % (footprint; centre {100 * obj['exploration_centre']:.1f} %)"
+        f"  (eq. 3; {400 - terr.n_obstacle_squares} free squares)"
+    )
     print("terminated  " + ", ".join(f"{k} {v}" for k, v in t.items()))
     for i in range(args.trials):
         x, y, h = obj["final_poses"][i]

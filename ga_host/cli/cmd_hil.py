@@ -165,7 +165,8 @@ def _print_result(out: dict, verbose: bool = False) -> None:
     """The run on stdout: fitness, one line per trial, then one line per process (plant, ECU) and the loop;
     ``verbose`` adds every counter of both."""
     print(
-        f"fitness {out['fitness']:.6f}  exploration {100 * out['exploration']:.2f} %  "
+        f"fitness {out['fitness']:.6f}  exploration {100 * out['exploration']:.2f} % "
+        f"(footprint; centre {100 * out['exploration_centre']:.2f} %)  "
         "terminations " + ", ".join(f"{k} {v}" for k, v in out["terminations"].items())
     )
     for i, (f, t) in enumerate(zip(out["trials"], out["causes"], strict=True)):

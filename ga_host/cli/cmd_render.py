@@ -29,14 +29,15 @@ def _render(args: argparse.Namespace) -> int:
     from plant.evaluate import get_terrain
     from plant.render import render_png, trajectory
 
-    terr = get_terrain(args.terrain)
+    terr = get_terrain(args.terrain, args.arena_seed)
     poses, res = trajectory(genes, terr, args.seed, args.trial, args.cycles)
     try:
         render_png(terr, poses, res, args.out)
     except OSError as exc:
         raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
     print(
-        f"wrote {args.out}: trial {args.trial} of seed {args.seed} on {args.terrain}, fitness {res.fitness[0]:.4f}, "
+        f"wrote {args.out}: trial {args.trial} of seed {args.seed} on {args.terrain} (arena {args.arena_seed}), "
+        f"fitness {res.fitness[0]:.4f}, "
         f"{TERMINATION_NAMES[int(res.termination[0])]} after {res.cycles_run[0]} cycles",
         file=sys.stderr,
     )

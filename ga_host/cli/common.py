@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # plant.evaluate imports pymunk: only where a command runs tr
 MAX_TRIALS = 100_000
 MAX_CYCLES = 10_000_000
 MAX_SEED = 2**63 - 1
+MAX_ARENA_SEED = 2**32 - 1  #: an arena seed is a 32-bit word (a run's arenas stay nameable in one number)
 
 
 def check_count(flag: str, value: int, lo: int, hi: int) -> None:
@@ -33,26 +34,53 @@ def check_count(flag: str, value: int, lo: int, hi: int) -> None:
         raise UserError(f"{flag} must be in {lo}..{hi}, got {value}")
 
 
+def arena_seed_arg(p: argparse.ArgumentParser, what: str = "the named terrain's fixed arena") -> None:
+    """--arena-seed N: which arena of the named terrain (default: its fixed arena, ``plant.terrain.ARENA_SEED``)."""
+    p.add_argument(
+        "--arena-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"arena seed 0..{MAX_ARENA_SEED}: another layout of the named terrain (default: {what})",
+    )
+
+
+def arena_seed(args: argparse.Namespace) -> int:
+    """The checked ``--arena-seed`` (the terrains' fixed arena when absent); one UserError line when bad."""
+    from plant.terrain import ARENA_SEED
+
+    value = getattr(args, "arena_seed", None)
+    if value is None:
+        return ARENA_SEED
+    check_count("--arena-seed", value, 0, MAX_ARENA_SEED)
+    return int(value)
+
+
 def add_one_trial_args(p: argparse.ArgumentParser, cycles_default: int) -> None:
-    """--terrain / --seed / --trial / --cycles: one trial (trial I of seed S, as in ``rover eval``)."""
+    """--terrain / --arena-seed / --seed / --trial / --cycles: one trial (trial I of seed S, as in ``rover eval``)."""
     p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
+    arena_seed_arg(p)
     p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
     p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
     p.add_argument("--cycles", type=int, default=cycles_default, help=f"cycles to run (default {cycles_default})")
 
 
 def add_trial_args(p: argparse.ArgumentParser, trials_default: int = 10) -> None:
-    """--terrain / --trials / --cycles / --seed: which trials (trial i of seed S is the same everywhere)."""
+    """--terrain / --arena-seed / --trials / --cycles / --seed: which trials (trial i of seed S is the same
+    everywhere)."""
     p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
+    arena_seed_arg(p)
     p.add_argument("--trials", type=int, default=trials_default, help=f"number of trials (default {trials_default})")
     p.add_argument("--cycles", type=int, default=3000, help="sensory-motor cycles per trial (default 3000)")
     p.add_argument("--seed", type=int, default=0, help="trial seed: picks start poses and noise (default 0)")
 
 
 def check_run_args(args: argparse.Namespace) -> None:
-    """Shared validation of --terrain / --trials / --cycles / --seed (one clear line on error)."""
+    """Shared validation of --terrain / --arena-seed / --trials / --cycles / --seed (one clear line on error);
+    ``args.arena_seed`` is the arena's seed afterwards (the fixed arena when the flag was absent)."""
     if args.terrain not in TERRAIN_NAMES:
         raise UserError(f"unknown terrain {args.terrain!r}; choose from {', '.join(TERRAIN_NAMES)}")
+    args.arena_seed = arena_seed(args)
     check_count("--trials", args.trials, 1, MAX_TRIALS)
     check_count("--cycles", args.cycles, 1, MAX_CYCLES)
     check_count("--seed", args.seed, 0, MAX_SEED)
@@ -63,7 +91,7 @@ def trial_spec(args: argparse.Namespace) -> TrialSpec:
     from plant.evaluate import TrialSpec
 
     check_run_args(args)
-    return TrialSpec(args.terrain, args.trials, args.cycles, args.seed)
+    return TrialSpec(args.terrain, args.trials, args.cycles, args.seed, args.arena_seed)
 
 
 def load_genome(path: str, command: str = "rover") -> np.ndarray:
