@@ -1,6 +1,7 @@
-"""The paper's analyses as computations: robustness on three terrains (Fig. 5), threshold swap (Fig. 6).
+"""The paper's analyses as computations: threshold swap (Fig. 6), fitness by generation (Fig. 4), the
+paper's figures and the controller loaders they share with robustness (Fig. 5, :mod:`ga_host.robustness`).
 
-Both return plain dicts (JSON-ready) and build their tables as markdown and CSV text;
+They return plain dicts (JSON-ready) and build their tables as markdown and CSV text;
 the figures are drawn by :mod:`ga_host.plots`. Controllers are given as genome files or
 run directories (a run directory stands for the best genome of its last generation,
 the paper's "best controller from the last generation of each run").
@@ -15,12 +16,15 @@ import numpy as np
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
-from ga_host.evaluators import Evaluator, PartsProgress, evaluate_many
+from ga_host.evaluators import Evaluator, Job, PartsProgress, evaluate_many
 from ga_host.rundir import RunDir, RunDirError
+from plant.terrain import ARENA_SEED
 
 if TYPE_CHECKING:
     from plant.evaluate import EvalResult
-from plant import TERRAIN_NAMES
+
+#: ``rover analyze robustness``'s arenas: the named terrains' fixed arena first, then the next four seeds
+ROBUSTNESS_ARENA_SEEDS = tuple(ARENA_SEED + i for i in range(5))
 
 
 #: the paper's figures (III, IV) that our results are set beside
@@ -70,10 +74,12 @@ def load_controllers(paths: list[str]) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def _per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
-    """Per-genome summaries of an EvalResult: fitness (eq. 2), its std over trials, exploration %, causes."""
+def per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
+    """Per-genome summaries of an EvalResult: fitness (eq. 2), its std over trials, exploration % (footprint
+    and centre), causes."""
     fit_trials = np.asarray(result.fitness, dtype=np.float64)
     expl = np.asarray(result.exploration, dtype=np.float64)
+    centre = np.asarray(result.exploration_centre, dtype=np.float64)
     term = np.asarray(result.termination)
     out = []
     for i in range(fit_trials.shape[0]):
@@ -83,67 +89,11 @@ def _per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
                 "fitness": float(fit_trials[i].mean()),
                 "fitness_trial_std": float(fit_trials[i].std()),
                 "exploration_pct": 100.0 * float(expl[i].mean()),
+                "exploration_centre_pct": 100.0 * float(centre[i].mean()),
                 "terminations": counts,
             }
         )
     return out
-
-
-def robustness(
-    controllers: list[tuple[str, np.ndarray]],
-    evaluator: Evaluator,
-    *,
-    trials: int = 100,
-    cycles: int = 10_000,
-    seed: int = 1000,
-    terrains: tuple[str, ...] = TERRAIN_NAMES,
-    progress: PartsProgress | None = None,
-) -> dict:
-    """Fig. 5: every controller ``trials`` times from random poses on each terrain; mean fitness, exploration."""
-    labels = [c[0] for c in controllers]
-    genomes_q14 = quantize(np.stack([c[1] for c in controllers]))
-    names = termination_names()
-    per_terrain = {}
-    results = evaluate_many(evaluator, [(genomes_q14, t, trials, cycles, seed) for t in terrains], progress)
-    for terrain, result in zip(terrains, results, strict=True):
-        rows = _per_genome(result, names)
-        fit = np.array([r["fitness"] for r in rows])
-        ex = np.array([r["exploration_pct"] for r in rows])
-        per_terrain[terrain] = {
-            "fitness_mean": float(fit.mean()),
-            "fitness_std": float(fit.std()),
-            "exploration_pct_mean": float(ex.mean()),
-            "exploration_pct_std": float(ex.std()),
-            "controllers": {lab: r for lab, r in zip(labels, rows, strict=True)},
-        }
-    return {
-        "analysis": "robustness",
-        "trials": trials,
-        "cycles": cycles,
-        "seed": seed,
-        "controllers": labels,
-        "terrains": per_terrain,
-        "paper": {"fitness": PAPER["robustness_fitness"], "exploration_pct": PAPER["exploration_pct"]},
-    }
-
-
-def robustness_table(res: dict) -> tuple[str, str]:
-    """(markdown, csv) of a robustness result: one row per terrain, ours beside the paper's."""
-    md = ["| terrain | fitness (mean ± sd over controllers) | paper | exploration % | paper |", "|---|---|---|---|---|"]
-    csv = [
-        "terrain,fitness_mean,fitness_std,exploration_pct_mean,exploration_pct_std,paper_fitness,paper_exploration_pct"
-    ]
-    for t, r in res["terrains"].items():
-        pf, pe = res["paper"]["fitness"].get(t, float("nan")), res["paper"]["exploration_pct"].get(t, float("nan"))
-        md.append(
-            f"| {t} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | {pf:.2f} | "
-            f"{r['exploration_pct_mean']:.1f} ± {r['exploration_pct_std']:.1f} | {pe:.1f} |"
-        )
-        csv.append(
-            f"{t},{r['fitness_mean']!r},{r['fitness_std']!r},{r['exploration_pct_mean']!r},"
-            f"{r['exploration_pct_std']!r},{pf},{pe}"
-        )
-    return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
 def with_threshold(genes: np.ndarray, threshold: float) -> np.ndarray:
@@ -163,12 +113,15 @@ def threshold_swap(
     cycles: int | None = None,
     seed: int = 1000,
     terrain: str | None = None,
+    arena_seed: int | None = None,
     progress: PartsProgress | None = None,
 ) -> dict:
-    """Fig. 6: best of ``gen`` with its own threshold and with the best threshold of ``threshold_of``, and reverse."""
+    """Fig. 6: best of ``gen`` with its own threshold and with the best threshold of ``threshold_of``, and
+    reverse; on the run's terrain and arena unless ``terrain`` / ``arena_seed`` say otherwise."""
     params = run.params()
     cycles = params.cycles if cycles is None else cycles
     terrain = params.terrain if terrain is None else terrain
+    arena_seed = params.arena_seed if arena_seed is None else arena_seed
     a, b = run.load_best_genome(gen), run.load_best_genome(threshold_of)
     ta, tb = float(a[THRESHOLD_GENE]), float(b[THRESHOLD_GENE])
     cases = [
@@ -178,8 +131,8 @@ def threshold_swap(
         (f"gen {threshold_of}, threshold of gen {gen}", threshold_of, ta),
     ]
     genomes = np.stack([with_threshold(a if g == gen else b, t) for _, g, t in cases])
-    (result,) = evaluate_many(evaluator, [(quantize(genomes), terrain, trials, cycles, seed)], progress)
-    rows = _per_genome(result, termination_names())
+    (result,) = evaluate_many(evaluator, [Job(quantize(genomes), terrain, trials, cycles, seed, arena_seed)], progress)
+    rows = per_genome(result, termination_names())
     out_cases = [
         {"label": lab, "individual_of": g, "threshold": t, **r} for (lab, g, t), r in zip(cases, rows, strict=True)
     ]
@@ -192,22 +145,26 @@ def threshold_swap(
         "cycles": cycles,
         "seed": seed,
         "terrain": terrain,
+        "arena_seed": arena_seed,
         "cases": out_cases,
     }
 
 
 def threshold_swap_table(res: dict) -> tuple[str, str]:
     """(markdown, csv) of a threshold-swap result."""
-    md = ["| individual | threshold | fitness | sd over trials | exploration % |", "|---|---|---|---|---|"]
-    csv = ["label,individual_of,threshold,fitness,fitness_trial_std,exploration_pct"]
+    md = [
+        "| individual | threshold | fitness | sd over trials | exploration % (footprint) | centre-square % |",
+        "|---|---|---|---|---|---|",
+    ]
+    csv = ["label,individual_of,threshold,fitness,fitness_trial_std,exploration_pct,exploration_centre_pct"]
     for c in res["cases"]:
         md.append(
             f"| {c['label']} | {c['threshold']:.3f} | {c['fitness']:.3f} | {c['fitness_trial_std']:.3f} | "
-            f"{c['exploration_pct']:.1f} |"
+            f"{c['exploration_pct']:.1f} | {c['exploration_centre_pct']:.1f} |"
         )
         csv.append(
             f'"{c["label"]}",{c["individual_of"]},{c["threshold"]!r},{c["fitness"]!r},'
-            f"{c['fitness_trial_std']!r},{c['exploration_pct']!r}"
+            f"{c['fitness_trial_std']!r},{c['exploration_pct']!r},{c['exploration_centre_pct']!r}"
         )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 

@@ -114,7 +114,9 @@ def evolve(
         for g in range(start, params.generations):
             t0 = time.perf_counter()
             trial_seed = next_trial_seed(rng_trials)
-            result = evaluator.evaluate(quantize(pop), params.terrain, params.trials, params.cycles, trial_seed)
+            result = evaluator.evaluate(
+                quantize(pop), params.terrain, params.trials, params.cycles, trial_seed, arena_seed=params.arena_seed
+            )
             fit = result.mean_fitness
             stats = generation_stats(g, pop, fit)
             nxt = next_generation(pop, fit, rng_ga, params)

@@ -26,6 +26,10 @@ import numpy as np
 from firmware_model.genome import dequantize, quantize, random_genes
 from firmware_model.spec import N_GENES, THRESHOLD_GENE, THRESHOLD_RANGE, WEIGHT_RANGE
 from plant import check_terrain
+from plant.terrain import ARENA_SEED
+
+#: an arena seed is a 32-bit word (``rover ... --arena-seed N``)
+MAX_ARENA_SEED = 2**32 - 1
 
 #: lower and upper bound of every gene (float): weights/biases [-1, 1], threshold [0, 1]
 GENE_LOW = np.where(np.arange(N_GENES) == THRESHOLD_GENE, THRESHOLD_RANGE[0], WEIGHT_RANGE[0])
@@ -45,6 +49,7 @@ class GAParams:
     cycles: int = 3000
     terrain: str = "original"
     seed: int = 0
+    arena_seed: int = ARENA_SEED  #: which arena of the terrain (default: its fixed arena)
 
     @property
     def parents(self) -> int:
@@ -71,6 +76,8 @@ class GAParams:
         check_terrain(self.terrain)
         if not 0 <= self.seed < 2**63:
             raise ValueError(f"seed must be in [0, 2**63), got {self.seed}")
+        if not 0 <= self.arena_seed <= MAX_ARENA_SEED:
+            raise ValueError(f"--arena-seed must be in 0..{MAX_ARENA_SEED}, got {self.arena_seed}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -25,6 +25,7 @@ from firmware_model.genome import quantize, to_json_obj
 from ga_host.evaluators import Evaluator
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir, RunDirError, atomic_write_text
+from plant.terrain import ARENA_SEED
 
 HOF_FILE = "hall_of_fame.json"
 HOF_GENOME = "hall_of_fame_genome.json"
@@ -48,6 +49,8 @@ class HallOfFame:
     @classmethod
     def new(cls, params: GAParams) -> HallOfFame:
         v = {"seed": validation_seed(params), "trials": params.trials, "cycles": params.cycles}
+        if params.arena_seed != ARENA_SEED:  # the fixed arena's validation stays as runs before arena seeds wrote it
+            v["arena_seed"] = params.arena_seed
         return cls(validation={**v, "terrain": params.terrain})
 
     def consider(
@@ -55,7 +58,10 @@ class HallOfFame:
     ) -> float:
         """Evaluate a generation's best on the validation trials; keep it if it beats the hall of fame."""
         v = self.validation
-        res = evaluator.evaluate(quantize(genes.reshape(1, -1)), v["terrain"], v["trials"], v["cycles"], v["seed"])
+        g = quantize(genes.reshape(1, -1))
+        res = evaluator.evaluate(
+            g, v["terrain"], v["trials"], v["cycles"], v["seed"], arena_seed=v.get("arena_seed", ARENA_SEED)
+        )
         fit = float(res.mean_fitness[0])
         if self.best is None or fit > self.best["validation_fitness"]:
             self.best = {

@@ -81,21 +81,30 @@ def plot_curves(res: dict, out: str | Path, title: str | None = None) -> None:
 
 
 def plot_robustness(res: dict, out: str | Path) -> None:
-    """Fig. 5: mean fitness (left) and exploration % (right) per terrain, sd over controllers, paper marks."""
+    """Fig. 5: fitness (left) and exploration % (right) per terrain: bars the mean over arena seeds, error bars
+    their min–max, dots each arena's mean over controllers (hollow: the default arena), paper marks."""
     plt = _pyplot()
     terrains = list(res["terrains"])
     x = np.arange(len(terrains))
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4), dpi=120)
+    default = str(res.get("default_arena_seed"))
     for ax, key, paper_key, ylabel in (
         (ax1, "fitness", "fitness", "mean fitness"),
-        (ax2, "exploration_pct", "exploration_pct", "explored terrain %"),
+        (ax2, "exploration_pct", "exploration_pct", "explored terrain % (footprint)"),
     ):
-        mean = [res["terrains"][t][f"{key}_mean"] for t in terrains]
-        std = [res["terrains"][t][f"{key}_std"] for t in terrains]
-        ax.bar(x, mean, yerr=std, color="0.55", capsize=4, label="ours")
-        for i, t in enumerate(terrains):
-            pts = [c[key] for c in res["terrains"][t]["controllers"].values()]
-            ax.plot(np.full(len(pts), x[i]) + np.linspace(-0.15, 0.15, len(pts)), pts, ".", color="k", ms=4)
+        rows = [res["terrains"][t] for t in terrains]
+        mean = np.array([r[f"{key}_mean"] for r in rows])
+        lo = mean - np.array([r.get(f"{key}_arena_min", m) for r, m in zip(rows, mean, strict=True)])
+        hi = np.array([r.get(f"{key}_arena_max", m) for r, m in zip(rows, mean, strict=True)]) - mean
+        ax.bar(x, mean, yerr=np.stack([lo, hi]), color="0.55", capsize=4, label="ours (mean over arenas, min–max)")
+        for i, r in enumerate(rows):
+            arenas = r.get("arenas") or {}
+            pts = [a[f"{key}_mean"] for a in arenas.values()]
+            xs = np.full(len(pts), x[i]) + np.linspace(-0.2, 0.2, len(pts))
+            ax.plot(xs, pts, ".", color="k", ms=5)
+            for xx, (seed, a) in zip(xs, arenas.items(), strict=True):
+                if seed == default:
+                    ax.plot(xx, a[f"{key}_mean"], "o", mfc="none", mec="tab:blue", ms=7)
         paper = [res["paper"][paper_key].get(t, np.nan) for t in terrains]
         ax.plot(x, paper, "D", color="tab:red", label="paper")
         ax.set_xticks(x, terrains)
@@ -103,9 +112,12 @@ def plot_robustness(res: dict, out: str | Path) -> None:
         ax.grid(axis="y", alpha=0.3)
     ax1.set_ylim(0, 1)
     ax2.set_ylim(0, 100)
-    ax1.legend(fontsize=8)
+    ax1.legend(fontsize=7)
+    n_arenas = len(res.get("arena_seeds") or [None])
     fig.suptitle(
-        f"Robustness: {len(res['controllers'])} controller(s), {res['trials']} trials x {res['cycles']} cycles"
+        f"Robustness: {len(res['controllers'])} controller(s), {res['trials']} trials x {res['cycles']} cycles, "
+        f"{n_arenas} arena(s) per terrain (dots: arenas; hollow: the default arena)",
+        fontsize=9,
     )
     fig.tight_layout()
     fig.savefig(out)

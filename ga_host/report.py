@@ -89,26 +89,46 @@ def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | N
         f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |"
     )
     if robust is not None:
+        n_arenas = len(robust.get("arena_seeds") or [None])
+        over = f"mean over {n_arenas} arenas" if n_arenas > 1 else "one arena"
         for t in [t for t in TERRAIN_NAMES if t in robust["terrains"]]:
             r = robust["terrains"][t]
             pf = PAPER["robustness_fitness"].get(t)
             pe = PAPER["exploration_pct"].get(t)
             if pf is not None:
                 rows.append(
-                    f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles) | "
-                    f"~{pf:.2f} | {r['fitness_mean']:.3f} ± {r['fitness_std']:.3f} | "
-                    f"{_verdict(r['fitness_mean'], pf - 0.05, pf + 0.05)} (±0.05) |"
+                    f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles, {over}) | "
+                    f"~{pf:.2f} | {r['fitness_mean']:.3f}{_arena_spread(r, 'fitness', '.3f')} | "
+                    f"{_verdict(r['fitness_mean'], pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g}) |"
                 )
             if pe is not None:
+                centre = r.get("exploration_centre_pct_mean")
+                beside = "" if centre is None else f"; centre square {centre:.1f} %"
                 rows.append(
-                    f"| exploration on `{t}` (eq. 3) | {pe:.1f} % | {r['exploration_pct_mean']:.1f} ± "
-                    f"{r['exploration_pct_std']:.1f} % | "
-                    f"{_verdict(r['exploration_pct_mean'], pe - 5, pe + 5)} (±5 points) |"
+                    f"| exploration on `{t}` (eq. 3, footprint, {over}) | {pe:.1f} % | "
+                    f"{r['exploration_pct_mean']:.1f} %{_arena_spread(r, 'exploration_pct', '.1f')}{beside} | "
+                    f"{_verdict(r['exploration_pct_mean'], pe - EXPLORE_TOL, pe + EXPLORE_TOL)} "
+                    f"(±{EXPLORE_TOL:g} points) |"
                 )
     if obstacle_squares:
         for t, n in obstacle_squares.items():
             rows.append(f"| obstacle squares of `{t}` (of 400) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |")
     return "\n".join(rows) + "\n"
+
+
+#: how close to the paper a robustness row must be (issue 12's goal: fitness within 0.07, exploration 5 points)
+ROBUST_TOL = 0.07
+EXPLORE_TOL = 5.0
+
+
+def _arena_spread(r: dict, key: str, fmt: str) -> str:
+    """`` (sd s over arenas, min–max)`` of a robustness figure; ``± sd over controllers`` for older results."""
+    if f"{key}_arena_std" not in r:
+        return f" ± {format(r[f'{key}_std'], fmt)} (sd over controllers)"
+    if len(r.get("arenas") or ()) <= 1:
+        return ""
+    lo, hi = format(r[f"{key}_arena_min"], fmt), format(r[f"{key}_arena_max"], fmt)
+    return f" (sd {format(r[f'{key}_arena_std'], fmt)} over arenas, {lo}–{hi})"
 
 
 def _obstacle_squares() -> dict | None:
@@ -159,7 +179,9 @@ def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = 
             "## Fig. 5: robustness and exploration on three terrains",
             "",
             f"The best controller of each run's last generation, {robust['trials']} trials x {robust['cycles']} "
-            f"cycles from random poses (trial seed {robust['seed']}); mean ± sd over controllers.",
+            f"cycles from random poses (trial seed {robust['seed']}) in each of the arena seeds "
+            f"{', '.join(map(str, robust.get('arena_seeds') or ['(the fixed arena)']))} of every terrain; the "
+            "ours-vs-paper rows use the mean over arena seeds, with its spread over them.",
             "",
             "![Fig. 5](fig5_robustness.png)",
             "",

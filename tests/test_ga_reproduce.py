@@ -28,6 +28,8 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
         "2",
         "--robust-cycles",
         "50",
+        "--robust-arena-seeds",
+        "2011,5",
         "--swap-trials",
         "2",
         "--workers",
@@ -54,6 +56,8 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
         assert f"| seed_{seed:02d} | {seed} | 2 | {float(last['best']):.3f} |" in md
     rob = json.loads((docs / "fig5_robustness.json").read_text())
     assert f"{rob['terrains']['obstacles']['fitness_mean']:.3f}" in md
+    assert rob["arena_seeds"] == [2011, 5] and set(rob["terrains"]["original"]["arenas"]) == {"2011", "5"}
+    assert "mean over 2 arenas" in md  # the ours-vs-paper rows say which figure they use
     assert "| 0.69–0.79 |" in md and "41.8 %" in md and "Toy scale" in md
     # a second invocation keeps the finished runs (no re-evolution) and rewrites the page
     before = (runs / "seed_01" / "generations.csv").read_text()

@@ -6,7 +6,17 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from ga_host.cli.common import MAX_CYCLES, MAX_SEED, MAX_TRIALS, check_count, check_out_file, quiet_arg
+from ga_host.cli.common import (
+    MAX_ARENA_SEED,
+    MAX_CYCLES,
+    MAX_SEED,
+    MAX_TRIALS,
+    arena_seed,
+    arena_seed_arg,
+    check_count,
+    check_out_file,
+    quiet_arg,
+)
 from ga_host.cli.outputs import finish_analysis
 from ga_host.cli.registry import Registry, UserError
 
@@ -49,6 +59,13 @@ def register(reg: Registry) -> None:
         help="comma-separated terrains (default original,rough,obstacles)",
     )
     p.add_argument(
+        "--arena-seeds",
+        metavar="N,N",
+        help="comma-separated arena seeds to report over (default: the fixed arena and the next four, "
+        "ARENA_SEED..ARENA_SEED+4)",
+    )
+    arena_seed_arg(p, "the --arena-seeds")
+    p.add_argument(
         "--out",
         default="robustness.png",
         metavar="PNG",
@@ -71,6 +88,7 @@ def register(reg: Registry) -> None:
     p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per case (default 100)")
     p.add_argument("--cycles", type=int, metavar="C", help="cycles per trial (default: the run's)")
     p.add_argument("--terrain", metavar="T", help="terrain (default: the run's)")
+    arena_seed_arg(p, "the run's arena")
     p.add_argument(
         "--out",
         default="threshold_swap.png",
@@ -80,14 +98,16 @@ def register(reg: Registry) -> None:
     _evaluator_args(p)
 
 
-def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...]) -> Evaluator:
-    from ga_host.evaluators import default_workers, make_evaluator
+def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...], arena_seeds: tuple[int, ...]) -> Evaluator:
+    from ga_host.evaluators import default_workers, make_evaluator, terrain_arenas
+
+    terrains_warm = terrain_arenas(terrains, arena_seeds)
 
     workers = default_workers() if args.workers is None else args.workers
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     try:
-        return make_evaluator("fast", workers=workers, scheduler=args.scheduler, terrains=terrains)
+        return make_evaluator("fast", workers=workers, scheduler=args.scheduler, terrains=terrains_warm)
     except OSError as exc:
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
 
@@ -125,9 +145,33 @@ def _check_sizes(trials: int, cycles: int | None, seed: int = 0) -> None:
         check_count("--cycles", cycles, 1, MAX_CYCLES)
 
 
+def _arena_seeds(args: argparse.Namespace) -> tuple[int, ...]:
+    """The robustness run's arena seeds: --arena-seed N (just that one), --arena-seeds LIST, or the default five."""
+    from ga_host.robustness import ROBUSTNESS_ARENA_SEEDS
+
+    if args.arena_seed is not None and args.arena_seeds is not None:
+        raise UserError("--arena-seed and --arena-seeds exclude each other (--arena-seed N is --arena-seeds N)")
+    if args.arena_seed is not None:
+        return (arena_seed(args),)
+    if args.arena_seeds is None:
+        return ROBUSTNESS_ARENA_SEEDS
+    seeds = []
+    for item in args.arena_seeds.split(","):
+        try:
+            seeds.append(int(item.strip()))
+        except ValueError:
+            raise UserError(f"--arena-seeds {args.arena_seeds!r}: {item.strip()!r} is not an integer") from None
+    for s in seeds:
+        check_count("--arena-seeds", s, 0, MAX_ARENA_SEED)
+    if len(set(seeds)) != len(seeds):
+        raise UserError(f"--arena-seeds {args.arena_seeds!r}: a seed is repeated")
+    return tuple(seeds)
+
+
 def run_robustness(args: argparse.Namespace) -> int:
-    from ga_host.analyses import load_controllers, robustness, robustness_table
+    from ga_host.analyses import load_controllers
     from ga_host.plots import plot_robustness
+    from ga_host.robustness import robustness, robustness_table
     from plant import TERRAIN_NAMES
 
     _check_sizes(args.trials, args.cycles, args.seed)
@@ -136,15 +180,24 @@ def run_robustness(args: argparse.Namespace) -> int:
     bad = [t for t in terrains if t not in TERRAIN_NAMES]
     if bad or not terrains:
         raise UserError(f"unknown terrain {bad[0] if bad else '(none)'!r} (choose from {', '.join(TERRAIN_NAMES)})")
+    seeds = _arena_seeds(args)
     try:
         controllers = load_controllers(args.paths)
     except ValueError as exc:
         raise UserError(str(exc)) from exc
-    ev = _evaluator(args, terrains)
-    bar = _parts_progress(args, f"{len(controllers)} controller(s) x {args.trials} trials x {len(terrains)} terrains")
+    ev = _evaluator(args, terrains, seeds)
+    what = f"{len(controllers)} controller(s) x {args.trials} trials x {len(terrains)} terrains x {len(seeds)} arenas"
+    bar = _parts_progress(args, what)
     try:
         res = robustness(
-            controllers, ev, trials=args.trials, cycles=args.cycles, seed=args.seed, terrains=terrains, progress=bar
+            controllers,
+            ev,
+            trials=args.trials,
+            cycles=args.cycles,
+            seed=args.seed,
+            terrains=terrains,
+            arena_seeds=seeds,
+            progress=bar,
         )
     finally:
         ev.close()
@@ -174,7 +227,8 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
         curves = runs_curves([args.dir])
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
-    ev = _evaluator(args, (args.terrain or params.terrain,))
+    arena = params.arena_seed if args.arena_seed is None else arena_seed(args)
+    ev = _evaluator(args, (args.terrain or params.terrain,), (arena,))
     bar = _parts_progress(args, f"4 cases x {args.trials} trials")
     try:
         res = threshold_swap(
@@ -186,6 +240,7 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
             cycles=args.cycles,
             seed=args.seed,
             terrain=args.terrain,
+            arena_seed=arena,
             progress=bar,
         )
     finally:

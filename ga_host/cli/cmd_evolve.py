@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
+from ga_host.cli.common import arena_seed_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
@@ -22,6 +23,7 @@ PARAM_FLAGS = {
     "cycles": int,
     "terrain": str,
     "seed": int,
+    "arena_seed": int,
 }
 
 
@@ -44,6 +46,7 @@ def register(reg: Registry) -> None:
     p.add_argument("--cycles", type=int, metavar="C", help="sensory-motor cycles per trial (default 3000)")
     p.add_argument("--terrain", metavar="T", help="original | rough | obstacles (default original)")
     p.add_argument("--seed", type=int, metavar="S", help="run seed (default 0)")
+    arena_seed_arg(p)
     p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
     p.add_argument(
@@ -129,7 +132,11 @@ def run_evolve(args: argparse.Namespace) -> int:
             raise UserError(f"--out {run.path}: cannot create the run directory ({exc.strerror or exc})") from exc
     try:
         evaluator = make_evaluator(
-            args.evaluator, workers=workers, scheduler=args.scheduler, terrains=(params.terrain,), bus=args.bus
+            args.evaluator,
+            workers=workers,
+            scheduler=args.scheduler,
+            terrains=((params.terrain, params.arena_seed),),
+            bus=args.bus,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from exc

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ga_host.cli.registry import UserError
+from ga_host.ga import MAX_ARENA_SEED
 from plant import TERRAIN_NAMES
 
 if TYPE_CHECKING:  # plant.evaluate imports pymunk: only where a command runs trials
@@ -25,7 +26,6 @@ if TYPE_CHECKING:  # plant.evaluate imports pymunk: only where a command runs tr
 MAX_TRIALS = 100_000
 MAX_CYCLES = 10_000_000
 MAX_SEED = 2**63 - 1
-MAX_ARENA_SEED = 2**32 - 1  #: an arena seed is a 32-bit word (a run's arenas stay nameable in one number)
 
 
 def check_count(flag: str, value: int, lo: int, hi: int) -> None:

@@ -35,6 +35,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=int, default=3000)
     p.add_argument("--robust-trials", type=int, default=100)
     p.add_argument("--robust-cycles", type=int, default=10_000)
+    p.add_argument(
+        "--robust-arena-seeds",
+        metavar="N,N",
+        help="arena seeds of the robustness analysis (default: its own, the fixed arena and the next four)",
+    )
     p.add_argument("--swap-trials", type=int, default=100)
     p.add_argument("--analysis-seed", type=int, default=1000)
     p.add_argument("--workers", type=int, help="local workers in all (default: all cores)")
@@ -143,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                 str(args.robust_cycles),
                 "--seed",
                 str(args.analysis_seed),
+                *(["--arena-seeds", args.robust_arena_seeds] if args.robust_arena_seeds else []),
                 *ev,
                 "--out",
                 str(docs / "fig5_robustness.png"),
