@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 from firmware_model.genome import load_file, quantize
-from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, evaluate_many, make_evaluator
+from ga_host.evaluators import InProcessEvaluator, Job, PoolEvaluator, evaluate_many, make_evaluator
 from ga_host.evolution import evolve
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir
+from plant.terrain import ARENA_SEED
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = GAParams(population=10, offspring=5, generations=3, trials=2, cycles=120, seed=7)
@@ -165,9 +166,14 @@ def test_evaluators_agree_on_a_batch_and_on_concurrent_jobs():
     from firmware_model.genome import random_genes
 
     genomes = quantize(random_genes(np.random.default_rng(0), 5))
-    jobs = [(genomes, "original", 2, 80, 11), (genomes[:1], "rough", 2, 60, 12), (genomes[2:], "obstacles", 3, 50, 13)]
-    ref = [InProcessEvaluator().evaluate(*job) for job in jobs]
-    ev = PoolEvaluator(2, terrains=("original",))
+    jobs = [
+        (genomes, "original", 2, 80, 11),
+        (genomes[:1], "rough", 2, 60, 12),
+        (genomes[2:], "obstacles", 3, 50, 13),
+        Job(genomes[1:4], "original", 2, 70, 14, arena_seed=ARENA_SEED + 4),  # another arena than the fixed one
+    ]
+    ref = [Job(*job).run(InProcessEvaluator()) for job in jobs]
+    ev = PoolEvaluator(2, terrains=("original", ("original", ARENA_SEED + 4)))  # workers warm both arenas
     try:
         got = [ev.evaluate(*jobs[0]), *evaluate_many(ev, jobs)]
     finally:

@@ -216,6 +216,7 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
     check_out_file(args.out)
     if args.terrain is not None and args.terrain not in TERRAIN_NAMES:
         raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAIN_NAMES)})")
+    asked_arena = None if args.arena_seed is None else arena_seed(args)
     run = RunDir(args.dir)
     try:
         params = run.params()
@@ -227,7 +228,7 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
         curves = runs_curves([args.dir])
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
-    arena = params.arena_seed if args.arena_seed is None else arena_seed(args)
+    arena = params.arena_seed if asked_arena is None else asked_arena
     ev = _evaluator(args, (args.terrain or params.terrain,), (arena,))
     bar = _parts_progress(args, f"4 cases x {args.trials} trials")
     try:
