@@ -75,6 +75,7 @@ def build_report(dirs: list[str], cycles: int, seed: int, step: Step) -> str:
         table_md, _ = run_table(dirs)
         curves_md, _ = curves_table(curves)
         genes, what = best_genome(dirs[0])
+        arena = RunDir(dirs[0]).params().arena_seed  #: the arena the first run evolved in
         parts += [
             "<h2>Fitness and threshold by generation (Fig. 4)</h2>",
             _img(t / "fig4.png", "image/png", "Fig. 4"),
@@ -82,16 +83,16 @@ def build_report(dirs: list[str], cycles: int, seed: int, step: Step) -> str:
             "<h2>Runs</h2>",
             md_table_html(table_md),
             f"<h2>The best genome on the three terrains</h2><p>{html.escape(what)}; trial 0 of seed {seed}, "
-            f"{cycles} cycles.</p>",
+            f"{cycles} cycles, arena seed {arena}.</p>",
         ]
         for name in TERRAIN_NAMES:
             step(f"trajectory on {name}")
-            terr = get_terrain(name)
+            terr = get_terrain(name, arena)
             poses, res = trajectory(genes, terr, seed, 0, cycles)
             render_png(terr, poses, res, t / f"{name}.png")
             parts.append(_img(t / f"{name}.png", "image/png", f"trajectory on {name}"))
         step("animation")
-        terr = get_terrain(TERRAIN_NAMES[0])
+        terr = get_terrain(TERRAIN_NAMES[0], arena)
         rec = record_trial(genes, terr, seed, 0, cycles, max(1, cycles // 60))
         write_animation(terr, rec, t / "trial.gif", f"{TERRAIN_NAMES[0]}, seed {seed}, trial 0")
         parts += ["<h2>The trial moving</h2>", _img(t / "trial.gif", "image/gif", "animation")]

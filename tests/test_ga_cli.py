@@ -141,8 +141,10 @@ def test_plot_and_analyses_write_png_and_tables(small_run: Path, tmp_path: Path)
     for t in rob["terrains"].values():
         assert 0.0 <= t["fitness_mean"] <= 1.0 and 0.0 <= t["exploration_pct_mean"] <= 100.0
         assert len(t["controllers"]) == 2
-        for c in t["controllers"].values():
-            assert sum(c["terminations"].values()) == 2
+        for c in t["controllers"].values():  # over the default five arenas: 2 trials in each
+            assert sum(c["terminations"].values()) == 2 * len(rob["arena_seeds"]) == 10
+        for a in t["arenas"].values():
+            assert all(sum(c["terminations"].values()) == 2 for c in a["controllers"].values())
     assert "| original |" in (tmp_path / "fig5.md").read_text()
 
     r = _rover(
