@@ -143,7 +143,7 @@ def _candidate(rng: np.random.Generator, hole: bool, rock: bool) -> tuple[bool, 
         if kind < (RECIPE.p_hole + RECIPE.p_rock_field)
         else 1
     )
-    rocks = [(x, y, rng.uniform(*RECIPE.rock_radius_m), rng.uniform(*RECIPE.rock_height_m))]
+    rocks: list[tuple[float, ...]] = [(x, y, rng.uniform(*RECIPE.rock_radius_m), rng.uniform(*RECIPE.rock_height_m))]
     while len(rocks) < n:  # each next rock overlaps one already in the field
         px, py, pr, _ = rocks[int(rng.integers(len(rocks)))]
         r = rng.uniform(*RECIPE.rock_radius_m)
@@ -272,8 +272,10 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     patches = _rough_patches(pr)
     gain = 1.0
     if name == "rough":
-        r = np.random.default_rng(rough_ss)
-        h += RECIPE.rough_extra_m[0] * value_noise(r, 0.5) + RECIPE.rough_extra_m[1] * value_noise(r, 0.2)
+        rough_rng = np.random.default_rng(rough_ss)
+        h += RECIPE.rough_extra_m[0] * value_noise(rough_rng, 0.5) + RECIPE.rough_extra_m[1] * value_noise(
+            rough_rng, 0.2
+        )
         gain = RECIPE.rough_patch_gain
     _add_patches(h, X, Y, patches, pr)
     stones = np.zeros_like(h)  # climbable stones lie side by side: the highest one counts, they do not stack
@@ -318,7 +320,7 @@ def _small_rock(rng: np.random.Generator) -> tuple[float, float, float, float]:
     return (float(x), float(y), rng.uniform(*RECIPE.small_rock_radius_m), rng.uniform(*RECIPE.small_rock_height_m))
 
 
-@functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=16)
 def load_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     """The named arena, built once per process (cached)."""
     return generate_terrain(name, seed)
