@@ -1,4 +1,4 @@
-"""The paper's figures with matplotlib (Agg backend, PNG): Fig. 4 curves, Fig. 5 bars, Fig. 6 swap.
+"""The paper's figures with matplotlib (Agg backend, PNG): Fig. 4 curves, Fig. 5 bars, Fig. 6 swap, threshold sweep.
 
 Each function takes the dict an analysis in :mod:`ga_host.analyses` returned and writes
 one PNG. Nothing here computes results.
@@ -152,6 +152,29 @@ def plot_threshold_swap(res: dict, curves: dict, out: str | Path) -> None:
     ax2.set_ylabel("mean fitness")
     ax2.set_title(f"(b) threshold swap, {res['trials']} trials x {res['cycles']} cycles")
     ax2.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def plot_threshold_sweep(res: dict, out: str | Path) -> None:
+    """Fitness against threshold: one thin line per controller, the mean thick, own thresholds as ticks."""
+    plt = _pyplot()
+    t = np.array(res["thresholds"])
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
+    for c in res["controllers"]:
+        ax.plot(t, c["fitness"], color="0.75", lw=0.8)
+        ax.axvline(c["own_threshold"], ymin=0.0, ymax=0.04, color="tab:blue", lw=1.0)
+    mean = [row["fitness_mean"] for row in res["summary"]]
+    crash = [row.get("crash_fraction", 0.0) for row in res["summary"]]
+    ax.plot(t, mean, color="0.1", lw=2.2, label="mean fitness over controllers")
+    ax.plot(t, crash, color="tab:red", ls="--", lw=1.4, label="fraction of trials ending in a crash")
+    ax.axvspan(0.25, 0.35, color="tab:green", alpha=0.08, label="paper: threshold ~0.3")
+    ax.set_xlabel("ground-sensor threshold (weights fixed)")
+    ax.set_ylabel("fitness (eq. 2) / fraction")
+    ax.set_ylim(0, 1)
+    ax.set_title(f"threshold landscape on {res['terrain']} (blue ticks: the controllers' own thresholds)", fontsize=9)
+    ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

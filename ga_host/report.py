@@ -68,8 +68,42 @@ def run_table(dirs: list[str]) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", data
 
 
-def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | None) -> str:
-    """The side-by-side table: the paper's figures and ours."""
+def previous_ours(results_md: str) -> list[str]:
+    """The "ours" column of an earlier results.md's ours-vs-paper table, row by row (its third column)."""
+    out: list[str] = []
+    in_table = False
+    for ln in results_md.split("## Ours beside the paper", 1)[-1].splitlines():
+        if not ln.startswith("|"):
+            if in_table:
+                break
+            continue
+        in_table = True
+        cells = ln.strip().strip("|").split("|")
+        if len(cells) >= 3 and not cells[0].strip().startswith("---") and cells[0].strip() != "quantity":
+            out.append(cells[2].strip())
+    return out
+
+
+def _with_previous(rows: list[str], previous: list[str] | None, label: str) -> list[str]:
+    """The table's rows with a column of the previous figures inserted after "ours" (same row order)."""
+    if previous is None:
+        return rows
+    out = []
+    for i, ln in enumerate(rows):
+        cells = ln.strip("|").split("|")
+        extra = label if i == 0 else "---" if i == 1 else (previous[i - 2] if i - 2 < len(previous) else "")
+        out.append("|" + "|".join([*cells[:3], f" {extra} ", *cells[3:]]) + "|")
+    return out
+
+
+def comparison_table(
+    data: dict,
+    robust: dict | None,
+    obstacle_squares: dict | None,
+    previous: list[str] | None = None,
+    previous_label: str = "previous",
+) -> str:
+    """The side-by-side table: the paper's figures and ours (and an earlier reproduction's, when given)."""
     lo, hi = PAPER["best_fitness_final"]
     rows = ["| quantity | paper | ours | ours vs paper |", "|---|---|---|---|"]
     fb = float(np.mean(data["final_best"]))
@@ -113,7 +147,7 @@ def comparison_table(data: dict, robust: dict | None, obstacle_squares: dict | N
     if obstacle_squares:
         for t, n in obstacle_squares.items():
             rows.append(f"| obstacle squares of `{t}` (of 400) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |")
-    return "\n".join(rows) + "\n"
+    return "\n".join(_with_previous(rows, previous, previous_label)) + "\n"
 
 
 #: how close to the paper a robustness row must be (issue 12's goal: fitness within 0.07, exploration 5 points)
@@ -140,11 +174,16 @@ def _obstacle_squares() -> dict | None:
     return {t: get_terrain(t).n_obstacle_squares for t in TERRAIN_NAMES}
 
 
-def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = "") -> str:
-    """The whole page; ``figures`` holds fig4_fitness.*, fig5_robustness.*, fig6_threshold_swap.*."""
+def build_results_md(
+    dirs: list[str], figures: Path, command: str, notes: str = "", previous: tuple[str, str] | None = None
+) -> str:
+    """The whole page; ``figures`` holds fig4_fitness.*, fig5_robustness.*, fig6_threshold_swap.*,
+    fig7_threshold_sweep.*; ``previous`` = (label, an earlier results.md) adds its figures beside ours."""
     figures = Path(figures)
     robust = _load(figures / "fig5_robustness.json")
     swap = _load(figures / "fig6_threshold_swap.json")
+    sweep = _load(figures / "fig7_threshold_sweep.json")
+    prev = None if previous is None else previous_ours(previous[1])
     runs_md, data = run_table(dirs)
     p0 = RunDir(dirs[0]).params()
     cfg = RunDir(dirs[0]).read_config()
@@ -164,7 +203,7 @@ def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = 
         "",
         "## Ours beside the paper",
         "",
-        comparison_table(data, robust, _obstacle_squares()),
+        comparison_table(data, robust, _obstacle_squares(), prev, previous[0] if previous else "previous"),
         "## Fig. 4: fitness and threshold by generation",
         "",
         "![Fig. 4](fig4_fitness.png)",
@@ -198,6 +237,18 @@ def build_results_md(dirs: list[str], figures: Path, command: str, notes: str = 
             "![Fig. 6](fig6_threshold_swap.png)",
             "",
             _read(figures / "fig6_threshold_swap.md"),
+        ]
+    if sweep is not None:
+        out += [
+            "## The threshold landscape",
+            "",
+            f"The same controllers with their threshold gene alone swept (weights fixed), {sweep['trials']} trials "
+            f"x {sweep['cycles']} cycles on `{sweep['terrain']}` (arena {sweep['arena_seed']}): where the fitness "
+            "peaks, and how the trials end on either side of the peak.",
+            "",
+            "![threshold landscape](fig7_threshold_sweep.png)",
+            "",
+            _read(figures / "fig7_threshold_sweep.md"),
         ]
     if notes.strip():
         out += ["## Where ours differs, and why", "", notes.strip(), ""]

@@ -13,6 +13,10 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     runs, docs = tmp_path / "runs", tmp_path / "docs"
     notes = tmp_path / "notes.md"
     notes.write_text("Toy scale: nothing to compare.\n")
+    earlier = tmp_path / "earlier.md"  # an earlier page: its "ours" column goes beside the new one
+    rows = [f"| q{i} | p | old{i} | within |" for i in range(12)]
+    earlier.write_text("# x\n\n## Ours beside the paper\n\n| quantity | paper | ours | v |\n|---|---|---|---|\n")
+    earlier.write_text(earlier.read_text() + "\n".join(rows) + "\n\n## Fig. 4\n| not | this |\n")
     argv = [
         "--runs",
         "2",
@@ -32,6 +36,10 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
         "2011,5",
         "--swap-trials",
         "2",
+        "--sweep-trials",
+        "2",
+        "--previous",
+        f"before issue 12={earlier}",
         "--workers",
         "1",
         "--parallel-runs",
@@ -46,7 +54,7 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     assert reproduce(argv) == 0
     assert "evolve gen 1 (2/2)" in (runs / "seed_02.log").read_text()  # the two runs ran as subprocesses
     md = (docs / "results.md").read_text()
-    for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap"):
+    for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap", "fig7_threshold_sweep"):
         assert (docs / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"
         assert f"]({fig}.png)" in md
     # the numbers in the page are the runs' numbers
@@ -59,6 +67,9 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     assert rob["arena_seeds"] == [2011, 5] and set(rob["terrains"]["original"]["arenas"]) == {"2011", "5"}
     assert "mean over 2 arenas" in md  # the ours-vs-paper rows say which figure they use
     assert "| 0.69–0.79 |" in md and "41.8 %" in md and "Toy scale" in md
+    table = md.split("## Ours beside the paper")[1].split("##")[0]
+    assert "| quantity | paper | ours | before issue 12 | ours vs paper |" in table
+    assert all(f"| old{i} |" in table for i in range(12)) and "| not |" not in table
     # a second invocation keeps the finished runs (no re-evolution) and rewrites the page
     before = (runs / "seed_01" / "generations.csv").read_text()
     assert reproduce(argv) == 0

@@ -1,4 +1,5 @@
-"""``rover analyze robustness|threshold-swap``: the paper's Fig. 5 and Fig. 6 tests, PNG + table + JSON."""
+"""``rover analyze robustness|threshold-swap|threshold-sweep``: the paper's Fig. 5 and Fig. 6 tests and the
+threshold landscape, PNG + table + JSON."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
     from ga_host.progress import WorkProgress
 
-GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6)"
+GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6) and the threshold landscape"
 
 
 def _evaluator_args(p: argparse.ArgumentParser) -> None:
@@ -96,6 +97,98 @@ def register(reg: Registry) -> None:
         help="figure (default threshold_swap.png); table beside it as .md/.csv/.json",
     )
     _evaluator_args(p)
+    _register_sweep(reg)
+
+
+def _register_sweep(reg: Registry) -> None:
+    from ga_host.threshold_sweep import SWEEP_THRESHOLDS
+
+    p = reg.command(
+        "analyze",
+        "threshold-sweep",
+        "the threshold landscape: controllers' fitness with their threshold gene swept, weights fixed",
+        run_threshold_sweep,
+        group_help=GROUP_HELP,
+    )
+    p.set_defaults(analysis="threshold-sweep")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="GENOME|DIR",
+        help="genome files/images or run directories (their last generation's best)",
+    )
+    p.add_argument(
+        "--thresholds",
+        default=",".join(f"{t:g}" for t in SWEEP_THRESHOLDS),
+        metavar="T,T",
+        help=f"comma-separated thresholds in [0, 1] (default {','.join(f'{t:g}' for t in SWEEP_THRESHOLDS)})",
+    )
+    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per threshold (default 100)")
+    p.add_argument("--cycles", type=int, default=3000, metavar="C", help="cycles per trial (default 3000)")
+    p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
+    arena_seed_arg(p, "the terrain's fixed arena")
+    p.add_argument(
+        "--out",
+        default="threshold_sweep.png",
+        metavar="PNG",
+        help="figure (default threshold_sweep.png); table beside it as .md/.csv/.json",
+    )
+    _evaluator_args(p)
+
+
+def _thresholds(text: str) -> tuple[float, ...]:
+    out = []
+    for item in text.split(","):
+        try:
+            t = float(item.strip())
+        except ValueError:
+            raise UserError(f"--thresholds {text!r}: {item.strip()!r} is not a number") from None
+        if not 0.0 <= t <= 1.0:
+            raise UserError(f"--thresholds {text!r}: {t:g} is outside [0, 1]")
+        out.append(t)
+    if len(set(out)) != len(out):
+        raise UserError(f"--thresholds {text!r}: a threshold is repeated")
+    return tuple(out)
+
+
+def run_threshold_sweep(args: argparse.Namespace) -> int:
+    from ga_host.analyses import load_controllers
+    from ga_host.plots import plot_threshold_sweep
+    from ga_host.threshold_sweep import threshold_sweep, threshold_sweep_table
+    from plant import TERRAIN_NAMES
+    from plant.terrain import ARENA_SEED
+
+    _check_sizes(args.trials, args.cycles, args.seed)
+    check_out_file(args.out)
+    if args.terrain not in TERRAIN_NAMES:
+        raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAIN_NAMES)})")
+    thresholds = _thresholds(args.thresholds)
+    arena = ARENA_SEED if args.arena_seed is None else arena_seed(args)
+    try:
+        controllers = load_controllers(args.paths)
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+    ev = _evaluator(args, (args.terrain,), (arena,))
+    bar = _parts_progress(
+        args, f"{len(controllers)} controller(s) x {len(thresholds)} thresholds x {args.trials} trials"
+    )
+    try:
+        res = threshold_sweep(
+            controllers,
+            ev,
+            thresholds=thresholds,
+            trials=args.trials,
+            cycles=args.cycles,
+            seed=args.seed,
+            terrain=args.terrain,
+            arena_seed=arena,
+            progress=bar,
+        )
+    finally:
+        ev.close()
+        bar.close()
+    md, csv = threshold_sweep_table(res)
+    return finish_analysis(args, res, md, csv, lambda out: plot_threshold_sweep(res, out))
 
 
 def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...], arena_seeds: tuple[int, ...]) -> Evaluator:

@@ -41,6 +41,7 @@ def _parser() -> argparse.ArgumentParser:
         help="arena seeds of the robustness analysis (default: its own, the fixed arena and the next four)",
     )
     p.add_argument("--swap-trials", type=int, default=100)
+    p.add_argument("--sweep-trials", type=int, default=100, help="trials per threshold of the threshold sweep")
     p.add_argument("--analysis-seed", type=int, default=1000)
     p.add_argument("--workers", type=int, help="local workers in all (default: all cores)")
     p.add_argument(
@@ -54,6 +55,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default="runs/paper")
     p.add_argument("--docs", default="docs", help="where results.md and the figures go")
     p.add_argument("--notes", help="markdown file appended as 'Where ours differs, and why'")
+    p.add_argument(
+        "--previous",
+        metavar="LABEL=FILE",
+        help="an earlier results.md whose ours-vs-paper figures go beside the new ones, in a column LABEL",
+    )
     return p
 
 
@@ -181,8 +187,31 @@ def main(argv: list[str] | None = None) -> int:
         "threshold-swap",
     )
     t_swap = time.perf_counter() - t2
+    _check(
+        rover(
+            [
+                "analyze",
+                "threshold-sweep",
+                *dirs,
+                "--trials",
+                str(args.sweep_trials),
+                "--cycles",
+                str(args.cycles),
+                "--seed",
+                str(args.analysis_seed),
+                *ev,
+                "--out",
+                str(docs / "fig7_threshold_sweep.png"),
+            ]
+        ),
+        "threshold-sweep",
+    )
     notes = Path(args.notes).read_text() if args.notes else ""
-    (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes))
+    previous = None
+    if args.previous:
+        label, _, path = args.previous.partition("=")
+        previous = (label, Path(path).read_text())
+    (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes, previous))
     print(
         f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
         f"threshold swap {t_swap:.0f} s",
