@@ -48,7 +48,7 @@ def test_thresholds_are_checked():
 
 
 def test_cli_writes_figure_and_tables(tmp_path: Path, capsys):
-    label, g = _controllers(1)[0]
+    _label, g = _controllers(1)[0]
     save_file(tmp_path / "g.json", g)
     out = tmp_path / "sweep.png"
     argv = ["analyze", "threshold-sweep", str(tmp_path / "g.json"), "--thresholds", "0.25,0.5"]
