@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from ga_host.cli.common import (
     MAX_ARENA_SEED,
@@ -36,6 +37,24 @@ def _evaluator_args(p: argparse.ArgumentParser) -> None:
     quiet_arg(p)
 
 
+def _controllers_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="GENOME|DIR",
+        help="genome files/images or run directories (their last generation's best)",
+    )
+
+
+def _out_arg(p: argparse.ArgumentParser, default: str, what: str) -> None:
+    p.add_argument(
+        "--out",
+        default=default,
+        metavar="PNG",
+        help=f"{what} (default {default}); table beside it as .md/.csv/.json",
+    )
+
+
 def register(reg: Registry) -> None:
     p = reg.command(
         "analyze",
@@ -45,12 +64,7 @@ def register(reg: Registry) -> None:
         group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="robustness")
-    p.add_argument(
-        "paths",
-        nargs="+",
-        metavar="GENOME|DIR",
-        help="genome files/images or run directories (their last generation's best)",
-    )
+    _controllers_arg(p)
     p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per terrain (default 100)")
     p.add_argument("--cycles", type=int, default=10_000, metavar="C", help="cycles per trial (default 10000)")
     p.add_argument(
@@ -66,12 +80,7 @@ def register(reg: Registry) -> None:
         "ARENA_SEED..ARENA_SEED+4)",
     )
     arena_seed_arg(p, "the --arena-seeds")
-    p.add_argument(
-        "--out",
-        default="robustness.png",
-        metavar="PNG",
-        help="bar plot (default robustness.png); table beside it as .md/.csv/.json",
-    )
+    _out_arg(p, "robustness.png", "bar plot")
     _evaluator_args(p)
 
     p = reg.command(
@@ -90,12 +99,7 @@ def register(reg: Registry) -> None:
     p.add_argument("--cycles", type=int, metavar="C", help="cycles per trial (default: the run's)")
     p.add_argument("--terrain", metavar="T", help="terrain (default: the run's)")
     arena_seed_arg(p, "the run's arena")
-    p.add_argument(
-        "--out",
-        default="threshold_swap.png",
-        metavar="PNG",
-        help="figure (default threshold_swap.png); table beside it as .md/.csv/.json",
-    )
+    _out_arg(p, "threshold_swap.png", "figure")
     _evaluator_args(p)
     _register_sweep(reg)
 
@@ -111,12 +115,7 @@ def _register_sweep(reg: Registry) -> None:
         group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="threshold-sweep")
-    p.add_argument(
-        "paths",
-        nargs="+",
-        metavar="GENOME|DIR",
-        help="genome files/images or run directories (their last generation's best)",
-    )
+    _controllers_arg(p)
     p.add_argument(
         "--thresholds",
         default=",".join(f"{t:g}" for t in SWEEP_THRESHOLDS),
@@ -127,32 +126,33 @@ def _register_sweep(reg: Registry) -> None:
     p.add_argument("--cycles", type=int, default=3000, metavar="C", help="cycles per trial (default 3000)")
     p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
     arena_seed_arg(p, "the terrain's fixed arena")
-    p.add_argument(
-        "--out",
-        default="threshold_sweep.png",
-        metavar="PNG",
-        help="figure (default threshold_sweep.png); table beside it as .md/.csv/.json",
-    )
+    _out_arg(p, "threshold_sweep.png", "figure")
     _evaluator_args(p)
 
 
-def _thresholds(text: str) -> tuple[float, ...]:
+def _comma_list(flag: str, text: str, convert: Callable[[str], Any], kind: str, noun: str) -> list[Any]:
+    """``text`` split on commas, each item ``convert``ed (else: "is not KIND"), no item twice (else: "a NOUN is
+    repeated") -- the one parser of the analyses' list options."""
     out = []
     for item in text.split(","):
         try:
-            t = float(item.strip())
+            out.append(convert(item.strip()))
         except ValueError:
-            raise UserError(f"--thresholds {text!r}: {item.strip()!r} is not a number") from None
+            raise UserError(f"{flag} {text!r}: {item.strip()!r} is not {kind}") from None
+    if len(set(out)) != len(out):
+        raise UserError(f"{flag} {text!r}: a {noun} is repeated")
+    return out
+
+
+def _thresholds(text: str) -> tuple[float, ...]:
+    out = _comma_list("--thresholds", text, float, "a number", "threshold")
+    for t in out:
         if not 0.0 <= t <= 1.0:
             raise UserError(f"--thresholds {text!r}: {t:g} is outside [0, 1]")
-        out.append(t)
-    if len(set(out)) != len(out):
-        raise UserError(f"--thresholds {text!r}: a threshold is repeated")
     return tuple(out)
 
 
 def run_threshold_sweep(args: argparse.Namespace) -> int:
-    from ga_host.analyses import load_controllers
     from ga_host.plots import plot_threshold_sweep
     from ga_host.threshold_sweep import threshold_sweep, threshold_sweep_table
     from plant import TERRAIN_NAMES
@@ -164,16 +164,13 @@ def run_threshold_sweep(args: argparse.Namespace) -> int:
         raise UserError(f"unknown terrain {args.terrain!r} (choose from {', '.join(TERRAIN_NAMES)})")
     thresholds = _thresholds(args.thresholds)
     arena = ARENA_SEED if args.arena_seed is None else arena_seed(args)
-    try:
-        controllers = load_controllers(args.paths)
-    except ValueError as exc:
-        raise UserError(str(exc)) from exc
-    ev = _evaluator(args, (args.terrain,), (arena,))
-    bar = _parts_progress(
-        args, f"{len(controllers)} controller(s) x {len(thresholds)} thresholds x {args.trials} trials"
-    )
-    try:
-        res = threshold_sweep(
+    controllers = _controllers(args)
+    return _run_analysis(
+        args,
+        (args.terrain,),
+        (arena,),
+        f"{len(controllers)} controller(s) x {len(thresholds)} thresholds x {args.trials} trials",
+        lambda ev, bar: threshold_sweep(
             controllers,
             ev,
             thresholds=thresholds,
@@ -183,12 +180,10 @@ def run_threshold_sweep(args: argparse.Namespace) -> int:
             terrain=args.terrain,
             arena_seed=arena,
             progress=bar,
-        )
-    finally:
-        ev.close()
-        bar.close()
-    md, csv = threshold_sweep_table(res)
-    return finish_analysis(args, res, md, csv, lambda out: plot_threshold_sweep(res, out))
+        ),
+        threshold_sweep_table,
+        plot_threshold_sweep,
+    )
 
 
 def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...], arena_seeds: tuple[int, ...]) -> Evaluator:
@@ -231,6 +226,38 @@ def _parts_progress(args: argparse.Namespace, what: str) -> _PartsBar:
     return _PartsBar(name, args.quiet)
 
 
+def _run_analysis(
+    args: argparse.Namespace,
+    terrains: tuple[str, ...],
+    arenas: tuple[int, ...],
+    what: str,
+    compute: Callable[[Evaluator, _PartsBar], dict],
+    table: Callable[[dict], tuple[str, str]],
+    plot: Callable[[dict, str], None],
+) -> int:
+    """The shape every analysis command shares: an evaluator warmed for (terrain, arena), a progress bar,
+    ``compute(evaluator, progress)``, both closed whatever happens, then the table, the figure and the output."""
+    ev = _evaluator(args, terrains, arenas)
+    bar = _parts_progress(args, what)
+    try:
+        res = compute(ev, bar)
+    finally:
+        ev.close()
+        bar.close()
+    md, csv = table(res)
+    return finish_analysis(args, res, md, csv, lambda out: plot(res, out))
+
+
+def _controllers(args: argparse.Namespace) -> list[tuple[str, Any]]:
+    """The controllers named on the command line (genome files, images, run directories), or a usage error."""
+    from ga_host.analyses import load_controllers
+
+    try:
+        return load_controllers(args.paths)
+    except ValueError as exc:
+        raise UserError(str(exc)) from exc
+
+
 def _check_sizes(trials: int, cycles: int | None, seed: int = 0) -> None:
     check_count("--seed", seed, 0, MAX_SEED)
     check_count("--trials", trials, 1, MAX_TRIALS)
@@ -248,21 +275,13 @@ def _arena_seeds(args: argparse.Namespace) -> tuple[int, ...]:
         return (arena_seed(args),)
     if args.arena_seeds is None:
         return ROBUSTNESS_ARENA_SEEDS
-    seeds = []
-    for item in args.arena_seeds.split(","):
-        try:
-            seeds.append(int(item.strip()))
-        except ValueError:
-            raise UserError(f"--arena-seeds {args.arena_seeds!r}: {item.strip()!r} is not an integer") from None
-    for s in seeds:
-        check_count("--arena-seeds", s, 0, MAX_ARENA_SEED)
-    if len(set(seeds)) != len(seeds):
-        raise UserError(f"--arena-seeds {args.arena_seeds!r}: a seed is repeated")
+    seeds = _comma_list("--arena-seeds", args.arena_seeds, int, "an integer", "seed")
+    for seed in seeds:
+        check_count("--arena-seeds", seed, 0, MAX_ARENA_SEED)
     return tuple(seeds)
 
 
 def run_robustness(args: argparse.Namespace) -> int:
-    from ga_host.analyses import load_controllers
     from ga_host.plots import plot_robustness
     from ga_host.robustness import robustness, robustness_table
     from plant import TERRAIN_NAMES
@@ -274,15 +293,13 @@ def run_robustness(args: argparse.Namespace) -> int:
     if bad or not terrains:
         raise UserError(f"unknown terrain {bad[0] if bad else '(none)'!r} (choose from {', '.join(TERRAIN_NAMES)})")
     seeds = _arena_seeds(args)
-    try:
-        controllers = load_controllers(args.paths)
-    except ValueError as exc:
-        raise UserError(str(exc)) from exc
-    ev = _evaluator(args, terrains, seeds)
-    what = f"{len(controllers)} controller(s) x {args.trials} trials x {len(terrains)} terrains x {len(seeds)} arenas"
-    bar = _parts_progress(args, what)
-    try:
-        res = robustness(
+    controllers = _controllers(args)
+    return _run_analysis(
+        args,
+        terrains,
+        seeds,
+        f"{len(controllers)} controller(s) x {args.trials} trials x {len(terrains)} terrains x {len(seeds)} arenas",
+        lambda ev, bar: robustness(
             controllers,
             ev,
             trials=args.trials,
@@ -291,12 +308,10 @@ def run_robustness(args: argparse.Namespace) -> int:
             terrains=terrains,
             arena_seeds=seeds,
             progress=bar,
-        )
-    finally:
-        ev.close()
-        bar.close()
-    md, csv = robustness_table(res)
-    return finish_analysis(args, res, md, csv, lambda out: plot_robustness(res, out))
+        ),
+        robustness_table,
+        plot_robustness,
+    )
 
 
 def run_threshold_swap(args: argparse.Namespace) -> int:
@@ -322,10 +337,12 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
     except (RunDirError, ValueError) as exc:
         raise UserError(str(exc)) from exc
     arena = params.arena_seed if asked_arena is None else asked_arena
-    ev = _evaluator(args, (args.terrain or params.terrain,), (arena,))
-    bar = _parts_progress(args, f"4 cases x {args.trials} trials")
-    try:
-        res = threshold_swap(
+    return _run_analysis(
+        args,
+        (args.terrain or params.terrain,),
+        (arena,),
+        f"4 cases x {args.trials} trials",
+        lambda ev, bar: threshold_swap(
             run,
             args.gen,
             args.threshold_of,
@@ -336,9 +353,7 @@ def run_threshold_swap(args: argparse.Namespace) -> int:
             terrain=args.terrain,
             arena_seed=arena,
             progress=bar,
-        )
-    finally:
-        ev.close()
-        bar.close()
-    md, csv = threshold_swap_table(res)
-    return finish_analysis(args, res, md, csv, lambda out: plot_threshold_swap(res, curves, out))
+        ),
+        threshold_swap_table,
+        lambda res, out: plot_threshold_swap(res, curves, out),
+    )
