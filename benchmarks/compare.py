@@ -12,6 +12,9 @@ Figures (``--only`` picks some):
   and bytes per rover
   (numpy + Python heap traced by ``tracemalloc`` at N = 5000, and the process's RSS growth);
 * ``n1``: the N = 1 (HIL) plant, sense + step only (the controller runs outside the timer), cycles/s;
+* ``fastflat``: the fast path N = 1000 on an open flat scene (the code without the arena's obstacles);
+* ``n1flat``: the N = 1 loop on an open flat scene with a fixed motor command: the plant's code alone, without
+  the named arena's obstacles (which decide how often a rover is in the pymunk Space), cycles/s;
 * ``generation``: ``benchmarks/generation.py`` (100 x 10 x 3000 on ``original``, all cores and one process);
 * ``hil``: ``benchmarks/hil_loop.py``: closed loop over ``virtual`` and over the broker (three processes).
 
@@ -104,6 +107,26 @@ while done < cycles:
         done += 1
 print(json.dumps({"n1_plant_cycles_per_s": done / spent}))
 """,
+    "fastflat": _COMMON
+    + """
+from plant.terrain import flat_terrain
+terr = flat_terrain()
+n, cycles = 1000, int(sys.argv[1])
+wall, _, _ = batch(n, cycles)
+print(json.dumps({"fast_flat_rover_cycles_per_s": n * cycles / wall}))
+""",
+    "n1flat": _COMMON
+    + """
+from plant.terrain import flat_terrain
+cycles = int(sys.argv[1])
+plant = BatchPlant(flat_terrain(), 1, np.array([0]), cycles, start_poses=np.array([[30.0, 30.0, 0.0]]))
+motor = np.array([[20000, 17000]], dtype=np.int32)  # a slow left circle: stays on the open scene, never ends
+t = time.perf_counter()
+for _ in range(cycles):
+    plant.sense()
+    plant.step(motor)
+print(json.dumps({"n1_flat_cycles_per_s": cycles / (time.perf_counter() - t)}))
+""",
 }
 
 #: figure key -> (label, unit, higher is better)
@@ -113,6 +136,8 @@ FIGURES = {
     "bytes_per_rover_traced": ("memory per rover (numpy + Python heap, N = 5000)", "B", False),
     "bytes_per_rover_rss": ("memory per rover (RSS growth, N = 5000)", "B", False),
     "n1_plant_cycles_per_s": ("N = 1 plant, sense + step", "cycles/s", True),
+    "fast_flat_rover_cycles_per_s": ("fast path N = 1000 on an open flat scene", "rover-cycles/s", True),
+    "n1_flat_cycles_per_s": ("N = 1 plant on an open flat scene (the code, not the world)", "cycles/s", True),
     "generation_all_cores_s": ("generation 100 x 10 x 3000, all cores", "s", False),
     "generation_one_process_s": ("generation 100 x 10 x 3000, one process", "s", False),
     "hil_virtual_cycles_per_s": ("HIL closed loop over virtual", "cycles/s", True),
@@ -137,7 +162,7 @@ def _run(tree: Path, args: list[str], timeout: float) -> str:
 def measure(tree: Path, what: str, args: argparse.Namespace) -> dict[str, float]:
     """One repeat of one figure group in a fresh process of ``tree``."""
     if what in SNIPPETS:
-        cycles = {"fast": args.cycles, "scaling": args.cycles, "n1": 10 * args.cycles}[what]
+        cycles = {"n1": 10 * args.cycles, "n1flat": 10 * args.cycles}.get(what, args.cycles)
         return json.loads(_run(tree, ["-c", SNIPPETS[what], str(cycles)], 1800).strip().splitlines()[-1])
     if what == "generation":
         out = json.loads(_run(tree, ["benchmarks/generation.py", "--repeats", "1", "--json"], 3600))
@@ -162,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cycles", type=int, default=300, help="cycles of the N = 1000 runs (N = 1: x10)")
     ap.add_argument("--hil-cycles", type=int, default=3000)
-    ap.add_argument("--only", default="fast,scaling,n1,generation,hil")
+    ap.add_argument("--only", default="fast,fastflat,scaling,n1,n1flat,generation,hil")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     ap.add_argument("--json-out", type=Path, help="also write the JSON object to this file")
     args = ap.parse_args(argv)
