@@ -28,6 +28,7 @@ from firmware_model.spec import ARENA_SIZE_M
 from plant import check_terrain
 from plant.terrain import (
     ARENA_SEED,
+    BOULDER_FIELD_NOISE_M,
     CLEARANCE_CAP_M,
     HOLE_FLOOR_M,
     N_NODES,
@@ -36,6 +37,7 @@ from plant.terrain import (
     WALL_RADIUS_M,
     Terrain,
     assemble,
+    cap_heights,
     disk_squares,
     node_coords,
     segment_distance,
@@ -67,14 +69,14 @@ class TerrainRecipe:
     hole_second_lobe_p: float = 0.3  #: irregular holes: a second, overlapping lobe
     holes: int = 3  #: holes of an arena (placed first); ``obstacles`` adds more with probability p_hole
     min_passage_m: float = 4.0  #: obstacles (and the arena border) are this far apart or overlap (one obstacle)
-    mild_patches: int = 10  #: rough patches the rover can cross: cobble fields ...
-    mild_patch_radius_m: tuple[float, float] = (3.0, 7.0)
-    mild_patch_amp_m: float = 0.05  #: ... on value-noise ground (sd ~0.03 m) ...
+    cobble_fields: int = 10  #: rough patches the rover can cross: cobble fields ...
+    cobble_field_radius_m: tuple[float, float] = (3.0, 7.0)
+    cobble_field_noise_m: float = 0.05  #: ... on value-noise ground (sd ~0.03 m) ...
     cobble_density_per_m2: float = 0.8  #: ... packed with cobbles (heightmap only) ...
     cobble_radius_m: tuple[float, float] = (0.2, 0.45)
     cobble_height_m: tuple[float, float] = (0.1, 0.45)  #: ... up to just under the 0.5 m climbable limit
-    dangerous_patches: int = 3  #: boulder fields that tip the rover over (bogie / rocker limits) ...
-    dangerous_patch_radius_m: tuple[float, float] = (2.5, 4.0)
+    boulder_fields: int = 3  #: boulder fields that tip the rover over (bogie / rocker limits) ...
+    boulder_field_radius_m: tuple[float, float] = (2.5, 4.0)
     boulder_density_per_m2: float = 1.0  #: ... packed with boulders (heightmap only, no collision shape) ...
     boulder_radius_m: tuple[float, float] = (0.25, 0.5)
     boulder_height_m: tuple[float, float] = (0.55, 0.9)  #: ... over the climbable limit: one under a wheel tips it
@@ -190,11 +192,11 @@ def _place_obstacles(
 
 
 def _rough_patches(rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
-    """(x, y, radius, noise amplitude) of the mild rough patches, then of the boulder fields (amplitude 0)."""
+    """(x, y, radius, noise amplitude) of the cobble fields, then of the boulder fields (``BOULDER_FIELD_NOISE_M``)."""
     out = []
     for count, radius, amp in (
-        (RECIPE.mild_patches, RECIPE.mild_patch_radius_m, RECIPE.mild_patch_amp_m),
-        (RECIPE.dangerous_patches, RECIPE.dangerous_patch_radius_m, 0.0),
+        (RECIPE.cobble_fields, RECIPE.cobble_field_radius_m, RECIPE.cobble_field_noise_m),
+        (RECIPE.boulder_fields, RECIPE.boulder_field_radius_m, BOULDER_FIELD_NOISE_M),
     ):
         for _ in range(count):
             r = rng.uniform(*radius)
@@ -212,7 +214,7 @@ def _patch_rocks(
     for cx, cy, r, amp in patches:
         density, radius, height = (
             (RECIPE.cobble_density_per_m2 * cobble_gain, RECIPE.cobble_radius_m, RECIPE.cobble_height_m)
-            if amp
+            if amp != BOULDER_FIELD_NOISE_M
             else (RECIPE.boulder_density_per_m2, RECIPE.boulder_radius_m, RECIPE.boulder_height_m)
         )
         for _ in range(round(density * np.pi * r * r)):
@@ -232,7 +234,7 @@ def _add_patches(h: np.ndarray, X: np.ndarray, Y: np.ndarray, patches: list, rng
     """Value-noise roughness inside each cobble field, tapered to zero over its outer 30 %."""
     noise = value_noise(rng, RECIPE.patch_noise_step_m)
     for cx, cy, r, amp in patches:
-        if not amp:
+        if amp == BOULDER_FIELD_NOISE_M:
             continue
         sy, sx = window(cx, cy, r)
         d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) / r
@@ -281,11 +283,11 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     stones = np.zeros_like(h)  # climbable stones lie side by side: the highest one counts, they do not stack
     for cx, cy, r, hh in small + _patch_rocks(pr, patches, gain):
         sy, sx = window(cx, cy, r)
-        np.maximum(stones[sy, sx], _cap(X[sy, sx], Y[sy, sx], cx, cy, r, hh), out=stones[sy, sx])
+        np.maximum(stones[sy, sx], cap_heights(X[sy, sx], Y[sy, sx], cx, cy, r, hh), out=stones[sy, sx])
     h += stones
     for cx, cy, r, hh in rocks:  # collision rocks: spherical-ish caps on the ground beneath them
         sy, sx = window(cx, cy, r)
-        h[sy, sx] += _cap(X[sy, sx], Y[sy, sx], cx, cy, r, hh)
+        h[sy, sx] += cap_heights(X[sy, sx], Y[sy, sx], cx, cy, r, hh)
     for cx, cy, r in holes:
         sy, sx = window(cx, cy, r)
         inside = (X[sy, sx] - cx) ** 2 + (Y[sy, sx] - cy) ** 2 < r * r
@@ -306,12 +308,6 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
         d = np.hypot(X[sy, sx] - cx, Y[sy, sx] - cy) - r
         np.minimum(clear[sy, sx], d, out=clear[sy, sx])
     return assemble(name, seed, h, clear, rocks, holes, walls, covered, patches)
-
-
-def _cap(X: np.ndarray, Y: np.ndarray, cx: float, cy: float, r: float, hh: float) -> np.ndarray:
-    """Height of a rock's spherical-ish cap (radius ``r``, height ``hh``) at the nodes ``X``, ``Y`` (0 outside)."""
-    d2 = ((X - cx) ** 2 + (Y - cy) ** 2) / (r * r)
-    return hh * np.sqrt(np.clip(1.0 - d2, 0.0, None))
 
 
 def _small_rock(rng: np.random.Generator) -> tuple[float, float, float, float]:

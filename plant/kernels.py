@@ -110,7 +110,7 @@ def ground_march(
     """Slant range (m) and return flag of the 12 rays of rovers ``rows[lo:hi]`` into rows 0.. of ``slant`` /
     ``has_return`` (the per-ray inputs ``sin_pitch``, ``tan_down``, ``cos_down`` are indexed by k - lo too).
 
-    Per ray: march the 14 steps (nearest node, float32 as the heightmap) until the first
+    Per ray: march the ``RAY_STEPS`` steps (nearest node, float32 as the heightmap) until the first
     step at or below the terrain; place the hit by linear interpolation of the height gap
     from the step before (no interpolation when the first step is already below); no step
     below, or a hit farther than ``D_REACH_M`` = no return (the range then reads the first step / the hit).
@@ -229,8 +229,7 @@ _N_WHEELS = _WHEEL_X.size
 _GRID_TOP = N_NODES - 1.000001
 
 
-#: lateral offsets of the hole test's samples across a wheel: inner edge, centre, outer edge (sign: away from body)
-_WHEEL_EDGE_M = 0.5 * WHEEL_WIDTH_M
+_WHEEL_EDGE_M = 0.5 * WHEEL_WIDTH_M  #: the hole test samples each wheel's centre and its edges this far to each side
 
 
 @njit(cache=True)

@@ -76,9 +76,9 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
         ax.add_patch(Circle((x, y), r, fill=False, edgecolor="black", linewidth=0.8, linestyle="--"))
     for x0, y0, x1, y1, _r in terrain.walls:
         ax.plot([x0, x1], [y0, y1], color="0.15", linewidth=3)
-    for x, y, r, amp in terrain.rough_patches:  # cobble fields (crossable) and boulder fields (they tip it over)
-        color = "darkorange" if amp else "purple"
-        ax.add_patch(Circle((x, y), r, fill=False, edgecolor=color, linewidth=0.9, linestyle=":"))
+    for fields, color in ((terrain.cobble_fields, "darkorange"), (terrain.boulder_fields, "purple")):
+        for x, y, r, _amp in fields:
+            ax.add_patch(Circle((x, y), r, fill=False, edgecolor=color, linewidth=0.9, linestyle=":"))
     ax.plot(poses[:, 0], poses[:, 1], color="magenta", linewidth=1.2)
     ax.plot(*poses[0, :2], marker="o", color="white", markeredgecolor="black")
     ax.plot(*poses[-1, :2], marker="X", color="magenta", markeredgecolor="black", markersize=9)

@@ -1,21 +1,22 @@
 """IR sensor models, vectorised over rovers: 12 ground rays against the heightmap, 6 lateral cones.
 
 Ground sensors (Sharp GP2Y0A700-like): each ray leaves the mast head and is marched
-against the heightmap in ``RAY_STEPS`` = 14 horizontal steps of ``RAY_STEP_M`` = 0.25 m from
-``RAY_U0_M`` = 0.7 m to 3.95 m (nearest node, 0.1 m); the first step below the terrain brackets
+against the heightmap in ``RAY_STEPS`` = 12 horizontal steps of ``RAY_STEP_M`` = 0.25 m from
+``RAY_U0_M`` = 0.7 m to 3.45 m (nearest node, 0.1 m); the first step below the terrain brackets
 the hit, which is then placed by linear interpolation of the height gap (features shorter than
 a step along the ray can slip between samples; collision rocks are >= 1.1 m across). The
 down angle of ray j is ``45 deg - pitch * cos(az_j) - roll * sin(az_j)`` (the mast tilts with
 the body). Slant
 distance d -> voltage ``V = 265 / d_cm + 0.10`` (the datasheet fit over 105..553 cm) ->
 reading ``r = (V - V(553)) / (V(105) - V(553))`` in [0, 1] (1 closer than 105 cm), plus
-noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). No hit within
-553 cm (holes, cliffs, beyond the march) = no return = count 0. Flat ground: d = 3.11 m,
-r = 0.18; a rock cutting d to 2.4 m: r = 0.31.
+noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). A ray returns only
+down to ``GROUND_REACH_BELOW_M`` = 0.4 m below ground level (slant ``D_REACH_M`` = 3.68 m, paper
+II.A): no hit within it (holes, cliffs, a tilted body looking past the ground) = no return =
+count 0. Flat ground: d = 3.11 m, r = 0.18; a rock cutting d to 2.4 m: r = 0.31.
 
 How it is computed: the march, the interpolation and the lateral disks are compiled loops
 (:mod:`plant.kernels`) that stop each ray at its first step below the terrain (the same
-result as marching all 14 steps); the transcendentals they need (``sin(pitch)``, ``tan`` and
+result as marching all the steps); the transcendentals they need (``sin(pitch)``, ``tan`` and
 ``cos`` of the down angles) are vectorised numpy passes. Positions and headings enter as
 (2, N) arrays (x, y) and (cos, sin).
 

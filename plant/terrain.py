@@ -43,6 +43,7 @@ WALL_RADIUS_M = 0.25
 CLEARANCE_CAP_M = 5.0
 ARENA_SEED = 2011
 _CORNERS = np.array([0, 1, N_NODES, N_NODES + 1])  #: flat offsets of a cell's 4 nodes (bilinear)
+BOULDER_FIELD_NOISE_M = 0.0  #: a rough patch with this noise amplitude is a boulder field (the others: cobbles)
 OBSTACLE_SQUARE_TARGET = {"original": 37, "rough": 37, "obstacles": 91}
 
 
@@ -58,7 +59,7 @@ class Terrain:
     holes: np.ndarray  #: (J, 3) x, y, radius
     walls: np.ndarray  #: (M, 5) x0, y0, x1, y1, radius
     obstacle_squares: np.ndarray  #: (20, 20) bool [ix, iy]: square covered by a rock or hole
-    rough_patches: np.ndarray  #: (P, 4) x, y, radius, noise amplitude of the rough patches (0: a boulder field)
+    rough_patches: np.ndarray  #: (P, 4) x, y, radius, noise amplitude (``BOULDER_FIELD_NOISE_M``: a boulder field)
 
     @property
     def n_obstacle_squares(self) -> int:
@@ -66,9 +67,14 @@ class Terrain:
         return int(self.obstacle_squares.sum())
 
     @property
-    def dangerous_patches(self) -> np.ndarray:
-        """(Q, 4) the rough patches rough enough to tip the rover over."""
-        return self.rough_patches[self.rough_patches[:, 3] == 0.0]
+    def boulder_fields(self) -> np.ndarray:
+        """(Q, 4) the rough patches that tip the rover over (noise amplitude ``BOULDER_FIELD_NOISE_M``)."""
+        return self.rough_patches[self.rough_patches[:, 3] == BOULDER_FIELD_NOISE_M]
+
+    @property
+    def cobble_fields(self) -> np.ndarray:
+        """(P - Q, 4) the rough patches the rover crosses."""
+        return self.rough_patches[self.rough_patches[:, 3] != BOULDER_FIELD_NOISE_M]
 
     @property
     def heights_flat(self) -> np.ndarray:
@@ -93,7 +99,7 @@ class Terrain:
             d = min(d, float(np.hypot(x - cx, y - cy) - r))
         for x0, y0, x1, y1, r in self.walls:
             d = min(d, float(segment_distance(np.array([x]), np.array([y]), x0, y0, x1, y1)[0] - r))
-        for cx, cy, r, _amp in self.dangerous_patches:
+        for cx, cy, r, _amp in self.boulder_fields:
             d = min(d, float(np.hypot(x - cx, y - cy) - r))
         return d
 
@@ -144,6 +150,12 @@ def value_noise(rng: np.random.Generator, step_m: float) -> np.ndarray:
     f = g - i0
     rows = coarse[i0] * (1 - f)[:, None] + coarse[i0 + 1] * f[:, None]
     return rows[:, i0] * (1 - f)[None, :] + rows[:, i0 + 1] * f[None, :]
+
+
+def cap_heights(X: np.ndarray, Y: np.ndarray, cx: float, cy: float, r: float, hh: float) -> np.ndarray:
+    """Height of a rock's spherical-ish cap (radius ``r``, height ``hh``) at the nodes ``X``, ``Y`` (0 outside)."""
+    d2 = ((X - cx) ** 2 + (Y - cy) ** 2) / (r * r)
+    return hh * np.sqrt(np.clip(1.0 - d2, 0.0, None))
 
 
 def disk_squares(cx: float, cy: float, r: float) -> set[tuple[int, int]]:
@@ -205,8 +217,7 @@ def flat_terrain(
     h = np.zeros_like(X) if height_fn is None else np.asarray(height_fn(X, Y), dtype=np.float64) * np.ones_like(X)
     clear = np.full((N_NODES, N_NODES), CLEARANCE_CAP_M)
     for cx, cy, r, hh in rocks:
-        d2 = ((X - cx) ** 2 + (Y - cy) ** 2) / (r * r)
-        h = h + hh * np.sqrt(np.clip(1.0 - d2, 0.0, None))
+        h = h + cap_heights(X, Y, cx, cy, r, hh)
         np.minimum(clear, np.hypot(X - cx, Y - cy) - r, out=clear)
     for cx, cy, r in holes:
         h[(X - cx) ** 2 + (Y - cy) ** 2 < r * r] = HOLE_FLOOR_M

@@ -49,8 +49,8 @@ def test_arena_keeps_the_papers_counts_and_passages(arena):
     assert len(arena.holes) >= RECIPE.holes
     assert (arena.holes[:, 2] >= 0.6 * RECIPE.hole_radius_m[0]).all()  # second lobes are smaller, not tiny
     assert arena.holes[:, 2].max() >= RECIPE.hole_radius_m[0]
-    assert len(arena.rough_patches) == RECIPE.mild_patches + RECIPE.dangerous_patches
-    assert len(arena.dangerous_patches) == RECIPE.dangerous_patches
+    assert len(arena.rough_patches) == RECIPE.cobble_fields + RECIPE.boulder_fields
+    assert len(arena.boulder_fields) == RECIPE.boulder_fields
 
 
 def test_passage_rule_catches_a_narrow_gap():
@@ -87,9 +87,10 @@ def _patch_rays(terrain, patches, n=4000, seed=0):
 
 def _clear_cobble_fields(arena):
     """The cobble fields with no collision obstacle or boulder field within 3 m."""
-    hazards = np.vstack([arena.rocks[:, :3], arena.holes, arena.dangerous_patches[:, :3]])
-    mild = arena.rough_patches[arena.rough_patches[:, 3] > 0]
-    return np.array([p for p in mild if (np.hypot(*(hazards[:, :2] - p[:2]).T) - hazards[:, 2] > p[2] + 3).all()])
+    hazards = np.vstack([arena.rocks[:, :3], arena.holes, arena.boulder_fields[:, :3]])
+    return np.array(
+        [p for p in arena.cobble_fields if (np.hypot(*(hazards[:, :2] - p[:2]).T) - hazards[:, 2] > p[2] + 3).all()]
+    )
 
 
 def test_cobble_fields_are_seen_but_stay_under_the_rock_readings():
@@ -100,7 +101,7 @@ def test_cobble_fields_are_seen_but_stay_under_the_rock_readings():
     flat = _patch_rays(flat_terrain(), clear)
     assert on_cobbles.std() > 2 * flat.std()  # the ground sensors do see the roughness
     assert np.percentile(on_cobbles, 99) < reading_at(2**0.5 * (MAST_HEIGHT_M - 0.5))  # under a 0.5 m rock's
-    boulders = _patch_rays(arena, arena.dangerous_patches)
+    boulders = _patch_rays(arena, arena.boulder_fields)
     assert np.mean(boulders > 0.3) > 5 * np.mean(on_cobbles > 0.3)
 
 
@@ -124,7 +125,7 @@ def test_boulder_fields_tip_the_rover_over_cobble_fields_do_not():
     clear = _clear_cobble_fields(arena)  # (driving through one must not end on a rock or in a hole)
     over_cobbles = _drive_into(arena, clear, 24)
     assert np.mean(over_cobbles.termination == TERMINATION_CODES["tipover"]) <= 0.1
-    over_boulders = _drive_into(arena, arena.dangerous_patches, 24)
+    over_boulders = _drive_into(arena, arena.boulder_fields, 24)
     assert np.mean(over_boulders.termination == TERMINATION_CODES["timeout"]) <= 0.1  # nobody gets through ...
     assert np.mean(over_boulders.termination == TERMINATION_CODES["tipover"]) >= 0.6  # ... most tip over
 
