@@ -13,6 +13,17 @@ void rfw_host_image_check_batch(size_t n, size_t stride, const uint8_t *images, 
 void rfw_host_inputs_acc_batch(size_t n, const uint16_t *ground, const uint8_t *lateral, const uint16_t *speed,
                                const uint16_t *wheel, const int16_t *genes_q14, int32_t *inputs_q12, int32_t *acc_q26);
 
+/* case r of the row-major inputs: its sensor words and its prepared genome */
+static void load_row(size_t r, const uint16_t *ground, const uint8_t *lateral, const uint16_t *speed,
+                     const uint16_t *wheel, const int16_t *genes_q14, rfw_sensor_words_t *w, rfw_genome_t *g)
+{
+    memcpy(w->ground, &ground[r * RFW_N_GROUND], sizeof w->ground);
+    memcpy(w->lateral, &lateral[r * RFW_N_LATERAL], sizeof w->lateral);
+    w->speed = speed[r];
+    w->wheel = wheel[r];
+    rfw_genome_prepare(g, &genes_q14[r * RFW_N_GENES]);
+}
+
 void rfw_host_step_batch(size_t n, const uint16_t *ground, const uint8_t *lateral, const uint16_t *speed,
                          const uint16_t *wheel, const int16_t *genes_q14, uint16_t *motor_q15)
 {
@@ -20,11 +31,7 @@ void rfw_host_step_batch(size_t n, const uint16_t *ground, const uint8_t *latera
     for (r = 0; r < n; r++) {
         rfw_sensor_words_t w;
         rfw_genome_t g;
-        memcpy(w.ground, &ground[r * RFW_N_GROUND], sizeof w.ground);
-        memcpy(w.lateral, &lateral[r * RFW_N_LATERAL], sizeof w.lateral);
-        w.speed = speed[r];
-        w.wheel = wheel[r];
-        rfw_genome_prepare(&g, &genes_q14[r * RFW_N_GENES]);
+        load_row(r, ground, lateral, speed, wheel, genes_q14, &w, &g);
         rfw_control_step(&g, &w, &motor_q15[r * RFW_N_OUTPUTS]);
     }
 }
@@ -67,11 +74,7 @@ void rfw_host_inputs_acc_batch(size_t n, const uint16_t *ground, const uint8_t *
     for (r = 0; r < n; r++) {
         rfw_sensor_words_t w;
         rfw_genome_t g;
-        memcpy(w.ground, &ground[r * RFW_N_GROUND], sizeof w.ground);
-        memcpy(w.lateral, &lateral[r * RFW_N_LATERAL], sizeof w.lateral);
-        w.speed = speed[r];
-        w.wheel = wheel[r];
-        rfw_genome_prepare(&g, &genes_q14[r * RFW_N_GENES]);
+        load_row(r, ground, lateral, speed, wheel, genes_q14, &w, &g);
         rfw_inputs_q12(&w, g.thr_counts, &inputs_q12[r * RFW_N_INPUTS]);
         for (j = 0; j < RFW_N_OUTPUTS; j++) {
             acc_q26[r * RFW_N_OUTPUTS + (size_t)j] =
