@@ -34,7 +34,8 @@ def phantom_holes(n: int = 20_000) -> None:
     poses = np.column_stack([rng.uniform(8, 52, n), rng.uniform(8, 52, n), rng.uniform(-np.pi, np.pi, n)])
     far = np.array([min(np.hypot(x - h[0], y - h[1]) - h[2] for h in terr.holes) > 6 for x, y, _ in poses])
     plant = BatchPlant(terr, 0, np.arange(n), 10, start_poses=poses)
-    _, ret = ground_ranges_xy(terr, plant._xy, plant._cs, plant.z_body, plant.pitch, plant.roll)
+    xy, cs = np.stack([plant.x, plant.y]), np.stack([plant.cos_h, plant.sin_h])
+    _, ret = ground_ranges_xy(terr, xy, cs, plant.z_body, plant.pitch, plant.roll)
     ok = far & ~plant.over_limit
     phantom = (~ret[ok]).any(axis=1)
     tilt = np.degrees(np.maximum(plant.pitch, np.abs(plant.roll)))[ok]
@@ -63,12 +64,15 @@ def trial_ends(run_dirs: list[str], trials: int = 30, cycles: int = 10_000) -> N
     cliff = (pose[:, 0] > 57) | (pose[:, 1] < 3)
     print(f"  hole deaths: {int(cliff.sum())} at the east/south cliffs, {int((~cliff).sum())} at interior holes")
     full = term == 0
-    ex, fit = r.exploration.ravel(), r.fitness.ravel()
-    print(
-        f"  exploration (footprint): {100 * ex[full].mean():.1f} % in trials that ran all cycles "
-        f"(fitness {fit[full].mean():.3f}), {100 * ex[~full].mean():.1f} % in those that ended early "
-        f"(fitness {fit[~full].mean():.3f}; mean cycles run {r.cycles_run.ravel()[~full].mean():.0f})"
-    )
+    ex, fit, ran = r.exploration.ravel(), r.fitness.ravel(), r.cycles_run.ravel()
+    for label, m in (("that ran all cycles", full), ("that ended early", ~full)):
+        if not m.any():
+            print(f"  no trials {label}")
+            continue
+        print(
+            f"  trials {label}: {m.sum()}, exploration (footprint) {100 * ex[m].mean():.1f} %, "
+            f"fitness {fit[m].mean():.3f}, mean cycles run {ran[m].mean():.0f}"
+        )
 
 
 if __name__ == "__main__":
