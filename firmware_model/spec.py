@@ -84,6 +84,8 @@ UDS_SECURITY_DELAY_S = 10.0  #: lock-out after too many wrong keys: NRC 0x37 unt
 UDS_S3_TIMEOUT_S = 5.0  #: S3server: a non-default session without requests falls back to default
 UDS_TRANSFER_TIMEOUT_S = 5.0  #: a download without TransferData / exit for this long is abandoned
 UDS_ROUTINE_ACTIVATE = 0xFF01  #: RoutineControl id: verify the staged image and make it active
+#: ReadDataByIdentifier ids (their layouts and values: firmware_model.uds_dids)
+DID_ACTIVE_SESSION = 0xF186  #: ISO 14229-1 ActiveDiagnosticSessionDataIdentifier, 1 byte
 DID_SOFTWARE_VERSION = 0xF195  #: ASCII SOFTWARE_VERSION
 DID_ACTIVE_CRC = 0xF1A0  #: CRC32 of the active genome image, 4 bytes big-endian (0 = none)
 DID_ECU_STATE = 0xF1A1  #: EcuState, 1 byte

@@ -8,7 +8,7 @@ Services (SID: sessions where supported; D default, P programming, E extended)::
 
     0x10 DiagnosticSessionControl  D P E  0x01 default / 0x02 programming / 0x03 extended
     0x11 ECUReset                  D P E  0x01 hardReset (flash = active genome survives)
-    0x22 ReadDataByIdentifier      D P E  0xF186 session, 0xF195, 0xF1A0, 0xF1A1, 0xF1A2, 0xF1A3, 0xF1A4
+    0x22 ReadDataByIdentifier      D P E  the DIDs of firmware_model.uds_dids (up to 8 per request)
     0x27 SecurityAccess            - P E  level 1: seed 0x01 / key 0x02 (firmware_model.uds_security)
     0x31 RoutineControl            - P E  start 0x01 of 0xFF01 (programming session): verify + activate
     0x34 RequestDownload           - P -  dfi 0x00, address UDS_DOWNLOAD_ADDRESS, size IMAGE_SIZE
@@ -43,13 +43,6 @@ from udsoncan.ResponseCode import ResponseCode as Nrc
 from firmware_model import genome
 from firmware_model.ecu import Ecu, EcuState
 from firmware_model.spec import (
-    DID_ACTIVE_CRC,
-    DID_ECU_STATE,
-    DID_FAULTS,
-    DID_SOFTWARE_VERSION,
-    DID_UDS_HISTORY,
-    DID_VERIFY_RESULT,
-    SOFTWARE_VERSION,
     UDS_DOWNLOAD_ADDRESS,
     UDS_ROUTINE_ACTIVATE,
     UDS_S3_TIMEOUT_S,
@@ -57,6 +50,7 @@ from firmware_model.spec import (
     UDS_SECURITY_MAX_ATTEMPTS,
     UDS_TRANSFER_TIMEOUT_S,
 )
+from firmware_model.uds_dids import DIDS_BY_ID
 from firmware_model.uds_security import NrcError, SecurityAccess
 
 # ISO 14229-1 service identifiers and sub-function values used here.
@@ -70,7 +64,6 @@ SESSIONS = (DEFAULT_SESSION, PROGRAMMING_SESSION, EXTENDED_SESSION)
 HARD_RESET = 0x01
 ROUTINE_START = 0x01
 ROUTINE_SUBFUNCTIONS = (0x01, 0x02, 0x03)  #: start / stop / requestResults
-DID_ACTIVE_SESSION = 0xF186  #: ISO 14229-1 ActiveDiagnosticSessionDataIdentifier
 
 MAX_BLOCK_LENGTH = 34  #: RequestDownload's maxNumberOfBlockLength: SID + counter + 32 data bytes
 MAX_DIDS_PER_REQUEST = 8
@@ -288,30 +281,12 @@ class UdsServer:
             raise NrcError(Nrc.IncorrectMessageLengthOrInvalidFormat)
         out = bytearray((SID_READ_DID + POSITIVE_OFFSET,))
         for i in range(1, len(req), 2):
-            did = int.from_bytes(req[i : i + 2], "big")
-            value = self._did_value(did)
-            if value is not None:
-                out += req[i : i + 2] + value
+            entry = DIDS_BY_ID.get(int.from_bytes(req[i : i + 2], "big"))
+            if entry is not None:
+                out += req[i : i + 2] + entry.read(self)
         if len(out) == 1:
             raise NrcError(Nrc.RequestOutOfRange, "no supported data identifier requested")
         return bytes(out)
-
-    def _did_value(self, did: int) -> bytes | None:
-        if did == DID_SOFTWARE_VERSION:
-            return SOFTWARE_VERSION.encode("ascii")
-        if did == DID_ACTIVE_CRC:
-            return (self.ecu.active_crc or 0).to_bytes(4, "big")
-        if did == DID_ECU_STATE:
-            return bytes((int(self.ecu.state),))
-        if did == DID_FAULTS:
-            return self.ecu.faults.as_bytes()
-        if did == DID_VERIFY_RESULT:
-            return bytes((self.verify_result,))
-        if did == DID_ACTIVE_SESSION:
-            return bytes((self.session,))
-        if did == DID_UDS_HISTORY:
-            return self.counters.history()
-        return None
 
     def _request_download(self, req: bytes, now: float) -> bytes:
         self._require_unlocked()

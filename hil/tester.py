@@ -41,20 +41,19 @@ from udsoncan.ResponseCode import ResponseCode
 
 from bus import isotp_link
 from firmware_model import genome
-from firmware_model.ecu import EcuState, FaultCounters
+from firmware_model.ecu import EcuState
 from firmware_model.spec import (
     DID_ACTIVE_CRC,
     DID_ECU_STATE,
-    DID_FAULTS,
     DID_SOFTWARE_VERSION,
-    DID_UDS_HISTORY,
     DID_VERIFY_RESULT,
     UDS_DOWNLOAD_ADDRESS,
     UDS_ROUTINE_ACTIVATE,
     UDS_SECURITY_LEVEL,
 )
+from firmware_model.uds_dids import DIDS, DataIdentifier
 from firmware_model.uds_security import udsoncan_security_algo
-from firmware_model.uds_server import DID_ACTIVE_SESSION, VERIFY_RESULTS
+from firmware_model.uds_server import VERIFY_RESULTS
 
 DEFAULT_TIMEOUT_S = 2.0
 NO_RESPONSE = "no response from the ECU (timeout)"
@@ -89,15 +88,15 @@ class _Raw(udsoncan.DidCodec):
         return self.length
 
 
-DID_CODECS: dict[int, Any] = {
-    DID_SOFTWARE_VERSION: _RemainingAscii(),
-    DID_ACTIVE_CRC: ">I",
-    DID_ECU_STATE: "B",
-    DID_FAULTS: _Raw(len(FaultCounters().as_bytes())),
-    DID_VERIFY_RESULT: "B",
-    DID_ACTIVE_SESSION: "B",
-    DID_UDS_HISTORY: ">HH",
-}
+def _codec(did: DataIdentifier) -> udsoncan.DidCodec | str:
+    """udsoncan's codec of a DID of the ECU's table: its struct format, else ASCII or raw bytes."""
+    if did.fmt is not None:
+        return did.fmt
+    return _RemainingAscii() if did.length is None else _Raw(did.length)
+
+
+#: the codec of every DID the ECU serves (firmware_model.uds_dids: the one DID table)
+DID_CODECS: dict[int, Any] = {did.did: _codec(did) for did in DIDS}
 
 
 def client_config(
