@@ -27,8 +27,12 @@ from firmware_model.spec import (
 )
 
 
-class _History(Protocol):
-    def history(self) -> bytes: ...
+class _Counters(Protocol):
+    @property
+    def resets(self) -> int: ...
+
+    @property
+    def session_changes(self) -> int: ...
 
 
 class DidSource(Protocol):
@@ -44,7 +48,7 @@ class DidSource(Protocol):
     def verify_result(self) -> int: ...
 
     @property
-    def counters(self) -> _History: ...
+    def counters(self) -> _Counters: ...
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,12 @@ class DataIdentifier:
 
 _FAULT_BYTES = len(FaultCounters().as_bytes())
 
+
+def _history(source: DidSource) -> bytes:
+    """ECUResets, then session changes, since power-on: uint16 big-endian each, saturating."""
+    return struct.pack(">HH", min(source.counters.resets, 0xFFFF), min(source.counters.session_changes, 0xFFFF))
+
+
 DIDS: tuple[DataIdentifier, ...] = (
     DataIdentifier(DID_ACTIVE_SESSION, "active session", 1, "B", lambda s: bytes((s.session,))),
     DataIdentifier(DID_SOFTWARE_VERSION, "software version", None, None, lambda s: SOFTWARE_VERSION.encode("ascii")),
@@ -75,6 +85,6 @@ DIDS: tuple[DataIdentifier, ...] = (
     DataIdentifier(DID_ECU_STATE, "ECU state", 1, "B", lambda s: bytes((int(s.ecu.state),))),
     DataIdentifier(DID_FAULTS, "fault counters", _FAULT_BYTES, None, lambda s: s.ecu.faults.as_bytes()),
     DataIdentifier(DID_VERIFY_RESULT, "last verification result", 1, "B", lambda s: bytes((s.verify_result,))),
-    DataIdentifier(DID_UDS_HISTORY, "UDS history", 4, ">HH", lambda s: s.counters.history()),
+    DataIdentifier(DID_UDS_HISTORY, "UDS history", 4, ">HH", _history),
 )
 DIDS_BY_ID: dict[int, DataIdentifier] = {d.did: d for d in DIDS}

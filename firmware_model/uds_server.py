@@ -4,17 +4,13 @@ No bus here: :mod:`bus.isotp_link` carries the bytes over ISO-TP. Every method
 takes ``now`` (seconds, any monotonic origin) instead of reading a clock, so
 tests drive S3, the security delay and the transfer-abandon timeout exactly.
 
-Services (SID: sessions where supported; D default, P programming, E extended)::
-
-    0x10 DiagnosticSessionControl  D P E  0x01 default / 0x02 programming / 0x03 extended
-    0x11 ECUReset                  D P E  0x01 hardReset (flash = active genome survives)
-    0x22 ReadDataByIdentifier      D P E  the DIDs of firmware_model.uds_dids (up to 8 per request)
-    0x27 SecurityAccess            - P E  level 1: seed 0x01 / key 0x02 (firmware_model.uds_security)
-    0x31 RoutineControl            - P E  start 0x01 of 0xFF01 (programming session): verify + activate
-    0x34 RequestDownload           - P -  dfi 0x00, address UDS_DOWNLOAD_ADDRESS, size IMAGE_SIZE
-    0x36 TransferData              - P -  block sequence counter from 0x01, wraps 0xFF -> 0x00
-    0x37 RequestTransferExit       - P -
-    0x3E TesterPresent             D P E  0x00 (0x80: suppress the positive response)
+The services, with the sessions they are served in, are :data:`SERVICES` (one :class:`UdsService`
+each). Their sub-functions and parameters: 0x10 0x01 default / 0x02 programming / 0x03 extended;
+0x11 0x01 hardReset (flash, i.e. the active genome, survives); 0x22 the DIDs of
+:mod:`firmware_model.uds_dids`, up to 8 per request; 0x27 level 1, seed 0x01 / key 0x02
+(:mod:`firmware_model.uds_security`); 0x31 start 0x01 of 0xFF01 (programming session only): verify and
+activate; 0x34 dfi 0x00, address UDS_DOWNLOAD_ADDRESS, size IMAGE_SIZE; 0x36 block sequence counter
+from 0x01, wrapping 0xFF -> 0x00; 0x37 no parameters; 0x3E 0x00 (0x80: no positive response).
 
 Functional requests (CAN id 0x7DF, :meth:`UdsServer.handle_functional`): TesterPresent and
 DiagnosticSessionControl are served as if physical; any other service gets no answer, and
@@ -80,8 +76,11 @@ _VERIFY_CODE: dict[type[genome.GenomeError], int] = {
     genome.GeneRangeError: 5,
 }
 
-_ALL, _NON_DEFAULT, _PROGRAMMING = frozenset(SESSIONS), frozenset((2, 3)), frozenset((2,))
-_SUBFUNCTION_SERVICES = frozenset((SID_SESSION, SID_RESET, SID_SECURITY, SID_ROUTINE, SID_TESTER_PRESENT))
+ALL_SESSIONS = frozenset(SESSIONS)
+NON_DEFAULT_SESSIONS = frozenset((PROGRAMMING_SESSION, EXTENDED_SESSION))
+PROGRAMMING_ONLY = frozenset((PROGRAMMING_SESSION,))
+#: the NRCs never sent to a functional request (ISO 14229-1 7.5)
+FUNCTIONAL_SILENT_NRCS = frozenset((0x11, 0x12, 0x31, 0x7E, 0x7F))
 
 
 @dataclass
@@ -114,14 +113,18 @@ class ServerCounters:
     session_changes: int = 0  #: DiagnosticSessionControl requests that changed the session (DID 0xF1A4)
     nrcs: dict[int, int] = field(default_factory=dict)
 
-    def history(self) -> bytes:
-        """DID 0xF1A4: resets, session changes (uint16 big-endian each, saturating)."""
-        return min(self.resets, 0xFFFF).to_bytes(2, "big") + min(self.session_changes, 0xFFFF).to_bytes(2, "big")
 
+@dataclass(frozen=True)
+class UdsService:
+    """One service of the server (as udsoncan keeps one class per service): :data:`SERVICES` holds them all."""
 
-#: services served on the functional id, and the NRCs never sent to a functional request (ISO 14229-1 7.5)
-FUNCTIONAL_SERVICES = frozenset((SID_SESSION, SID_TESTER_PRESENT))
-FUNCTIONAL_SILENT_NRCS = frozenset((0x11, 0x12, 0x31, 0x7E, 0x7F))
+    sid: int
+    name: str
+    sessions: frozenset[int]  #: the sessions it is served in (elsewhere NRC 0x7F)
+    #: a sub-function byte follows the SID: a shorter request is NRC 0x13, its bit 0x80 suppresses the positive answer
+    subfunction: bool
+    functional: bool  #: also served on the functional request id
+    handler: Callable[[UdsServer, bytes, float], bytes]
 
 
 class UdsServer:
@@ -147,23 +150,13 @@ class UdsServer:
         self.verify_result = 0
         self.counters = ServerCounters()
         self._last_request = now
-        self._services: dict[int, tuple[frozenset[int], Callable[[bytes, float], bytes]]] = {
-            SID_SESSION: (_ALL, self._session_control),
-            SID_RESET: (_ALL, self._ecu_reset),
-            SID_READ_DID: (_ALL, self._read_did),
-            SID_SECURITY: (_NON_DEFAULT, self._security_access),
-            SID_ROUTINE: (_NON_DEFAULT, self._routine_control),
-            SID_DOWNLOAD: (_PROGRAMMING, self._request_download),
-            SID_TRANSFER: (_PROGRAMMING, self._transfer_data),
-            SID_EXIT: (_PROGRAMMING, self._transfer_exit),
-            SID_TESTER_PRESENT: (_ALL, self._tester_present),
-        }
 
     # --- entry points --------------------------------------------------------------
     def handle_functional(self, request: bytes, now: float) -> bytes | None:
         """One functionally addressed request (0x7DF) -> its response, or None (not served there, suppressed)."""
         request = bytes(request)
-        if not request or request[0] not in FUNCTIONAL_SERVICES:
+        service = _SERVICES_BY_SID.get(request[0]) if request else None
+        if service is None or not service.functional:
             self.poll(now)
             return None
         response = self.handle(request, now)
@@ -180,21 +173,20 @@ class UdsServer:
         self.counters.requests += 1
         self._last_request = now
         sid = request[0]
+        service = _SERVICES_BY_SID.get(sid)
         try:
-            entry = self._services.get(sid)
-            if entry is None:
+            if service is None:
                 raise NrcError(Nrc.ServiceNotSupported)
-            sessions, handler = entry
-            if self.session not in sessions:
+            if self.session not in service.sessions:
                 raise NrcError(Nrc.ServiceNotSupportedInActiveSession)
-            if sid in _SUBFUNCTION_SERVICES and len(request) < 2:
+            if service.subfunction and len(request) < 2:
                 raise NrcError(Nrc.IncorrectMessageLengthOrInvalidFormat)
-            response = handler(request, now)
+            response = service.handler(self, request, now)
         except NrcError as refusal:
             self.counters.negative += 1
             self.counters.nrcs[refusal.code] = self.counters.nrcs.get(refusal.code, 0) + 1
             return bytes((NEGATIVE_RESPONSE, sid, refusal.code))
-        if sid in _SUBFUNCTION_SERVICES and request[1] & SUPPRESS_BIT:
+        if service is not None and service.subfunction and request[1] & SUPPRESS_BIT:
             return None
         return response
 
@@ -387,3 +379,18 @@ class UdsServer:
         self.verify_result = 0
         self.counters.activations += 1
         return bytes((SID_ROUTINE + POSITIVE_OFFSET, sub)) + req[2:4]
+
+
+#: every service the server offers: SID, name, sessions, sub-function, functional, handler
+SERVICES: tuple[UdsService, ...] = (
+    UdsService(SID_SESSION, "DiagnosticSessionControl", ALL_SESSIONS, True, True, UdsServer._session_control),
+    UdsService(SID_RESET, "ECUReset", ALL_SESSIONS, True, False, UdsServer._ecu_reset),
+    UdsService(SID_READ_DID, "ReadDataByIdentifier", ALL_SESSIONS, False, False, UdsServer._read_did),
+    UdsService(SID_SECURITY, "SecurityAccess", NON_DEFAULT_SESSIONS, True, False, UdsServer._security_access),
+    UdsService(SID_ROUTINE, "RoutineControl", NON_DEFAULT_SESSIONS, True, False, UdsServer._routine_control),
+    UdsService(SID_DOWNLOAD, "RequestDownload", PROGRAMMING_ONLY, False, False, UdsServer._request_download),
+    UdsService(SID_TRANSFER, "TransferData", PROGRAMMING_ONLY, False, False, UdsServer._transfer_data),
+    UdsService(SID_EXIT, "RequestTransferExit", PROGRAMMING_ONLY, False, False, UdsServer._transfer_exit),
+    UdsService(SID_TESTER_PRESENT, "TesterPresent", ALL_SESSIONS, True, True, UdsServer._tester_present),
+)
+_SERVICES_BY_SID = {service.sid: service for service in SERVICES}

@@ -53,7 +53,7 @@ from firmware_model.spec import (
 )
 from firmware_model.uds_dids import DIDS, DataIdentifier
 from firmware_model.uds_security import udsoncan_security_algo
-from firmware_model.uds_server import VERIFY_RESULTS
+from firmware_model.uds_server import DEFAULT_SESSION, PROGRAMMING_SESSION, VERIFY_RESULTS
 
 DEFAULT_TIMEOUT_S = 2.0
 NO_RESPONSE = "no response from the ECU (timeout)"
@@ -249,7 +249,7 @@ def upload_image(
             report.ecu_state_before = EcuState.name_of(state)
             report.crc_before = _scalar(info[DID_ACTIVE_CRC]) or None
             report.software_version = info[DID_SOFTWARE_VERSION]
-            step("DiagnosticSessionControl programming", lambda: client.change_session(0x02))
+            step("DiagnosticSessionControl programming", lambda: client.change_session(PROGRAMMING_SESSION))
             step("SecurityAccess", lambda: client.unlock_security_access(UDS_SECURITY_LEVEL))
             where = udsoncan.MemoryLocation(UDS_DOWNLOAD_ADDRESS, len(image), address_format=32, memorysize_format=32)
             resp = step(
@@ -286,7 +286,7 @@ def upload_image(
             pass
         if report.error != NO_RESPONSE:  # the ECU is there: leave it in the default session
             with contextlib.suppress(Exception):
-                client.change_session(0x01)
+                client.change_session(DEFAULT_SESSION)
     report.elapsed_s = time.monotonic() - t0
     return report
 
