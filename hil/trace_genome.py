@@ -20,8 +20,7 @@ import numpy as np
 from bus import dbc
 from firmware_model import genome
 from firmware_model.errors import BadInputError
-
-SID_DOWNLOAD, SID_TRANSFER, SID_EXIT = 0x34, 0x36, 0x37
+from firmware_model.uds_server import SID_DOWNLOAD, SID_EXIT, SID_TRANSFER
 
 
 class TraceGenomeError(BadInputError):
