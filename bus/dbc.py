@@ -29,6 +29,7 @@ MOTOR_FRAME = "MOTOR_CMD"
 STATUS_FRAMES = ("ECU_STATUS", "ECU_FAULTS")
 DIAG_REQUEST_FRAME = "DIAG_REQ"
 DIAG_RESPONSE_FRAME = "DIAG_RESP"
+DIAG_FUNCTIONAL_FRAME = "DIAG_FUNC_REQ"
 
 
 def dbc_path() -> str:
@@ -80,6 +81,11 @@ def e2e_data_id(name: str) -> int | None:
 def diag_ids() -> tuple[int, int]:
     """(request id, response id) of UDS on ISO-TP: 0x7E0 / 0x7E8 as the DBC says."""
     return frame_id(DIAG_REQUEST_FRAME), frame_id(DIAG_RESPONSE_FRAME)
+
+
+def diag_functional_id() -> int:
+    """The functional UDS request id (all ECUs; single frames, answered on the response id): 0x7DF as the DBC says."""
+    return frame_id(DIAG_FUNCTIONAL_FRAME)
 
 
 @dataclass(frozen=True)
@@ -179,6 +185,7 @@ def state_names() -> dict[int, str]:
 
 __all__ = [
     "BODY_FRAME",
+    "DIAG_FUNCTIONAL_FRAME",
     "DIAG_REQUEST_FRAME",
     "DIAG_RESPONSE_FRAME",
     "GROUND_FRAMES",
@@ -189,6 +196,7 @@ __all__ = [
     "SignalField",
     "codec",
     "dbc_path",
+    "diag_functional_id",
     "diag_ids",
     "e2e_data_id",
     "frame_id",

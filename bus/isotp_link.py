@@ -1,8 +1,9 @@
 """ISO-TP (ISO 15765-2) on python-can for UDS: the stack both sides use and the ECU's endpoint.
 
 11-bit normal addressing; the request / response CAN ids are the DBC's
-``DIAG_REQ`` / ``DIAG_RESP`` (0x7E0 / 0x7E8). Frames are padded to 8 bytes
-with 0xCC; the receiver asks for no separation time and no block limit.
+``DIAG_REQ`` / ``DIAG_RESP`` (0x7E0 / 0x7E8), the functional request id its
+``DIAG_FUNC_REQ`` (0x7DF). Frames are padded to 8 bytes with 0xCC; the
+receiver asks for no separation time and no block limit.
 
 The stack is can-isotp's :class:`isotp.NotifierBasedCanStack`: it reads
 through a listener on a :class:`can.Notifier`, so other listeners (the HIL
@@ -14,7 +15,7 @@ already have, or let :class:`UdsEcuEndpoint` create and own one.
 on a bus in a thread: every received ISO-TP payload is answered, and between
 requests the server's timers (S3, transfer-abandon) are polled, so a tester
 that vanishes mid-download gets its staged bytes discarded on time. Functional
-requests (single frames on ``UDS_FUNCTIONAL_REQUEST_ID`` 0x7DF, e.g. a flash tool's
+requests (single frames on ``DIAG_FUNC_REQ``, e.g. a flash tool's
 ``3E 80``) go to :meth:`UdsServer.handle_functional`; answers leave on the response id.
 """
 
@@ -31,7 +32,6 @@ import can
 import isotp
 
 from bus import dbc
-from firmware_model.spec import UDS_FUNCTIONAL_REQUEST_ID
 
 if TYPE_CHECKING:
     from firmware_model.uds_server import UdsServer
@@ -159,7 +159,7 @@ class UdsEcuEndpoint:
             self.bus,
             self._notifier,
             txid=self.response_id,
-            rxid=UDS_FUNCTIONAL_REQUEST_ID,
+            rxid=dbc.diag_functional_id(),
             error_handler=self._on_isotp_error,
             params={"logger_name": ECU_STACK_LOGGER},
         )

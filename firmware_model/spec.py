@@ -94,8 +94,6 @@ DID_VERIFY_RESULT = 0xF1A3  #: result of the last image verification, 1 byte (0 
 #: UDS history since power-on: ECUResets, then requested session changes, uint16 big-endian each (saturating);
 #: a bench compares it before and after a run to find resets and session changes it did not make
 DID_UDS_HISTORY = 0xF1A4
-#: OBD / ISO 15765-4 functional request id (all ECUs): single frames, answered on the ECU's response id
-UDS_FUNCTIONAL_REQUEST_ID = 0x7DF
 
 # --- arena -------------------------------------------------------------------
 ARENA_SIZE_M = 60.0

@@ -12,7 +12,7 @@ each). Their sub-functions and parameters: 0x10 0x01 default / 0x02 programming 
 activate; 0x34 dfi 0x00, address UDS_DOWNLOAD_ADDRESS, size IMAGE_SIZE; 0x36 block sequence counter
 from 0x01, wrapping 0xFF -> 0x00; 0x37 no parameters; 0x3E 0x00 (0x80: no positive response).
 
-Functional requests (CAN id 0x7DF, :meth:`UdsServer.handle_functional`): TesterPresent and
+Functional requests (the DBC's ``DIAG_FUNC_REQ``, 0x7DF, :meth:`UdsServer.handle_functional`): TesterPresent and
 DiagnosticSessionControl are served as if physical; any other service gets no answer, and
 neither do the negative responses ISO 14229-1 suppresses for functional requests (0x11, 0x12,
 0x31, 0x7E, 0x7F) nor suppressed positive ones (``3E 80`` keeps the session alive, silently).

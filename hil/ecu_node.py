@@ -49,7 +49,7 @@ from bus.messages import (
 )
 from firmware_model.ecu import Ecu
 from firmware_model.errors import LoopLostError
-from firmware_model.spec import CYCLE_PERIOD_S, UDS_FUNCTIONAL_REQUEST_ID
+from firmware_model.spec import CYCLE_PERIOD_S
 from firmware_model.uds_server import UdsServer
 
 log = logging.getLogger(__name__)
@@ -141,7 +141,7 @@ class EcuNode:
         self._epoch = self._control_epoch()
         self._send_lock = threading.Lock()
         self._sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
-        self._diag_ids = frozenset((dbc.diag_ids()[0], UDS_FUNCTIONAL_REQUEST_ID))  #: physical, functional
+        self._diag_ids = frozenset((dbc.diag_ids()[0], dbc.diag_functional_id()))  #: physical, functional
         self._notifier: can.Notifier | None = None
         self._relay: can.Notifier | None = None
         self._endpoint: UdsEcuEndpoint | None = None

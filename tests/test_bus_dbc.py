@@ -15,6 +15,7 @@ ALL = [m.name for m in dbc.load_db().messages]
 
 def test_ids_and_lengths_come_from_the_dbc() -> None:
     assert dbc.diag_ids() == (0x7E0, 0x7E8)
+    assert dbc.diag_functional_id() == 0x7DF
     ids = [m.frame_id for m in dbc.load_db().messages]
     assert len(ids) == len(set(ids))
     for m in dbc.load_db().messages:

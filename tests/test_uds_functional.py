@@ -11,14 +11,14 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from bus.dbc import diag_ids
+from bus.dbc import diag_functional_id, diag_ids
 from firmware_model.ecu import Ecu
-from firmware_model.spec import UDS_FUNCTIONAL_REQUEST_ID
 from firmware_model.uds_server import UdsServer
 from hil.ecu_node import EcuNode
 
 _channels = itertools.count()
 RESPONSE_ID = diag_ids()[1]
+FUNCTIONAL_ID = diag_functional_id()
 DEADLINE_S = 10.0
 
 
@@ -70,12 +70,12 @@ def next_response(bus: can.BusABC) -> bytes:
 
 def test_functional_requests_over_the_bus(node_bus: tuple[EcuNode, can.BusABC]) -> None:
     node, bus = node_bus
-    send_single_frame(bus, UDS_FUNCTIONAL_REQUEST_ID, b"\x10\x03")
+    send_single_frame(bus, FUNCTIONAL_ID, b"\x10\x03")
     assert next_response(bus)[:2] == b"\x50\x03"
     # unanswered requests, each followed by an answered one: the next response is the answered one's
     for silent in (b"\x3e\x80", b"\x22\xf1\xa0", b"\x10\x09", b"\x31\x01\xff\x01"):
-        send_single_frame(bus, UDS_FUNCTIONAL_REQUEST_ID, silent)
-        send_single_frame(bus, UDS_FUNCTIONAL_REQUEST_ID, b"\x3e\x00")
+        send_single_frame(bus, FUNCTIONAL_ID, silent)
+        send_single_frame(bus, FUNCTIONAL_ID, b"\x3e\x00")
         assert next_response(bus) == b"\x7e\x00", silent.hex()
     assert node.server is not None and node.server.session == 0x03
     send_single_frame(bus, diag_ids()[0], b"\x22\xf1\x86")  # physical still works: session is extended
