@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import socket
 import threading
 import time
@@ -11,17 +12,20 @@ import pytest
 
 from bus.spec import BusSpecError, open_bus, parse_socketcand_url, socketcan_supported
 
+SENT = (0x123, False, b"\x01\x02")  #: the frame _exchange sends: id, extended, data
 
-def _exchange(a: can.BusABC, b: can.BusABC) -> can.Message | None:
-    a.send(can.Message(arbitration_id=0x123, data=b"\x01\x02", is_extended_id=False))
-    return b.recv(2.0)
+
+def _exchange(a: can.BusABC, b: can.BusABC) -> tuple[int, bool, bytes] | None:
+    """Send SENT on ``a``; what ``b`` receives within 2 s as (id, extended, data), None if nothing."""
+    a.send(can.Message(arbitration_id=SENT[0], is_extended_id=SENT[1], data=SENT[2]))
+    got = b.recv(2.0)
+    return None if got is None else (got.arbitration_id, got.is_extended_id, bytes(got.data))
 
 
 def test_virtual_with_and_without_channel() -> None:
     a, b, other = open_bus("virtual:spec1"), open_bus("virtual:spec1"), open_bus("virtual")
     try:
-        got = _exchange(a, b)
-        assert got is not None and got.data == b"\x01\x02"
+        assert _exchange(a, b) == SENT
         assert other.recv(0.05) is None  # default channel is another bus
         assert other.channel_info and "rover" in str(other.channel_info)
     finally:
@@ -32,8 +36,7 @@ def test_virtual_with_and_without_channel() -> None:
 def test_generic_interface_channel_form() -> None:
     bus = open_bus("virtual:generic", receive_own_messages=True)
     try:
-        got = _exchange(bus, bus)
-        assert got is not None  # kwargs reach can.Bus
+        assert _exchange(bus, bus) == SENT  # kwargs reach can.Bus: receive_own_messages
     finally:
         bus.shutdown()
 
@@ -91,7 +94,7 @@ def test_no_spec_uses_python_can_environment(monkeypatch: pytest.MonkeyPatch, tm
     monkeypatch.setenv("CAN_CHANNEL", "fromenv")
     bus, peer = open_bus(None), open_bus("virtual:fromenv")
     try:
-        assert _exchange(peer, bus) is not None
+        assert _exchange(peer, bus) == SENT
     finally:
         bus.shutdown()
         peer.shutdown()
@@ -104,7 +107,7 @@ def test_no_spec_uses_canrc_file(monkeypatch: pytest.MonkeyPatch, tmp_path) -> N
     (tmp_path / ".canrc").write_text("[default]\ninterface = virtual\nchannel = fromrc\n")
     bus, peer = open_bus(None), open_bus("virtual:fromrc")
     try:
-        assert _exchange(peer, bus) is not None
+        assert _exchange(peer, bus) == SENT
     finally:
         bus.shutdown()
         peer.shutdown()
@@ -124,7 +127,7 @@ def test_no_spec_canrc_socketcand_uses_host_and_port(monkeypatch: pytest.MonkeyP
         bus, peer = open_bus(None), open_bus(broker.url("rc"))
         try:
             time.sleep(0.03)
-            assert _exchange(peer, bus) is not None
+            assert _exchange(peer, bus) == SENT
         finally:
             bus.shutdown()
             peer.shutdown()
@@ -136,7 +139,7 @@ def test_no_spec_and_no_config_falls_back_to_virtual(monkeypatch: pytest.MonkeyP
     monkeypatch.delenv("CAN_CHANNEL", raising=False)
     bus, peer = open_bus(None), open_bus("virtual")
     try:
-        assert _exchange(peer, bus) is not None
+        assert _exchange(peer, bus) == SENT
     finally:
         bus.shutdown()
         peer.shutdown()
@@ -155,8 +158,7 @@ def test_socketcan_vcan0_exchange() -> None:
     except BusSpecError as exc:
         pytest.skip(f"AF_CAN present but vcan0 not configured: {exc}")
     try:
-        got = _exchange(a, b)
-        assert got is not None and got.arbitration_id == 0x123
+        assert _exchange(a, b) == SENT
     finally:
         a.shutdown()
         b.shutdown()
@@ -164,15 +166,17 @@ def test_socketcan_vcan0_exchange() -> None:
 
 def test_python_can_socketcand_internals_are_where_the_adapter_looks(broker):
     """The one adapter to python-can's private socketcand parts: fails loudly when a release moves them."""
-    from bus.socketcand_client import socketcand_internals
+    from bus.socketcand_client import SocketcandInternals, socketcand_internals
 
     bus = open_bus(broker.url("internals"))
     try:
         internals = socketcand_internals(bus)
-        assert internals is not None, (
+        assert isinstance(internals, SocketcandInternals), (
             "python-can renamed SocketCanDaemonBus.__message_buffer / __socket / _tcp_send: update "
             "bus.socketcand_client.socketcand_internals (the rest of the project only uses the adapter)"
         )
-        assert internals.sock.fileno() >= 0
+        assert internals.sock.fileno() >= 0 and internals.sock.getpeername()[:2] == tuple(broker.address)
+        assert internals.message_buffer == collections.deque()  # python-can's parsed frames: none yet
+        assert internals.raw_send == bus._tcp_send  # type: ignore[attr-defined]
     finally:
         bus.shutdown()
