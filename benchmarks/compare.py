@@ -44,9 +44,9 @@ import json, sys, time
 import numpy as np
 from firmware_model.genome import quantize, random_genes
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
-from plant.evaluate import get_terrain
+from plant.arena import load_terrain
 from plant.world import BatchPlant
-terr = get_terrain("original")
+terr = load_terrain("original")
 
 def batch(n, cycles, seed=0):
     g = quantize(random_genes(np.random.default_rng(seed), n))

@@ -21,13 +21,13 @@ import numpy as np
 
 from firmware_model.genome import quantize, random_genes
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
-from plant.evaluate import get_terrain
+from plant.arena import load_terrain
 from plant.world import BatchPlant
 
 
 def one_run(n: int, cycles: int, terrain: str, seed: int) -> tuple[float, int, int, float]:
     """(wall s, raw rover-cycles, live rover-cycles, CPU s) of one batch of n rovers, set-up included."""
-    terr = get_terrain(terrain)
+    terr = load_terrain(terrain)
     genomes = quantize(random_genes(np.random.default_rng(seed), n))
     t0 = time.perf_counter()
     c0 = time.process_time()
@@ -47,7 +47,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="1,100,1000")
     ap.add_argument("--profile", action="store_true", help="cProfile one N=1000 run, print the top entries")
     args = ap.parse_args()
-    get_terrain(args.terrain)
+    load_terrain(args.terrain)
     rates = {}
     for n in (int(s) for s in args.sizes.split(",")):
         runs = [one_run(n, args.cycles, args.terrain, seed) for seed in range(args.repeats)]

@@ -117,10 +117,10 @@ def bus_and_ecu_only(spec: str, cycles: int) -> dict:
 
 def plant_alone(cycles: int) -> float:
     """cycles/s of the N = 1 plant without a controller (neutral-ish constant motor words)."""
-    from plant.evaluate import get_terrain
+    from plant.arena import load_terrain
     from plant.world import BatchPlant
 
-    plant = BatchPlant(get_terrain(TERRAIN), TRIAL_SEED, np.array([0]), cycles)
+    plant = BatchPlant(load_terrain(TERRAIN), TRIAL_SEED, np.array([0]), cycles)
     motor = np.array([[20000, 16384]])
     t = time.perf_counter()
     n = 0

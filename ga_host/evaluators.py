@@ -117,11 +117,12 @@ def warm_worker(terrains: WarmTerrains, ignore_sigint: bool = False, owner_pid: 
         import signal
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from plant.evaluate import compile_kernels, prepare_terrain  # cached per process
+    from plant.arena import load_terrain  # cached per process
+    from plant.evaluate import compile_kernels
 
     for t in terrains:
         name, arena = (t, ARENA_SEED) if isinstance(t, str) else t
-        prepare_terrain(name, arena)
+        load_terrain(name, arena)
     compile_kernels()  # loaded from numba's disk cache (a pool's parent compiled them first)
 
 

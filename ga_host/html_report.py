@@ -63,7 +63,7 @@ def build_report(dirs: list[str], cycles: int, seed: int, step: Step) -> str:
     from ga_host.animation import record_trial, write_animation
     from ga_host.plots import plot_curves
     from ga_host.report import run_table
-    from plant.evaluate import get_terrain
+    from plant.arena import load_terrain
     from plant.render import render_png, trajectory
 
     parts: list[str] = []
@@ -87,12 +87,12 @@ def build_report(dirs: list[str], cycles: int, seed: int, step: Step) -> str:
         ]
         for name in TERRAIN_NAMES:
             step(f"trajectory on {name}")
-            terr = get_terrain(name, arena)
+            terr = load_terrain(name, arena)
             poses, res = trajectory(genes, terr, seed, 0, cycles)
             render_png(terr, poses, res, t / f"{name}.png")
             parts.append(_img(t / f"{name}.png", "image/png", f"trajectory on {name}"))
         step("animation")
-        terr = get_terrain(TERRAIN_NAMES[0], arena)
+        terr = load_terrain(TERRAIN_NAMES[0], arena)
         rec = record_trial(genes, terr, seed, 0, cycles, max(1, cycles // 60))
         write_animation(terr, rec, t / "trial.gif", f"{TERRAIN_NAMES[0]}, seed {seed}, trial 0")
         parts += ["<h2>The trial moving</h2>", _img(t / "trial.gif", "image/gif", "animation")]

@@ -168,10 +168,10 @@ def _arena_spread(r: dict, key: str, fmt: str) -> str:
 def _obstacle_squares() -> dict | None:
     """Obstacle squares per terrain (paper eq. 3's S_obstacles) from the plant's arenas."""
     try:
-        from plant.evaluate import get_terrain
+        from plant.arena import load_terrain
     except ImportError:
         return None
-    return {t: get_terrain(t).n_obstacle_squares for t in TERRAIN_NAMES}
+    return {t: load_terrain(t).n_obstacle_squares for t in TERRAIN_NAMES}
 
 
 def build_results_md(

@@ -56,7 +56,8 @@ from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from hil.plant_run import PlantFaults, PlantRun
-from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels, get_terrain
+from plant.arena import load_terrain
+from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels
 from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
@@ -105,7 +106,7 @@ class PlantNode:
         if not (0.0 <= drop_rate <= 1.0 and 0.0 <= corrupt_rate <= 1.0 and drop_rate + corrupt_rate <= 1.0):
             raise ValueError("drop and corrupt rates must be in [0, 1] and sum to at most 1")
         self.bus = bus
-        self.terrain = get_terrain(terrain, arena_seed)
+        self.terrain = load_terrain(terrain, arena_seed)
         self.seed, self.cycles, self.realtime = seed, cycles, realtime
         self.trial_indices = list(range(trials)) if trial_indices is None else list(trial_indices)
         self.timeout_s, self.startup_timeout_s = timeout_s, startup_timeout_s

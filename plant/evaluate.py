@@ -22,7 +22,7 @@ from firmware_model.perceptron import controller_step_batch, threshold_counts_ba
 from firmware_model.spec import N_GENES
 from plant import TERMINATION_CODES, TERMINATION_NAMES
 from plant.arena import load_terrain
-from plant.terrain import ARENA_SEED, Terrain
+from plant.terrain import ARENA_SEED
 from plant.world import BatchPlant, TrialResults
 
 DEFAULT_MAX_BATCH = 4000
@@ -49,7 +49,7 @@ class TrialSpec:
             "seed": self.seed,
             "cycles": self.cycles,
             "n_trials": self.trials,
-            "obstacle_squares": get_terrain(self.terrain, self.arena_seed).n_obstacle_squares,
+            "obstacle_squares": load_terrain(self.terrain, self.arena_seed).n_obstacle_squares,
         }
 
 
@@ -111,17 +111,6 @@ class EvalResult:
         """Counts by cause over genome g's trials (every cause present, zeros included)."""
         counts = np.bincount(self.termination[g].astype(np.int64), minlength=len(TERMINATION_NAMES))
         return {name: int(counts[i]) for i, name in enumerate(TERMINATION_NAMES)}
-
-
-def prepare_terrain(name: str, arena_seed: int = ARENA_SEED) -> Terrain:
-    """Build (and cache) a named terrain's arena in this process -- for worker initialisers."""
-    return get_terrain(name, arena_seed)
-
-
-def get_terrain(name: str, arena_seed: int = ARENA_SEED) -> Terrain:
-    """The named terrain's arena ``arena_seed`` (cached; default: the terrain's fixed arena);
-    :class:`plant.UnknownTerrainError` naming the choices for an unknown name."""
-    return load_terrain(name, arena_seed)
 
 
 #: called with the number of rover-cycles just done (progress reporting only; never changes results)
@@ -186,7 +175,7 @@ def evaluate(
         raise ValueError(f"genomes must be (G, {N_GENES}), got {genomes.shape}")
     if trials < 1 or cycles < 1:
         raise ValueError("trials and cycles must be >= 1")
-    terr = get_terrain(terrain, arena_seed)
+    terr = load_terrain(terrain, arena_seed)
     n_gen = genomes.shape[0]
     n = n_gen * trials
     rover_genome = np.repeat(np.arange(n_gen), trials)
@@ -228,9 +217,6 @@ __all__ = [
     "TrialSpec",
     "compile_kernels",
     "evaluate",
-    "get_terrain",
-    "load_terrain",
-    "prepare_terrain",
     "run_batch",
     "run_json",
 ]

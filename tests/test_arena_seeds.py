@@ -19,7 +19,8 @@ from firmware_model.genome import quantize, random_genes, save_file
 from ga_host.cli.main import main
 from ga_host.evaluators import InProcessEvaluator, Job, evaluate_many
 from ga_host.robustness import ROBUSTNESS_ARENA_SEEDS, robustness, robustness_table
-from plant.evaluate import EvalResult, TrialSpec, evaluate, get_terrain, run_json
+from plant.arena import load_terrain
+from plant.evaluate import EvalResult, TrialSpec, evaluate, run_json
 from plant.terrain import ARENA_SEED
 
 FIELDS = ("fitness", "termination", "exploration", "exploration_centre", "final_pose", "cycles_run")
@@ -39,7 +40,7 @@ def test_the_default_arena_is_the_fixed_one_and_another_seed_is_another_arena():
     assert _same(fixed, evaluate(g, "original", 2, 120, 5, arena_seed=ARENA_SEED))
     other = evaluate(g, "original", 2, 120, 5, arena_seed=ARENA_SEED + 1)
     assert not _same(fixed, other)
-    assert not np.array_equal(get_terrain("original").heights, get_terrain("original", ARENA_SEED + 1).heights)
+    assert not np.array_equal(load_terrain("original").heights, load_terrain("original", ARENA_SEED + 1).heights)
     assert _same(other, evaluate(g, "original", 2, 120, 5, max_batch=1, arena_seed=ARENA_SEED + 1))
 
 
@@ -50,7 +51,7 @@ def test_json_carries_the_arena_and_both_exploration_figures_and_round_trips():
     obj = json.loads(json.dumps(run_json(res, spec, g=1)))
     keys = list(obj)
     assert obj["arena_seed"] == 7 and keys.index("arena_seed") == keys.index("terrain") + 1
-    assert obj["obstacle_squares"] == get_terrain("obstacles", 7).n_obstacle_squares
+    assert obj["obstacle_squares"] == load_terrain("obstacles", 7).n_obstacle_squares
     assert obj["exploration_centre_trials"] == res.exploration_centre[1].tolist()
     assert obj["exploration_centre"] == float(res.exploration_centre[1].mean())
     back = EvalResult.from_json(obj)

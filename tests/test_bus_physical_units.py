@@ -13,13 +13,13 @@ from firmware_model import genome
 from firmware_model.perceptron import SensorWords, controller_step_batch
 from firmware_model.spec import ADC_MAX, STEER_MAX_DEG, VMAX_M_S
 from plant import words
-from plant.evaluate import get_terrain
+from plant.arena import load_terrain
 from plant.world import BatchPlant
 
 
 def test_cantools_physical_values_are_the_plants_own() -> None:
     g = genome.quantize(genome.random_genes(np.random.default_rng(5))).reshape(1, -1)
-    plant = BatchPlant(get_terrain("original"), 0, np.array([0]), 40)
+    plant = BatchPlant(load_terrain("original"), 0, np.array([0]), 40)
     sender = E2ESender()
     body, motor = dbc.message("SENS_BODY"), dbc.message("MOTOR_CMD")
     speed_lsb, wheel_lsb = 2 * VMAX_M_S / ADC_MAX, 2 * STEER_MAX_DEG / ADC_MAX

@@ -39,10 +39,10 @@ def test_render_has_a_legend_and_a_colour_bar(run_dir: Path, tmp_path: Path) -> 
     import matplotlib.pyplot as plt
 
     from ga_host.cli.common import load_genome
-    from plant.evaluate import get_terrain
+    from plant.arena import load_terrain
     from plant.render import render_png, trajectory
 
-    terr = get_terrain("original")
+    terr = load_terrain("original")
     poses, res = trajectory(load_genome(str(run_dir)), terr, 0, 0, 20)
     seen: dict[str, object] = {}
     real_savefig = plt.Figure.savefig

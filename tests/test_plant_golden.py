@@ -28,7 +28,8 @@ from support import ground_ranges
 from firmware_model.genome import quantize, random_genes
 from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
 from plant import TERRAIN_NAMES
-from plant.evaluate import evaluate, get_terrain
+from plant.arena import load_terrain
+from plant.evaluate import evaluate
 from plant.terrain import flat_terrain
 from plant.world import BatchPlant
 
@@ -88,7 +89,7 @@ def trace_digest(terrain: str, n: int, seed: int, cycles: int = 150) -> str:
         plant = BatchPlant(terr, seed, np.arange(n), cycles, start_poses=poses)
     else:
         g = _genomes()[np.arange(n) % 10]
-        plant = BatchPlant(get_terrain(terrain), seed, np.arange(n) % 5, cycles)
+        plant = BatchPlant(load_terrain(terrain), seed, np.arange(n) % 5, cycles)
     prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
     h = hashlib.sha256()
     for _ in range(cycles):

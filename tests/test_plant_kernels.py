@@ -13,7 +13,7 @@ import pytest
 
 from plant import clip
 from plant import noise as pnoise
-from plant.evaluate import get_terrain
+from plant.arena import load_terrain
 from plant.kernels import COS_AZ, DOWN_RAD, RAY_STEP_M, SIN_AZ, U_CELLS_F32, U_F32, ground_counts, wheel_heights
 from plant.rover import GROUND_NOISE_SIGMA, MAST_HEIGHT_M, MAST_X_M, WHEEL_WIDTH_M, WHEEL_XY
 from plant.sensors import (
@@ -102,7 +102,7 @@ def _poses(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
 @pytest.mark.parametrize("terrain", ["original", "obstacles"])
 @pytest.mark.parametrize("n", [1, 5, 3000])
 def test_ground_march_equals_the_full_numpy_march(terrain, n):
-    terr = get_terrain(terrain)
+    terr = load_terrain(terrain)
     xy, cs, z, pitch, roll = _poses(n, n)
     slant, ret = ground_ranges_xy(terr, xy, cs, z, pitch, roll)
     ref_slant, ref_ret = ref_ground_ranges(terr, xy, cs, z, pitch, roll)
@@ -117,7 +117,7 @@ def test_ground_march_equals_the_full_numpy_march(terrain, n):
 
 @pytest.mark.parametrize("n", [1, 4000])
 def test_lateral_bits_equal_the_numpy_disks(n):
-    terr = get_terrain("obstacles")
+    terr = load_terrain("obstacles")
     xy, cs, *_ = _poses(n, 7 + n)
     bits = lateral_bits_xy(terr, xy, cs)
     assert bits.dtype == np.int32 and bits.tolist() == ref_lateral(terr, xy, cs).tolist()
@@ -126,7 +126,7 @@ def test_lateral_bits_equal_the_numpy_disks(n):
 
 
 def test_wheel_heights_equal_the_bilinear_numpy_pass():
-    terr = get_terrain("rough")
+    terr = load_terrain("rough")
     xy, cs, *_ = _poses(2000, 3)
     out, low = np.zeros((2000, 6)), np.zeros((2000, 6))
     wheel_heights(terr.heights_flat, xy, cs, np.arange(2000), out, low)

@@ -21,7 +21,7 @@ def register(reg: Registry) -> None:
 def run_animate(args: argparse.Namespace) -> tuple[int, float]:
     """Write the animation; (frames, fitness of the trial)."""
     from ga_host.animation import AnimationError, record_trial, write_animation
-    from plant.evaluate import get_terrain
+    from plant.arena import load_terrain
 
     args.trials = 1
     check_run_args(args)
@@ -29,7 +29,7 @@ def run_animate(args: argparse.Namespace) -> tuple[int, float]:
     check_count("--every", args.every, 1, 10**6)
     check_out_file(args.out)
     genes = load_genome(args.genome, "rover animate")
-    terr = get_terrain(args.terrain, args.arena_seed)
+    terr = load_terrain(args.terrain, args.arena_seed)
     rec = record_trial(genes, terr, args.seed, args.trial, args.cycles, args.every)
     try:
         n = write_animation(

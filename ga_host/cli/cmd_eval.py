@@ -26,7 +26,8 @@ def _eval(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ga_host.progress import WorkProgress
-    from plant.evaluate import DEFAULT_MAX_BATCH, evaluate, get_terrain, run_json
+    from plant.arena import load_terrain
+    from plant.evaluate import DEFAULT_MAX_BATCH, evaluate, run_json
 
     if not args.quiet:
         print(
@@ -48,7 +49,7 @@ def _eval(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    terr = get_terrain(args.terrain, spec.arena_seed)
+    terr = load_terrain(args.terrain, spec.arena_seed)
     obj = run_json(res, spec, genome=args.genome, threshold_q14=int(genes[-1]))
     causes = obj["causes"]
     if args.json:

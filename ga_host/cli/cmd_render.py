@@ -26,10 +26,10 @@ def _render(args: argparse.Namespace) -> int:
     check_out_file(args.out)
     genes = load_genome(args.genome, "rover render")
     from plant import TERMINATION_NAMES
-    from plant.evaluate import get_terrain
+    from plant.arena import load_terrain
     from plant.render import render_png, trajectory
 
-    terr = get_terrain(args.terrain, args.arena_seed)
+    terr = load_terrain(args.terrain, args.arena_seed)
     poses, res = trajectory(genes, terr, args.seed, args.trial, args.cycles)
     try:
         render_png(terr, poses, res, args.out)
