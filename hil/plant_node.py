@@ -343,35 +343,18 @@ class PlantNode:
         compile_kernels()  # before the ECU's clock starts: a first run compiles (later ones load) the kernels
         self.wait_for_ecu()
         n = len(self.trial_indices)
-        fit, expl, centre, run = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)
-        term, pose = np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+        result = EvalResult.zeros(1, n)  # trials a stop left unrun stay zeros
         latencies: list[float] = []
         total = 0
         t_start = self._next_start = time.monotonic()
         for j, trial in enumerate(self.trial_indices):
             plant, cycles_run = self._run_trial(trial, latencies)
             total += cycles_run
-            r = plant.results()
-            fit[j], term[j], expl[j], centre[j], pose[j], run[j] = (
-                r.fitness[0],
-                r.termination[0],
-                r.exploration[0],
-                r.exploration_centre[0],
-                r.final_pose[0],
-                r.cycles_run[0],
-            )
+            result.set_rovers(slice(j, j + 1), plant.results())
             if self.on_trial is not None:
                 self.on_trial(j + 1, n)
             if self.stop_event.is_set():
                 break
-        result = EvalResult(
-            fitness=fit[None],
-            termination=term[None],
-            exploration=expl[None],
-            exploration_centre=centre[None],
-            final_pose=pose[None],
-            cycles_run=run[None],
-        )
         return PlantRun(
             result=result,
             faults=self.faults,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -58,16 +58,43 @@ def run_json(result: EvalResult, spec: TrialSpec, g: int = 0, **extra: JsonValue
     return {**result.to_json(g), **spec.to_json(), **extra}
 
 
+def _per_trial(dtype: type[np.generic], *tail: int) -> dict[str, Any]:
+    """The metadata of a field of :class:`EvalResult`: a (G, T, *tail) array of ``dtype``."""
+    return {"dtype": dtype, "tail": tail}
+
+
 @dataclass
 class EvalResult:
-    """Per-genome, per-trial outcome; every field's first axis is the genome (G)."""
+    """Per-genome, per-trial outcome; every field's first axis is the genome (G), its second the trial (T).
 
-    fitness: np.ndarray  #: (G, T) float64: sum over cycles of Sp*St / S; paper eq. 2 F = fitness.mean(axis=1)
-    termination: np.ndarray  #: (G, T) int8 codes into ``plant.TERMINATION_NAMES``
-    exploration: np.ndarray  #: (G, T) float64 eq. 3 fraction: squares the rover's footprint touched
-    exploration_centre: np.ndarray  #: (G, T) float64 the same with the square under the rover's centre
-    final_pose: np.ndarray  #: (G, T, 3) float64 x, y, heading
-    cycles_run: np.ndarray  #: (G, T) int32
+    The fields are the plant's per-rover results (:class:`plant.world.TrialResults`) of the same names, rover
+    ``g * T + t`` at genome g, trial t: :meth:`zeros` and :meth:`set_rovers` are the one way from one to the
+    other (the fast path and the HIL plant node both fill a result so)."""
+
+    #: (G, T) float64: sum over cycles of Sp*St / S; paper eq. 2 F = fitness.mean(axis=1)
+    fitness: np.ndarray = field(metadata=_per_trial(np.float64))
+    termination: np.ndarray = field(metadata=_per_trial(np.int8))  #: (G, T) int8 codes into ``plant.TERMINATION_NAMES``
+    #: (G, T) float64 eq. 3 fraction: squares the rover's footprint touched
+    exploration: np.ndarray = field(metadata=_per_trial(np.float64))
+    #: (G, T) float64 the same with the square under the rover's centre
+    exploration_centre: np.ndarray = field(metadata=_per_trial(np.float64))
+    final_pose: np.ndarray = field(metadata=_per_trial(np.float64, 3))  #: (G, T, 3) float64 x, y, heading
+    cycles_run: np.ndarray = field(metadata=_per_trial(np.int32))  #: (G, T) int32
+
+    @classmethod
+    def zeros(cls, n_genomes: int, trials: int) -> EvalResult:
+        """A result of ``n_genomes`` x ``trials`` zeros (each field its dtype), to fill with :meth:`set_rovers`."""
+        return cls(
+            **{f.name: np.zeros((n_genomes, trials, *f.metadata["tail"]), f.metadata["dtype"]) for f in fields(cls)}
+        )
+
+    def set_rovers(self, rovers: slice, results: TrialResults) -> None:
+        """Rows ``rovers`` of the flat rover order (rover ``g * T + t``: genome g, trial t) from a plant's
+        per-rover ``results`` (one row per rover of the slice; numpy's assignment casts to the field's dtype)."""
+        for f in fields(self):
+            flat = getattr(self, f.name).view()
+            flat.shape = (-1, *f.metadata["tail"])  # a view, never a copy (raises if it would have to be one)
+            flat[rovers] = getattr(results, f.name)
 
     @property
     def mean_fitness(self) -> np.ndarray:
@@ -180,33 +207,13 @@ def evaluate(
     n = n_gen * trials
     rover_genome = np.repeat(np.arange(n_gen), trials)
     rover_trial = np.tile(np.arange(trials), n_gen)
-    fit = np.zeros(n)
-    term = np.zeros(n, dtype=np.int8)
-    expl = np.zeros(n)
-    centre = np.zeros(n)
-    pose = np.zeros((n, 3))
-    run = np.zeros(n, dtype=np.int32)
+    out = EvalResult.zeros(n_gen, trials)
     step = max(1, int(max_batch))
     for lo in range(0, n, step):
         sl = slice(lo, min(n, lo + step))
         plant = BatchPlant(terr, seed, rover_trial[sl], cycles)
-        r = run_batch(plant, genomes[rover_genome[sl]], cycles, progress)
-        fit[sl], term[sl], expl[sl], centre[sl], pose[sl], run[sl] = (
-            r.fitness,
-            r.termination,
-            r.exploration,
-            r.exploration_centre,
-            r.final_pose,
-            r.cycles_run,
-        )
-    return EvalResult(
-        fitness=fit.reshape(n_gen, trials),
-        termination=term.reshape(n_gen, trials),
-        exploration=expl.reshape(n_gen, trials),
-        exploration_centre=centre.reshape(n_gen, trials),
-        final_pose=pose.reshape(n_gen, trials, 3),
-        cycles_run=run.reshape(n_gen, trials),
-    )
+        out.set_rovers(sl, run_batch(plant, genomes[rover_genome[sl]], cycles, progress))
+    return out
 
 
 __all__ = [
