@@ -22,8 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from firmware_model.genome import quantize
-from ga_host.evaluators import InProcessEvaluator, PoolEvaluator, default_workers
+from ga_host.evaluator_pool import PoolEvaluator
+from ga_host.evaluators import Evaluator, InProcessEvaluator, default_workers
 from ga_host.ga import initial_population, make_generators
+from plant.evaluate import TrialSpec
 
 
 def _cpu_seconds(ev: object) -> float:
@@ -43,16 +45,20 @@ def _cpu_seconds(ev: object) -> float:
 def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float], float, list[float]]:
     """(per-repeat wall seconds, warm-up seconds incl. pool start, per-repeat CPU seconds of all processes)."""
     rng, _ = make_generators(args.seed)
+
+    def spec(seed: int) -> TrialSpec:
+        return TrialSpec(args.terrain, args.trials, args.cycles, seed)
+
     t0 = time.perf_counter()
-    ev = InProcessEvaluator() if workers == 1 else PoolEvaluator(workers, (args.terrain,), args.start_method)
-    try:
-        ev.evaluate(quantize(initial_population(rng, args.population)), args.terrain, args.trials, args.cycles, 1)
+    ev: Evaluator = InProcessEvaluator() if workers == 1 else PoolEvaluator(workers, (args.terrain,), args.start_method)
+    with ev:
+        ev.evaluate(quantize(initial_population(rng, args.population)), spec(1))
         warm = time.perf_counter() - t0
         times, cpus = [], []
         for rep in range(args.repeats):
             genomes = quantize(initial_population(rng, args.population))
             c, t = _cpu_seconds(ev), time.perf_counter()
-            res = ev.evaluate(genomes, args.terrain, args.trials, args.cycles, 100 + rep)
+            res = ev.evaluate(genomes, spec(100 + rep))
             times.append(time.perf_counter() - t)
             cpus.append(_cpu_seconds(ev) - c)
             print(
@@ -62,8 +68,6 @@ def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float
                 file=sys.stderr,
                 flush=True,
             )
-    finally:
-        ev.close()
     return times, warm, cpus
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
-from ga_host.evaluators import Evaluator, Job, PartsProgress, evaluate_many
+from ga_host.evaluators import Evaluator, PartsProgress
 from ga_host.rundir import RunDir, RunDirError
 from plant.terrain import ARENA_SEED
 
@@ -131,7 +131,9 @@ def threshold_swap(
         (f"gen {threshold_of}, threshold of gen {gen}", threshold_of, ta),
     ]
     genomes = np.stack([with_threshold(a if g == gen else b, t) for _, g, t in cases])
-    (result,) = evaluate_many(evaluator, [Job(quantize(genomes), terrain, trials, cycles, seed, arena_seed)], progress)
+    from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
+
+    result = evaluator.evaluate(quantize(genomes), TrialSpec(terrain, trials, cycles, seed, arena_seed), progress)
     rows = per_genome(result, termination_names())
     out_cases = [
         {"label": lab, "individual_of": g, "threshold": t, **r} for (lab, g, t), r in zip(cases, rows, strict=True)

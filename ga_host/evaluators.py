@@ -1,98 +1,117 @@
-"""Evaluators: where a batch of genomes is run -- in this process, a local process pool, or a Dask cluster.
+"""Evaluators: the one interface where a batch of genomes is run (:class:`Evaluator`), the in-process
+evaluator, and the registry of evaluator kinds (``rover evolve --evaluator KIND``).
 
-Every evaluator has the fast path's signature,
-``evaluate(genomes_q14 (G, 43) int16, terrain, trials, cycles, seed, *, arena_seed=ARENA_SEED) -> EvalResult``,
-and returns the same bytes whichever it is: the plant guarantees that trial ``i`` of seed ``S`` in
-arena ``arena_seed`` is the same trial for every genome, batch size and process, so splitting a generation's
-genomes into chunks and running the chunks anywhere cannot change a result.
+:class:`Evaluator` is a base class, as python-can's ``BusABC`` is the buses': the concrete
+``evaluate(genomes_q14, spec)``, ``evaluate_many(jobs)``, ``close()`` and the context-manager protocol
+stand here once, and an evaluator implements one hook, ``_evaluate_jobs(jobs, progress)``. Which trials:
+a :class:`plant.evaluate.TrialSpec` (terrain, trials, cycles, seed, arena seed), the one carrier of them.
 
-Chunks are strided (genome ``k`` goes to chunk ``k % n``), which spreads the offspring
-of each parent -- similar survival times, hence similar costs -- over the chunks.
+Every evaluator returns the same bytes: the plant guarantees that trial ``i`` of seed ``S`` in arena
+``arena_seed`` is the same trial for every genome, batch size and process, so splitting a generation's
+genomes into chunks and running the chunks anywhere cannot change a result. The other evaluators:
+``evaluator_pool`` (a local process pool, and the chunk plumbing it shares with Dask), ``evaluator_dask``
+(a Dask cluster), ``evaluator_hil`` (the HIL loop over a bus, a plug-in).
 
-Pool workers die with the process that made the pool, also when it is SIGKILLed: their parent
-is the forkserver, not that process, so ``PR_SET_PDEATHSIG`` cannot see it die; each worker
-waits on a pidfd of it instead (:func:`die_with`). With the workers gone the forkserver and the
-resource tracker (whose pipes the workers hold) end too, and the caller's stdout/stderr close.
-
-A new kind of evaluator (e.g. the HIL loop over a bus) plugs in with
-:func:`register_evaluator`; the CLI offers every registered name under ``--evaluator``.
+Kinds: ``fast`` is built in (in process, a pool of ``workers`` processes, or a Dask cluster at
+``scheduler``); a new kind (e.g. the HIL loop over a bus) plugs in with :func:`register_evaluator`;
+the CLI offers every registered name under ``--evaluator``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import multiprocessing
+import abc
 import os
-import select
-import signal
-import threading
-import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+from collections.abc import Callable, Iterable
+from types import TracebackType
+from typing import TYPE_CHECKING, ClassVar, NamedTuple, Self
 
 import numpy as np
 
 from plant.terrain import ARENA_SEED  # numpy only: the plant's heavy modules load where trials run
 
 if TYPE_CHECKING:  # plant.evaluate imports pymunk: workers import it when they run
-    from plant.evaluate import EvalResult
+    from plant.evaluate import EvalResult, TrialSpec
 
 
-class Evaluator(Protocol):
-    """Runs genomes on the plant: the interface every evaluator implements."""
+class Job(NamedTuple):
+    """One evaluation: (G, 43) int16 genomes on the trials of ``spec``."""
 
-    def evaluate(
-        self,
-        genomes_q14: np.ndarray,
-        terrain: str,
-        trials: int,
-        cycles: int,
-        seed: int,
-        *,
-        arena_seed: int = ARENA_SEED,
-    ) -> EvalResult:
-        """(G, 43) int16 genomes -> the plant's ``EvalResult`` with per-genome rows in input order
-        (``arena_seed``: which arena of the named terrain; default its fixed arena)."""
-        ...
-
-    def close(self) -> None:
-        """Release workers / connections."""
-        ...
+    genomes_q14: np.ndarray
+    spec: TrialSpec
 
 
-def evaluate_chunk(
-    genomes_q14: np.ndarray, terrain: str, trials: int, cycles: int, seed: int, arena_seed: int = ARENA_SEED
-) -> EvalResult:
-    """The unit of work sent to a worker (a module-level function so it pickles by name)."""
+#: told (parts done, parts in all) as the parts of an evaluation finish -- progress reporting only
+PartsProgress = Callable[[int, int], None]
+
+
+class Evaluator(abc.ABC):
+    """Runs genomes on the plant: the interface every evaluator has, and all of it but one hook.
+
+    A subclass implements :meth:`_evaluate_jobs` (and :meth:`close` if it holds workers or connections);
+    use it as a context manager (``with make_evaluator(...) as ev:``) or call :meth:`close`.
+    """
+
+    name: ClassVar[str] = "evaluator"  #: the kind's name in messages
+
+    def evaluate(self, genomes_q14: np.ndarray, spec: TrialSpec, progress: PartsProgress | None = None) -> EvalResult:
+        """(G, 43) int16 genomes on the trials of ``spec`` -> the plant's ``EvalResult``, rows in input order."""
+        (result,) = self.evaluate_many([Job(genomes_q14, spec)], progress)
+        return result
+
+    def evaluate_many(
+        self, jobs: Iterable[tuple[np.ndarray, TrialSpec]], progress: PartsProgress | None = None
+    ) -> list[EvalResult]:
+        """Several evaluations (``(genomes, spec)`` pairs or :class:`Job`), concurrently where the evaluator
+        can (pool, Dask), else one after another; results in the order of ``jobs``.
+
+        ``progress(done, total)``: after each chunk (pool, Dask) or each job (the others)."""
+        todo = [Job(np.asarray(genomes, dtype=np.int16), spec) for genomes, spec in jobs]
+        return self._evaluate_jobs(todo, progress) if todo else []
+
+    @abc.abstractmethod
+    def _evaluate_jobs(self, jobs: list[Job], progress: PartsProgress | None) -> list[EvalResult]:
+        """The hook: every job (int16 genomes, at least one job) -> its result, in order."""
+
+    def close(self) -> None:  # noqa: B027 - an evaluator without workers or connections has nothing to release
+        """Release workers / connections (a second call does nothing)."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def one_after_another(
+    jobs: list[Job], progress: PartsProgress | None, evaluate_job: Callable[[Job], EvalResult]
+) -> list[EvalResult]:
+    """``evaluate_job`` on each job in turn, ``progress(done, len(jobs))`` after each (in-process, HIL)."""
+    out = []
+    for i, job in enumerate(jobs):
+        out.append(evaluate_job(job))
+        if progress is not None:
+            progress(i + 1, len(jobs))
+    return out
+
+
+def evaluate_chunk(genomes_q14: np.ndarray, spec: TrialSpec) -> EvalResult:
+    """The plant's fast path on genomes and a trial spec: the unit of work sent to a worker (a module-level
+    function so it pickles by name)."""
     from plant.evaluate import evaluate
 
     g = np.ascontiguousarray(genomes_q14, dtype=np.int16)
-    return evaluate(g, terrain, trials, cycles, seed, arena_seed=arena_seed)
+    return evaluate(g, spec.terrain, spec.trials, spec.cycles, spec.seed, arena_seed=spec.arena_seed)
 
 
-def die_with(pid: int) -> None:
-    """Kill this process as soon as process ``pid`` has ended (a daemon thread waits on a pidfd of it; without
-    ``os.pidfd_open`` it polls every 0.2 s)."""
+class InProcessEvaluator(Evaluator):
+    """The whole batch in this process: one plant batch of G x trials rovers per job."""
 
-    def watch() -> None:
-        try:
-            fd = os.pidfd_open(pid)
-        except (AttributeError, OSError):  # gone already (ProcessLookupError), or no pidfd on this kernel
-            fd = None
-        if fd is not None:
-            select.select([fd], [], [])
-        else:
-            with_pid = True
-            while with_pid:
-                try:
-                    os.kill(pid, 0)
-                    time.sleep(0.2)
-                except ProcessLookupError:
-                    with_pid = False
-        os.kill(os.getpid(), signal.SIGKILL)
+    name = "in-process"
 
-    threading.Thread(target=watch, name=f"die-with-{pid}", daemon=True).start()
+    def _evaluate_jobs(self, jobs: list[Job], progress: PartsProgress | None) -> list[EvalResult]:
+        return one_after_another(jobs, progress, lambda job: evaluate_chunk(*job))
 
 
 #: the arenas a worker builds before its first chunk: terrain names (their fixed arena) or (name, arena seed)
@@ -102,236 +121,6 @@ WarmTerrains = tuple[str | tuple[str, int], ...]
 def terrain_arenas(terrains: tuple[str, ...], arena_seeds: tuple[int, ...] = (ARENA_SEED,)) -> WarmTerrains:
     """Every (terrain, arena seed) pair of ``terrains`` x ``arena_seeds`` (the ``terrains`` option of an evaluator)."""
     return tuple((t, a) for a in arena_seeds for t in terrains)
-
-
-def warm_worker(terrains: WarmTerrains, ignore_sigint: bool = False, owner_pid: int | None = None) -> None:
-    """Worker initializer: die with ``owner_pid`` (:func:`die_with`), import the plant and build the arenas
-    (a name: its fixed arena; a (name, arena seed) pair: that arena) once per process, not per chunk.
-
-    Pool workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
-    alone handles it (shuts the pool down, exits 130) -- no traceback per worker.
-    """
-    if owner_pid is not None:
-        die_with(owner_pid)
-    if ignore_sigint:
-        import signal
-
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from plant.arena import load_terrain  # cached per process
-    from plant.evaluate import compile_kernels
-
-    for t in terrains:
-        name, arena = (t, ARENA_SEED) if isinstance(t, str) else t
-        load_terrain(name, arena)
-    compile_kernels()  # loaded from numba's disk cache (a pool's parent compiled them first)
-
-
-def split_strided(n_items: int, n_chunks: int) -> list[np.ndarray]:
-    """Indices of ``n_items`` in ``min(n_chunks, n_items)`` strided chunks: chunk k = k, k+n, k+2n, ..."""
-    n = max(1, min(n_chunks, n_items))
-    return [np.arange(k, n_items, n) for k in range(n)]
-
-
-def merge_results(parts: list[EvalResult], index_sets: list[np.ndarray], n_items: int) -> EvalResult:
-    """Reassemble chunk results (dataclasses of per-genome arrays) into one, rows in genome order."""
-    first = parts[0]
-    merged = {}
-    for f in dataclasses.fields(first):
-        arrays = [np.asarray(getattr(p, f.name)) for p in parts]
-        out = np.empty((n_items, *arrays[0].shape[1:]), dtype=arrays[0].dtype)
-        for idx, arr in zip(index_sets, arrays, strict=True):
-            out[idx] = arr
-        merged[f.name] = out
-    return type(first)(**merged)
-
-
-class Job(NamedTuple):
-    """One evaluation (a plain 5-tuple without the arena seed means the terrain's fixed arena)."""
-
-    genomes_q14: np.ndarray
-    terrain: str
-    trials: int
-    cycles: int
-    seed: int
-    arena_seed: int = ARENA_SEED
-
-    def run(self, evaluator: Evaluator) -> EvalResult:
-        """This job on ``evaluator`` (its ``evaluate``)."""
-        g, t, n, c, s, a = self
-        return evaluator.evaluate(g, t, n, c, s, arena_seed=a)
-
-
-#: what callers may pass as a job: a :class:`Job` or the plain tuple (5 or 6 items)
-JobLike = Job | tuple[Any, ...]
-
-
-def _run_jobs(
-    jobs: list[JobLike], n_chunks: int, submit: Callable[..., Any], gather: Callable[[list[Any]], list[Any]]
-) -> list[EvalResult]:
-    """Split every job in strided chunks, submit them all, gather, and reassemble each job's result."""
-    plan: list[tuple[int, list[np.ndarray], int]] = []
-    futures: list[Any] = []  #: whatever the executor returns (concurrent or Dask futures)
-    for genomes, terrain, trials, cycles, seed, arena_seed in (Job(*j) for j in jobs):
-        g = np.asarray(genomes, dtype=np.int16)
-        index_sets = split_strided(len(g), n_chunks)
-        plan.append((len(g), index_sets, len(futures)))
-        futures += [submit(g[idx], terrain, trials, cycles, seed, arena_seed) for idx in index_sets]
-    parts = gather(futures)
-    return [merge_results(parts[start : start + len(idx)], idx, n) for n, idx, start in plan]
-
-
-#: told (parts done, parts in all) as the parts of an evaluation finish -- progress reporting only
-PartsProgress = Callable[[int, int], None]
-
-
-def evaluate_many(evaluator: Evaluator, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
-    """Run several evaluations, concurrently when the evaluator can (pool, Dask), else one after another.
-
-    ``progress(done, total)``: after each chunk (pool, Dask) or each job (other evaluators)."""
-    many = getattr(evaluator, "evaluate_many", None)
-    if many is not None:
-        return many(jobs, progress) if progress is not None else many(jobs)
-    out = []
-    for i, job in enumerate(jobs):
-        out.append(Job(*job).run(evaluator))
-        if progress is not None:
-            progress(i + 1, len(jobs))
-    return out
-
-
-def _gather_in_order(futures: list[Any], completed: Callable[[list[Any]], Any], progress: PartsProgress | None) -> None:
-    """Wait for every future, telling ``progress`` as each one completes (in completion order)."""
-    if progress is None:
-        return
-    for i, _ in enumerate(completed(futures)):
-        progress(i + 1, len(futures))
-
-
-class InProcessEvaluator:
-    """The whole batch in this process: one plant batch of G x trials rovers."""
-
-    name = "in-process"
-
-    def evaluate(
-        self,
-        genomes_q14: np.ndarray,
-        terrain: str,
-        trials: int,
-        cycles: int,
-        seed: int,
-        *,
-        arena_seed: int = ARENA_SEED,
-    ) -> EvalResult:
-        return evaluate_chunk(genomes_q14, terrain, trials, cycles, seed, arena_seed)
-
-    def close(self) -> None:
-        pass
-
-
-def _pool_context(start_method: str | None = None) -> multiprocessing.context.BaseContext:
-    """``start_method``, or forkserver where available (no inherited threads/locks from the parent), else spawn."""
-    if start_method is None:
-        start_method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    return multiprocessing.get_context(start_method)
-
-
-#: one BLAS/OpenMP thread per worker process (as Dask's nanny does): W workers on W cores, no oversubscription
-SINGLE_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-class _ManyJobs:
-    """An evaluator whose ``evaluate`` is one job of its ``evaluate_many`` (pool, Dask)."""
-
-    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
-        raise NotImplementedError
-
-    def evaluate(
-        self,
-        genomes_q14: np.ndarray,
-        terrain: str,
-        trials: int,
-        cycles: int,
-        seed: int,
-        *,
-        arena_seed: int = ARENA_SEED,
-    ) -> EvalResult:
-        return self.evaluate_many([Job(genomes_q14, terrain, trials, cycles, seed, arena_seed)])[0]
-
-
-class PoolEvaluator(_ManyJobs):
-    """A persistent pool of ``workers`` local processes; each generation is split in ``workers`` chunks.
-
-    Workers start with one BLAS thread each (``SINGLE_THREAD_ENV`` set in this process's
-    environment unless the user set them).
-    """
-
-    name = "process-pool"
-
-    def __init__(self, workers: int, terrains: WarmTerrains = (), start_method: str | None = None) -> None:
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        self.workers = workers
-        for k in SINGLE_THREAD_ENV:
-            os.environ.setdefault(k, "1")
-        from plant.evaluate import compile_kernels
-
-        compile_kernels()  # here once (or loaded from the disk cache), not in every worker at the same time
-        self._pool = ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=_pool_context(start_method),
-            initializer=warm_worker,
-            initargs=(tuple(terrains), True, os.getpid()),
-        )
-
-    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
-        """Several evaluations at once: all their chunks queue on the pool together (no idle tail between)."""
-        from concurrent.futures import as_completed
-
-        def gather(futures: list[Any]) -> list[Any]:
-            _gather_in_order(futures, as_completed, progress)
-            return [f.result() for f in futures]
-
-        return _run_jobs(jobs, self.workers, lambda *a: self._pool.submit(evaluate_chunk, *a), gather)
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-#: seconds to wait for a Dask scheduler before giving up
-CONNECT_TIMEOUT_S = 10
-
-
-class DaskEvaluator(_ManyJobs):
-    """Sends the same chunks to a ``dask.distributed`` scheduler at ``address`` (one chunk per worker thread)."""
-
-    name = "dask"
-
-    def __init__(self, address: str, chunks: int | None = None, terrains: WarmTerrains = ()) -> None:
-        from distributed import Client
-
-        self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
-        self._chunks = chunks
-        if terrains:
-            self._client.run(warm_worker, tuple(terrains))
-
-    def _n_chunks(self) -> int:
-        if self._chunks:
-            return self._chunks
-        threads = sum(self._client.nthreads().values())
-        return max(1, threads)
-
-    def evaluate_many(self, jobs: list[JobLike], progress: PartsProgress | None = None) -> list[EvalResult]:
-        """Several evaluations at once: all their chunks go to the cluster together."""
-        from distributed import as_completed
-
-        def gather(futures: list[Any]) -> list[Any]:
-            _gather_in_order(futures, as_completed, progress)
-            return self._client.gather(futures)
-
-        return _run_jobs(jobs, self._n_chunks(), lambda *a: self._client.submit(evaluate_chunk, *a, pure=False), gather)
-
-    def close(self) -> None:
-        self._client.close()
 
 
 def default_workers() -> int:
@@ -364,7 +153,7 @@ def unregister_evaluator(name: str) -> None:
 
 
 def _discover() -> None:
-    """Import every ``ga_host/evaluator_*.py`` module once: each registers itself (e.g. the HIL loop)."""
+    """Import every ``ga_host/evaluator_*.py`` module once: each plug-in registers itself (e.g. the HIL loop)."""
     global _discovered
     if _discovered:
         return
@@ -391,9 +180,13 @@ def _fast_factory(
     if bus is not None:
         raise ValueError("--bus is for an evaluator that runs over CAN (e.g. --evaluator hil), not the fast path")
     if scheduler:
+        from ga_host.evaluator_dask import DaskEvaluator
+
         return DaskEvaluator(scheduler, terrains=terrains)
     if workers <= 1:
         return InProcessEvaluator()
+    from ga_host.evaluator_pool import PoolEvaluator
+
     return PoolEvaluator(workers, terrains=terrains)
 
 

@@ -88,6 +88,8 @@ def evolve(
     progress: Progress | None = None,
 ) -> RunSummary:
     """Run (or continue) an evolution in ``run``; returns the final summary."""
+    from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
+
     progress = progress or NullProgress()
     if resume:
         start, pop, rng_ga, rng_trials, rows = _restore(run, params)
@@ -114,9 +116,8 @@ def evolve(
         for g in range(start, params.generations):
             t0 = time.perf_counter()
             trial_seed = next_trial_seed(rng_trials)
-            result = evaluator.evaluate(
-                quantize(pop), params.terrain, params.trials, params.cycles, trial_seed, arena_seed=params.arena_seed
-            )
+            spec = TrialSpec(params.terrain, params.trials, params.cycles, trial_seed, params.arena_seed)
+            result = evaluator.evaluate(quantize(pop), spec)
             fit = result.mean_fitness
             stats = generation_stats(g, pop, fit)
             nxt = next_generation(pop, fit, rng_ga, params)

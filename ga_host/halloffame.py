@@ -57,11 +57,11 @@ class HallOfFame:
         self, run: RunDir, generation: int, genes: np.ndarray, generation_fitness: float, evaluator: Evaluator
     ) -> float:
         """Evaluate a generation's best on the validation trials; keep it if it beats the hall of fame."""
+        from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
+
         v = self.validation
-        g = quantize(genes.reshape(1, -1))
-        res = evaluator.evaluate(
-            g, v["terrain"], v["trials"], v["cycles"], v["seed"], arena_seed=v.get("arena_seed", ARENA_SEED)
-        )
+        spec = TrialSpec(v["terrain"], v["trials"], v["cycles"], v["seed"], v.get("arena_seed", ARENA_SEED))
+        res = evaluator.evaluate(quantize(genes.reshape(1, -1)), spec)
         fit = float(res.mean_fitness[0])
         if self.best is None or fit > self.best["validation_fitness"]:
             self.best = {

@@ -14,7 +14,7 @@ import numpy as np
 
 from firmware_model.genome import quantize
 from ga_host.analyses import PAPER, per_genome, termination_names
-from ga_host.evaluators import Evaluator, Job, PartsProgress, evaluate_many
+from ga_host.evaluators import Evaluator, PartsProgress
 from plant import TERRAIN_NAMES
 from plant.terrain import ARENA_SEED
 
@@ -82,8 +82,10 @@ def robustness(
     genomes_q14 = quantize(np.stack([c[1] for c in controllers]))
     names = termination_names()
     plan = [(t, a) for t in terrains for a in arena_seeds]
-    jobs = [Job(genomes_q14, t, trials, cycles, seed, a) for t, a in plan]
-    results = dict(zip(plan, evaluate_many(evaluator, list(jobs), progress), strict=True))
+    from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
+
+    jobs = [(genomes_q14, TrialSpec(t, trials, cycles, seed, a)) for t, a in plan]
+    results = dict(zip(plan, evaluator.evaluate_many(jobs, progress), strict=True))
     per_terrain = {}
     for terrain in terrains:
         arenas = {str(a): _arena_summary(per_genome(results[terrain, a], names), labels) for a in arena_seeds}

@@ -14,7 +14,7 @@ import numpy as np
 from firmware_model.genome import quantize
 from firmware_model.spec import THRESHOLD_GENE
 from ga_host.analyses import per_genome, termination_names, with_threshold
-from ga_host.evaluators import Evaluator, Job, PartsProgress, evaluate_many
+from ga_host.evaluators import Evaluator, PartsProgress
 from plant.terrain import ARENA_SEED
 
 #: the thresholds swept by default: dense around the paper's ~0.3 and ours
@@ -37,7 +37,9 @@ def threshold_sweep(
     if not thresholds or any(not 0.0 <= t <= 1.0 for t in thresholds):
         raise ValueError(f"thresholds must be in [0, 1], got {list(thresholds)}")
     genomes = np.stack([with_threshold(g, t) for _, g in controllers for t in thresholds])
-    (result,) = evaluate_many(evaluator, [Job(quantize(genomes), terrain, trials, cycles, seed, arena_seed)], progress)
+    from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
+
+    result = evaluator.evaluate(quantize(genomes), TrialSpec(terrain, trials, cycles, seed, arena_seed), progress)
     rows = per_genome(result, termination_names())
     k = len(thresholds)
     per_controller: list[dict] = []

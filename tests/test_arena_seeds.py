@@ -17,7 +17,7 @@ import pytest
 
 from firmware_model.genome import quantize, random_genes, save_file
 from ga_host.cli.main import main
-from ga_host.evaluators import InProcessEvaluator, Job, evaluate_many
+from ga_host.evaluators import InProcessEvaluator, Job
 from ga_host.robustness import ROBUSTNESS_ARENA_SEEDS, robustness, robustness_table
 from plant.arena import load_terrain
 from plant.evaluate import EvalResult, TrialSpec, evaluate, run_json
@@ -64,11 +64,11 @@ def test_json_carries_the_arena_and_both_exploration_figures_and_round_trips():
 
 def test_evaluators_carry_the_arena_seed_of_a_job():
     g = _genomes(3)
-    jobs = [Job(g, "rough", 2, 60, 4, arena_seed=9), (g[:2], "rough", 2, 60, 4)]  # a plain 5-tuple: fixed arena
-    got = evaluate_many(InProcessEvaluator(), jobs)
+    jobs = [Job(g, TrialSpec("rough", 2, 60, 4, arena_seed=9)), (g[:2], TrialSpec("rough", 2, 60, 4))]  # fixed arena
+    got = InProcessEvaluator().evaluate_many(jobs)
     assert _same(got[0], evaluate(g, "rough", 2, 60, 4, arena_seed=9))
     assert _same(got[1], evaluate(g[:2], "rough", 2, 60, 4))
-    assert _same(InProcessEvaluator().evaluate(g, "rough", 2, 60, 4, arena_seed=9), got[0])
+    assert _same(InProcessEvaluator().evaluate(g, TrialSpec("rough", 2, 60, 4, arena_seed=9)), got[0])
 
 
 def _controllers() -> list[tuple[str, np.ndarray]]:

@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 
 from firmware_model.genome import load_file, quantize
-from ga_host.evaluators import InProcessEvaluator, Job, PoolEvaluator, evaluate_many, make_evaluator
+from ga_host.evaluator_pool import PoolEvaluator
+from ga_host.evaluators import InProcessEvaluator, Job, make_evaluator
 from ga_host.evolution import evolve
 from ga_host.ga import GAParams
 from ga_host.rundir import RunDir
+from plant.evaluate import TrialSpec
 from plant.terrain import ARENA_SEED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,30 +76,28 @@ def test_saved_best_genome_is_what_was_evaluated(reference: Path):
     ev = InProcessEvaluator()
     for row in rows:
         genes = load_file(reference / "genomes" / f"best_gen_{row['generation']:03d}.json")
-        res = ev.evaluate(quantize(genes)[None, :], SMALL.terrain, SMALL.trials, SMALL.cycles, row["trial_seed"])
+        res = ev.evaluate(
+            quantize(genes)[None, :], TrialSpec(SMALL.terrain, SMALL.trials, SMALL.cycles, row["trial_seed"])
+        )
         assert res.mean_fitness[0] == row["best"]
 
 
 def test_pool_workers_give_identical_run(reference: Path, tmp_path: Path):
-    ev = PoolEvaluator(2, terrains=(SMALL.terrain,))
-    try:
+    with PoolEvaluator(2, terrains=(SMALL.terrain,)) as ev:
         evolve(RunDir(tmp_path / "run"), SMALL, ev)
-    finally:
-        ev.close()
     _same_run(reference, tmp_path / "run")
 
 
 def test_dask_local_cluster_gives_identical_run(reference: Path, tmp_path: Path):
     import distributed
 
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True, dashboard_address=None
-    ) as cluster:
-        ev = make_evaluator("fast", scheduler=cluster.scheduler_address, terrains=(SMALL.terrain,))
-        try:
-            evolve(RunDir(tmp_path / "run"), SMALL, ev)
-        finally:
-            ev.close()
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, host="127.0.0.1", processes=True, dashboard_address=None
+        ) as cluster,
+        make_evaluator("fast", scheduler=cluster.scheduler_address, terrains=(SMALL.terrain,)) as ev,
+    ):
+        evolve(RunDir(tmp_path / "run"), SMALL, ev)
     _same_run(reference, tmp_path / "run")
 
 
@@ -167,17 +167,14 @@ def test_evaluators_agree_on_a_batch_and_on_concurrent_jobs():
 
     genomes = quantize(random_genes(np.random.default_rng(0), 5))
     jobs = [
-        (genomes, "original", 2, 80, 11),
-        (genomes[:1], "rough", 2, 60, 12),
-        (genomes[2:], "obstacles", 3, 50, 13),
-        Job(genomes[1:4], "original", 2, 70, 14, arena_seed=ARENA_SEED + 4),  # another arena than the fixed one
+        (genomes, TrialSpec("original", 2, 80, 11)),
+        (genomes[:1], TrialSpec("rough", 2, 60, 12)),
+        Job(genomes[2:], TrialSpec("obstacles", 3, 50, 13)),
+        (genomes[1:4], TrialSpec("original", 2, 70, 14, arena_seed=ARENA_SEED + 4)),  # another arena than the fixed one
     ]
-    ref = [Job(*job).run(InProcessEvaluator()) for job in jobs]
-    ev = PoolEvaluator(2, terrains=("original", ("original", ARENA_SEED + 4)))  # workers warm both arenas
-    try:
-        got = [ev.evaluate(*jobs[0]), *evaluate_many(ev, jobs)]
-    finally:
-        ev.close()
+    ref = [InProcessEvaluator().evaluate(*job) for job in jobs]
+    with PoolEvaluator(2, terrains=("original", ("original", ARENA_SEED + 4))) as ev:  # workers warm both arenas
+        got = [ev.evaluate(*jobs[0]), *ev.evaluate_many(jobs)]
     for a, b in zip([ref[0], *ref], got, strict=True):
         for name in a.__dataclass_fields__:
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
@@ -187,9 +184,6 @@ def test_hil_evaluator_plug_in_gives_the_fast_path_run(tmp_path: Path):
     """``--evaluator hil``: every genome uploaded by UDS and run over a (virtual) bus, same run bit for bit."""
     params = GAParams(population=5, offspring=5, generations=2, trials=1, cycles=30, seed=4)
     evolve(RunDir(tmp_path / "fast"), params, InProcessEvaluator())
-    ev = make_evaluator("hil", bus="virtual:ga-test")
-    try:
+    with make_evaluator("hil", bus="virtual:ga-test") as ev:
         evolve(RunDir(tmp_path / "hil"), params, ev, evaluator_name="hil")
-    finally:
-        ev.close()
     _same_run(tmp_path / "fast", tmp_path / "hil")

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from firmware_model.genome import dequantize, quantize
 from firmware_model.spec import N_GENES, THRESHOLD_GENE
-from ga_host.evaluators import merge_results, split_strided
+from ga_host.evaluator_pool import merge_results, split_strided
 from ga_host.ga import (
     GENE_HIGH,
     GENE_LOW,

@@ -133,11 +133,8 @@ def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
 def test_hil_evaluator_matches_fast_evaluator():
     """The GA's --evaluator hil: several genomes, uploaded one after the other (ECUReset in between)."""
     gs = np.stack([_genome(s) for s in (0, 3, 10)])
-    ev = HilEvaluator("virtual:heval")
-    try:
-        got = ev.evaluate(gs, "original", 2, 120, 8, arena_seed=9)
-    finally:
-        ev.close()
+    with HilEvaluator("virtual:heval") as ev:
+        got = ev.evaluate(gs, TrialSpec("original", 2, 120, 8, arena_seed=9))
     want = evaluate(gs, "original", 2, 120, 8, arena_seed=9)
     for name in ("fitness", "termination", "final_pose", "exploration", "exploration_centre", "cycles_run"):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name

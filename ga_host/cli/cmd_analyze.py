@@ -237,13 +237,12 @@ def _run_analysis(
 ) -> int:
     """The shape every analysis command shares: an evaluator warmed for (terrain, arena), a progress bar,
     ``compute(evaluator, progress)``, both closed whatever happens, then the table, the figure and the output."""
-    ev = _evaluator(args, terrains, arenas)
-    bar = _parts_progress(args, what)
-    try:
-        res = compute(ev, bar)
-    finally:
-        ev.close()
-        bar.close()
+    with _evaluator(args, terrains, arenas) as ev:
+        bar = _parts_progress(args, what)
+        try:
+            res = compute(ev, bar)
+        finally:
+            bar.close()
     md, csv = table(res)
     return finish_analysis(args, res, md, csv, lambda out: plot(res, out))
 

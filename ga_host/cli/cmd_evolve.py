@@ -143,21 +143,20 @@ def run_evolve(args: argparse.Namespace) -> int:
     except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
     try:
-        summary = evolve(
-            run,
-            params,
-            evaluator,
-            resume=args.resume,
-            evaluator_name=args.evaluator,
-            progress=make_progress(args.progress),
-        )
+        with evaluator:
+            summary = evolve(
+                run,
+                params,
+                evaluator,
+                resume=args.resume,
+                evaluator_name=args.evaluator,
+                progress=make_progress(args.progress),
+            )
     except RunDirError as exc:
         raise UserError(str(exc)) from exc
     except OSError as exc:  # an unwritable run directory, a full disk (ENOSPC, EFBIG), a file where a dir goes
         where = exc.filename or run.path
         raise UserError(f"{run.path}: cannot write {where}: {exc.strerror or exc}") from exc
-    finally:
-        evaluator.close()
     out = summary.to_dict()
     out["workers"] = None if args.scheduler else workers
     out["scheduler"] = args.scheduler
