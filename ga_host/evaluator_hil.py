@@ -1,6 +1,7 @@
 """Plug-in: ``rover evolve --evaluator hil --bus SPEC`` -- the GA evaluating through the HIL bench.
 
-Registers the ``hil`` evaluator kind: :class:`HilEvaluator`, each genome
+The ``hil`` evaluator kind, declared as an entry point of the group ``rover_hil.evaluators`` in
+``pyproject.toml`` (``hil = "ga_host.evaluator_hil:hil_evaluator"``): :class:`HilEvaluator`, each genome
 uploaded by UDS and run on firmware + plant over the bus, one genome after another. Slow; for verifying
 a few individuals, since it must give the fast path's results bit for bit.
 """
@@ -11,7 +12,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ga_host.evaluators import Evaluator, Job, PartsProgress, one_after_another, register_evaluator
+from ga_host.evaluators import Evaluator, Job, PartsProgress, one_after_another
 
 if TYPE_CHECKING:  # the bench imports the plant (pymunk): only when a HIL evaluator runs
     from hil.bench import HilBench
@@ -65,12 +66,10 @@ class HilEvaluator(Evaluator):
 
 
 def hil_evaluator(bus: str | None = None, scheduler: str | None = None, **_: object) -> HilEvaluator:
-    """The ``hil`` kind's factory: the CLI's ``bus`` option; ``scheduler`` is refused."""
+    """The ``hil`` kind's factory (the entry point): the CLI's ``bus`` option; ``scheduler`` is refused."""
     if scheduler:
         raise ValueError("--scheduler is for the fast path; the HIL evaluator runs on one bench")
     return HilEvaluator(bus=bus or DEFAULT_BUS)
 
-
-register_evaluator("hil", hil_evaluator)
 
 __all__ = ["DEFAULT_BUS", "HilEvaluator", "hil_evaluator"]

@@ -13,8 +13,9 @@ genomes into chunks and running the chunks anywhere cannot change a result. The 
 (a Dask cluster), ``evaluator_hil`` (the HIL loop over a bus, a plug-in).
 
 Kinds: ``fast`` is built in (in process, a pool of ``workers`` processes, or a Dask cluster at
-``scheduler``); a new kind (e.g. the HIL loop over a bus) plugs in with :func:`register_evaluator`;
-the CLI offers every registered name under ``--evaluator``.
+``scheduler``). Plug-ins are entry points of the group :data:`ENTRY_POINT_GROUP` (found with
+``importlib.metadata``; this project declares ``hil`` in its ``pyproject.toml``), each naming a factory;
+:func:`register_evaluator` adds a kind from code. The CLI offers every kind under ``--evaluator``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import abc
 import os
 from collections.abc import Callable, Iterable
+from importlib import metadata
 from types import TracebackType
 from typing import TYPE_CHECKING, ClassVar, NamedTuple, Self
 
@@ -131,13 +133,16 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+#: the entry-point group of evaluator plug-ins: ``NAME = "module:factory"``
+ENTRY_POINT_GROUP = "rover_hil.evaluators"
+
 EvaluatorFactory = Callable[..., Evaluator]
 _FACTORIES: dict[str, EvaluatorFactory] = {}
-_discovered = False
 
 
 def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
-    """Make ``--evaluator NAME`` available; ``factory(**options)`` builds the evaluator.
+    """Make ``--evaluator NAME`` available from code (plug-ins use the entry points of :data:`ENTRY_POINT_GROUP`);
+    ``factory(**options)`` builds the evaluator; a registered name hides a plug-in of the same name.
 
     Options passed by the CLI: ``workers``, ``scheduler``, ``terrains`` (the arenas to warm: names or
     (name, arena seed) pairs, see :func:`terrain_arenas`) and ``bus`` (a bus
@@ -147,31 +152,38 @@ def register_evaluator(name: str, factory: EvaluatorFactory) -> None:
 
 
 def unregister_evaluator(name: str) -> None:
-    """Undo :func:`register_evaluator` (for tests and plug-ins that go away); unknown names are ignored."""
+    """Undo :func:`register_evaluator` (for tests and kinds that go away); unknown names are ignored."""
     if name != "fast":
         _FACTORIES.pop(name, None)
 
 
-def _discover() -> None:
-    """Import every ``ga_host/evaluator_*.py`` module once: each plug-in registers itself (e.g. the HIL loop)."""
-    global _discovered
-    if _discovered:
-        return
-    _discovered = True
-    import importlib
-    import pkgutil
-
-    import ga_host
-
-    for m in pkgutil.iter_modules(ga_host.__path__):
-        if m.name.startswith("evaluator_"):
-            importlib.import_module(f"ga_host.{m.name}")
+def _plugins() -> dict[str, metadata.EntryPoint]:
+    """The installed plug-ins by name (the first of a name wins), read from the metadata now (nothing imported)."""
+    found: dict[str, metadata.EntryPoint] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        found.setdefault(ep.name, ep)
+    return found
 
 
 def evaluator_names() -> tuple[str, ...]:
-    """Every registered evaluator kind (``fast`` and any plug-in)."""
-    _discover()
-    return tuple(_FACTORIES)
+    """Every evaluator kind: the registered ones (``fast`` first), then the plug-ins."""
+    return (*_FACTORIES, *(n for n in _plugins() if n not in _FACTORIES))
+
+
+def _factory(kind: str) -> EvaluatorFactory:
+    """The factory of ``kind``: registered, else a plug-in's (its module imported now)."""
+    if kind in _FACTORIES:
+        return _FACTORIES[kind]
+    ep = _plugins().get(kind)
+    if ep is None:
+        raise ValueError(f"unknown evaluator {kind!r} (available: {', '.join(evaluator_names())})")
+    try:
+        factory = ep.load()
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"evaluator plug-in {kind!r} ({ep.value}) cannot be loaded: {exc}") from exc
+    if not callable(factory):
+        raise ValueError(f"evaluator plug-in {kind!r} ({ep.value}) is not a factory")
+    return factory
 
 
 def _fast_factory(
@@ -194,7 +206,5 @@ register_evaluator("fast", _fast_factory)
 
 
 def make_evaluator(kind: str = "fast", **options: object) -> Evaluator:
-    """Build a registered evaluator: ``fast`` takes ``workers``, ``scheduler`` (Dask address), ``terrains``."""
-    if kind not in evaluator_names():
-        raise ValueError(f"unknown evaluator {kind!r} (available: {', '.join(_FACTORIES)})")
-    return _FACTORIES[kind](**options)
+    """Build an evaluator of ``kind``: ``fast`` takes ``workers``, ``scheduler`` (Dask address), ``terrains``."""
+    return _factory(kind)(**options)

@@ -1,16 +1,24 @@
-"""The evaluator base class (issue 20, point 2): what ``Evaluator`` gives a subclass that implements only its one
-hook."""
+"""The evaluator base class and the plug-in registry (issue 20, point 2): what ``Evaluator`` gives a subclass
+that implements only its one hook, and evaluator kinds found through entry points (``importlib.metadata``)."""
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ga_host.evaluators import (
+    ENTRY_POINT_GROUP,
     Evaluator,
     InProcessEvaluator,
     Job,
     PartsProgress,
+    evaluator_names,
+    make_evaluator,
+    register_evaluator,
+    unregister_evaluator,
 )
 from plant.evaluate import EvalResult, TrialSpec
 
@@ -75,3 +83,61 @@ def test_in_process_evaluate_is_the_fast_path():
     want = evaluate(g, "original", 2, 40, 3, arena_seed=11)
     for name in want.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+
+
+def _plugin_distribution(root: Path, module: str, kind: str) -> None:
+    """A distribution as an installer leaves it: ``<name>.dist-info`` (METADATA, entry_points.txt) and its module."""
+    info = root / f"{module}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {module}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{kind} = {module}:make\n")
+    (root / f"{module}.py").write_text(
+        "from ga_host.evaluators import InProcessEvaluator\n\n"
+        "OPTIONS = {}\n\n\n"
+        "def make(**options):\n"
+        "    OPTIONS.update(options)\n"
+        "    return InProcessEvaluator()\n"
+    )
+
+
+def test_a_plug_in_is_found_through_its_entry_point(tmp_path, monkeypatch):
+    module, kind = "rover_test_plugin_ep", "test-entry-point"
+    _plugin_distribution(tmp_path, module, kind)
+    assert kind not in evaluator_names()
+    monkeypatch.syspath_prepend(str(tmp_path))  # the distribution is installed (and the import caches refreshed)
+    try:
+        assert kind in evaluator_names()
+        assert module not in sys.modules  # listed from the metadata alone: imported when the kind is made
+        with make_evaluator(kind, workers=2, bus="virtual:x") as ev:
+            assert isinstance(ev, InProcessEvaluator)
+        assert sys.modules[module].OPTIONS == {"workers": 2, "bus": "virtual:x"}
+    finally:
+        sys.modules.pop(module, None)
+
+
+def test_the_project_declares_the_hil_plug_in():
+    from importlib import metadata
+
+    (ep,) = [e for e in metadata.entry_points(group=ENTRY_POINT_GROUP) if e.name == "hil"]
+    assert ep.value == "ga_host.evaluator_hil:hil_evaluator"
+    assert evaluator_names()[:1] == ("fast",) and "hil" in evaluator_names()
+
+
+def test_a_registered_kind_hides_a_plug_in_and_unknown_kinds_are_refused():
+    register_evaluator("hil", lambda **_: Recording())
+    try:
+        assert isinstance(make_evaluator("hil"), Recording) and evaluator_names().count("hil") == 1
+    finally:
+        unregister_evaluator("hil")
+    with pytest.raises(ValueError, match=r"unknown evaluator 'nope' \(available: fast, .*hil"):
+        make_evaluator("nope")
+
+
+def test_a_broken_plug_in_is_a_clear_error(tmp_path, monkeypatch):
+    info = tmp_path / "rover_broken_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: rover_broken_plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\nbroken = rover_no_such_module:make\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ValueError, match=r"evaluator plug-in 'broken' .* cannot be loaded"):
+        make_evaluator("broken")

@@ -184,6 +184,6 @@ def test_hil_evaluator_plug_in_gives_the_fast_path_run(tmp_path: Path):
     """``--evaluator hil``: every genome uploaded by UDS and run over a (virtual) bus, same run bit for bit."""
     params = GAParams(population=5, offspring=5, generations=2, trials=1, cycles=30, seed=4)
     evolve(RunDir(tmp_path / "fast"), params, InProcessEvaluator())
-    with make_evaluator("hil", bus="virtual:ga-test") as ev:
+    with make_evaluator("hil", bus="virtual:ga-test") as ev:  # the plug-in, found through its entry point
         evolve(RunDir(tmp_path / "hil"), params, ev, evaluator_name="hil")
     _same_run(tmp_path / "fast", tmp_path / "hil")

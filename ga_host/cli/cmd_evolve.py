@@ -53,7 +53,8 @@ def register(reg: Registry) -> None:
         "--evaluator",
         default="fast",
         metavar="KIND",
-        help="fast (batched plant, default) or a plug-in evaluator (ga_host/evaluator_*.py)",
+        help="fast (batched plant, default) or a plug-in evaluator (an entry point of the group rover_hil.evaluators, "
+        "e.g. hil)",
     )
     p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
