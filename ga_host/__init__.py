@@ -1,7 +1,9 @@
 """The host: the paper's GA, evaluators, run directories, analyses, and the ``rover`` CLI.
 
 Modules: ``ga`` (the paper's GA operators), ``evolution`` (the generation loop), ``rundir`` (run
-directories and checkpoints), ``progress``, ``evaluators`` (in-process, process pool, Dask; plug-ins
-``evaluator_*``, among them ``evaluator_hil`` over the bench of :mod:`hil`), ``analyses``, ``plots``,
-``report``; ``cli/`` is the ``rover`` command (nothing outside it imports it).
+directories and checkpoints), ``progress``, ``evaluators`` (the ``Evaluator`` base class, in-process, the
+registry of kinds: plug-ins are entry points of the group ``rover_hil.evaluators``), ``evaluator_pool`` (the
+local process pool and the chunk plumbing it shares with Dask), ``evaluator_dask``, ``evaluator_hil`` (the
+``hil`` plug-in, over the bench of :mod:`hil`), ``analyses``, ``plots``, ``report``; ``cli/`` is the ``rover``
+command (nothing outside it imports it).
 """
