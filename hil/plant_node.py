@@ -56,7 +56,8 @@ from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
 from hil.plant_run import PlantFaults, PlantRun
-from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels, get_terrain
+from plant.arena import load_terrain
+from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels
 from plant.world import BatchPlant
 
 DEFAULT_TIMEOUT_S = WATCHDOG_CYCLES * CYCLE_PERIOD_S  #: ECU lost after this long without a frame of it
@@ -105,7 +106,7 @@ class PlantNode:
         if not (0.0 <= drop_rate <= 1.0 and 0.0 <= corrupt_rate <= 1.0 and drop_rate + corrupt_rate <= 1.0):
             raise ValueError("drop and corrupt rates must be in [0, 1] and sum to at most 1")
         self.bus = bus
-        self.terrain = get_terrain(terrain, arena_seed)
+        self.terrain = load_terrain(terrain, arena_seed)
         self.seed, self.cycles, self.realtime = seed, cycles, realtime
         self.trial_indices = list(range(trials)) if trial_indices is None else list(trial_indices)
         self.timeout_s, self.startup_timeout_s = timeout_s, startup_timeout_s
@@ -342,35 +343,18 @@ class PlantNode:
         compile_kernels()  # before the ECU's clock starts: a first run compiles (later ones load) the kernels
         self.wait_for_ecu()
         n = len(self.trial_indices)
-        fit, expl, centre, run = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int32)
-        term, pose = np.zeros(n, dtype=np.int8), np.zeros((n, 3))
+        result = EvalResult.zeros(1, n)  # trials a stop left unrun stay zeros
         latencies: list[float] = []
         total = 0
         t_start = self._next_start = time.monotonic()
         for j, trial in enumerate(self.trial_indices):
             plant, cycles_run = self._run_trial(trial, latencies)
             total += cycles_run
-            r = plant.results()
-            fit[j], term[j], expl[j], centre[j], pose[j], run[j] = (
-                r.fitness[0],
-                r.termination[0],
-                r.exploration[0],
-                r.exploration_centre[0],
-                r.final_pose[0],
-                r.cycles_run[0],
-            )
+            result.set_rovers(slice(j, j + 1), plant.results())
             if self.on_trial is not None:
                 self.on_trial(j + 1, n)
             if self.stop_event.is_set():
                 break
-        result = EvalResult(
-            fitness=fit[None],
-            termination=term[None],
-            exploration=expl[None],
-            exploration_centre=centre[None],
-            final_pose=pose[None],
-            cycles_run=run[None],
-        )
         return PlantRun(
             result=result,
             faults=self.faults,

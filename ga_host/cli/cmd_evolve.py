@@ -53,7 +53,8 @@ def register(reg: Registry) -> None:
         "--evaluator",
         default="fast",
         metavar="KIND",
-        help="fast (batched plant, default) or a plug-in evaluator (ga_host/evaluator_*.py)",
+        help="fast (batched plant, default) or a plug-in evaluator (an entry point of the group rover_hil.evaluators, "
+        "e.g. hil)",
     )
     p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
@@ -143,21 +144,20 @@ def run_evolve(args: argparse.Namespace) -> int:
     except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
     try:
-        summary = evolve(
-            run,
-            params,
-            evaluator,
-            resume=args.resume,
-            evaluator_name=args.evaluator,
-            progress=make_progress(args.progress),
-        )
+        with evaluator:
+            summary = evolve(
+                run,
+                params,
+                evaluator,
+                resume=args.resume,
+                evaluator_name=args.evaluator,
+                progress=make_progress(args.progress),
+            )
     except RunDirError as exc:
         raise UserError(str(exc)) from exc
     except OSError as exc:  # an unwritable run directory, a full disk (ENOSPC, EFBIG), a file where a dir goes
         where = exc.filename or run.path
         raise UserError(f"{run.path}: cannot write {where}: {exc.strerror or exc}") from exc
-    finally:
-        evaluator.close()
     out = summary.to_dict()
     out["workers"] = None if args.scheduler else workers
     out["scheduler"] = args.scheduler
