@@ -1,27 +1,26 @@
 """The socketcand-protocol broker: several processes share one CAN bus over TCP without kernel vcan.
 
-Speaks linux-can/socketcand's ASCII protocol (``doc/protocol.md``): NO_BUS,
-BCM, RAW, CONTROL and ISO-TP modes (see :mod:`bus.broker_client`), the
-formats of :mod:`bus.broker_protocol`, BCM jobs (:mod:`bus.broker_bcm`), ISO-TP
-on can-isotp (:mod:`bus.broker_isotp`), an opt-in discovery beacon sent only to
-``127.0.0.1``. A frame never goes back to its sender. Handshake replies are
-each one write (python-can reads each with one ``recv`` and compares exactly),
-sockets are TCP_NODELAY, and a raw client gets no frames until ``RAW_GRACE_S``
-after its rawmode ``< ok >`` or its next command, whichever is first (frames
-meanwhile are queued): python-can's handshake ``recv`` must see ``< ok >`` alone,
-and a loaded box may take a while to schedule it.
+Speaks linux-can/socketcand's ASCII protocol (``doc/protocol.md``), one module
+per mode as upstream's ``state_*.c``: :mod:`bus.broker_nobus`, :mod:`bus.broker_raw`,
+:mod:`bus.broker_bcm`, :mod:`bus.broker_control`, :mod:`bus.broker_isotp`, over
+the typed core :mod:`bus.broker_core`, in the formats of :mod:`bus.broker_protocol`.
+This module is the server: the loop, reading and framing commands, dispatch to
+the client's mode (:mod:`bus.broker_modes`), timers, handshake timeouts and the
+lifecycle. A frame never goes back to its sender (:mod:`bus.broker_channels`). Handshake
+replies are each one write (python-can reads each with one ``recv`` and compares
+exactly), sockets are TCP_NODELAY, and a raw client gets no frames until
+``RAW_GRACE_S`` after its rawmode ``< ok >`` or its next command, whichever is
+first (frames meanwhile are queued): python-can's handshake ``recv`` must see
+``< ok >`` alone, and a loaded box may take a while to schedule it.
 
-Bounds against hostile clients (:mod:`bus.broker_limits`): a malformed command
-is logged and counted and the client stays (as upstream); only a command longer
-than upstream's MAXLEN disconnects. Every queued line (frames and replies) is
-charged against one global ``memory_budget_bytes``; over it, the slowest client
-is shed (its backlog dropped oldest first, then frames for it dropped and counted
-until its socket takes data again: :mod:`bus.broker_output`), as is a client over
-the per-client ``max_queue_bytes``. A client whose own replies pile up unread is not
-read until its queue drains. ``max_connections`` (more are told
-``< error too many connections >`` and closed), ``handshake_timeout_s`` (no
-``open`` in time: closed), accept() errors back off and are logged once, and
-``bitrate`` emulates the bus. One thread, ``selectors``.
+Bounds against hostile clients: a malformed command is logged and counted and
+the client stays (as upstream); only a command longer than upstream's MAXLEN
+disconnects. Every queued line is charged against one global
+``memory_budget_bytes`` (:mod:`bus.broker_budget`), as is each client against
+``max_queue_bytes``; ``max_connections``, accept() back-off and the opt-in
+beacon are :mod:`bus.broker_accept`; ``handshake_timeout_s`` (no ``open`` in
+time: closed); ``bitrate`` emulates the bus (:mod:`bus.broker_limits`). One
+thread, ``selectors``.
 """
 
 from __future__ import annotations
@@ -35,32 +34,35 @@ import time
 from collections import deque
 from collections.abc import Callable
 
-from bus.broker_client import BCM, CONTROL, ISOTP, RAW, Client, dispatch
-from bus.broker_housekeeping import CLIENT_SNDBUF_BYTES, HousekeepingMixin
-from bus.broker_limits import AcceptBackoff, BusEmulator
-from bus.broker_output import OutputMixin
-from bus.broker_protocol import (
-    MAX_COMMAND_BYTES,
-    CommandError,
-    Frame,
-    format_frame,
-    parse_send,
+from bus.broker_accept import BEACON_INTERVAL_S, Beacon, Listener, malloc_trim
+from bus.broker_budget import Outbox
+from bus.broker_channels import Channels
+from bus.broker_core import (
+    BEACON_PORT,
+    CLIENT_SNDBUF_BYTES,
+    DEFAULT_HANDSHAKE_TIMEOUT_S,
+    DEFAULT_HOST,
+    DEFAULT_MAX_CONNECTIONS,
+    DEFAULT_MAX_QUEUE_BYTES,
+    DEFAULT_MEMORY_BUDGET_BYTES,
+    DEFAULT_PORT,
+    BrokerCounters,
+    Client,
 )
+from bus.broker_modes import dispatch
+from bus.broker_nobus import NoBusMode
+from bus.broker_protocol import MAX_COMMAND_BYTES, CommandError, Frame, format_frame, parse_send
+from bus.broker_raw import RawMode
 
 log = logging.getLogger("bus.broker")
 
-DEFAULT_HOST = "127.0.0.1"
-DEFAULT_PORT = 29536
-DEFAULT_MAX_QUEUE_BYTES = 1 << 20  #: per client beyond its kernel buffers, ~22,000 frames (~5 s of a full 500k bus)
-DEFAULT_MEMORY_BUDGET_BYTES = 32 << 20  #: all queues of all clients together
-DEFAULT_MAX_CONNECTIONS = 256
-DEFAULT_HANDSHAKE_TIMEOUT_S = 10.0
 RAW_GRACE_S = 0.25  #: or until the client's next command (proof it has read the < ok >)
-BEACON_PORT = 42000  #: upstream's discovery port
+HOUSEKEEPING_S = 0.25
+TRIM_PERIOD_S = 5.0  #: at most this often, and only after queues were shed: malloc_trim(0)
 _RECV_BYTES = 1 << 16
 
 
-class Broker(HousekeepingMixin, OutputMixin):
+class Broker:
     """A socketcand-protocol server; :meth:`start` runs it in a thread, :meth:`serve_forever` in this one."""
 
     def __init__(
@@ -86,50 +88,39 @@ class Broker(HousekeepingMixin, OutputMixin):
         self.beacon_port = beacon_port
         self.beacon_channels = beacon_channels
         self.client_sndbuf_bytes = client_sndbuf_bytes
-        self._listener: socket.socket | None = None
-        self._bound: tuple[str, int] | None = None
-        self._listening = False
-        self._sel: selectors.BaseSelector | None = None
+        self.counters = BrokerCounters()
         self._clients: dict[socket.socket, Client] = {}
-        self._channels: dict[str, set[Client]] = {}
-        self._timed: set[Client] = set()  #: clients with BCM, ISO-TP or statistics timers
-        self._recheck: set[Client] = set()  #: clients whose read pause may have ended
-        self._dirty: set[Client] = set()
-        self._buses: dict[str, BusEmulator] = {}
-        self._chan_stats: dict[str, list[int]] = {}
-        self._backoff = AcceptBackoff()
-        self._queued = 0
+        self._out = Outbox(
+            self._clients,
+            self.counters,
+            self._drop,
+            max_queue_bytes=max_queue_bytes,
+            memory_budget_bytes=memory_budget_bytes,
+        )
+        self._channels = Channels(self._out, self.counters, bitrate)
+        self._listener = Listener(self.counters, max_connections)
+        self._bound: tuple[str, int] | None = None
+        self._sel: selectors.BaseSelector | None = None
+        self._timed: set[Client] = set()  #: clients in a mode with timers (BCM, ISO-TP, control)
         self._next_housekeeping = 0.0
-        self._next_beacon = 0.0
         self._trimmed_at_drops = 0
         self._next_trim = 0.0
-        self._beacon: socket.socket | None = None
+        self._beacon: Beacon | None = None
         self._calls: deque[Callable[[], None]] = deque()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wake_r, self._wake_w = socket.socketpair()
-        self.stats = {
-            "connections": 0,
-            "refused": 0,
-            "handshake_timeouts": 0,
-            "frames_in": 0,
-            "frames_out": 0,
-            "dropped": 0,
-            "protocol_errors": 0,
-            "bad_commands": 0,
-            "fd_frame": 0,
-            "remote_frame": 0,
-            "garbage_bytes": 0,
-            "accept_errors": 0,
-            "error_frames": 0,
-            "peak_queued_bytes": 0,
-        }
 
     # --- lifecycle -----------------------------------------------------------------
     @property
     def address(self) -> tuple[str, int]:
         """(host, port) actually bound (port 0 in the constructor picks a free one)."""
         return self._bound or (self.host, self.port)
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """The counters by name (a snapshot: :attr:`counters` as a dict)."""
+        return self.counters.as_dict()
 
     def url(self, channel: str = "can0") -> str:
         """The bus spec clients use: ``socketcand://HOST:PORT/CHANNEL``."""
@@ -138,23 +129,16 @@ class Broker(HousekeepingMixin, OutputMixin):
 
     def bind(self) -> None:
         """Create the listening socket (raises OSError if the port is taken)."""
-        ls = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        ls.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sel = selectors.DefaultSelector()
         try:
-            ls.bind((self.host, self.port))
-            ls.listen(128)
+            self._bound = self._listener.bind(self.host, self.port, sel)
         except OSError:
-            ls.close()
+            sel.close()
             raise
-        ls.setblocking(False)
-        self._listener = ls
-        self._bound = ls.getsockname()[:2]
-        self._sel = selectors.DefaultSelector()
-        self._sel.register(ls, selectors.EVENT_READ, None)
-        self._listening = True
-        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        self._sel = self._out.sel = sel
+        sel.register(self._wake_r, selectors.EVENT_READ, None)
         if self.beacon_port is not None:
-            self._beacon = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._beacon = Beacon(self.beacon_port)
         log.info("socketcand broker listening on %s:%d", *self.address)
 
     def start(self) -> Broker:
@@ -166,7 +150,7 @@ class Broker(HousekeepingMixin, OutputMixin):
 
     def serve_forever(self) -> None:
         """Bind (if needed) and serve in the calling thread until :meth:`stop`."""
-        if self._listener is None:
+        if self._listener.sock is None:
             self.bind()
         self._loop()
 
@@ -190,11 +174,12 @@ class Broker(HousekeepingMixin, OutputMixin):
     @property
     def queued_bytes(self) -> int:
         """Bytes charged against the memory budget right now."""
-        return self._queued
+        return self._out.queued
 
     def inject_error(self, channel: str, error_class: int) -> None:
         """Put an error frame (``CAN_ERR_*`` class bits) on ``channel``; safe from any thread."""
-        self._calls.append(lambda: self._deliver(None, channel, Frame(error_class, True, bytes(8), True), time.time()))
+        frame = Frame(error_class, True, bytes(8), True)
+        self._calls.append(lambda: self._channels.deliver(None, self._channels.get(channel), frame, time.time()))
         self._wake()
 
     def _wake(self) -> None:
@@ -204,13 +189,16 @@ class Broker(HousekeepingMixin, OutputMixin):
     # --- the loop ------------------------------------------------------------------
     def _loop(self) -> None:
         sel = self._sel
-        assert sel is not None and self._listener is not None
+        listener = self._listener.sock
+        assert sel is not None and listener is not None
         try:
             while not self._stop.is_set():
                 for key, events in sel.select(self._timeout(time.monotonic())):
                     obj = key.fileobj
-                    if obj is self._listener:
-                        self._accept()
+                    if obj is listener:
+                        self._listener.accept(lambda: len(self._clients), self._add_client)
+                        if not self._listener.listening:
+                            self._next_housekeeping = min(self._next_housekeeping, self._listener.backoff.resume_at)
                     elif obj is self._wake_r:
                         with contextlib.suppress(OSError):
                             self._wake_r.recv(4096)
@@ -222,11 +210,11 @@ class Broker(HousekeepingMixin, OutputMixin):
                             self._read(client)
                         if events & selectors.EVENT_WRITE and client.sock in self._clients:
                             client.stalled = False
-                            self._dirty.add(client)
+                            self._out.dirty.add(client)
                 while self._calls:
                     self._calls.popleft()()
                 self._timers(time.monotonic())
-                self._flush()
+                self._out.flush()
         finally:
             for c in list(self._clients.values()):
                 self._drop(c, "broker stopping")
@@ -239,18 +227,63 @@ class Broker(HousekeepingMixin, OutputMixin):
             log.info("socketcand broker stopped: %s", self.stats)
 
     def _timeout(self, now: float) -> float | None:
-        deadlines = [self._next_housekeeping] if self._clients or not self._listening else []
+        deadlines = [self._next_housekeeping] if self._clients or not self._listener.listening else []
         if self._beacon is not None:
-            deadlines.append(self._next_beacon)
-        deadlines.extend(c.raw_at for c in self._dirty if c.raw_at > 0)
-        deadlines.extend(t for bus in self._buses.values() if (t := bus.next_event()) is not None)
-        for c in self._timed:
-            deadlines.extend(t for t in self._client_deadlines(c, now) if t is not None)
-        if self._recheck:
+            deadlines.append(self._beacon.next_at)
+        deadlines.extend(c.raw_at for c in self._out.dirty if c.raw_at > 0)
+        deadlines.extend(self._channels.next_events())
+        deadlines.extend(d for c in self._timed if (d := c.mode.deadline()) is not None)
+        if self._out.recheck:
             return 0.0
         return max(0.0, min(deadlines) - now) if deadlines else None
 
-    # --- input ---------------------------------------------------------------------
+    def _timers(self, now: float) -> None:
+        self._channels.complete(now)
+        for c in list(self._timed):
+            if c.sock in self._clients and (d := c.mode.deadline()) is not None and d <= now:
+                c.mode.run(c, now, self._channels)
+        recheck = self._out.recheck
+        for c in list(recheck):
+            recheck.discard(c)
+            if c.sock in self._clients:
+                if not self._out.paused(c) and c.inbuf:
+                    self._parse(c)  # what it sent before it was paused, first
+                if c.sock in self._clients:
+                    self._out.set_events(c)
+        if now >= self._next_housekeeping:
+            self._next_housekeeping = now + HOUSEKEEPING_S
+            self._housekeeping(now)
+        if self._beacon is not None and now >= self._beacon.next_at:
+            self._beacon.next_at = now + BEACON_INTERVAL_S
+            host, port = self.address
+            self._beacon.send(host, port, sorted(set(self.beacon_channels) | self._channels.opened()))
+
+    def _housekeeping(self, now: float) -> None:
+        if self.counters.dropped != self._trimmed_at_drops and now >= self._next_trim:
+            # queues were shed: hand the freed memory back to the system (glibc keeps it otherwise)
+            self._trimmed_at_drops, self._next_trim = self.counters.dropped, now + TRIM_PERIOD_S
+            malloc_trim()
+        self._listener.resume(now)
+        limit = now - self.handshake_timeout_s
+        for c in [c for c in self._clients.values() if c.channel is None and c.connected_at < limit]:
+            self.counters.handshake_timeouts += 1
+            self._out.reply(c, b"< error handshake timeout >")
+            self._out.flush_one(c)
+            self._drop(c, "handshake timeout")
+
+    # --- clients -------------------------------------------------------------------
+    def _add_client(self, sock: socket.socket, peer: str) -> None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.client_sndbuf_bytes)
+        sock.setblocking(False)
+        client = Client(sock, peer, time.monotonic(), NoBusMode())
+        client.progress_at = client.connected_at
+        self._clients[sock] = client
+        self._out.set_events(client)
+        self.counters.connections += 1
+        log.debug("client %s connected", peer)
+        self._out.reply(client, b"< hi >")
+
     def _read(self, client: Client) -> None:
         try:
             chunk = client.sock.recv(_RECV_BYTES)
@@ -268,20 +301,20 @@ class Broker(HousekeepingMixin, OutputMixin):
     def _parse(self, c: Client) -> None:
         buf = c.inbuf
         pos, n = 0, len(buf)
-        while pos < n and not self._paused(c):
+        while pos < n and not self._out.paused(c):
             start = buf.find(b"<", pos)
             if start != pos:  # upstream discards what is not inside < >
-                self.stats["garbage_bytes"] += (n if start < 0 else start) - pos
+                self.counters.garbage_bytes += (n if start < 0 else start) - pos
                 if start < 0:
                     pos = n
                     break
             end = buf.find(b">", start)
             if end < 0 or end - start > MAX_COMMAND_BYTES:
                 if end >= 0 or n - start > MAX_COMMAND_BYTES:
-                    self.stats["protocol_errors"] += 1
+                    self.counters.protocol_errors += 1
                     log.warning("client %s: command longer than %d bytes; disconnecting", c.peer, MAX_COMMAND_BYTES)
-                    self._reply(c, b"< error command too long >")
-                    self._flush_one(c)
+                    self._out.reply(c, b"< error command too long >")
+                    self._out.flush_one(c)
                     self._drop(c, "protocol error")
                     return
                 pos = start
@@ -300,47 +333,37 @@ class Broker(HousekeepingMixin, OutputMixin):
             act = dispatch(c, tokens, now)
         except CommandError as exc:
             c.bad += 1
-            self.stats["bad_commands"] += 1
-            if exc.kind != "bad_command":
-                self.stats[exc.kind] += 1
+            self.counters.count_bad(exc.kind)
             if c.bad in (1, 10, 100) or c.bad % 10000 == 0:
                 log.warning("client %s: %s (ignored; %d malformed commands from it so far)", c.peer, exc, c.bad)
             return
+        if act.open is not None:
+            self._channels.join(c, act.open)
+        if act.mode is not None:
+            c.mode = act.mode
         if act.reply is not None:
-            self._reply(c, act.reply)
+            self._out.reply(c, act.reply)
         if act.close:
-            self._flush_one(c)
+            self._out.flush_one(c)
             self._drop(c, "refused")
             return
-        if act.mode_changed:
-            self._join_channel(c)
-            if c.mode == RAW:
-                c.raw_at = now + RAW_GRACE_S
+        if isinstance(act.mode, RawMode):
+            c.raw_at = now + RAW_GRACE_S
         for f in act.frames:
-            self._emit(c, f, now)
-        if act.isotp_poll:
-            self._isotp_poll(c, now)
-        if c.bcm is not None or c.isotp is not None or c.stat_ival > 0 or c.mode in (BCM, ISOTP, CONTROL):
+            self._channels.emit(c, f, now)
+        if act.poll:
+            c.mode.run(c, now, self._channels)
+        if c.mode.timed:
             self._timed.add(c)
         else:
             self._timed.discard(c)
 
-    def _join_channel(self, c: Client) -> None:
-        assert c.channel is not None
-        self._channels.setdefault(c.channel, set()).add(c)
-        if self.bitrate and c.channel not in self._buses:
-            self._buses[c.channel] = BusEmulator(self.bitrate)
-
     def _drop(self, c: Client, why: str) -> None:
         if self._clients.pop(c.sock, None) is None:
             return
-        self._queued -= c.out.cost()
-        for s in (self._dirty, self._timed, self._recheck):
-            s.discard(c)
-        if c.channel is not None:
-            self._channels.get(c.channel, set()).discard(c)
-            if c.channel in self._buses:
-                self._buses[c.channel].forget(c)
+        self._out.forget(c)
+        self._timed.discard(c)
+        self._channels.leave(c)
         if self._sel is not None and c.events:
             with contextlib.suppress(KeyError, ValueError, OSError):
                 self._sel.unregister(c.sock)
@@ -359,6 +382,7 @@ class Broker(HousekeepingMixin, OutputMixin):
 
 
 __all__ = [
+    "BEACON_PORT",
     "DEFAULT_HOST",
     "DEFAULT_MAX_QUEUE_BYTES",
     "DEFAULT_PORT",

@@ -1,4 +1,9 @@
-"""BCM mode: one client's broadcast-manager jobs, as the kernel's CAN_BCM runs them for upstream socketcand.
+"""BCM mode (upstream's ``state_bcm.c``): one client's broadcast-manager jobs, as the kernel's CAN_BCM runs them.
+
+The default mode after ``open``. Besides its jobs a BCM client may ``send`` and
+``senderror`` (:func:`bus.broker_raw.send_command`); it receives only what it
+subscribed to, in BCM format ``< frame ID SEC.USEC D0 D1  >``, and its jobs end
+when it leaves BCM mode or goes.
 
 Transmission (``add`` = TX_SETUP with SETTIMER|STARTTIMER, ``update`` = TX_SETUP
 without timer flags, ``delete`` = TX_DELETE): a job with a non-zero interval
@@ -22,8 +27,11 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass, field
+from typing import ClassVar
 
-from bus.broker_protocol import CommandError, Frame, parse_frame_args, parse_id, parse_interval
+from bus.broker_core import Action, Client, Delivery, Mode, Wire
+from bus.broker_protocol import CommandError, Frame, format_bcm_frame, parse_frame_args, parse_id, parse_interval
+from bus.broker_raw import send_command
 
 _Key = tuple[int, bool]
 
@@ -155,4 +163,36 @@ class BcmJobs:
         return sends, notes
 
 
-__all__ = ["BcmJobs"]
+class BcmMode(Mode):
+    """A BCM client: its jobs, run on the broker's clock."""
+
+    name: ClassVar[str] = "bcm"
+    timed: ClassVar[bool] = True
+
+    def __init__(self) -> None:
+        self.jobs = BcmJobs()
+
+    def command(self, c: Client, cmd: bytes, args: list[bytes], now: float) -> Action | None:
+        act = send_command(cmd, args)
+        if act is not None:
+            return act
+        return Action() if self.jobs.command(cmd, args, now) else None
+
+    def on_frame(self, c: Client, d: Delivery, now: float, wire: Wire) -> None:
+        if self.jobs.on_frame(d.frame, d.timestamp, now) is not None:
+            f = d.frame
+            wire.push(c, format_bcm_frame(f.can_id, f.extended, f.data, d.timestamp))
+
+    def deadline(self) -> float | None:
+        return self.jobs.next_deadline()
+
+    def run(self, c: Client, now: float, wire: Wire) -> None:
+        if (d := self.jobs.next_deadline()) is not None and d <= now:
+            sends, notes = self.jobs.due(now)
+            for f in sends:
+                wire.emit(c, f, now)
+            for f, ts in notes:
+                wire.push(c, format_bcm_frame(f.can_id, f.extended, f.data, ts))
+
+
+__all__ = ["BcmJobs", "BcmMode"]

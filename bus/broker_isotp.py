@@ -1,4 +1,7 @@
-"""ISO-TP mode: one client's ISO-TP channel, run by can-isotp inside the broker (where upstream uses CAN_ISOTP).
+"""ISO-TP mode (upstream's ``state_isotp.c``): one client's ISO-TP channel, run by can-isotp inside the broker.
+
+Upstream uses the kernel's CAN_ISOTP; until a valid ``isotpconf`` every other
+command is ignored, as upstream; leaving the mode closes the channel.
 
 ``< isotpconf TX_ID RX_ID FLAGS BS STMIN [WFTMAX TXPAD RXPAD EXT_ADDR RX_EXT_ADDR] >``
 (ids hex, 8 digits = extended; FLAGS, STMIN and the pad/address bytes hex; BS and
@@ -20,10 +23,12 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import ClassVar
 
 import isotp
 
-from bus.broker_protocol import CommandError, Frame, dec_int, hex_int, parse_id
+from bus.broker_core import Action, Client, Delivery, Mode, Wire
+from bus.broker_protocol import CommandError, Frame, dec_int, format_pdu, hex_int, parse_id, parse_pdu
 
 CAN_ISOTP_LISTEN_MODE = 0x001
 CAN_ISOTP_EXTEND_ADDR = 0x002
@@ -146,4 +151,43 @@ class IsotpChannel:
         return None
 
 
-__all__ = ["IsotpChannel"]
+class IsotpMode(Mode):
+    """An ISO-TP client: its channel once configured; frames for its RX id feed the stack."""
+
+    name: ClassVar[str] = "isotp"
+    timed: ClassVar[bool] = True
+
+    def __init__(self) -> None:
+        self.channel: IsotpChannel | None = None
+
+    def command(self, c: Client, cmd: bytes, args: list[bytes], now: float) -> Action | None:
+        if self.channel is None:  # upstream reads commands until a valid isotpconf, ignoring the rest
+            if cmd == b"isotpconf":
+                self.channel = IsotpChannel(args)
+            return Action()
+        if cmd == b"sendpdu":
+            if len(args) != 1:
+                raise CommandError("malformed sendpdu")
+            self.channel.send(parse_pdu(args[0]))
+            return Action(poll=True)
+        return None
+
+    def on_frame(self, c: Client, d: Delivery, now: float, wire: Wire) -> None:
+        if self.channel is not None and self.channel.wants(d.frame):
+            self.channel.on_frame(d.frame)
+            self.run(c, now, wire)
+
+    def deadline(self) -> float | None:
+        return self.channel.due if self.channel is not None else None
+
+    def run(self, c: Client, now: float, wire: Wire) -> None:
+        """Run the stack: its frames onto the bus, the PDUs it received to the client."""
+        assert self.channel is not None
+        frames, pdus = self.channel.process()
+        for f in frames:
+            wire.emit(c, f, now)
+        for data, ts in pdus:
+            wire.push(c, format_pdu(data, ts))
+
+
+__all__ = ["IsotpChannel", "IsotpMode"]

@@ -23,6 +23,7 @@ from xml.sax.saxutils import quoteattr
 
 from firmware_model.errors import BadInputError
 
+DEFAULT_PORT = 29536  #: upstream socketcand's TCP port
 SFF_MASK = 0x7FF
 EFF_MASK = 0x1FFFFFFF
 MAX_DLC = 8
@@ -158,6 +159,7 @@ def parse_send(tokens: list[bytes]) -> tuple[int, bool, bytes]:
 
 
 __all__ = [
+    "DEFAULT_PORT",
     "EFF_MASK",
     "ISOTP_MAX_PDU",
     "MAX_CHANNEL_NAME",

@@ -22,8 +22,8 @@ import pytest
 from support import Raw, rover_bus_serve
 
 from bus.broker import Broker
+from bus.broker_budget import REPLY_BACKLOG_BYTES
 from bus.broker_limits import LINE_OVERHEAD_BYTES, TX_QUEUE_FRAMES, BusEmulator, OutQueue, frame_bits
-from bus.broker_output import REPLY_BACKLOG_BYTES
 from bus.broker_protocol import MAX_COMMAND_BYTES, Frame
 from bus.spec import BusSpecError, open_bus
 

@@ -1,0 +1,113 @@
+"""The broker's channels: the registry of bus names, and the frame path from a sender to the other clients.
+
+A frame a client sends goes through the channel's bus emulation if there is one
+(:class:`~bus.broker_limits.BusEmulator`: bit rate and arbitration), else at
+once, to every other client of the channel (never back to the sender): a
+stalled client's copy is dropped and counted at the cost of a counter, every
+other client's mode takes it (:meth:`bus.broker_core.Mode.on_frame`). Each
+channel counts its frames and data bytes (control mode's statistics; a virtual
+bus counts each frame as sent and received). :class:`Channels` is the
+:class:`~bus.broker_core.Wire` the modes act through.
+"""
+
+from __future__ import annotations
+
+import time
+
+from bus.broker_budget import Outbox
+from bus.broker_core import BrokerCounters, Channel, Client, Delivery
+from bus.broker_limits import BusEmulator
+from bus.broker_protocol import Frame
+
+
+class Channels:
+    """Every channel by name; a channel exists once a client opens it or a frame is injected on it."""
+
+    def __init__(self, outbox: Outbox, counters: BrokerCounters, bitrate: int | None) -> None:
+        self.outbox = outbox
+        self.counters = counters
+        self.bitrate = bitrate
+        self.by_name: dict[str, Channel] = {}
+
+    def get(self, name: str) -> Channel:
+        ch = self.by_name.get(name)
+        if ch is None:
+            ch = self.by_name[name] = Channel(name)
+        return ch
+
+    def opened(self) -> set[str]:
+        """The names of the channels some client has opened (the beacon lists them)."""
+        return {ch.name for ch in self.by_name.values() if ch.opened}
+
+    def join(self, c: Client, name: str) -> None:
+        ch = self.get(name)
+        ch.opened = True
+        ch.clients.add(c)
+        if self.bitrate and ch.bus is None:
+            ch.bus = BusEmulator(self.bitrate)
+        c.channel = ch
+
+    def leave(self, c: Client) -> None:
+        if c.channel is not None:
+            c.channel.clients.discard(c)
+            if c.channel.bus is not None:
+                c.channel.bus.forget(c)
+
+    # --- the Wire of the modes -------------------------------------------------------
+    def push(self, c: Client, line: bytes) -> None:
+        """A frame line (BCM, ISO-TP, statistics) for ``c``."""
+        self.outbox.push(c, line)
+
+    def emit(self, sender: Client, frame: Frame, now: float) -> None:
+        """A frame from a client onto its channel: through the bus emulation if any, else at once."""
+        ch = sender.channel
+        assert ch is not None
+        self.counters.frames_in += 1
+        bus = ch.bus
+        if bus is None or frame.error:
+            self.deliver(sender, ch, frame, time.time())
+            return
+        bus.submit(sender, frame, now)
+        if bus.full(sender):
+            self.outbox.set_events(sender)
+
+    # --- the frame path --------------------------------------------------------------
+    def deliver(self, sender: Client | None, ch: Channel, frame: Frame, timestamp: float) -> None:
+        """``frame`` to every client of ``ch`` but its sender (``None``: injected by the broker)."""
+        ch.data_bytes += len(frame.data)
+        ch.frames += 1
+        if frame.error:
+            self.counters.error_frames += 1
+        d = Delivery(frame, timestamp)
+        now = time.monotonic()
+        stalled = 0
+        for c in ch.clients:
+            if c is sender:
+                continue
+            if c.stalled:  # the cheap path: hundreds of clients that do not read cost a counter each
+                c.dropped += 1
+                stalled += 1
+            else:
+                c.mode.on_frame(c, d, now, self)
+        if stalled:
+            self.counters.dropped += stalled
+            self.counters.frames_out += stalled
+
+    def complete(self, now: float) -> None:
+        """Deliver the frames whose emulated transmission has ended; their senders may be read again."""
+        wall = time.time()
+        for ch in self.by_name.values():
+            if ch.bus is None:
+                continue
+            for sender, frame, end in ch.bus.complete(now):
+                client = sender if isinstance(sender, Client) else None
+                self.deliver(client, ch, frame, wall - (now - end))
+                if client is not None:
+                    self.outbox.recheck.add(client)
+
+    def next_events(self) -> list[float]:
+        """When emulated transmissions end."""
+        return [t for ch in self.by_name.values() if ch.bus is not None and (t := ch.bus.next_event()) is not None]
+
+
+__all__ = ["Channels"]
