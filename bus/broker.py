@@ -40,6 +40,7 @@ from bus.broker_channels import Channels
 from bus.broker_core import (
     BEACON_PORT,
     CLIENT_SNDBUF_BYTES,
+    DEFAULT_CHANNEL,
     DEFAULT_HANDSHAKE_TIMEOUT_S,
     DEFAULT_HOST,
     DEFAULT_MAX_CONNECTIONS,
@@ -76,7 +77,7 @@ class Broker:
         handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S,
         bitrate: int | None = None,
         beacon_port: int | None = None,
-        beacon_channels: tuple[str, ...] = ("can0",),
+        beacon_channels: tuple[str, ...] = (DEFAULT_CHANNEL,),
         client_sndbuf_bytes: int = CLIENT_SNDBUF_BYTES,
     ) -> None:
         self.host, self.port = host, port
@@ -122,7 +123,7 @@ class Broker:
         """The counters by name (a snapshot: :attr:`counters` as a dict)."""
         return self.counters.as_dict()
 
-    def url(self, channel: str = "can0") -> str:
+    def url(self, channel: str = DEFAULT_CHANNEL) -> str:
         """The bus spec clients use: ``socketcand://HOST:PORT/CHANNEL``."""
         h, p = self.address
         return f"socketcand://{h}:{p}/{channel}"
@@ -383,6 +384,7 @@ class Broker:
 
 __all__ = [
     "BEACON_PORT",
+    "DEFAULT_CHANNEL",
     "DEFAULT_HOST",
     "DEFAULT_MAX_QUEUE_BYTES",
     "DEFAULT_PORT",

@@ -24,7 +24,8 @@ from bus.broker_protocol import DEFAULT_PORT, Frame
 if TYPE_CHECKING:
     import socket
 
-DEFAULT_HOST = "127.0.0.1"
+DEFAULT_HOST = "127.0.0.1"  #: loopback only
+DEFAULT_CHANNEL = "can0"  #: upstream's example bus name; what a bus spec without a channel opens
 DEFAULT_MAX_QUEUE_BYTES = 1 << 20  #: per client beyond its kernel buffers, ~22,000 frames (~5 s of a full 500k bus)
 DEFAULT_MEMORY_BUDGET_BYTES = 32 << 20  #: all queues of all clients together
 DEFAULT_MAX_CONNECTIONS = 256
@@ -159,6 +160,7 @@ class Channel:
 __all__ = [
     "BEACON_PORT",
     "CLIENT_SNDBUF_BYTES",
+    "DEFAULT_CHANNEL",
     "DEFAULT_HANDSHAKE_TIMEOUT_S",
     "DEFAULT_HOST",
     "DEFAULT_MAX_CONNECTIONS",

@@ -25,11 +25,16 @@ from typing import Any
 
 import can
 
+from bus.broker_core import DEFAULT_CHANNEL as DEFAULT_SOCKETCAND_CHANNEL
+from bus.broker_core import DEFAULT_HOST
+from bus.broker_protocol import DEFAULT_PORT as DEFAULT_SOCKETCAND_PORT
 from firmware_model.errors import BadInputError
 
 DEFAULT_VIRTUAL_CHANNEL = "rover"
-DEFAULT_SOCKETCAND_PORT = 29536
-DEFAULT_SOCKETCAND_CHANNEL = "can0"
+#: what to tell a user whose bus does not cross processes
+BROKER_HINT = (
+    f"use 'rover bus serve' and socketcand://{DEFAULT_HOST}:{DEFAULT_SOCKETCAND_PORT}/{DEFAULT_SOCKETCAND_CHANNEL}"
+)
 PROBE_TIMEOUT_S = 2.0
 
 
@@ -124,7 +129,7 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
         if not config or not config.get("interface"):
             return _bus("virtual", DEFAULT_VIRTUAL_CHANNEL, **kwargs)
         if config["interface"] == "socketcand":  # same client as a socketcand:// spec (probe, tcp_tune, EOF fix)
-            host, port = config.get("host") or "127.0.0.1", int(config.get("port") or DEFAULT_SOCKETCAND_PORT)
+            host, port = config.get("host") or DEFAULT_HOST, int(config.get("port") or DEFAULT_SOCKETCAND_PORT)
             return open_bus(
                 f"socketcand://{host}:{port}/{config.get('channel') or DEFAULT_SOCKETCAND_CHANNEL}", **kwargs
             )
@@ -158,13 +163,13 @@ def open_bus(spec: str | None = None, **kwargs: Any) -> can.BusABC:
             raise BusSpecError("socketcan needs an interface: socketcan:IFACE (e.g. socketcan:vcan0)")
         if not socketcan_supported():
             raise BusSpecError(
-                "socketcan unavailable: this kernel has no AF_CAN support (no vcan/can module); "
-                "use 'rover bus serve' and socketcand://127.0.0.1:29536/can0"
+                f"socketcan unavailable: this kernel has no AF_CAN support (no vcan/can module); {BROKER_HINT}"
             )
     return _bus(interface, channel or None, **kwargs)
 
 
 __all__ = [
+    "BROKER_HINT",
     "DEFAULT_SOCKETCAND_CHANNEL",
     "DEFAULT_SOCKETCAND_PORT",
     "DEFAULT_VIRTUAL_CHANNEL",

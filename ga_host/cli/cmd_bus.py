@@ -5,17 +5,28 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bus.broker_core import (
+    BEACON_PORT,
+    DEFAULT_HANDSHAKE_TIMEOUT_S,
+    DEFAULT_HOST,
+    DEFAULT_MAX_CONNECTIONS,
+    DEFAULT_MAX_QUEUE_BYTES,
+    DEFAULT_MEMORY_BUDGET_BYTES,
+    DEFAULT_PORT,
+)
+from bus.broker_limits import BITRATES
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "the CAN bus: the socketcand broker, the DBC"
+DEFAULT_MAX_QUEUE_KIB = DEFAULT_MAX_QUEUE_BYTES >> 10
+DEFAULT_MEMORY_BUDGET_MIB = DEFAULT_MEMORY_BUDGET_BYTES >> 20
 
 
 def _serve(args: argparse.Namespace) -> int:
     import logging
     import signal
 
-    from bus.broker import BEACON_PORT, Broker
-    from bus.broker_limits import BITRATES
+    from bus.broker import Broker
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -86,33 +97,45 @@ def register(reg: Registry) -> None:
         _serve,
         group_help=GROUP_HELP,
     )
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, loopback)")
-    p.add_argument("--port", type=int, default=29536, help="TCP port (default 29536; 0 = any free port)")
+    p.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}, loopback)")
+    p.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"TCP port (default {DEFAULT_PORT}; 0 = any free port)"
+    )
     p.add_argument(
         "--max-queue-kib",
         type=int,
-        default=1024,
-        help="per-client output queue bound; frames beyond it are dropped and counted (default 1024)",
+        default=DEFAULT_MAX_QUEUE_KIB,
+        help="per-client output queue bound; frames beyond it are dropped and counted "
+        f"(default {DEFAULT_MAX_QUEUE_KIB})",
     )
     p.add_argument(
         "--memory-budget-mib",
         type=int,
-        default=32,
-        help="all clients' queues together; beyond it the slowest client's oldest lines go (default 32)",
+        default=DEFAULT_MEMORY_BUDGET_MIB,
+        help="all clients' queues together; beyond it the slowest client's oldest lines go "
+        f"(default {DEFAULT_MEMORY_BUDGET_MIB})",
     )
-    p.add_argument("--max-connections", type=int, default=256, help="more are refused with an error (default 256)")
     p.add_argument(
-        "--handshake-timeout", type=float, default=10.0, help="seconds a client has to '< open >' a bus (default 10)"
+        "--max-connections",
+        type=int,
+        default=DEFAULT_MAX_CONNECTIONS,
+        help=f"more are refused with an error (default {DEFAULT_MAX_CONNECTIONS})",
+    )
+    p.add_argument(
+        "--handshake-timeout",
+        type=float,
+        default=DEFAULT_HANDSHAKE_TIMEOUT_S,
+        help=f"seconds a client has to '< open >' a bus (default {DEFAULT_HANDSHAKE_TIMEOUT_S:g})",
     )
     p.add_argument(
         "--bitrate",
         type=int,
         default=None,
-        help="emulate a CAN bus of this bit rate (125000|250000|500000|1000000): frames leave no faster, "
+        help=f"emulate a CAN bus of this bit rate ({'|'.join(map(str, BITRATES))}): frames leave no faster, "
         "lowest id first (default: no emulation)",
     )
     p.add_argument(
         "--beacon", action="store_true", help="send socketcand's discovery beacon, to 127.0.0.1 only (never broadcast)"
     )
-    p.add_argument("--beacon-port", type=int, default=None, help="UDP port of the beacon (default 42000)")
+    p.add_argument("--beacon-port", type=int, default=None, help=f"UDP port of the beacon (default {BEACON_PORT})")
     p.add_argument("-v", "--verbose", action="store_true", help="log every connect and disconnect")

@@ -48,12 +48,12 @@ def _quiet_uds_logs() -> None:
 
 
 def _open(spec: str | None) -> can.BusABC:
-    from bus.spec import open_bus
+    from bus.spec import BROKER_HINT, open_bus
 
     if spec is not None and spec.strip().split(":")[0] == "virtual":
         print(
             "rover: note: a virtual bus exists inside one process only; to reach this node from another "
-            "process use 'rover bus serve' and socketcand://127.0.0.1:29536/can0",
+            f"process {BROKER_HINT}",
             file=sys.stderr,
         )
     return open_bus(spec)  # BusSpecError is a BadInputError: one line, exit 2
