@@ -17,6 +17,7 @@ import pytest
 from support import Raw, rover_bus_serve
 
 from bus.broker import Broker, format_frame, parse_send
+from bus.broker_core import BrokerCounters
 from bus.broker_protocol import MAX_COMMAND_BYTES
 from bus.spec import open_bus
 
@@ -79,6 +80,45 @@ def test_malformed_send_is_counted_and_the_client_stays(broker: Broker, bad: byt
         assert broker.stats[kind] == 1
     for x in (good_rx, tx):
         x.close()
+
+
+def test_counters_report_the_same_keys_in_the_same_order() -> None:
+    """``Broker.stats`` (and ``rover bus serve``'s last line) is the counters by name, in this order."""
+    counters = BrokerCounters()
+    for kind in ("bad_command", "fd_frame", "remote_frame", "fd_frame"):
+        counters.count_bad(kind)
+    assert counters.as_dict() == {
+        "connections": 0,
+        "refused": 0,
+        "handshake_timeouts": 0,
+        "frames_in": 0,
+        "frames_out": 0,
+        "dropped": 0,
+        "protocol_errors": 0,
+        "bad_commands": 4,
+        "fd_frame": 2,
+        "remote_frame": 1,
+        "garbage_bytes": 0,
+        "accept_errors": 0,
+        "error_frames": 0,
+        "peak_queued_bytes": 0,
+    }
+    assert list(counters.as_dict()) == [
+        "connections",
+        "refused",
+        "handshake_timeouts",
+        "frames_in",
+        "frames_out",
+        "dropped",
+        "protocol_errors",
+        "bad_commands",
+        "fd_frame",
+        "remote_frame",
+        "garbage_bytes",
+        "accept_errors",
+        "error_frames",
+        "peak_queued_bytes",
+    ]
 
 
 def test_garbage_outside_brackets_is_discarded_as_upstream(broker: Broker) -> None:
