@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from xml.sax.saxutils import quoteattr
 
 from firmware_model.errors import BadInputError
 
@@ -145,6 +144,8 @@ def format_stat(rbytes: int, rpackets: int, tbytes: int, tpackets: int) -> bytes
 
 def beacon_xml(name: str, host: str, port: int, channels: list[str], description: str = "rover-hil broker") -> bytes:
     """The discovery beacon, as upstream's ``beacon.c`` builds it (type ``SocketCAN``)."""
+    from xml.sax.saxutils import quoteattr  # here: it imports urllib.request; every rover command imports us
+
     buses = "".join(f"<Bus name={quoteattr(ch)}/>" for ch in channels)
     return (
         f'<CANBeacon name={quoteattr(name)} type="SocketCAN" description={quoteattr(description)}>\n'
