@@ -20,13 +20,16 @@ import sys
 import zlib
 
 import numpy as np
+from numba import njit
 
-from plant.step_kernels import cycle_normals_block as _normals_kernel
-
-_M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)  #: splitmix64's shifts
+_M16 = np.uint64(0xFFFF)
+_S16, _S32, _S48 = np.uint64(16), np.uint64(32), np.uint64(48)
+_NOISE_MEAN = 131070.0  #: four U[0, 65535]: mean 131070 ...
+_NOISE_SCALE = 1.0 / 37837.22  #: ... and standard deviation sqrt(4 * (65536**2 - 1) / 12)
 assert sys.byteorder == "little", "cycle_normals reads the 16-bit fields of a hash through a little-endian view"
 
 
@@ -34,9 +37,9 @@ def splitmix64(x: np.ndarray) -> np.ndarray:
     """The splitmix64 finaliser of ``x + golden`` (uint64 in, uint64 out, wrapping arithmetic)."""
     with np.errstate(over="ignore"):
         z = np.asarray(x, dtype=np.uint64) + _GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _C1
-        z = (z ^ (z >> np.uint64(27))) * _C2
-        return z ^ (z >> np.uint64(31))
+        z = (z ^ (z >> _S30)) * _C1
+        z = (z ^ (z >> _S27)) * _C2
+        return z ^ (z >> _S31)
 
 
 def trial_key(terrain_name: str, seed: int, trial: int) -> int:
@@ -62,7 +65,7 @@ def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int
 
     Every value is the same pure function of (key, cycle, stream, channel), so a block
     equals the cycles one by one, bit for bit (integer hashing, then elementwise float ops:
-    the compiled loop :func:`plant.step_kernels.cycle_normals_block`).
+    the compiled loop :func:`_normals_kernel`).
     """
     salt = np.array(
         [
@@ -75,3 +78,27 @@ def cycle_normals_block(keys: np.ndarray, cycle: int, cycles: int, channels: int
     out = np.empty((int(cycles), k.size, int(channels)))
     _normals_kernel(k, salt, int(channels), out)
     return out
+
+
+@njit(cache=True)
+def _splitmix64_u64(z: np.uint64) -> np.uint64:
+    """:func:`splitmix64` of one uint64, compiled (uint64 arithmetic wraps, as numpy's does)."""
+    z = z + _GOLDEN
+    z = (z ^ (z >> _S30)) * _C1
+    z = (z ^ (z >> _S27)) * _C2
+    return z ^ (z >> _S31)
+
+
+@njit(cache=True)
+def _normals_kernel(keys: np.ndarray, salts: np.ndarray, channels: int, out: np.ndarray) -> None:
+    """(cycles, N, channels) noise into ``out``: hash ``splitmix64(splitmix64(key ^ salt_c) + channel + 1)``,
+    sum of its four 16-bit fields (exact in float64), centred and scaled to unit variance."""
+    for c in range(salts.shape[0]):
+        for i in range(keys.shape[0]):
+            base = _splitmix64_u64(keys[i] ^ salts[c])
+            for ch in range(channels):
+                h = _splitmix64_u64(base + np.uint64(ch + 1))
+                s = np.float64(h & _M16) + np.float64((h >> _S16) & _M16)
+                s += np.float64((h >> _S32) & _M16)
+                s += np.float64(h >> _S48)
+                out[c, i, ch] = (s - _NOISE_MEAN) * _NOISE_SCALE

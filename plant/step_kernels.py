@@ -1,9 +1,8 @@
-"""Compiled (numba) kernels of the plant's step side: words, actuators, planar motion, accounting, ground noise.
+"""Compiled (numba) kernels of the plant's step side: words, actuators, planar motion, accounting.
 
 The same rules as :mod:`plant.kernels`: the exact floating-point operations of the numpy
 passes they replaced, in the same order; transcendentals (``tan``, ``cos``, ``sin``) stay in
-numpy between the kernels; no ``fastmath``. Integer hashing (the counter-based noise) is
-uint64 arithmetic that wraps, as numpy's does.
+numpy between the kernels; no ``fastmath``.
 """
 
 from __future__ import annotations
@@ -206,37 +205,3 @@ def any_ended(live: np.ndarray, crashed: np.ndarray, over_hole: np.ndarray, over
         if live[i] and (crashed[i] or over_hole[i] or over_limit[i]):
             return True
     return False
-
-
-# --- counter-based noise ------------------------------------------------------------------------
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_C1 = np.uint64(0xBF58476D1CE4E5B9)
-_C2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
-_M16 = np.uint64(0xFFFF)
-_S16, _S32, _S48 = np.uint64(16), np.uint64(32), np.uint64(48)
-_NOISE_MEAN = 131070.0  #: four U[0, 65535]: mean 131070 ...
-_NOISE_SCALE = 1.0 / 37837.22  #: ... and standard deviation sqrt(4 * (65536**2 - 1) / 12)
-
-
-@njit(cache=True)
-def _splitmix64(z: np.uint64) -> np.uint64:
-    z = z + _GOLDEN
-    z = (z ^ (z >> _S30)) * _C1
-    z = (z ^ (z >> _S27)) * _C2
-    return z ^ (z >> _S31)
-
-
-@njit(cache=True)
-def cycle_normals_block(keys: np.ndarray, salts: np.ndarray, channels: int, out: np.ndarray) -> None:
-    """(cycles, N, channels) noise into ``out``: hash ``splitmix64(splitmix64(key ^ salt_c) + channel + 1)``,
-    sum of its four 16-bit fields (exact in float64), centred and scaled to unit variance."""
-    for c in range(salts.shape[0]):
-        for i in range(keys.shape[0]):
-            base = _splitmix64(keys[i] ^ salts[c])
-            for ch in range(channels):
-                h = _splitmix64(base + np.uint64(ch + 1))
-                s = np.float64(h & _M16) + np.float64((h >> _S16) & _M16)
-                s += np.float64((h >> _S32) & _M16)
-                s += np.float64(h >> _S48)
-                out[c, i, ch] = (s - _NOISE_MEAN) * _NOISE_SCALE
