@@ -23,6 +23,9 @@ Angles in radians, positive pitch = nose up, positive roll = left side up. Limit
 (:mod:`plant.rover`): tilt (from pitch and roll) over 45 deg, a bogie more than 35 deg off its
 rocker, or a rocker more than 25 deg off the body end the trial as ``tipover``; a wheel over
 terrain lower than -1 m (a hole or cliff) anywhere across its width ends it as ``hole``.
+
+The terrain under the wheels: :func:`wheel_heights` (a compiled loop, the rules in :mod:`plant`)
+samples the heightmap bilinearly under each wheel centre and, for the hole test, at its two edges.
 """
 
 from __future__ import annotations
@@ -44,9 +47,11 @@ from plant.rover import (
     ROCKER_PIVOT_XZ,
     TIPOVER_TILT_DEG,
     WHEEL_RADIUS_M,
+    WHEEL_WIDTH_M,
     WHEEL_XY,
     WHEEL_Z_NOMINAL_M,
 )
+from plant.terrain import BILINEAR_TOP, INV_CELL, N_NODES, ORIGIN_M
 
 _RB_X = BOGIE_PIVOT_XZ[0] - REAR_X_M  #: rear wheel -> bogie pivot
 _RB_Z = BOGIE_PIVOT_XZ[1] - WHEEL_Z_NOMINAL_M
@@ -61,6 +66,48 @@ _BOGIE_LIMIT = float(np.deg2rad(BOGIE_LIMIT_DEG))
 _ROCKER_LIMIT = float(np.deg2rad(ROCKER_LIMIT_DEG))
 _MR_X = MIDDLE_X_M - REAR_X_M  #: rear wheel -> middle wheel (the bogie's base)
 _ROLL_BASE_M = 2.0 * _TRACK_HALF_M
+
+
+# --- wheels: terrain heights under the six wheels --------------------------------------------
+_WHEEL_X = WHEEL_XY[:, 0].copy()
+_WHEEL_Y = WHEEL_XY[:, 1].copy()
+_NEG_WHEEL_Y = -_WHEEL_Y
+
+_WHEEL_EDGE_M = 0.5 * WHEEL_WIDTH_M  #: the hole test samples each wheel's centre and its edges this far to each side
+
+
+@njit(cache=True)
+def _bilinear_flat(heights_flat: np.ndarray, wx: float, wy: float) -> float:
+    gx = min(max((wx - ORIGIN_M) * INV_CELL, 0.0), BILINEAR_TOP)
+    gy = min(max((wy - ORIGIN_M) * INV_CELL, 0.0), BILINEAR_TOP)
+    ix, iy = np.int64(gx), np.int64(gy)
+    fx, fy = gx - ix, gy - iy
+    base = iy * N_NODES + ix
+    h00 = np.float64(heights_flat[base])
+    h01 = np.float64(heights_flat[base + 1])
+    h10 = np.float64(heights_flat[base + N_NODES])
+    h11 = np.float64(heights_flat[base + N_NODES + 1])
+    r0 = h00 * (1 - fx) + h01 * fx
+    r1 = h10 * (1 - fx) + h11 * fx
+    return r0 * (1 - fy) + r1 * fy
+
+
+@njit(cache=True)
+def wheel_heights(
+    heights_flat: np.ndarray, xy: np.ndarray, cs: np.ndarray, rows: np.ndarray, out: np.ndarray, low: np.ndarray
+) -> None:
+    """(N, 6) bilinear terrain height under each wheel centre of rovers ``rows`` (wheel points fixed in the body
+    frame) into ``out``, and the lowest of centre, inner and outer edge (``WHEEL_WIDTH_M`` apart) into ``low``."""
+    for i in rows:
+        x, y, c, s = xy[0, i], xy[1, i], cs[0, i], cs[1, i]
+        for w in range(N_WHEELS):
+            wx = (x + c * _WHEEL_X[w]) + s * _NEG_WHEEL_Y[w]
+            wy = (y + s * _WHEEL_X[w]) + c * _WHEEL_Y[w]
+            h = _bilinear_flat(heights_flat, wx, wy)
+            out[i, w] = h
+            for e in (-_WHEEL_EDGE_M, _WHEEL_EDGE_M):  # the wheel's axis is the body's y axis
+                h = min(h, _bilinear_flat(heights_flat, wx - s * e, wy + c * e))
+            low[i, w] = h
 
 
 class Suspension(NamedTuple):

@@ -37,6 +37,8 @@ CELL_M = 0.1
 PAD_M = 6.0
 ORIGIN_M = -PAD_M
 N_NODES = round((ARENA_SIZE_M + 2 * PAD_M) / CELL_M) + 1  #: 721 nodes per side
+INV_CELL = 1.0 / CELL_M  #: metres -> grid coordinates
+BILINEAR_TOP = N_NODES - 1.000001  #: bilinear samples clip their grid coordinates to [0, this]: a cell on the map
 HOLE_FLOOR_M = -3.0
 WALL_HEIGHT_M = 1.5
 WALL_RADIUS_M = 0.25
@@ -111,7 +113,7 @@ def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def bilinear_xy(grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """:func:`bilinear` at points given as one (2, ...) float64 array (x row, y row): x and y in one pass each."""
-    gxy = clip((xy - ORIGIN_M) * (1.0 / CELL_M), 0.0, N_NODES - 1.000001)
+    gxy = clip((xy - ORIGIN_M) * INV_CELL, 0.0, BILINEAR_TOP)
     ixy = gxy.astype(np.int64)
     fxy = gxy - ixy
     base = ixy[1] * N_NODES

@@ -46,12 +46,12 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 import pymunk.batch as pb
+from numba import njit
 
 from firmware_model.perceptron import SensorWordsBatch
 from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES
 from plant import TERMINATION_CODES
 from plant import noise as pnoise
-from plant.kernels import ground_counts, ground_down, ground_march, lateral_bits_into, space_membership, wheel_heights
 from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
@@ -61,9 +61,10 @@ from plant.rover import (
     N_LATERAL_SENSORS,
     N_WHEELS,
 )
-from plant.step_kernels import account, actuate, any_ended, move, proprio_words, visit_all
-from plant.suspension import solve
-from plant.terrain import CLEARANCE_CAP_M, Terrain
+from plant.sensors import ground_counts, ground_down, ground_march, lateral_bits_into, proprio_words
+from plant.step_kernels import account, actuate, any_ended, move, visit_all
+from plant.suspension import solve, wheel_heights
+from plant.terrain import CLEARANCE_CAP_M, INV_CELL, N_NODES, ORIGIN_M, Terrain
 
 ROVER_COLLISION_TYPE = 1
 OBSTACLE_COLLISION_TYPE = 2
@@ -95,6 +96,31 @@ def start_pose(terrain: Terrain, key: int) -> tuple[float, float, float]:
         heading = rng.uniform(-np.pi, np.pi)
         if terrain.hazard_distance(x, y) >= START_CLEARANCE_M:
             return float(x), float(y), float(heading)
+
+
+@njit(cache=True)
+def space_membership(
+    clear_flat: np.ndarray,
+    xy: np.ndarray,
+    rows: np.ndarray,
+    in_space: np.ndarray,
+    near_in: np.float32,
+    near_out: np.float32,
+    changed: np.ndarray,
+) -> int:
+    """Flip ``in_space`` of rovers ``rows`` that came nearer than ``near_in`` to a collision shape (add) or went
+    farther than ``near_out`` (remove), from the clearance at their centre; their indices into ``changed``."""
+    top = N_NODES - 1
+    k = 0
+    for i in rows:
+        cx = min(max(int((xy[0, i] - ORIGIN_M) * INV_CELL + 0.5), 0), top)
+        cy = min(max(int((xy[1, i] - ORIGIN_M) * INV_CELL + 0.5), 0), top)
+        c = clear_flat[cy * N_NODES + cx]
+        if (c < near_in) != in_space[i] and (c > near_out or c < near_in):
+            in_space[i] = not in_space[i]
+            changed[k] = i
+            k += 1
+    return k
 
 
 @dataclass

@@ -21,7 +21,6 @@ import numpy as np
 from firmware_model.genome import load_file, quantize
 from plant.arena import load_terrain
 from plant.evaluate import evaluate
-from plant.sensors import ground_ranges_xy
 from plant.world import BatchPlant
 
 TILT_BINS_DEG = ((0, 3), (3, 6), (6, 9), (9, 90))
@@ -34,10 +33,9 @@ def phantom_holes(n: int = 20_000) -> None:
     poses = np.column_stack([rng.uniform(8, 52, n), rng.uniform(8, 52, n), rng.uniform(-np.pi, np.pi, n)])
     far = np.array([min(np.hypot(x - h[0], y - h[1]) - h[2] for h in terr.holes) > 6 for x, y, _ in poses])
     plant = BatchPlant(terr, 0, np.arange(n), 10, start_poses=poses)
-    xy, cs = np.stack([plant.x, plant.y]), np.stack([plant.cos_h, plant.sin_h])
-    _, ret = ground_ranges_xy(terr, xy, cs, plant.z_body, plant.pitch, plant.roll)
+    no_return = plant.sense().ground == 0  # a ground count is 0 exactly when its ray got no return
     ok = far & ~plant.over_limit
-    phantom = (~ret[ok]).any(axis=1)
+    phantom = no_return[ok].any(axis=1)
     tilt = np.degrees(np.maximum(plant.pitch, np.abs(plant.roll)))[ok]
     print(f"phantom holes: {100 * phantom.mean():.1f} % of {ok.sum()} rovers away from holes see one")
     for lo, hi in TILT_BINS_DEG:

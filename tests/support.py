@@ -37,7 +37,8 @@ from firmware_model.spec import (
 from firmware_model.uds_security import key_for_seed
 from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
 from plant.noise import trial_key
-from plant.sensors import ground_ranges_xy, lateral_bits_xy
+from plant.rover import N_GROUND_RAYS, N_LATERAL_SENSORS
+from plant.sensors import ground_down, ground_march, lateral_bits_into
 from plant.terrain import Terrain
 
 WORDS = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
@@ -125,6 +126,58 @@ class UdsBench:
 
 
 # --- plant -----------------------------------------------------------------------------------
+def ground_trig(pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The transcendentals of the ray march, as numpy passes: ``sin(pitch)`` (N,), ``tan`` and ``cos`` of the
+    (N, 12) down angles."""
+    n = pitch.shape[0]
+    down = np.empty((n, N_GROUND_RAYS))
+    ground_down(pitch, roll, np.arange(n), 0, n, down, np.empty(n))
+    return np.sin(pitch), np.tan(down), np.cos(down, out=down)
+
+
+def ground_ranges_xy(
+    terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned ((N, 12), (N, 12) bool),
+    for positions ``xy`` = (x, y) and headings ``cs`` = (cos, sin) as (2, N) arrays: the plant's kernels
+    (:mod:`plant.sensors`) in one call, as :meth:`plant.world.BatchPlant.sense` runs them."""
+    n = xy.shape[1]
+    pitch, roll = np.ascontiguousarray(pitch, dtype=np.float64), np.ascontiguousarray(roll, dtype=np.float64)
+    sin_pitch, tan_down, cos_down = ground_trig(pitch, roll)
+    slant = np.zeros((n, N_GROUND_RAYS))
+    has_return = np.zeros((n, N_GROUND_RAYS), dtype=bool)
+    ground_march(
+        terrain.heights_flat,
+        np.ascontiguousarray(xy, dtype=np.float64),
+        np.ascontiguousarray(cs, dtype=np.float64),
+        np.ascontiguousarray(z_body, dtype=np.float64),
+        np.arange(n),
+        0,
+        n,
+        sin_pitch,
+        tan_down,
+        cos_down,
+        slant,
+        has_return,
+    )
+    return slant, has_return
+
+
+def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndarray:
+    """(N, 6) int32 lateral bits (1: a rock or wall in the cone) of rovers at (2, N) positions ``xy``, headings ``cs``
+    (the plant's kernel in one call)."""
+    n = xy.shape[1]
+    out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
+    lateral_bits_into(
+        terrain.obstacle_clearance.reshape(-1),
+        np.ascontiguousarray(xy, dtype=np.float64),
+        np.ascontiguousarray(cs, dtype=np.float64),
+        np.arange(n),
+        out,
+    )
+    return out
+
+
 def ground_ranges(
     terrain: Terrain,
     x: np.ndarray,

@@ -10,23 +10,29 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from plant_reference import ground_counts as ref_ground_counts
+from plant_reference import reading_at
+from support import ground_ranges_xy, lateral_bits_xy
 
 from plant import clip
 from plant import noise as pnoise
 from plant.evaluate import get_terrain
-from plant.kernels import COS_AZ, DOWN_RAD, RAY_STEP_M, SIN_AZ, U_CELLS_F32, U_F32, ground_counts, wheel_heights
 from plant.rover import GROUND_NOISE_SIGMA, MAST_HEIGHT_M, MAST_X_M, WHEEL_WIDTH_M, WHEEL_XY
 from plant.sensors import (
+    COS_AZ,
     D_REACH_M,
+    DOWN_RAD,
     LATERAL_DISK_M,
     LATERAL_POINTS_XY,
     LATERAL_REACH_M,
-    ground_ranges_xy,
-    lateral_bits_xy,
-    reading_at,
+    RAY_STEP_M,
+    SIN_AZ,
+    U_CELLS_F32,
+    U_F32,
+    ground_counts,
 )
+from plant.suspension import wheel_heights
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M
-from plant.words import ground_counts as ref_ground_counts
 
 _MARGIN = float(U_F32[-1]) + 0.3
 _LO, _HI = ORIGIN_M + _MARGIN, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from plant_reference import reading_at
+from support import ground_ranges_xy
 
 from firmware_model.spec import MOTOR_NEUTRAL, OUT_MAX
 from plant import TERMINATION_CODES, TERRAIN_NAMES
 from plant.arena import RECIPE, generate_terrain, passage_violations
-from plant.kernels import AZ_RAD, D_REACH_M
 from plant.rover import (
     BODY_CENTER_X_M,
     BODY_LENGTH_M,
@@ -24,7 +25,7 @@ from plant.rover import (
     MAST_HEIGHT_M,
     MAST_X_M,
 )
-from plant.sensors import ground_ranges_xy, reading_at
+from plant.sensors import AZ_RAD, D_REACH_M
 from plant.terrain import ARENA_SEED, OBSTACLE_SQUARE_TARGET, flat_terrain
 from plant.world import BatchPlant
 

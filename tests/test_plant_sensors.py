@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 import pytest
+from plant_reference import reading_at
 from support import ground_ranges, lateral_bits
 
 from firmware_model.spec import ADC_MAX
 from plant.arena import load_terrain
-from plant.sensors import D_MAX_M, reading_at
+from plant.sensors import D_MAX_M
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, flat_terrain
 from plant.world import BatchPlant
 
