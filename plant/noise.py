@@ -1,9 +1,10 @@
-"""Per-trial randomness that does not depend on batch composition: trial keys and counter-based noise.
+"""Per-trial randomness that does not depend on batch composition: trial keys, start poses, counter-based noise.
 
 A trial is identified by (terrain name, trial seed, trial index). Its 64-bit key is a
 hash of those three; everything random about the trial derives from the key alone:
 
-* the start pose: a ``numpy.random.Generator(Philox(key))`` per trial (drawn once, at set-up);
+* the start pose (:func:`start_pose`): a ``numpy.random.Generator(Philox(key))`` per trial (drawn
+  once, at set-up), uniform over the arena and ``START_CLEARANCE_M`` away from every hazard;
 * per-cycle sensor noise: ``splitmix64(key, cycle, channel)`` -- a pure function of the
   counters, evaluated as array code over all rovers, so rover r's noise in cycle c is the
   same whether it runs alone or among thousands, in any process. Being a pure function, it
@@ -22,6 +23,11 @@ import zlib
 import numpy as np
 from numba import njit
 
+from firmware_model.spec import ARENA_SIZE_M
+from plant.rover import BODY_HALF_DIAGONAL_M
+from plant.terrain import Terrain
+
+START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
@@ -53,6 +59,16 @@ def trial_key(terrain_name: str, seed: int, trial: int) -> int:
 def trial_rng(key: int) -> np.random.Generator:
     """The trial's own generator (start pose and other set-up draws)."""
     return np.random.Generator(np.random.Philox(key=int(key)))
+
+
+def start_pose(terrain: Terrain, key: int) -> tuple[float, float, float]:
+    """The start pose (x, y, heading rad) of the trial with ``key``: uniform, away from every hazard."""
+    rng = trial_rng(key)
+    while True:
+        x, y = rng.uniform(START_CLEARANCE_M, ARENA_SIZE_M - START_CLEARANCE_M, size=2)
+        heading = rng.uniform(-np.pi, np.pi)
+        if terrain.hazard_distance(x, y) >= START_CLEARANCE_M:
+            return float(x), float(y), float(heading)
 
 
 def cycle_normals(keys: np.ndarray, cycle: int, channels: int, stream: int) -> np.ndarray:

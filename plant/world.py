@@ -1,15 +1,16 @@
 """The batch plant: N rovers in one pymunk Space on one terrain; sense() -> words, step(motor words).
 
-One cycle (``CYCLE_PERIOD_S``):
+One cycle (``CYCLE_PERIOD_S``), each stage computed in its own module:
 
 1. :meth:`BatchPlant.sense` -- integer sensor words of all N rovers from the current state
-   (ground rays, lateral cones, measured speed and wheel position).
+   (:mod:`plant.sensors`: ground rays, lateral cones, measured speed and wheel position).
 2. (the controller runs: in-process batch firmware, or the ECU over the bus for N = 1)
-3. :meth:`BatchPlant.step` -- motor words -> commands -> first-order actuators -> body rates
-   (:mod:`plant.motion`) -> planar motion ``p += v dt, heading += omega dt``; the poses are
-   written to pymunk in one ``pymunk.batch.set_space_bodies`` call and ``space.step`` finds the
-   contacts; rocker-bogie from the terrain under the six wheels; termination
-   (crash > hole > tipover); fitness term ``Sp * St``; exploration squares.
+3. :meth:`BatchPlant.step` -- motor words -> commands -> first-order actuators (:mod:`plant.actuators`)
+   -> steering kinematics and planar motion ``p += v dt, heading += omega dt`` (:mod:`plant.motion`);
+   the poses are written to pymunk in one ``pymunk.batch.set_space_bodies`` call and ``space.step``
+   finds the contacts; rocker-bogie from the terrain under the six wheels (:mod:`plant.suspension`);
+   termination (crash > hole > tipover), fitness term ``Sp * St``, exploration squares
+   (:mod:`plant.accounting`).
 
 Pymunk layout, chosen by measurement: the rovers are *static* bodies placed by the batch
 setter (``reindex_static`` each cycle) and every rock and wall is a shape of one immovable
@@ -21,8 +22,8 @@ Space formed ~5,000 filtered pairs per step for 100 genomes starting trial i fro
 pose, 2.5 ms/step at N = 1000; this layout: ~0.5 ms). Crash = a ``begin`` callback (one
 Python call per contact event; the contact is not solved); the rover is then removed from
 the Space. Nothing couples rovers: no rover-rover shape pairs, no shared solver state, all
-per-rover work elementwise numpy (transcendentals on contiguous arrays), per-cycle noise counter-based
-(:mod:`plant.noise`; drawn in blocks of cycles ahead, same values). Trial r's result
+per-rover work elementwise (compiled per-rover loops; transcendentals in numpy on contiguous arrays),
+per-cycle noise counter-based (:mod:`plant.noise`; drawn in blocks of cycles ahead, same values). Trial r's result
 depends only on (terrain, seed, trial index, its motor words) -- the same alone, in any
 batch, in any process.
 
@@ -30,13 +31,6 @@ State layout (for speed, not meaning): x and y, cos and sin of the heading, whee
 corner angle are the two rows of one (2, N) array each (``self.x`` etc. are views), so most
 per-cycle passes treat both with one numpy call -- the N = 1 (HIL) plant is dominated by
 the number of calls, not by their size.
-
-Fitness (paper eq. 2): per cycle ``Sp * St`` with ``Sp = clip(forward speed / VMAX, 0, 1)``
-and ``St = clip(1 - |wheel angle| / 30 deg, 0, 1)``, added while the rover is alive at the
-end of the cycle; per-trial fitness = sum / S (S = the trial's planned cycles), so
-F = mean over trials. Exploration (eq. 3): the 3 m squares the rover's footprint (2.9 x 2.7 m)
-touched, obstacle squares left out, / (400 - the terrain's obstacle squares); the centre-point
-figure (squares under the rover's centre) beside it.
 """
 
 from __future__ import annotations
@@ -52,6 +46,9 @@ from firmware_model.perceptron import SensorWordsBatch
 from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES
 from plant import TERMINATION_CODES
 from plant import noise as pnoise
+from plant.accounting import account, any_ended, visit_all
+from plant.actuators import actuate
+from plant.motion import move
 from plant.rover import (
     BODY_CENTER_X_M,
     BODY_HALF_DIAGONAL_M,
@@ -62,7 +59,6 @@ from plant.rover import (
     N_WHEELS,
 )
 from plant.sensors import ground_counts, ground_down, ground_march, lateral_bits_into, proprio_words
-from plant.step_kernels import account, actuate, any_ended, move, visit_all
 from plant.suspension import solve, wheel_heights
 from plant.terrain import CLEARANCE_CAP_M, INV_CELL, N_NODES, ORIGIN_M, Terrain
 
@@ -70,7 +66,6 @@ ROVER_COLLISION_TYPE = 1
 OBSTACLE_COLLISION_TYPE = 2
 _ROVER_FILTER = pymunk.ShapeFilter(categories=0b01, mask=0b10)
 _OBSTACLE_FILTER = pymunk.ShapeFilter(categories=0b10, mask=0b01)
-START_CLEARANCE_M = BODY_HALF_DIAGONAL_M + 1.0  #: start poses keep this far from rocks, walls, holes, cliffs
 _NOISE_STREAM_GROUND = 1
 _NOISE_BLOCK_MAX_CYCLES = 64  #: ground noise is drawn for up to this many cycles ahead ...
 _NOISE_BLOCK_VALUES = 65536  #: ... and at most this many values per block
@@ -86,16 +81,6 @@ SENSE_CHUNK = 256  #: rovers sensed per pass (3072 rays: the per-ray arrays of a
 OBSTACLE_MASS_KG = 1e12  #: the one body carrying every rock and wall shape (never moves: no forces)
 OBSTACLE_MOMENT = 1e15
 _CRASH, _HOLE, _TIPOVER = TERMINATION_CODES["crash"], TERMINATION_CODES["hole"], TERMINATION_CODES["tipover"]
-
-
-def start_pose(terrain: Terrain, key: int) -> tuple[float, float, float]:
-    """The start pose (x, y, heading rad) of the trial with ``key``: uniform, away from every hazard."""
-    rng = pnoise.trial_rng(key)
-    while True:
-        x, y = rng.uniform(START_CLEARANCE_M, 60.0 - START_CLEARANCE_M, size=2)
-        heading = rng.uniform(-np.pi, np.pi)
-        if terrain.hazard_distance(x, y) >= START_CLEARANCE_M:
-            return float(x), float(y), float(heading)
 
 
 @njit(cache=True)
@@ -156,7 +141,7 @@ class BatchPlant:
         key_of = {int(t): pnoise.trial_key(terrain.name, seed, int(t)) for t in uniq}
         self.keys = np.array([key_of[int(t)] for t in self.trials], dtype=np.uint64)
         if start_poses is None:
-            pose_of = {t: start_pose(terrain, k) for t, k in key_of.items()}
+            pose_of = {t: pnoise.start_pose(terrain, k) for t, k in key_of.items()}
             start_poses = np.array([pose_of[int(t)] for t in self.trials], dtype=np.float64)
         poses = np.asarray(start_poses, dtype=np.float64).reshape(n, 3)
         # x and y (and cos, sin of the heading; wheel speed and angle) are the rows of one array

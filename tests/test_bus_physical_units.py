@@ -5,6 +5,7 @@ generated codec stay the raw integers; MOTOR_CMD is event-triggered."""
 from __future__ import annotations
 
 import numpy as np
+from plant_reference import speed_command, steering_command
 
 from bus import dbc
 from bus.e2e import E2ESender
@@ -12,7 +13,6 @@ from bus.messages import encode_motor_command, encode_sensor_frames
 from firmware_model import genome
 from firmware_model.perceptron import SensorWords, controller_step_batch
 from firmware_model.spec import ADC_MAX, STEER_MAX_DEG, VMAX_M_S
-from plant import words
 from plant.evaluate import get_terrain
 from plant.world import BatchPlant
 
@@ -41,9 +41,10 @@ def test_cantools_physical_values_are_the_plants_own() -> None:
         motor_words = controller_step_batch(sensed, g)
         cmd = encode_motor_command(cycle, int(motor_words[0, 0]), int(motor_words[0, 1]), sender)
         m = motor.decode(bytes(cmd.data))
-        # the plant's own reading of the same words: exactly what it actuates
-        assert abs(m["Speed"] - float(words.speed_command(motor_words[0, 0]))) < 1e-12
-        assert abs(m["Steer"] - float(words.steering_command(motor_words[0, 1]))) < 1e-9
+        # the plant's own reading of the same words: exactly what it actuates (the reference form of
+        # plant.actuators.actuate's commands, equal to it bit for bit: test_plant_kernels.py)
+        assert abs(m["Speed"] - float(speed_command(motor_words[0, 0]))) < 1e-12
+        assert abs(m["Steer"] - float(steering_command(motor_words[0, 1]))) < 1e-9
         assert dbc.codec("MOTOR_CMD").unpack(bytes(cmd.data))[3:] == tuple(int(v) for v in motor_words[0])
         plant.step(motor_words)
     assert {s.unit for s in body.signals if s.name in ("Speed", "Wheel")} == {"m/s", "deg"}

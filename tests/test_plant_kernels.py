@@ -1,22 +1,25 @@
 """The compiled plant kernels equal the numpy passes they replaced, bit for bit, on random inputs.
 
-The references below are the numpy code of the plant before the kernels (commit 2e49008):
-the full 14-step ray march with argmax, the lateral disk gathers, splitmix64 noise on arrays
-and the bilinear wheel heights. Inputs range over the whole map (rays clipped at the edge,
-rovers near rocks and walls, on steep slopes and over holes).
+The references below are the numpy code of the plant before the kernels (commit 2e49008), brought
+to the current sensor model: the full ray march with argmax, the lateral disk gathers, splitmix64
+noise on arrays and the bilinear wheel heights; the words, actuators and steering kinematics are
+in ``plant_reference.py``. Inputs range over the whole map (rays clipped at the edge, rovers near
+rocks and walls, on steep slopes and over holes) and over and past the words' and angles' ranges.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import plant_reference as ref
 import pytest
-from plant_reference import ground_counts as ref_ground_counts
-from plant_reference import reading_at
 from support import ground_ranges_xy, lateral_bits_xy
 
+from firmware_model.spec import CYCLE_PERIOD_S, OUT_MAX
 from plant import clip
 from plant import noise as pnoise
+from plant.actuators import actuate
 from plant.evaluate import get_terrain
+from plant.motion import PT_RAD, move
 from plant.rover import GROUND_NOISE_SIGMA, MAST_HEIGHT_M, MAST_X_M, WHEEL_WIDTH_M, WHEEL_XY
 from plant.sensors import (
     COS_AZ,
@@ -30,6 +33,7 @@ from plant.sensors import (
     U_CELLS_F32,
     U_F32,
     ground_counts,
+    proprio_words,
 )
 from plant.suspension import wheel_heights
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M
@@ -117,8 +121,8 @@ def test_ground_march_equals_the_full_numpy_march(terrain, n):
     noise = np.random.default_rng(0).normal(size=slant.shape)
     counts = np.zeros(slant.shape, dtype=np.int32)
     ground_counts(slant, ret, np.arange(n), 0, n, noise, counts)
-    r = clip(reading_at(slant) + GROUND_NOISE_SIGMA * noise, 0.0, 1.0)
-    assert counts.tolist() == ref_ground_counts(r, ret).tolist()
+    r = clip(ref.reading_at(slant) + GROUND_NOISE_SIGMA * noise, 0.0, 1.0)
+    assert counts.tolist() == ref.ground_counts(r, ret).tolist()
 
 
 @pytest.mark.parametrize("n", [1, 4000])
@@ -150,3 +154,54 @@ def test_noise_kernel_equals_the_numpy_hash():
     got = pnoise.cycle_normals_block(keys, 12345, 7, 12, 1)
     assert got.tobytes() == ref_noise(keys, 12345, 7, 12, 1).tobytes()
     assert got[3].tobytes() == pnoise.cycle_normals(keys, 12348, 12, 1).tobytes()
+
+
+def _angles(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Corner angles (deg) over and past +-90, with the kinematics' break points and 0 among them."""
+    a = rng.uniform(-120.0, 120.0, n)
+    a[:8] = [0.0, 48.0, -48.0, 90.0, -90.0, np.rad2deg(PT_RAD), 47.999, -48.001]
+    return a
+
+
+def test_proprio_words_equal_the_numpy_words():
+    rng = np.random.default_rng(11)
+    forward, delta = rng.uniform(-0.8, 0.8, 5000), _angles(5000, rng)
+    forward[:3] = [0.5, -0.5, 0.0]
+    speed, wheel = np.empty(5000, dtype=np.int32), np.empty(5000, dtype=np.int32)
+    proprio_words(forward, delta, speed, wheel)
+    assert speed.tolist() == ref.speed_word(forward).tolist()
+    assert wheel.tolist() == ref.wheel_word(delta).tolist()
+
+
+def test_actuate_equals_the_numpy_commands_and_lags():
+    rng = np.random.default_rng(12)
+    n = 5000
+    motor = rng.integers(-10, 40000, size=(n, 2)).astype(np.float64)
+    motor[:4] = [[0, 0], [OUT_MAX, OUT_MAX], [16384, 16384], [OUT_MAX + 1, -1]]
+    done = rng.random(n) < 0.1
+    vd = np.stack([rng.uniform(-0.5, 0.5, n), _angles(n, rng)])
+    d_abs, d_min = np.zeros(n), np.zeros(n)
+    want = vd.copy()
+    cmd = ref.motor_commands(motor)
+    ref.actuate(want[0], want[1], cmd[:, 0], cmd[:, 1])
+    want[:, done] = 0.0  # a terminated rover is at rest
+    actuate(motor, done, vd, d_abs, d_min)
+    assert vd.tobytes() == want.tobytes()
+    assert d_abs.tobytes() == np.deg2rad(np.abs(want[1])).tobytes()
+    assert d_min.tobytes() == np.minimum(d_abs, PT_RAD).tobytes()
+
+
+def test_move_equals_the_numpy_kinematics_and_planar_motion():
+    rng = np.random.default_rng(13)
+    n = 5000
+    vd = np.stack([rng.uniform(-0.5, 0.5, n), _angles(n, rng)])
+    xy, heading = rng.uniform(0.0, 60.0, (2, n)), rng.uniform(-np.pi, np.pi, n)
+    cs = np.stack([np.cos(heading), np.sin(heading)])
+    d_abs = np.deg2rad(np.abs(vd[1]))
+    forward_ref, omega = ref.body_rates(vd[0], vd[1])
+    xy_ref = xy + forward_ref * cs * CYCLE_PERIOD_S
+    heading_ref = heading + omega * CYCLE_PERIOD_S
+    forward = np.zeros(n)
+    move(vd, d_abs, np.tan(np.minimum(d_abs, PT_RAD)), xy, cs, heading, forward)
+    assert forward.tobytes() == forward_ref.tobytes()
+    assert xy.tobytes() == xy_ref.tobytes() and heading.tobytes() == heading_ref.tobytes()

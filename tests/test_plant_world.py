@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import plant_reference as ref
 import pytest
 from support import motor_word_for_steering, speed_from_word
 
 from firmware_model.spec import CYCLE_PERIOD_S, MOTOR_NEUTRAL, OUT_MAX, VMAX_M_S
 from plant import TERMINATION_CODES, TERMINATION_NAMES
-from plant import words as pw
 from plant.rover import BODY_CENTER_X_M, BODY_LENGTH_M
 from plant.terrain import flat_terrain
 from plant.world import BatchPlant
@@ -134,16 +134,16 @@ def test_exploration_leaves_obstacle_squares_out():
 
 
 def test_words_roundtrip_and_endpoints():
-    assert pw.speed_command(np.array([0]))[0] == -VMAX_M_S
-    assert pw.speed_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
-    assert pw.steering_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
-    assert pw.speed_word(np.array([VMAX_M_S, -VMAX_M_S, 0.0, 10.0])).tolist() == [4095, 0, 2048, 4095]
-    assert pw.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
-    assert pw.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
+    assert ref.speed_command(np.array([0]))[0] == -VMAX_M_S
+    assert ref.speed_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert ref.steering_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert ref.speed_word(np.array([VMAX_M_S, -VMAX_M_S, 0.0, 10.0])).tolist() == [4095, 0, 2048, 4095]
+    assert ref.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
+    assert ref.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
     v = np.linspace(-0.5, 0.5, 101)
-    np.testing.assert_allclose(speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
+    np.testing.assert_allclose(speed_from_word(ref.speed_word(v)), v, atol=VMAX_M_S / 4095)
     for a in (-90.0, -12.5, 0.0, 33.0):
-        assert pw.steering_command(np.array([motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
+        assert ref.steering_command(np.array([motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
 
 
 def test_word_conversions_stay_in_range_and_are_monotone():
@@ -156,12 +156,12 @@ def test_word_conversions_stay_in_range_and_are_monotone():
         st.lists(st.integers(-10, 40000), min_size=1, max_size=20),
     )
     def check(speeds, angles, motor):
-        sw = pw.speed_word(np.sort(speeds))
-        ww = pw.wheel_word(np.sort(angles))
+        sw = ref.speed_word(np.sort(speeds))
+        ww = ref.wheel_word(np.sort(angles))
         assert sw.min() >= 0 and sw.max() <= 4095 and np.all(np.diff(sw) >= 0)
         assert ww.min() >= 0 and ww.max() <= 4095 and np.all(np.diff(ww) >= 0)
-        v = pw.speed_command(np.array(motor))
-        a = pw.steering_command(np.array(motor))
+        v = ref.speed_command(np.array(motor))
+        a = ref.steering_command(np.array(motor))
         assert np.all(np.abs(v) <= VMAX_M_S) and np.all(np.abs(a) <= 90.0)
 
     check()

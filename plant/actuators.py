@@ -1,0 +1,44 @@
+"""Actuation: the motor words -> speed and steering commands -> the first-order actuators (wheel speed, corner angle).
+
+The motor words (uint16 Q15, 0..32767, ``firmware_model.spec``): speed command
+``(2 * w / 32768 - 1) * VMAX_M_S``, steering command ``(2 * w / 32768 - 1) * STEER_MAX_DEG``
+(word 16384 = stop / straight; words are clipped to 0..32767 first).
+
+Actuators (the motor neurons set force levels, so each responds first-order):
+``v += (v_cmd - v) * (1 - exp(-dt / SPEED_TAU_S))`` and likewise the corner-wheel angle
+``delta`` with ``STEER_TAU_S`` (values in :mod:`plant.rover`). Compiled (the rules in :mod:`plant`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from firmware_model.spec import CYCLE_PERIOD_S, OUT_FRAC_BITS, OUT_MAX, STEER_MAX_DEG, VMAX_M_S
+from plant.motion import DEG2RAD, PT_RAD
+from plant.rover import SPEED_TAU_S, STEER_TAU_S
+
+MOTOR_SCALE = 2.0 / (1 << OUT_FRAC_BITS)  #: 2 / 32768: motor word -> [0, 2)
+SPEED_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / SPEED_TAU_S))
+STEER_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / STEER_TAU_S))
+
+
+@njit(cache=True)
+def actuate(motor: np.ndarray, done: np.ndarray, vd: np.ndarray, d_abs: np.ndarray, d_min: np.ndarray) -> None:
+    """Motor words (N, 2) -> commands -> first-order actuators on ``vd`` = (v, delta) rows, in place.
+
+    Terminated rovers are set to rest. Also writes ``|delta|`` in radians and its minimum with
+    the point-turn angle (the argument of numpy's ``tan`` in the steering kinematics).
+    """
+    for i in range(motor.shape[0]):
+        if done[i]:
+            vd[0, i] = 0.0
+            vd[1, i] = 0.0
+        else:
+            v_cmd = (min(max(np.float64(motor[i, 0]), 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * VMAX_M_S
+            d_cmd = (min(max(np.float64(motor[i, 1]), 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * STEER_MAX_DEG
+            vd[0, i] += (v_cmd - vd[0, i]) * SPEED_ALPHA
+            vd[1, i] += (d_cmd - vd[1, i]) * STEER_ALPHA
+        d = abs(vd[1, i]) * DEG2RAD
+        d_abs[i] = d
+        d_min[i] = min(d, PT_RAD)
