@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware_model.spec import N_GRID_SQUARES
 from ga_host.analyses import PAPER
 from ga_host.rundir import RunDir
 from plant import TERRAIN_NAMES
@@ -146,7 +147,9 @@ def comparison_table(
                 )
     if obstacle_squares:
         for t, n in obstacle_squares.items():
-            rows.append(f"| obstacle squares of `{t}` (of 400) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |")
+            rows.append(
+                f"| obstacle squares of `{t}` (of {N_GRID_SQUARES}) | {PAPER['obstacle_squares'].get(t, '—')} | {n} | |"
+            )
     return "\n".join(_with_previous(rows, previous, previous_label)) + "\n"
 
 

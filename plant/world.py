@@ -43,7 +43,7 @@ import pymunk.batch as pb
 from numba import njit
 
 from firmware_model.perceptron import SensorWordsBatch
-from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES
+from firmware_model.spec import CYCLE_PERIOD_S, N_GRID_SQUARES
 from plant import TERMINATION_CODES
 from plant import noise as pnoise
 from plant.accounting import account, any_ended, visit_all
@@ -118,8 +118,8 @@ class TrialResults:
     exploration_centre: np.ndarray  #: (N,) the same with the square under the rover's centre only
     final_pose: np.ndarray  #: (N, 3) x, y, heading
     cycles_run: np.ndarray  #: (N,) cycles stepped until termination or the end
-    visited: np.ndarray  #: (N, 400) bool exploration squares the footprint touched (ix * 20 + iy)
-    visited_centre: np.ndarray  #: (N, 400) bool exploration squares under the centre
+    visited: np.ndarray  #: (N, N_GRID_SQUARES) bool squares the footprint touched (ix * 20 + iy)
+    visited_centre: np.ndarray  #: (N, N_GRID_SQUARES) bool squares under the centre
 
 
 class BatchPlant:
@@ -163,8 +163,8 @@ class BatchPlant:
         self.termination = np.zeros(n, dtype=np.int8)
         self.cycles_run = np.zeros(n, dtype=np.int32)
         self.fitness_sum = np.zeros(n)
-        self.visited = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)  #: squares the footprint touched
-        self.visited_centre = np.zeros((n, GRID_SQUARES * GRID_SQUARES), dtype=bool)  #: squares under the centre
+        self.visited = np.zeros((n, N_GRID_SQUARES), dtype=bool)  #: squares the footprint touched
+        self.visited_centre = np.zeros((n, N_GRID_SQUARES), dtype=bool)  #: squares under the centre
         self._obstacle_flat = np.ascontiguousarray(terrain.obstacle_squares.reshape(-1))
         self.cycle = 0
         self._crashed = np.zeros(n, dtype=bool)
@@ -398,7 +398,7 @@ class BatchPlant:
 
     def results(self) -> TrialResults:
         """Per-rover outcome so far (timed-out / still running rovers: ``timeout``)."""
-        free = GRID_SQUARES * GRID_SQUARES - self.terrain.n_obstacle_squares
+        free = N_GRID_SQUARES - self.terrain.n_obstacle_squares
         return TrialResults(
             fitness=self.fitness_sum / max(1, self.cycles_planned),
             termination=self.termination.copy(),

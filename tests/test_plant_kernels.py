@@ -14,7 +14,7 @@ import plant_reference as ref
 import pytest
 from support import ground_ranges_xy, lateral_bits_xy
 
-from firmware_model.spec import CYCLE_PERIOD_S, OUT_MAX
+from firmware_model.spec import ARENA_SIZE_M, CYCLE_PERIOD_S, OUT_MAX
 from plant import clip
 from plant import noise as pnoise
 from plant.actuators import actuate
@@ -104,7 +104,7 @@ def ref_noise(keys, cycle, cycles, channels, stream):
 
 def _poses(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    xy = rng.uniform(-3.0, 63.0, size=(2, n))
+    xy = rng.uniform(-3.0, ARENA_SIZE_M + 3.0, size=(2, n))
     h = rng.uniform(-np.pi, np.pi, size=n)
     return xy, np.stack([np.cos(h), np.sin(h)]), rng.normal(0, 0.3, n), rng.normal(0, 0.3, n), rng.normal(0, 0.3, n)
 
@@ -195,7 +195,7 @@ def test_move_equals_the_numpy_kinematics_and_planar_motion():
     rng = np.random.default_rng(13)
     n = 5000
     vd = np.stack([rng.uniform(-0.5, 0.5, n), _angles(n, rng)])
-    xy, heading = rng.uniform(0.0, 60.0, (2, n)), rng.uniform(-np.pi, np.pi, n)
+    xy, heading = rng.uniform(0.0, ARENA_SIZE_M, (2, n)), rng.uniform(-np.pi, np.pi, n)
     cs = np.stack([np.cos(heading), np.sin(heading)])
     d_abs = np.deg2rad(np.abs(vd[1]))
     forward_ref, omega = ref.body_rates(vd[0], vd[1])

@@ -7,7 +7,7 @@ import plant_reference as ref
 import pytest
 from support import motor_word_for_steering, speed_from_word
 
-from firmware_model.spec import CYCLE_PERIOD_S, MOTOR_NEUTRAL, OUT_MAX, VMAX_M_S
+from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES, MOTOR_NEUTRAL, N_GRID_SQUARES, OUT_MAX, VMAX_M_S
 from plant import TERMINATION_CODES, TERMINATION_NAMES
 from plant.rover import BODY_CENTER_X_M, BODY_LENGTH_M
 from plant.terrain import flat_terrain
@@ -102,25 +102,25 @@ def test_terminated_rovers_ignore_motor_words_and_others_continue():
 def test_exploration_counts_visited_squares():
     p = _drive(flat_terrain(), OUT_MAX, MOTOR_NEUTRAL, 300)  # ~14 m east along y = 30
     r = p.results()
-    centre = r.visited_centre[0].reshape(20, 20)  # [ix, iy]
+    centre = r.visited_centre[0].reshape(GRID_SQUARES, GRID_SQUARES)  # [ix, iy]
     assert np.flatnonzero(centre.any(axis=0)).tolist() == [10]  # the centre stays on y = 30 (row iy = 10)
     assert 5 <= centre.sum() <= 7
     # the footprint (2.7 m wide) also touches row 9, over the centre's columns and one more ahead and behind
-    foot = r.visited[0].reshape(20, 20)
+    foot = r.visited[0].reshape(GRID_SQUARES, GRID_SQUARES)
     cols = np.flatnonzero(foot.any(axis=1))
     assert np.flatnonzero(foot.any(axis=0)).tolist() == [9, 10]
     x0, x1 = X0 + BODY_CENTER_X_M - BODY_LENGTH_M / 2, r.final_pose[0, 0] + BODY_CENTER_X_M + BODY_LENGTH_M / 2
     assert cols.tolist() == list(range(int(x0 // 3), int(x1 // 3) + 1))
     assert foot.sum() == 2 * cols.size
-    assert r.exploration[0] == pytest.approx(foot.sum() / 400)
-    assert r.exploration_centre[0] == pytest.approx(centre.sum() / 400)
+    assert r.exploration[0] == pytest.approx(foot.sum() / N_GRID_SQUARES)
+    assert r.exploration_centre[0] == pytest.approx(centre.sum() / N_GRID_SQUARES)
 
 
 def test_exploration_leaves_obstacle_squares_out():
     """Eq. 3: a square covering an obstacle is in neither the numerator nor the denominator."""
     scene = flat_terrain(rocks=[(X0 + 7.5, Y0 + 4.5, 0.5, 1.0)])  # a rock in square (12, 11), off the path
     p = _drive(scene, OUT_MAX, MOTOR_NEUTRAL, 300)
-    free = 400 - scene.n_obstacle_squares
+    free = N_GRID_SQUARES - scene.n_obstacle_squares
     assert scene.n_obstacle_squares == 1
     r = p.results()
     assert r.exploration[0] == pytest.approx(r.visited[0].sum() / free)
@@ -128,7 +128,7 @@ def test_exploration_leaves_obstacle_squares_out():
     q = BatchPlant(rock, 0, np.array([0]), 300, start_poses=np.array([[X0, Y0 - 0.5, 0.0]]))  # rows 9 and 10
     for _ in range(300):
         q.step(np.array([[OUT_MAX, MOTOR_NEUTRAL]]))
-    vq = q.results().visited[0].reshape(20, 20)
+    vq = q.results().visited[0].reshape(GRID_SQUARES, GRID_SQUARES)
     assert q.results().termination[0] == TERMINATION_CODES["timeout"]
     assert not vq[12, 10] and vq[11, 10] and vq[13, 10] and vq[12, 9]  # ... is never counted, its neighbours are
 

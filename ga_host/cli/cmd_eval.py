@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from firmware_model.spec import N_GRID_SQUARES
 from ga_host.cli.common import add_trial_args, load_genome, quiet_arg, trial_spec
 from ga_host.cli.registry import Registry, UserError, print_json
 
@@ -58,7 +59,7 @@ def _eval(args: argparse.Namespace) -> int:
     print(f"fitness     {obj['fitness']:.4f}  (paper eq. 2, mean of {args.trials} trials)")
     print(
         f"exploration {100 * obj['exploration']:.1f} % (footprint; centre {100 * obj['exploration_centre']:.1f} %)"
-        f"  (eq. 3; {400 - terr.n_obstacle_squares} free squares)"
+        f"  (eq. 3; {N_GRID_SQUARES - terr.n_obstacle_squares} free squares)"
     )
     print("terminated  " + ", ".join(f"{k} {v}" for k, v in t.items()))
     for i in range(args.trials):
