@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from firmware_model.fixedpoint import shr_round, shr_round_array
+from firmware_model.fixedpoint import shr_round
 from firmware_model.opcount import OpCounter
 from firmware_model.spec import ACC_FRAC_BITS, OUT_FRAC_BITS, OUT_MAX
 
@@ -73,14 +73,3 @@ def sigmoid_q26_to_q15(x_q26: int, ops: OpCounter | None = None) -> int:
         ops.add("lut_read", 2)
         ops.add("mul")
     return y
-
-
-def sigmoid_q26_to_q15_batch(x_q26: np.ndarray) -> np.ndarray:
-    """Batch LUT sigmoid, bit-identical to :func:`sigmoid_q26_to_q15` (int32 array out)."""
-    x = np.clip(np.asarray(x_q26, dtype=np.int64), X_MIN_Q26, X_MAX_Q26)
-    u = x - X_MIN_Q26
-    i = np.minimum(u >> _INDEX_SHIFT, LUT_SIZE - 2)
-    frac_q14 = (u - (i << _INDEX_SHIFT)) >> _FRAC_SHIFT  # == 1 << 14 only at x = +8 exactly
-    lo = _LUT_NP[i]
-    y = lo + shr_round_array((_LUT_NP[i + 1] - lo) * frac_q14, FRAC_BITS)
-    return y.astype(np.int32)

@@ -1,5 +1,7 @@
 """Shared test harnesses (plain helpers; fixtures live in ``conftest.py``): no test module imports another.
 
+* Firmware: :func:`sigmoid_q26_to_q15_batch`, the LUT sigmoid over arrays (the reference the C batch
+  entry point and the dense sweeps check against).
 * UDS: the images and the explicit-clock tester :class:`UdsBench` of the server tests.
 * Broker: :class:`Raw`, a raw-socket socketcand client for the protocol tests.
 * Plant: the single-call forms of the ground rays and lateral cones, and motor-word inverses,
@@ -23,8 +25,11 @@ import numpy as np
 
 from bus.broker import Broker
 from firmware_model import genome
+from firmware_model.fixedpoint import shr_round_array
 from firmware_model.perceptron import SensorWords
+from firmware_model.sigmoid import FRAC_BITS, LUT_SIZE, LUT_STEP_BITS, SIGMOID_LUT_Q15, X_MAX_Q26, X_MIN_Q26
 from firmware_model.spec import (
+    ACC_FRAC_BITS,
     ADC_MAX,
     GENOME_FORMAT_VERSION,
     N_GENES,
@@ -40,6 +45,23 @@ from plant.noise import trial_key
 from plant.rover import N_GROUND_RAYS, N_LATERAL_SENSORS
 from plant.sensors import ground_down, ground_march, lateral_bits_into
 from plant.terrain import Terrain
+
+# --- firmware --------------------------------------------------------------------------------
+_LUT_Q15 = np.array(SIGMOID_LUT_Q15, dtype=np.int32)
+_INDEX_SHIFT = ACC_FRAC_BITS - LUT_STEP_BITS  #: 22: Q26 -> table index
+_FRAC_SHIFT = _INDEX_SHIFT - FRAC_BITS  #: 8: remainder Q22 -> Q14
+
+
+def sigmoid_q26_to_q15_batch(x_q26: np.ndarray) -> np.ndarray:
+    """Batch LUT sigmoid, bit-identical to ``firmware_model.sigmoid.sigmoid_q26_to_q15`` (int32 array out)."""
+    x = np.clip(np.asarray(x_q26, dtype=np.int64), X_MIN_Q26, X_MAX_Q26)
+    u = x - X_MIN_Q26
+    i = np.minimum(u >> _INDEX_SHIFT, LUT_SIZE - 2)
+    frac_q14 = (u - (i << _INDEX_SHIFT)) >> _FRAC_SHIFT  # == 1 << 14 only at x = +8 exactly
+    lo = _LUT_Q15[i]
+    y = lo + shr_round_array((_LUT_Q15[i + 1] - lo) * frac_q14, FRAC_BITS)
+    return y.astype(np.int32)
+
 
 WORDS = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
 

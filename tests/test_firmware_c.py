@@ -166,7 +166,7 @@ def test_sigmoid_sweep_and_saturation(cfw):
     )
     x = np.concatenate([sweep, edges]).astype(np.int32)
     y = cfw.sigmoid_batch(x)
-    assert np.array_equal(y, sigmoid.sigmoid_q26_to_q15_batch(x))
+    assert np.array_equal(y, support.sigmoid_q26_to_q15_batch(x))
     for v in edges.tolist():
         assert int(cfw.lib.rfw_sigmoid_q26_to_q15(v)) == sigmoid.sigmoid_q26_to_q15(v)
     assert y[-2:].tolist() == [sigmoid.SIGMOID_LUT_Q15[-1]] * 2 and y[len(sweep)] == sigmoid.SIGMOID_LUT_Q15[0]

@@ -6,6 +6,7 @@ import itertools
 import math
 
 import numpy as np
+from support import sigmoid_q26_to_q15_batch
 
 from firmware_model import fixedpoint, sigmoid, spec
 from firmware_model.perceptron import forward_q12
@@ -69,7 +70,7 @@ def test_sigmoid_max_error_dense_sweep_and_edges():
         dtype=np.int64,
     )
     x = np.concatenate([x, edges])
-    y = sigmoid.sigmoid_q26_to_q15_batch(x) / (1 << spec.OUT_FRAC_BITS)
+    y = sigmoid_q26_to_q15_batch(x) / (1 << spec.OUT_FRAC_BITS)
     ref = 1.0 / (1.0 + np.exp(-x / (1 << spec.ACC_FRAC_BITS)))
     err = np.max(np.abs(y - ref))
     assert err <= 1 / 1024, err
@@ -85,7 +86,7 @@ def test_sigmoid_scalar_equals_batch_on_random_and_edge_inputs():
             [sigmoid.X_MIN_Q26, sigmoid.X_MAX_Q26, sigmoid.X_MAX_Q26 - 1, 0],
         ]
     )
-    batch = sigmoid.sigmoid_q26_to_q15_batch(x)
+    batch = sigmoid_q26_to_q15_batch(x)
     assert [sigmoid.sigmoid_q26_to_q15(int(v)) for v in x] == batch.tolist()
 
 
@@ -93,7 +94,7 @@ def test_sigmoid_every_value_of_one_interval_exactly():
     """All 2**22 Q26 values of one interpolation interval near 0 (the steepest part)."""
     lo = -(1 << 22)
     x = np.arange(lo, lo + (1 << 22) + 1, dtype=np.int64)
-    y = sigmoid.sigmoid_q26_to_q15_batch(x) / 32768
+    y = sigmoid_q26_to_q15_batch(x) / 32768
     ref = 1 / (1 + np.exp(-x / 2**26))
     assert np.max(np.abs(y - ref)) < 1.0 / 32768 + 1e-5
     assert math.isclose(y[-1], 0.5, abs_tol=1 / 32768)
