@@ -1,11 +1,30 @@
 """The world: arena and terrain, rover motion (pymunk), rocker-bogie, IR sensors, fitness.
 
-Modules: ``terrain`` (the terrain type, sampling, hand-built scenes), ``arena`` (the named
-arenas: recipe and generator), ``rover`` (geometry and parameters), ``words`` (integer words
-<-> physical units), ``sensors`` (ground rays, lateral cones), ``suspension`` (analytic
-rocker-bogie), ``motion`` (actuators, steering kinematics), ``noise`` (per-trial randomness),
-``world`` (``BatchPlant``: N rovers in one pymunk Space), ``evaluate`` (the fast path),
-``render`` (arena maps).
+Modules, one home per stage of the cycle (sense -> [controller] -> actuate -> move -> account):
+
+* ``terrain``: the terrain type, sampling, hand-built scenes
+* ``arena``: the named arenas: recipe and generator
+* ``rover``: geometry and parameters
+* ``sensors``: sensing: ground rays, lateral cones, proprio words (models, constants, kernels)
+* ``actuators``: actuation: motor words -> commands -> first-order lags
+* ``motion``: steering kinematics and planar motion
+* ``suspension``: analytic rocker-bogie, the terrain under the wheels
+* ``accounting``: who ended, the fitness term, the exploration squares
+* ``noise``: per-trial randomness: trial keys, start poses, counter-based noise
+* ``world``: ``BatchPlant``: N rovers in one pymunk Space, the cycle through the stages
+* ``evaluate``: the fast path
+* ``render``: arena maps
+
+The per-cycle arithmetic is compiled (numba) loops in the stage modules, compiled on first use and
+cached on disk (beside the module or, if that is read-only, under ``NUMBA_CACHE_DIR`` / the user's
+cache directory). Each does *exactly* the floating-point operations of the numpy passes it replaced,
+in the same order and precision, so results are the same bit for bit (``tests/test_plant_golden.py``;
+the numpy forms are in ``tests/plant_reference.py`` and ``tests/test_plant_kernels.py``). Two rules
+keep it so: transcendentals (``sin``, ``cos``, ``tan``, ``arctan2``, ``exp``) stay in vectorised
+numpy passes outside the kernels (numpy's SIMD versions and libm differ in the last bit for a few
+percent of values), and thresholds are compared in the precision numpy compared them (a float32 array
+against a Python float compares in float32, NEP 50: those thresholds are float32 constants). No
+``fastmath`` (it would reorder and contract into fused multiply-adds).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ paper (2.9 x 2.7 x 2.2 m). Every plant module takes its rover numbers from here.
 
 Sensors (paper II.A):
 
-* 12 ground sensors on the mast head, ``MAST_X`` ahead of the centre and ``MAST_HEIGHT_M``
+* 12 ground sensors on the mast head, ``MAST_X_M`` ahead of the centre and ``MAST_HEIGHT_M``
   above the ground (on flat ground), pointing ``GROUND_DOWN_DEG`` = 45 deg down, fanned
   over ``GROUND_AZIMUTH_DEG`` (-40..+40 deg). On flat ground each ray meets the ground
   after 3.11 m of slant range, about 3 m ahead of the rover centre.

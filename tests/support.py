@@ -220,7 +220,7 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
 
 
 def speed_from_word(word: np.ndarray) -> np.ndarray:
-    """Inverse of ``plant.words.speed_word`` (to the word's resolution, ~0.24 mm/s)."""
+    """Inverse of the speed word (``plant.sensors.proprio_words``; to the word's resolution, ~0.24 mm/s)."""
     return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * VMAX_M_S
 
 
