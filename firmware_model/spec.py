@@ -99,3 +99,4 @@ DID_UDS_HISTORY = 0xF1A4
 ARENA_SIZE_M = 60.0
 GRID_SQUARES = 20  #: exploration grid is 20 x 20 squares of 3 m
 GRID_SQUARE_M = ARENA_SIZE_M / GRID_SQUARES
+N_GRID_SQUARES = GRID_SQUARES * GRID_SQUARES  #: 400 exploration squares

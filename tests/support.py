@@ -1,5 +1,7 @@
 """Shared test harnesses (plain helpers; fixtures live in ``conftest.py``): no test module imports another.
 
+* Firmware: :func:`sigmoid_q26_to_q15_batch`, the LUT sigmoid over arrays (the reference the C batch
+  entry point and the dense sweeps check against).
 * UDS: the images and the explicit-clock tester :class:`UdsBench` of the server tests.
 * Broker: :class:`Raw`, a raw-socket socketcand client for the protocol tests.
 * Plant: the single-call forms of the ground rays and lateral cones, and motor-word inverses,
@@ -23,8 +25,11 @@ import numpy as np
 
 from bus.broker import Broker
 from firmware_model import genome
+from firmware_model.fixedpoint import shr_round_array
 from firmware_model.perceptron import SensorWords
+from firmware_model.sigmoid import FRAC_BITS, LUT_SIZE, LUT_STEP_BITS, SIGMOID_LUT_Q15, X_MAX_Q26, X_MIN_Q26
 from firmware_model.spec import (
+    ACC_FRAC_BITS,
     ADC_MAX,
     GENOME_FORMAT_VERSION,
     N_GENES,
@@ -37,8 +42,26 @@ from firmware_model.spec import (
 from firmware_model.uds_security import key_for_seed
 from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
 from plant.noise import trial_key
-from plant.sensors import ground_ranges_xy, lateral_bits_xy
+from plant.rover import N_GROUND_RAYS, N_LATERAL_SENSORS
+from plant.sensors import ground_down, ground_march, lateral_bits_into
 from plant.terrain import Terrain
+
+# --- firmware --------------------------------------------------------------------------------
+_LUT_Q15 = np.array(SIGMOID_LUT_Q15, dtype=np.int32)
+_INDEX_SHIFT = ACC_FRAC_BITS - LUT_STEP_BITS  #: 22: Q26 -> table index
+_FRAC_SHIFT = _INDEX_SHIFT - FRAC_BITS  #: 8: remainder Q22 -> Q14
+
+
+def sigmoid_q26_to_q15_batch(x_q26: np.ndarray) -> np.ndarray:
+    """Batch LUT sigmoid, bit-identical to ``firmware_model.sigmoid.sigmoid_q26_to_q15`` (int32 array out)."""
+    x = np.clip(np.asarray(x_q26, dtype=np.int64), X_MIN_Q26, X_MAX_Q26)
+    u = x - X_MIN_Q26
+    i = np.minimum(u >> _INDEX_SHIFT, LUT_SIZE - 2)
+    frac_q14 = (u - (i << _INDEX_SHIFT)) >> _FRAC_SHIFT  # == 1 << 14 only at x = +8 exactly
+    lo = _LUT_Q15[i]
+    y = lo + shr_round_array((_LUT_Q15[i + 1] - lo) * frac_q14, FRAC_BITS)
+    return y.astype(np.int32)
+
 
 WORDS = SensorWords((1500,) * 12, (0, 1, 0, 0, 1, 0), 3000, 2048)
 
@@ -125,6 +148,58 @@ class UdsBench:
 
 
 # --- plant -----------------------------------------------------------------------------------
+def ground_trig(pitch: np.ndarray, roll: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The transcendentals of the ray march, as numpy passes: ``sin(pitch)`` (N,), ``tan`` and ``cos`` of the
+    (N, 12) down angles."""
+    n = pitch.shape[0]
+    down = np.empty((n, N_GROUND_RAYS))
+    ground_down(pitch, roll, np.arange(n), 0, n, down, np.empty(n))
+    return np.sin(pitch), np.tan(down), np.cos(down, out=down)
+
+
+def ground_ranges_xy(
+    terrain: Terrain, xy: np.ndarray, cs: np.ndarray, z_body: np.ndarray, pitch: np.ndarray, roll: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Slant range (m) of the 12 ground rays of N rovers and whether each returned ((N, 12), (N, 12) bool),
+    for positions ``xy`` = (x, y) and headings ``cs`` = (cos, sin) as (2, N) arrays: the plant's kernels
+    (:mod:`plant.sensors`) in one call, as :meth:`plant.world.BatchPlant.sense` runs them."""
+    n = xy.shape[1]
+    pitch, roll = np.ascontiguousarray(pitch, dtype=np.float64), np.ascontiguousarray(roll, dtype=np.float64)
+    sin_pitch, tan_down, cos_down = ground_trig(pitch, roll)
+    slant = np.zeros((n, N_GROUND_RAYS))
+    has_return = np.zeros((n, N_GROUND_RAYS), dtype=bool)
+    ground_march(
+        terrain.heights_flat,
+        np.ascontiguousarray(xy, dtype=np.float64),
+        np.ascontiguousarray(cs, dtype=np.float64),
+        np.ascontiguousarray(z_body, dtype=np.float64),
+        np.arange(n),
+        0,
+        n,
+        sin_pitch,
+        tan_down,
+        cos_down,
+        slant,
+        has_return,
+    )
+    return slant, has_return
+
+
+def lateral_bits_xy(terrain: Terrain, xy: np.ndarray, cs: np.ndarray) -> np.ndarray:
+    """(N, 6) int32 lateral bits (1: a rock or wall in the cone) of rovers at (2, N) positions ``xy``, headings ``cs``
+    (the plant's kernel in one call)."""
+    n = xy.shape[1]
+    out = np.zeros((n, N_LATERAL_SENSORS), dtype=np.int32)
+    lateral_bits_into(
+        terrain.obstacle_clearance.reshape(-1),
+        np.ascontiguousarray(xy, dtype=np.float64),
+        np.ascontiguousarray(cs, dtype=np.float64),
+        np.arange(n),
+        out,
+    )
+    return out
+
+
 def ground_ranges(
     terrain: Terrain,
     x: np.ndarray,
@@ -145,7 +220,7 @@ def lateral_bits(terrain: Terrain, x: np.ndarray, y: np.ndarray, cos_h: np.ndarr
 
 
 def speed_from_word(word: np.ndarray) -> np.ndarray:
-    """Inverse of ``plant.words.speed_word`` (to the word's resolution, ~0.24 mm/s)."""
+    """Inverse of the speed word (``plant.sensors.proprio_words``; to the word's resolution, ~0.24 mm/s)."""
     return (np.asarray(word, dtype=np.float64) / (0.5 * ADC_MAX) - 1.0) * VMAX_M_S
 
 

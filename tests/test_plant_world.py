@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import plant_reference as ref
 import pytest
 from support import motor_word_for_steering, speed_from_word
 
-from firmware_model.spec import CYCLE_PERIOD_S, MOTOR_NEUTRAL, OUT_MAX, VMAX_M_S
+from firmware_model.spec import CYCLE_PERIOD_S, GRID_SQUARES, MOTOR_NEUTRAL, N_GRID_SQUARES, OUT_MAX, VMAX_M_S
 from plant import TERMINATION_CODES, TERMINATION_NAMES
-from plant import words as pw
 from plant.rover import BODY_CENTER_X_M, BODY_LENGTH_M
 from plant.terrain import flat_terrain
 from plant.world import BatchPlant
@@ -102,25 +102,25 @@ def test_terminated_rovers_ignore_motor_words_and_others_continue():
 def test_exploration_counts_visited_squares():
     p = _drive(flat_terrain(), OUT_MAX, MOTOR_NEUTRAL, 300)  # ~14 m east along y = 30
     r = p.results()
-    centre = r.visited_centre[0].reshape(20, 20)  # [ix, iy]
+    centre = r.visited_centre[0].reshape(GRID_SQUARES, GRID_SQUARES)  # [ix, iy]
     assert np.flatnonzero(centre.any(axis=0)).tolist() == [10]  # the centre stays on y = 30 (row iy = 10)
     assert 5 <= centre.sum() <= 7
     # the footprint (2.7 m wide) also touches row 9, over the centre's columns and one more ahead and behind
-    foot = r.visited[0].reshape(20, 20)
+    foot = r.visited[0].reshape(GRID_SQUARES, GRID_SQUARES)
     cols = np.flatnonzero(foot.any(axis=1))
     assert np.flatnonzero(foot.any(axis=0)).tolist() == [9, 10]
     x0, x1 = X0 + BODY_CENTER_X_M - BODY_LENGTH_M / 2, r.final_pose[0, 0] + BODY_CENTER_X_M + BODY_LENGTH_M / 2
     assert cols.tolist() == list(range(int(x0 // 3), int(x1 // 3) + 1))
     assert foot.sum() == 2 * cols.size
-    assert r.exploration[0] == pytest.approx(foot.sum() / 400)
-    assert r.exploration_centre[0] == pytest.approx(centre.sum() / 400)
+    assert r.exploration[0] == pytest.approx(foot.sum() / N_GRID_SQUARES)
+    assert r.exploration_centre[0] == pytest.approx(centre.sum() / N_GRID_SQUARES)
 
 
 def test_exploration_leaves_obstacle_squares_out():
     """Eq. 3: a square covering an obstacle is in neither the numerator nor the denominator."""
     scene = flat_terrain(rocks=[(X0 + 7.5, Y0 + 4.5, 0.5, 1.0)])  # a rock in square (12, 11), off the path
     p = _drive(scene, OUT_MAX, MOTOR_NEUTRAL, 300)
-    free = 400 - scene.n_obstacle_squares
+    free = N_GRID_SQUARES - scene.n_obstacle_squares
     assert scene.n_obstacle_squares == 1
     r = p.results()
     assert r.exploration[0] == pytest.approx(r.visited[0].sum() / free)
@@ -128,22 +128,22 @@ def test_exploration_leaves_obstacle_squares_out():
     q = BatchPlant(rock, 0, np.array([0]), 300, start_poses=np.array([[X0, Y0 - 0.5, 0.0]]))  # rows 9 and 10
     for _ in range(300):
         q.step(np.array([[OUT_MAX, MOTOR_NEUTRAL]]))
-    vq = q.results().visited[0].reshape(20, 20)
+    vq = q.results().visited[0].reshape(GRID_SQUARES, GRID_SQUARES)
     assert q.results().termination[0] == TERMINATION_CODES["timeout"]
     assert not vq[12, 10] and vq[11, 10] and vq[13, 10] and vq[12, 9]  # ... is never counted, its neighbours are
 
 
 def test_words_roundtrip_and_endpoints():
-    assert pw.speed_command(np.array([0]))[0] == -VMAX_M_S
-    assert pw.speed_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
-    assert pw.steering_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
-    assert pw.speed_word(np.array([VMAX_M_S, -VMAX_M_S, 0.0, 10.0])).tolist() == [4095, 0, 2048, 4095]
-    assert pw.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
-    assert pw.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
+    assert ref.speed_command(np.array([0]))[0] == -VMAX_M_S
+    assert ref.speed_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert ref.steering_command(np.array([MOTOR_NEUTRAL]))[0] == 0.0
+    assert ref.speed_word(np.array([VMAX_M_S, -VMAX_M_S, 0.0, 10.0])).tolist() == [4095, 0, 2048, 4095]
+    assert ref.wheel_word(np.array([90.0, -90.0])).tolist() == [4095, 0]
+    assert ref.ground_counts(np.array([0.0, 0.5, 1.0]), np.array([True, True, False])).tolist() == [1, 2048, 0]
     v = np.linspace(-0.5, 0.5, 101)
-    np.testing.assert_allclose(speed_from_word(pw.speed_word(v)), v, atol=VMAX_M_S / 4095)
+    np.testing.assert_allclose(speed_from_word(ref.speed_word(v)), v, atol=VMAX_M_S / 4095)
     for a in (-90.0, -12.5, 0.0, 33.0):
-        assert pw.steering_command(np.array([motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
+        assert ref.steering_command(np.array([motor_word_for_steering(a)]))[0] == pytest.approx(a, abs=0.01)
 
 
 def test_word_conversions_stay_in_range_and_are_monotone():
@@ -156,12 +156,12 @@ def test_word_conversions_stay_in_range_and_are_monotone():
         st.lists(st.integers(-10, 40000), min_size=1, max_size=20),
     )
     def check(speeds, angles, motor):
-        sw = pw.speed_word(np.sort(speeds))
-        ww = pw.wheel_word(np.sort(angles))
+        sw = ref.speed_word(np.sort(speeds))
+        ww = ref.wheel_word(np.sort(angles))
         assert sw.min() >= 0 and sw.max() <= 4095 and np.all(np.diff(sw) >= 0)
         assert ww.min() >= 0 and ww.max() <= 4095 and np.all(np.diff(ww) >= 0)
-        v = pw.speed_command(np.array(motor))
-        a = pw.steering_command(np.array(motor))
+        v = ref.speed_command(np.array(motor))
+        a = ref.steering_command(np.array(motor))
         assert np.all(np.abs(v) <= VMAX_M_S) and np.all(np.abs(a) <= 90.0)
 
     check()
