@@ -146,7 +146,7 @@ class BatchPlant:
         poses = np.asarray(start_poses, dtype=np.float64).reshape(n, 3)
         # x and y (and cos, sin of the heading; wheel speed and angle) are the rows of one array
         # each, so that the per-cycle passes treat both in one numpy call
-        self._xy = np.ascontiguousarray(poses[:, :2].T)
+        self._xy = np.array(poses[:, :2].T, order="C")  # a copy: with N = 1 the transpose is contiguous already
         self.x, self.y = self._xy
         self.heading = poses[:, 2].copy()
         self._cs = np.empty((2, n))
