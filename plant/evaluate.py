@@ -18,7 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from firmware_model.perceptron import controller_step_batch, threshold_counts_batch, weights_with_bias_q14
+from firmware_model.perceptron import (
+    SensorWordsBatch,
+    controller_step_batch,
+    threshold_counts_batch,
+    weights_with_bias_q14,
+)
 from firmware_model.spec import N_GENES
 from plant import TERMINATION_CODES, TERMINATION_NAMES
 from plant.arena import load_terrain
@@ -142,15 +147,23 @@ class EvalResult:
 
 #: called with the number of rover-cycles just done (progress reporting only; never changes results)
 ProgressFn = Callable[[int], None]
+#: called after every cycle with the plant, the cycle's sensor words and motor words (analyses only)
+ObserveFn = Callable[[BatchPlant, SensorWordsBatch, np.ndarray], None]
 
 
 def run_batch(
-    plant: BatchPlant, genomes_q14: np.ndarray, cycles: int, progress: ProgressFn | None = None
+    plant: BatchPlant,
+    genomes_q14: np.ndarray,
+    cycles: int,
+    progress: ProgressFn | None = None,
+    observe: ObserveFn | None = None,
 ) -> TrialResults:
     """Drive ``plant`` with one genome per rover (N, 43) for up to ``cycles`` cycles.
 
     ``progress(n)`` is told every 100 cycles how many rover-cycles (rovers x cycles) were done,
     the skipped ones of finished rovers included, so the total is rovers x ``cycles``.
+    ``observe(plant, sensor_words, motor_words)`` is called after every cycle's step (it reads; it
+    must not change the plant).
     """
     g = np.ascontiguousarray(genomes_q14, dtype=np.int16)
     prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
@@ -159,7 +172,13 @@ def run_batch(
     for c in range(cycles):
         if plant.done.all():
             break
-        plant.step(controller_step_batch(plant.sense(), g, prepared))
+        if observe is None:
+            plant.step(controller_step_batch(plant.sense(), g, prepared))
+        else:
+            words = plant.sense()
+            motor = controller_step_batch(words, g, prepared)
+            plant.step(motor)
+            observe(plant, words, motor)
         if progress is not None and (c + 1) % 100 == 0:
             progress(n_rovers * (c + 1 - reported))
             reported = c + 1
@@ -220,6 +239,7 @@ __all__ = [
     "ARENA_SEED",
     "EvalResult",
     "JsonValue",
+    "ObserveFn",
     "ProgressFn",
     "TrialSpec",
     "compile_kernels",

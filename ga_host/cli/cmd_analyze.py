@@ -1,5 +1,5 @@
-"""``rover analyze robustness|threshold-swap|threshold-sweep``: the paper's Fig. 5 and Fig. 6 tests and the
-threshold landscape, PNG + table + JSON."""
+"""``rover analyze robustness|threshold-swap|threshold-sweep|behaviour``: the paper's Fig. 5 and Fig. 6 tests,
+the threshold landscape and the controllers' behaviour on their trajectories, PNG + table + JSON."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
     from ga_host.progress import WorkProgress
 
-GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6) and the threshold landscape"
+GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6), the threshold landscape and their behaviour"
 
 
 def _evaluator_args(p: argparse.ArgumentParser) -> None:
@@ -102,6 +102,62 @@ def register(reg: Registry) -> None:
     _out_arg(p, "threshold_swap.png", "figure")
     _evaluator_args(p)
     _register_sweep(reg)
+    _register_behaviour(reg)
+
+
+def _register_behaviour(reg: Registry) -> None:
+    p = reg.command(
+        "analyze",
+        "behaviour",
+        "how and where the controllers' trials end, hazard sightings, turn bias, coverage over time, "
+        "phantom-hole and false-rock rates, on the fast path's own trajectories",
+        run_behaviour,
+        group_help=GROUP_HELP,
+    )
+    p.set_defaults(analysis="behaviour")
+    _controllers_arg(p)
+    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per controller (default 100)")
+    p.add_argument("--cycles", type=int, default=10_000, metavar="C", help="cycles per trial (default 10000)")
+    p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
+    arena_seed_arg(p, "the terrain's fixed arena")
+    _out_arg(p, "behaviour.png", "figure")
+    p.add_argument("--seed", type=int, default=1000, metavar="S", help="trial seed (default 1000, as robustness)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    quiet_arg(p)
+
+
+def run_behaviour(args: argparse.Namespace) -> int:
+    """``rover analyze behaviour``: one in-process batch of every controller's trials, observed cycle by cycle."""
+    from ga_host.behaviour import behaviour, behaviour_table, plot_behaviour
+    from ga_host.progress import WorkProgress
+    from plant import check_terrain
+
+    _check_sizes(args.trials, args.cycles, args.seed)
+    check_out_file(args.out)
+    check_terrain(args.terrain)
+    controllers = _controllers(args)
+    total = len(controllers) * args.trials * args.cycles
+    if not args.quiet:
+        print(
+            f"rover analyze behaviour: {len(controllers)} controller(s) x {args.trials} trials x {args.cycles} cycles",
+            file=sys.stderr,
+            flush=True,
+        )
+    bar = WorkProgress("rover analyze behaviour", total, "rover-cycles", quiet=args.quiet)
+    try:
+        run = behaviour(
+            controllers,
+            terrain=args.terrain,
+            trials=args.trials,
+            cycles=args.cycles,
+            seed=args.seed,
+            arena_seed=arena_seed(args),
+            progress=bar.add,
+        )
+    finally:
+        bar.close()
+    md, csv = behaviour_table(run)
+    return finish_analysis(args, run.to_json(), md, csv, lambda out: plot_behaviour(run, out))
 
 
 def _register_sweep(reg: Registry) -> None:
