@@ -23,6 +23,34 @@ SPEED_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / SPEED_TAU_S))
 STEER_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / STEER_TAU_S))
 
 
+@njit(cache=True, inline="always")
+def speed_command(word: float) -> float:
+    """Motor word 1 -> speed command (m/s), the word clipped to 0..32767 first."""
+    return (min(max(word, 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * VMAX_M_S
+
+
+@njit(cache=True, inline="always")
+def steering_command(word: float) -> float:
+    """Motor word 2 -> corner-wheel steering command (deg, + = left), the word clipped to 0..32767 first."""
+    return (min(max(word, 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * STEER_MAX_DEG
+
+
+@njit(cache=True)
+def motor_commands_into(motor: np.ndarray, out: np.ndarray) -> None:
+    """(N, 2) motor words -> (N, 2) (speed, steering) commands, as :func:`actuate` reads them."""
+    for i in range(motor.shape[0]):
+        out[i, 0] = speed_command(np.float64(motor[i, 0]))
+        out[i, 1] = steering_command(np.float64(motor[i, 1]))
+
+
+def motor_commands(motor_words: np.ndarray) -> np.ndarray:
+    """(N, 2) motor words -> a new (N, 2) float64 array of (speed m/s, steering deg) commands (analyses)."""
+    m = np.ascontiguousarray(motor_words).reshape(-1, 2)
+    out = np.empty(m.shape)
+    motor_commands_into(m, out)
+    return out
+
+
 @njit(cache=True)
 def actuate(motor: np.ndarray, done: np.ndarray, vd: np.ndarray, d_abs: np.ndarray, d_min: np.ndarray) -> None:
     """Motor words (N, 2) -> commands -> first-order actuators on ``vd`` = (v, delta) rows, in place.
@@ -35,8 +63,8 @@ def actuate(motor: np.ndarray, done: np.ndarray, vd: np.ndarray, d_abs: np.ndarr
             vd[0, i] = 0.0
             vd[1, i] = 0.0
         else:
-            v_cmd = (min(max(np.float64(motor[i, 0]), 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * VMAX_M_S
-            d_cmd = (min(max(np.float64(motor[i, 1]), 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * STEER_MAX_DEG
+            v_cmd = speed_command(np.float64(motor[i, 0]))
+            d_cmd = steering_command(np.float64(motor[i, 1]))
             vd[0, i] += (v_cmd - vd[0, i]) * SPEED_ALPHA
             vd[1, i] += (d_cmd - vd[1, i]) * STEER_ALPHA
         d = abs(vd[1, i]) * DEG2RAD
