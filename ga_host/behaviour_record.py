@@ -9,7 +9,7 @@ Definitions (the README's "Behaviour analyses" says them for users):
 
 * *alive cycle*: a cycle at whose start the rover was running (its words were sensed).
 * *commanded* speed and steering: the cycle's motor words as the plant reads them
-  (:func:`plant.words.motor_commands`); a *hard turn* is a commanded steering beyond
+  (:func:`plant.actuators.motor_commands`); a *hard turn* is a commanded steering beyond
   ``POINT_TURN_START_DEG`` (48 deg, where the point-turn blend starts); its *onset* is the first
   such cycle after one that was not.
 * *zero reading*: a ground count of 0 (no return). It is *genuine* when the terrain along the ray's
@@ -27,6 +27,7 @@ import numpy as np
 
 from firmware_model.perceptron import SensorWordsBatch, threshold_counts_batch
 from firmware_model.spec import ARENA_SIZE_M, CYCLE_PERIOD_S, GRID_SQUARE_M, GRID_SQUARES
+from plant.actuators import motor_commands
 from plant.rover import (
     GROUND_AZIMUTH_DEG,
     GROUND_REACH_BELOW_M,
@@ -36,7 +37,6 @@ from plant.rover import (
     WHEEL_XY,
 )
 from plant.terrain import bilinear
-from plant.words import motor_commands
 from plant.world import BatchPlant
 
 #: horizontal distances (m) from the mast along a ray where a real drop makes a zero reading genuine

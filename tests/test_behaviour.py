@@ -13,10 +13,10 @@ from firmware_model.genome import dequantize, quantize, save_file
 from firmware_model.spec import CYCLE_PERIOD_S, N_GENES, THRESHOLD_GENE
 from ga_host.behaviour import END_CAUSES, behaviour, record, summarise
 from ga_host.behaviour_record import SIGHTING_WINDOW_CYCLES
+from plant.actuators import motor_commands
 from plant.evaluate import evaluate, run_batch
 from plant.rover import POINT_TURN_START_DEG
 from plant.terrain import flat_terrain
-from plant.words import motor_commands
 from plant.world import BatchPlant
 
 SPEED_BIAS, STEER_BIAS = 20, 41  #: gene indices of the two biases
