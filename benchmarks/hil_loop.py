@@ -2,7 +2,7 @@
 
 Each run is one trial of ``--cycles`` (default 10,000) lock-step cycles of a random genome
 that survives them (genome seed 0, terrain ``original``, trial seed 1), through the real
-bench (``hil.bench.run_hil``):
+bench (``hil.bench.run_bench``):
 
 * ``virtual``: ECU node in threads, plant in the main thread, one process;
 * ``broker``: ``rover bus serve``, ``rover firmware run`` and ``rover plant run`` as three
@@ -65,9 +65,9 @@ def frames_lost(run) -> int:
 
 
 def one_run(spec: str, cycles: int) -> dict:
-    from hil.bench import run_hil
+    from hil.bench import run_bench
 
-    run = run_hil(_genes(), spec, TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
+    run = run_bench(_genes(), spec, TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
     loop = run.loop
     return {
         "cycles": loop["cycles"],
@@ -159,11 +159,11 @@ def ecu_work_us(cycles: int = 5000) -> dict:
 
 
 def profile_virtual(cycles: int, top: int = 18) -> str:
-    from hil.bench import run_hil
+    from hil.bench import run_bench
 
     pr = cProfile.Profile()
     pr.enable()
-    run_hil(_genes(), "virtual:bench-profile", TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
+    run_bench(_genes(), "virtual:bench-profile", TrialSpec(TERRAIN, 1, cycles, TRIAL_SEED))
     pr.disable()
     buf = io.StringIO()
     pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(top)

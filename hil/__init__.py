@@ -1,7 +1,17 @@
 """Everything that runs on the bus: the ECU node, the plant node, the bench, trace replay, the UDS tester.
 
-Modules: ``ecu_node`` (the firmware model behind its CAN face), ``plant_node`` (N = 1 of the same plant,
-closed through the ECU), ``bench`` (starts broker, firmware and plant, uploads the genome, stops it all),
-``child`` (the entry point of the bench's child processes), ``processes`` (spawning and stopping them),
-``replay`` (a fresh ECU on a recorded trace), ``tester`` (the host's UDS client: genome download).
+Modules:
+
+* ``ecu_node`` -- the firmware model behind its CAN face
+* ``plant_node`` -- N = 1 of the same plant, closed through the ECU (:meth:`PlantNode.drive`)
+* ``plant_outcome`` -- what the plant node reports: fault counters, loop figures, its options
+* ``bench`` -- starts broker, firmware and plant, uploads the genome, stops it all (:func:`run_bench`)
+* ``bench_outcome`` -- a bench run's outcome and its disturbances
+* ``isolation`` -- a channel of the bench's own, a busy channel refused
+* ``flash_file`` -- the ECU's flash across restarts
+* ``child`` -- the entry point of the bench's child processes
+* ``processes`` -- spawning and stopping them
+* ``replay`` -- a fresh ECU on a recorded trace
+* ``trace_genome`` -- the genome a trace's UDS download carries
+* ``tester`` -- the host's UDS client: genome download
 """

@@ -50,12 +50,12 @@ from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
+from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
-from hil.hil_run import EcuReadout, HilRun
 from hil.isolation import own_channel, refuse_busy_channel
 from hil.plant_node import PlantNode
-from hil.plant_run import LoopSummary, PlantOptions, PlantRun
+from hil.plant_outcome import LoopSummary, PlantOptions, PlantOutcome
 from hil.processes import is_loopback, listening, spawn, stop_process
 from hil.tester import UploadSummary, open_client, upload_image
 from plant.evaluate import EvalResult, TrialSpec
@@ -268,7 +268,7 @@ class HilBench:
     # --- the plant -----------------------------------------------------------------------------
     def run_plant(
         self, spec: TrialSpec, options: PlantOptions | None = None, progress: TrialProgress | None = None
-    ) -> PlantRun:
+    ) -> PlantOutcome:
         """The plant in this process on its own bus client; LoopLostError (``plant: ...``) when the ECU is lost.
         ``progress(done, total)`` after each trial."""
         bus = self.open_bus()
@@ -276,7 +276,7 @@ class HilBench:
             node = PlantNode.from_spec(bus, spec, start_cycle=self.next_cycle, **(options or {}))
             node.on_trial = progress
             try:
-                return node.run()
+                return node.drive()
             except LoopLostError as exc:
                 raise LoopLostError(f"plant: {exc}") from exc
             finally:
@@ -327,7 +327,7 @@ def _relay_stderr(proc: subprocess.Popen, progress: TrialProgress | None) -> Non
         sys.stderr.flush()
 
 
-def run_hil(
+def run_bench(
     genome_q14: np.ndarray,
     bus_spec: str | None,
     spec: TrialSpec,
@@ -338,7 +338,7 @@ def run_hil(
     start_cycle: int = 0,
     firmware_impl: str = DEFAULT_IMPL,
     progress: TrialProgress | None = None,
-) -> HilRun:
+) -> BenchOutcome:
     """The one-command bench: start, upload, run the trials, read the ECU, stop everything
     (``progress(done, total)`` after each trial)."""
     image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
@@ -355,14 +355,14 @@ def run_hil(
         bench.check_alive()
         ecu = bench.read_ecu()
     foreign = {k: ecu["history"][k] - before[k] for k in before}
-    return HilRun(result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign)
+    return BenchOutcome(result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign)
 
 
 __all__ = [
+    "BenchOutcome",
     "EcuReadout",
     "HilBench",
     "HilError",
-    "HilRun",
     "resolve_spec",
-    "run_hil",
+    "run_bench",
 ]

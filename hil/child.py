@@ -158,7 +158,7 @@ def _plant(args: Mapping[str, Any]) -> JobResult:
         node = PlantNode.from_spec(bus, spec, start_cycle=int(args.get("start_cycle", 0)), **args.get("options", {}))
         if args.get("progress"):
             node.on_trial = _progress_line
-        run = node.run()
+        run = node.drive()
     finally:
         bus.shutdown()
     return {"result": run.result.to_json(0), "loop": dict(run.summary())}

@@ -55,7 +55,7 @@ from firmware_model.ecu import EcuState
 from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
-from hil.plant_run import PlantFaults, PlantRun
+from hil.plant_outcome import PlantFaults, PlantOutcome
 from plant.arena import load_terrain
 from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels
 from plant.world import BatchPlant
@@ -78,7 +78,7 @@ class EcuNotReadyError(LoopLostError):
 
 
 class PlantNode:
-    """The plant on ``bus``; :meth:`run` runs every trial and returns a :class:`PlantRun`."""
+    """The plant on ``bus``; :meth:`drive` runs every trial and returns a :class:`PlantOutcome`."""
 
     def __init__(
         self,
@@ -138,7 +138,7 @@ class PlantNode:
 
     @classmethod
     def from_spec(cls, bus: can.BusABC, spec: TrialSpec, *, start_cycle: int = 0, **options: Any) -> PlantNode:
-        """The node running the trials of ``spec`` (options: :class:`hil.plant_run.PlantOptions` and
+        """The node running the trials of ``spec`` (options: :class:`hil.plant_outcome.PlantOptions` and
         ``startup_timeout_s``)."""
         return cls(
             bus,
@@ -338,7 +338,7 @@ class PlantNode:
             self.time_split["bus_s"] += t_cmd - t_sent
         return plant, n
 
-    def run(self) -> PlantRun:
+    def drive(self) -> PlantOutcome:
         """Run every trial (see the module docstring); raises EcuLostError / EcuNotReadyError."""
         compile_kernels()  # before the ECU's clock starts: a first run compiles (later ones load) the kernels
         self.wait_for_ecu()
@@ -355,7 +355,7 @@ class PlantNode:
                 self.on_trial(j + 1, n)
             if self.stop_event.is_set():
                 break
-        return PlantRun(
+        return PlantOutcome(
             result=result,
             faults=self.faults,
             cycles=total,

@@ -17,7 +17,7 @@ import pytest
 
 from firmware_model import genome
 from firmware_model.c_build import host_compiler
-from hil.bench import HilBench, HilError, run_hil
+from hil.bench import HilBench, HilError, run_bench
 from plant.evaluate import TrialSpec, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +36,7 @@ def _genome(seed: int) -> np.ndarray:
 @pytest.mark.parametrize(("gseed", "terrain", "seed"), [(0, "original", 11), (3, "rough", 12), (10, "obstacles", 13)])
 def test_virtual_bus_with_c_firmware_equals_fast_path(gseed, terrain, seed):
     g = _genome(gseed)
-    run = run_hil(g, f"virtual:c{gseed}", TrialSpec(terrain, 2, 150, seed), firmware_impl="c")
+    run = run_bench(g, f"virtual:c{gseed}", TrialSpec(terrain, 2, 150, seed), firmware_impl="c")
     want = evaluate(g[None], terrain, 2, 150, seed)
     for name in ("fitness", "termination", "final_pose", "exploration", "cycles_run"):
         assert np.array_equal(np.asarray(getattr(run.result, name))[0], np.asarray(getattr(want, name))[0]), name

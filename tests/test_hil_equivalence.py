@@ -24,7 +24,7 @@ from bus.spec import socketcan_supported
 from firmware_model import genome
 from ga_host.cli.main import main
 from ga_host.evaluator_hil import HilEvaluator
-from hil.bench import run_hil
+from hil.bench import run_bench
 from plant.evaluate import TrialSpec, evaluate
 from plant.terrain import ARENA_SEED
 
@@ -55,7 +55,7 @@ def _assert_same(hil_result, fast_result, g: int = 0) -> None:
 )
 def test_virtual_bus_equals_fast_path(gseed, terrain, seed):
     g = _genome(gseed)
-    run = run_hil(g, f"virtual:eq{gseed}{seed}", TrialSpec(terrain, 2, 250, seed))
+    run = run_bench(g, f"virtual:eq{gseed}{seed}", TrialSpec(terrain, 2, 250, seed))
     _assert_same(run.result, evaluate(g[None], terrain, 2, 250, seed))
     assert run.loop["faults"]["missed_commands"] == 0 and run.loop["safe_stop_seen"] is False
     assert run.loop["clean"] is True
@@ -68,7 +68,7 @@ def test_broker_processes_equal_fast_path(broker):
     """Firmware and plant as separate processes through the socketcand broker."""
     g = _genome(3)
     before = child_pids()
-    run = run_hil(g, broker.url("eq"), TrialSpec("obstacles", 3, 200, 21, arena_seed=ARENA_SEED + 3))
+    run = run_bench(g, broker.url("eq"), TrialSpec("obstacles", 3, 200, 21, arena_seed=ARENA_SEED + 3))
     _assert_same(run.result, evaluate(g[None], "obstacles", 3, 200, 21, arena_seed=ARENA_SEED + 3))
     assert run.loop["faults"]["frames_sent"] == 4 * int(run.result.cycles_run.sum())
     assert broker.stats["dropped"] == 0
@@ -117,13 +117,13 @@ def test_arena_seed_7_rover_eval_and_rover_hil_agree_exactly(tmp_path, capsys):
 
 
 def test_hil_starts_its_own_broker_and_leaves_nothing_behind(tmp_path):
-    """No broker listening: ``run_hil`` starts one, then firmware and plant, and stops all three."""
+    """No broker listening: ``run_bench`` starts one, then firmware and plant, and stops all three."""
     import socket
 
     port = free_port()
     g = _genome(0)
     before = child_pids()
-    run = run_hil(g, f"socketcand://127.0.0.1:{port}/own", TrialSpec("original", 1, 120, 5))
+    run = run_bench(g, f"socketcand://127.0.0.1:{port}/own", TrialSpec("original", 1, 120, 5))
     _assert_same(run.result, evaluate(g[None], "original", 1, 120, 5))
     assert child_pids() <= before
     with pytest.raises(OSError):
@@ -144,7 +144,7 @@ def test_hil_evaluator_matches_fast_evaluator():
 @pytest.mark.skipif(not socketcan_supported(), reason="kernel SocketCAN (AF_CAN / vcan) not available here")
 def test_kernel_socketcan_equals_fast_path():
     g = _genome(10)
-    run = run_hil(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), TrialSpec("original", 2, 200, 31))
+    run = run_bench(g, os.environ.get("ROVER_TEST_VCAN", "socketcan:vcan0"), TrialSpec("original", 2, 200, 31))
     _assert_same(run.result, evaluate(g[None], "original", 2, 200, 31))
 
 
@@ -152,7 +152,7 @@ def test_realtime_pacing_keeps_the_cycle_period_and_the_results():
     from firmware_model.spec import CYCLE_PERIOD_S
 
     g = _genome(10)
-    run = run_hil(g, "virtual:realtime", TrialSpec("original", 1, 25, 13), plant_options={"realtime": True})
+    run = run_bench(g, "virtual:realtime", TrialSpec("original", 1, 25, 13), plant_options={"realtime": True})
     _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
     n = run.loop["cycles"]
     # paced: cycle k starts at t0 + k periods, so the run cannot be shorter (an upper bound would be a

@@ -24,7 +24,7 @@ from bus.trace import decode_trace, record
 from bus.trace_stats import trace_stats
 from firmware_model import genome
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, MOTOR_NEUTRAL
-from hil.bench import run_hil
+from hil.bench import run_bench
 from hil.processes import spawn, stop_process
 from hil.replay import replay_trace
 from hil.tester import open_client, upload_image
@@ -50,7 +50,7 @@ def _wait_heartbeat(bus, want_state: int | None = None, timeout: float = 20.0) -
 def faulted(tmp_path_factory):
     trace = tmp_path_factory.mktemp("faults") / "faults.log"
     opts = {"drop_rate": 0.04, "corrupt_rate": 0.04, "fault_seed": 7}
-    run = run_hil(G, "virtual:faults", TrialSpec("original", 1, 300, 3), trace=trace, plant_options=opts)
+    run = run_bench(G, "virtual:faults", TrialSpec("original", 1, 300, 3), trace=trace, plant_options=opts)
     return run, trace, opts
 
 
@@ -92,7 +92,7 @@ def test_faulted_trace_stats_and_replay(faulted):
 
 def test_faulted_runs_are_deterministic(faulted):
     run, _, opts = faulted
-    again = run_hil(G, "virtual:faults2", TrialSpec("original", 1, 300, 3), plant_options=opts)
+    again = run_bench(G, "virtual:faults2", TrialSpec("original", 1, 300, 3), plant_options=opts)
     assert np.array_equal(again.result.final_pose, run.result.final_pose)
     assert again.loop["faults"] == run.loop["faults"] and again.ecu == run.ecu
 

@@ -16,7 +16,7 @@ from bus.e2e import E2ESender
 from bus.trace import read_trace
 from bus.trace_stats import trace_stats
 from firmware_model import genome
-from hil.bench import run_hil
+from hil.bench import run_bench
 from hil.replay import replay_trace
 from plant.evaluate import TrialSpec
 
@@ -32,7 +32,7 @@ def recorded(tmp_path_factory):
     gfile = d / "g.json"
     genome.save_file(gfile, genes)
     trace = d / "run.log"
-    run = run_hil(genome.quantize(genes), "virtual:replay", TrialSpec("original", 2, 150, 9), trace=trace)
+    run = run_bench(genome.quantize(genes), "virtual:replay", TrialSpec("original", 2, 150, 9), trace=trace)
     return gfile, trace, int(run.result.cycles_run.sum())
 
 
@@ -117,6 +117,6 @@ def test_replay_with_another_genome_fails(recorded, tmp_path):
 def test_replay_reads_blf_traces(tmp_path):
     g = genome.quantize(genome.random_genes(np.random.default_rng(3)))
     trace = tmp_path / "run.blf"
-    run = run_hil(g, "virtual:replay-blf", TrialSpec("rough", 1, 100, 2), trace=trace)
+    run = run_bench(g, "virtual:replay-blf", TrialSpec("rough", 1, 100, 2), trace=trace)
     rep = replay_trace(trace, g)
     assert rep.commands_checked == int(run.result.cycles_run.sum()) == rep.matched

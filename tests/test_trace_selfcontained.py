@@ -15,7 +15,7 @@ import pytest
 from bus.trace import read_trace
 from firmware_model import genome
 from ga_host.cli.main import main
-from hil.bench import run_hil
+from hil.bench import run_bench
 from hil.trace_genome import TraceGenomeError, isotp_payloads, trace_genome
 from plant.evaluate import TrialSpec
 
@@ -29,7 +29,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, np.n
     gfile = d / "g.json"
     genome.save_file(gfile, genome.dequantize(genes_q14))
     trace = d / "run.log"
-    run_hil(genes_q14, "virtual:selfcontained", TrialSpec("original", 1, 60, 4), trace=trace)
+    run_bench(genes_q14, "virtual:selfcontained", TrialSpec("original", 1, 60, 4), trace=trace)
     return gfile, trace, genes_q14
 
 

@@ -39,7 +39,7 @@ from ga_host.cli.registry import Registry, UserError, print_json
 if TYPE_CHECKING:
     import can
 
-    from hil.plant_run import PlantOptions
+    from hil.plant_outcome import PlantOptions
 
 
 def _quiet_uds_logs() -> None:
@@ -137,7 +137,7 @@ def _plant_run(args: argparse.Namespace) -> int:
     bus = _open(args.bus)
     try:
         node = PlantNode.from_spec(bus, spec, start_cycle=args.start_cycle, startup_timeout_s=args.wait_ecu, **options)
-        run = node.run()  # EcuLostError / EcuNotReadyError are LoopLostErrors: one line, exit 3
+        run = node.drive()  # EcuLostError / EcuNotReadyError are LoopLostErrors: one line, exit 3
     finally:
         bus.shutdown()
     summary = dict(run.summary())
@@ -191,7 +191,7 @@ def _print_result(out: dict, verbose: bool = False) -> None:
 # --- rover hil ----------------------------------------------------------------------------------
 def _hil(args: argparse.Namespace) -> int:
     from firmware_model.errors import CheckFailedError
-    from hil.bench import run_hil
+    from hil.bench import run_bench
     from hil.processes import terminate_as_interrupt
 
     terminate_as_interrupt()
@@ -217,7 +217,7 @@ def _hil(args: argparse.Namespace) -> int:
         os.environ[CHILD_LOG_ENV] = "INFO"
     bar = WorkProgress("rover hil", spec.trials, "trials", quiet=args.quiet)
     try:
-        run = run_hil(
+        run = run_bench(
             genes,
             args.bus,
             spec,

@@ -1,6 +1,6 @@
 """What a plant run on the bus reports: its fault counters, loop figures and options (typed, JSON-ready).
 
-:class:`PlantRun` is what :meth:`hil.plant_node.PlantNode.run` returns; :class:`LoopSummary` is its
+:class:`PlantOutcome` is what :meth:`hil.plant_node.PlantNode.drive` returns; :class:`LoopSummary` is its
 JSON form (``rover hil``'s ``hil`` key); :class:`PlantOptions` are the node's options a bench passes on,
 also to a plant child process.
 """
@@ -64,8 +64,8 @@ class PlantOptions(TypedDict, total=False):
 
 
 @dataclass
-class PlantRun:
-    """Outcome of :meth:`PlantNode.run`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
+class PlantOutcome:
+    """Outcome of :meth:`PlantNode.drive`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
 
     result: EvalResult
     faults: PlantFaults
@@ -114,4 +114,4 @@ class PlantRun:
         )
 
 
-__all__ = ["LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantRun"]
+__all__ = ["LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantOutcome"]

@@ -1,6 +1,6 @@
 """One bench run's outcome: trials, loop figures, upload, the ECU's readout, and whether it was clean.
 
-:meth:`HilRun.disturbances` is the one place that says why a completed HIL run is not the fast
+:meth:`BenchOutcome.disturbances` is the one place that says why a completed HIL run is not the fast
 path's (``rover hil`` exits 1 on a non-empty list unless ``--allow-faults``): what the plant saw
 (drops, corruption, missed or stale commands, a cycle jump, SAFE_STOP), what the ECU counted
 (E2E errors, stale cycles) and ECUResets / session changes the bench did not make.
@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TypedDict
 
-from hil.plant_run import LoopSummary
+from hil.plant_outcome import LoopSummary
 from hil.tester import UploadSummary
 from plant.evaluate import EvalResult, JsonValue, TrialSpec, run_json
 
@@ -31,7 +31,7 @@ DISTURBING_ECU_FAULTS = ("e2e_crc", "e2e_sequence", "stale_cycles")
 
 
 @dataclass
-class HilRun:
+class BenchOutcome:
     """One genome's bench run: the trials, the loop figures, the upload and what the ECU reports after."""
 
     result: EvalResult  #: one genome row
@@ -78,4 +78,4 @@ class HilRun:
         )
 
 
-__all__ = ["DISTURBING_ECU_FAULTS", "EcuReadout", "HilRun"]
+__all__ = ["DISTURBING_ECU_FAULTS", "BenchOutcome", "EcuReadout"]
