@@ -1,11 +1,24 @@
-"""``rover firmware info``: the firmware's flash, RAM and per-cycle operation counts, and its Q formats."""
+"""``rover firmware info|export-c|export|emulate|run``: the ECU firmware, from its footprint to a process on a bus.
+
+* ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
+* ``export-c`` -- the C firmware's generated header; ``export`` -- a drop-in export for an MCU project;
+* ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
+* ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM, or
+  exits 3 with one line when its bus fails (e.g. the broker went away).
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import sys
+from pathlib import Path
 from typing import Any
 
-from ga_host.cli.registry import Registry, print_json
+from firmware_model.control import DEFAULT_IMPL, IMPLS
+from ga_host.cli.common import bus_arg
+from ga_host.cli.loop_common import open_node_bus
+from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
@@ -57,8 +70,174 @@ def _print_c_footprint(c: dict) -> None:
         print(f"  - {line}")
 
 
+def _export_c(args: argparse.Namespace) -> int:
+    from firmware_model import c_header
+
+    path = Path(args.out) if args.out else c_header.HEADER_PATH
+    text = c_header.render_header()
+    if args.check:
+        current = path.read_text() if path.is_file() else None
+        if current != text:
+            print(f"rover: {path} is stale: run `rover firmware export-c`", file=sys.stderr)
+            return 1
+        print(f"{path} is current", file=sys.stderr)
+        return 0
+    if path.is_dir():
+        path = path / c_header.HEADER_NAME
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise UserError(f"cannot write {path}: {exc.strerror}") from exc
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from firmware_model import c_export, genome
+
+    try:
+        genes_q14 = genome.load_any_q14(args.genome)
+    except genome.GenomeError as exc:
+        raise UserError(str(exc)) from exc
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a directory")
+    try:
+        written = c_export.export_project(genes_q14, out)
+    except OSError as exc:
+        raise UserError(f"cannot write into {out}: {exc.strerror}") from exc
+    print(f"wrote {len(written)} files into {out} (see {out / 'README.md'})", file=sys.stderr)
+    return 0
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    from firmware_model import c_emulate, c_vectors, perceptron
+
+    if args.count < 1 or args.count >= 1 << 26:
+        raise UserError("--count must be in 1 .. 2**26 - 1")
+    missing = c_emulate.qemu_missing()
+    if missing:
+        raise UserError(f"cannot emulate: {missing}")
+    seed = args.seed & 0xFFFFFFFF
+    # EmulationError (a CheckFailedError, exit 1): QEMU failed, timed out or printed no digest
+    mcu = c_emulate.run_digest(seed, args.count)
+    insns = c_emulate.instruction_counts(min(args.count, 200), seed)
+    words, genomes = c_vectors.vectors(seed, 0, args.count)
+    model = c_vectors.digest(perceptron.controller_step_batch(words, genomes))
+    out = {
+        "seed": seed,
+        "count": args.count,
+        "mcu_crc": f"{mcu['crc']:08X}",
+        "model_crc": f"{model:08X}",
+        "equal": mcu["crc"] == model,
+        "image_verify": mcu["verify"],
+        "instructions": insns,
+        "machine": c_emulate.MACHINE,
+    }
+    if args.json:
+        print_json(out)
+    else:
+        print(
+            f"{c_emulate.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
+            f"model digest {out['model_crc']}: {'equal' if out['equal'] else 'DIFFERENT'}"
+        )
+        verdict = "activated" if mcu["verify"] == 0 else "refused"
+        print(f"image of vector 0's genome: verify {mcu['verify']} ({verdict})")
+        for entry, c in insns.items():
+            print(
+                f"instructions per {entry} ({c['calls']} calls): min {c['min']}, mean {c['mean']:.1f}, max {c['max']}"
+            )
+    return 0 if out["equal"] and mcu["verify"] == 0 else 1
+
+
+def _firmware_run(args: argparse.Namespace) -> int:
+    import time
+
+    from firmware_model.control import make_control_step
+    from firmware_model.uds_security import parse_seed_source
+    from hil.ecu_node import EcuNode, run_until_failed
+    from hil.flash_file import default_flash_path, ecu_with_flash
+    from hil.processes import terminate_as_interrupt
+
+    terminate_as_interrupt()
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    try:
+        seeds = parse_seed_source(args.seed_source)
+    except ValueError as exc:
+        raise UserError(f"--seed-source: {exc}") from exc
+    control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
+    flash = Path(args.flash) if args.flash else default_flash_path()
+    ecu, server = ecu_with_flash(flash, time.monotonic(), seeds, control=control)
+    bus = open_node_bus(args.bus)
+    node = EcuNode(bus, ecu, server=server)
+    try:
+        node.start()
+        print(
+            f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name}, "
+            f"{args.impl} control step (Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
+        run_until_failed(node)  # LoopLostError when the bus fails under it: one line, exit 3
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.stop()
+        bus.shutdown()
+        print(
+            f"rover firmware: stopped in {node.ecu.state.name}; {node.stats}; faults {node.ecu.faults.as_dict()}",
+            file=sys.stderr,
+        )
+    return 0
+
+
 def register(reg: Registry) -> None:
     p = reg.command(
         "firmware", "info", "flash bytes, RAM bytes, operations per cycle, Q formats", _info, group_help=GROUP_HELP
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p = reg.command(
+        "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
+    )
+    p.add_argument("--out", help="file or directory (default: the committed firmware_model/c/rfw_spec.h)")
+    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
+    p = reg.command(
+        "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
+    )
+    p.add_argument("genome", help="JSON genome file or binary image")
+    p.add_argument("--out", required=True, help="directory to write (created)")
+    p = reg.command(
+        "firmware",
+        "emulate",
+        "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, instructions per step",
+        _emulate,
+    )
+    p.add_argument("--seed", type=int, default=1, help="test-vector stream seed (default 1)")
+    p.add_argument("--count", type=int, default=100_000, help="test vectors (default 100000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p = reg.command(
+        "firmware",
+        "run",
+        "the ECU as its own process on a bus (UDS download, sensor sets -> motor commands, heartbeat, watchdog)",
+        _firmware_run,
+    )
+    bus_arg(p)
+    p.add_argument(
+        "--impl",
+        choices=IMPLS,
+        default=DEFAULT_IMPL,
+        help="control step: python (the model, default) or c (the C firmware, host-built)",
+    )
+    p.add_argument(
+        "--flash",
+        metavar="FILE",
+        help="the ECU's flash (active genome, SecurityAccess attempts and delay), kept across restarts "
+        "(default $XDG_STATE_HOME/rover-hil/flash.json, i.e. ~/.local/state/rover-hil/flash.json)",
+    )
+    p.add_argument(
+        "--seed-source",
+        default="secrets",
+        metavar="SRC",
+        help="SecurityAccess seeds: secrets (default, unpredictable) or xorshift[:STATE] (reproducible, tests)",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")

@@ -1,6 +1,9 @@
-"""``rover trace decode|stats``: decoded frames of a bus trace, and its rates, gaps, E2E errors and latencies.
+"""``rover trace decode|stats|replay``: a bus trace's decoded frames; its rates, gaps, E2E errors and latencies;
+a fresh ECU re-run on its sensor frames.
 
-The ``trace`` group is shared: the HIL commands add ``rover trace replay`` from their own module.
+``rover trace replay FILE [--genome G]`` checks every recorded MOTOR_CMD (:mod:`hil.replay`); the genome is
+the trace's own UDS download (:mod:`hil.trace_genome`) unless ``--genome`` overrides it; exit 1 on the first
+mismatch.
 """
 
 from __future__ import annotations
@@ -8,7 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ga_host.cli.common import trace_input
+import numpy as np
+
+from ga_host.cli.common import load_genome, trace_input
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
@@ -102,7 +107,79 @@ def _stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from bus.trace import read_trace
+    from firmware_model.errors import CheckFailedError
+    from hil.replay import replay
+    from hil.trace_genome import TraceGenomeError, trace_genome
+
+    path = trace_input(args.file)
+    try:
+        frames = list(read_trace(path))
+    except (ValueError, OSError) as exc:
+        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+    if not frames:
+        raise UserError(f"{args.file}: empty trace (no frames)")
+    found = None
+    try:
+        found = trace_genome(frames, args.file)
+    except TraceGenomeError:
+        if args.genome is None:
+            raise
+    if args.genome is not None:
+        genes = load_genome(args.genome, "rover trace replay")
+        if found is not None and not np.array_equal(genes, found.genes_q14):
+            print(
+                f"rover trace replay: warning: --genome {args.genome} (CRC32 {_crc(genes):08X}) differs from the "
+                f"genome the trace downloaded (CRC32 {found.image_crc:08X}); replaying --genome",
+                file=sys.stderr,
+            )
+        source = args.genome
+    else:
+        assert found is not None
+        genes = found.genes_q14
+        source = f"the trace's download (CRC32 {found.image_crc:08X})"
+        if not found.consistent:
+            announced = "no ECU_STATUS" if found.announced_crc is None else f"ECU_STATUS {found.announced_crc:08X}"
+            print(
+                f"rover trace replay: warning: the ECU did not announce the downloaded genome ({announced})",
+                file=sys.stderr,
+            )
+    rep = replay(frames, genes)
+    if args.json:
+        print_json({**rep.as_dict(), "genome": source})
+    else:
+        print(f"genome: {source}")
+        print(rep.summary())
+    if rep.mismatches:
+        m = rep.mismatches[0]
+        raise CheckFailedError(
+            f"trace replay: first mismatch at cycle {m['cycle']}: expected {m['expected']}, "
+            f"got {m['got']} ({len(rep.mismatches)} mismatches)"
+        )
+    if rep.commands_checked == 0:
+        raise CheckFailedError("trace replay: no MOTOR_CMD frames to check")
+    return 0
+
+
+def _crc(genes_q14: np.ndarray) -> int:
+    from firmware_model import genome
+
+    return genome.image_crc(genome.pack(genes_q14))
+
+
 def register(reg: Registry) -> None:
+    # replay first: the order `rover trace --help` lists them in
+    p = reg.command(
+        "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
+    )
+    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument(
+        "--genome",
+        metavar="G",
+        help="replay this genome instead of the one the trace downloaded (JSON file, image or run directory)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p = reg.command(
         "trace",
         "decode",

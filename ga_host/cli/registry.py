@@ -1,9 +1,10 @@
 """Subcommand registry for the ``rover`` CLI and the user-error convention.
 
 Each ``ga_host/cli/cmd_*.py`` module defines ``register(reg: Registry)`` and
-adds its commands with ``reg.command("trace", "decode", help=...)``; group
-parsers ("trace", "genome", ...) are shared, so several modules can add to one
-group. Handlers take the parsed ``argparse.Namespace`` and return an exit code.
+adds its commands with ``reg.command("trace", "decode", help=...)``: one module
+per command group (``cmd_trace`` holds every ``rover trace`` subcommand) or per
+top-level command (``cmd_hil``). Handlers take the parsed ``argparse.Namespace``
+and return an exit code.
 Every :class:`firmware_model.errors.RoverError` a handler raises becomes one line on stderr and its
 family's exit code (``ga_host.cli.main``); :class:`UserError` is the CLI's own bad-input error (exit 2).
 """
@@ -20,7 +21,7 @@ from firmware_model.errors import BadInputError
 
 Handler = Callable[[argparse.Namespace], int | None]
 
-#: the one description of each command group (several modules add commands to one group)
+#: the one description of each command group
 GROUP_HELPS: dict[str, str] = {
     "analyze": "the paper's analyses: robustness on three terrains (Fig. 5), threshold swap (Fig. 6)",
     "bus": "the CAN bus: socketcand broker, the packaged DBC",
