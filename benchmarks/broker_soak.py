@@ -44,6 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bus.trace_stats import percentile  # noqa: E402
 from firmware_model import genome  # noqa: E402
 
 ROVER = [sys.executable, "-m", "ga_host.cli.main"]
@@ -287,7 +288,8 @@ class Soak:
             with self.lock:
                 lat, self.latencies = self.latencies, []
                 rx, lost = self.healthy_rx, self.healthy_lost
-            q = np.percentile(lat, [50, 99]) * 1e3 if lat else [float("nan")] * 2
+            lat.sort()
+            q = [1e3 * v if (v := percentile(lat, p)) is not None else float("nan") for p in (0.50, 0.99)]
             t_now, cpu1 = time.monotonic(), cpu_s(pid)
             cpu_pct, cpu0, t_prev = 100 * (cpu1 - cpu0) / (t_now - t_prev), cpu1, t_now
             row = {

@@ -70,8 +70,12 @@ bus.shutdown()
 
 
 def percentile(values: list[float], q: float) -> float:
-    s = sorted(values)
-    return s[min(len(s) - 1, max(0, int(q * len(s) + 0.999999) - 1))]
+    """:func:`bus.trace_stats.percentile` (the project's one, nearest rank) of unsorted, non-empty ``values``."""
+    from bus.trace_stats import percentile as nearest_rank
+
+    value = nearest_rank(sorted(values), q)
+    assert value is not None
+    return value
 
 
 # --- codec ---------------------------------------------------------------------------

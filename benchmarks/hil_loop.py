@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from bus.trace_stats import percentile
 from firmware_model import genome
 from plant.evaluate import TrialSpec
 
@@ -108,10 +109,12 @@ def bus_and_ecu_only(spec: str, cycles: int) -> dict:
             lat.append(time.perf_counter() - t)
         elapsed = time.perf_counter() - t0
     lat.sort()
+    p50, p99 = percentile(lat, 0.50), percentile(lat, 0.99)
+    assert p50 is not None and p99 is not None
     return {
         "cycles_per_s": cycles / elapsed,
-        "p50_ms": 1e3 * lat[len(lat) // 2],
-        "p99_ms": 1e3 * lat[int(0.99 * len(lat))],
+        "p50_ms": 1e3 * p50,
+        "p99_ms": 1e3 * p99,
     }
 
 

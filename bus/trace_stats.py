@@ -26,7 +26,12 @@ from firmware_model.spec import CYCLE_COUNTER_MOD
 
 
 def percentile(sorted_values: list[float], q: float) -> float | None:
-    """Nearest-rank percentile of an ascending list (None when empty)."""
+    """The project's one percentile: nearest rank of an ascending list (None when empty).
+
+    The value at 1-based rank ``ceil(q * n)`` (at least 1), so always a latency that was measured; not numpy's
+    default linear interpolation between ranks. ``rover hil``'s ``latency_s``, ``rover trace stats`` and the
+    benchmarks all report through this function, so one run's p50 / p99 mean the same in each.
+    """
     if not sorted_values:
         return None
     rank = min(len(sorted_values), max(1, math.ceil(q * len(sorted_values) - 1e-9)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TypedDict
 
+from bus.trace_stats import percentile
 from plant.evaluate import EvalResult
 
 
@@ -79,17 +80,14 @@ class PlantOutcome:
     time_split: dict[str, float] = field(default_factory=dict)  #: plant_s (sense + step), bus_s (send + wait)
 
     def summary(self) -> LoopSummary:
-        """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
+        """JSON-ready loop figures (cycles/s, latency percentiles -- :func:`bus.trace_stats.percentile` --, faults,
+        ECU state)."""
         lat = sorted(self.latencies_s)
-
-        def pct(q: float) -> float | None:
-            return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
-
         return {
             "cycles": self.cycles,
             "elapsed_s": self.elapsed_s,
             "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
-            "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
+            "latency_s": {"p50": percentile(lat, 0.50), "p99": percentile(lat, 0.99), "max": lat[-1] if lat else None},
             "faults": self.faults.as_dict(),
             "ecu_state": self.ecu_state,
             "ecu_faults": self.ecu_faults,
