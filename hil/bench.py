@@ -110,8 +110,9 @@ class HilBench:
         self.node: EcuNode | None = None  #: the ECU when it runs in this process
         self.recorder: TraceRecorder | None = None
         self._buses: list[can.BusABC] = []
-        self._flash_dir: tempfile.TemporaryDirectory[str] | None = None
         self._firmware_out: IO[str] | None = None  #: the firmware's outcome line and logs
+        #: what :meth:`start` acquired, entered as it is acquired; :meth:`close` unwinds it in reverse
+        self._resources = contextlib.ExitStack()
         self.next_cycle = 0  #: the cycle counter runs on across plant runs on this bench
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -148,7 +149,12 @@ class HilBench:
             self._close_bus(bus)
 
     def start(self) -> None:
-        """Broker (if needed), recorder, firmware; returns when the ECU's heartbeat is on the bus."""
+        """Broker (if needed), recorder, firmware; returns when the ECU's heartbeat is on the bus.
+
+        Each resource joins the bench's exit stack as it is acquired, so :meth:`close` -- also after a start
+        that failed half-way -- stops exactly what was started, in reverse: the ECU (node or process, its
+        output file and flash directory), the recorder, every bus client still open, then the broker."""
+        resources = self._resources
         if self.spec is not None and self.spec.startswith("socketcand:"):
             host, port, _ = parse_socketcand_url(self.spec)
             if not is_loopback(host):  # someone else's server: a bad bus spec is exit 2, as for every command
@@ -164,45 +170,55 @@ class HilBench:
                     stderr=subprocess.DEVNULL,
                 )
                 self.broker = broker
+                resources.callback(self._let_broker_go)
                 deadline = time.monotonic() + BROKER_START_TIMEOUT_S
                 while not listening(host, port, 0.2):
                     if time.monotonic() > deadline or (broker.poll() is not None and not listening(host, port)):
                         raise HilError(f"could not start a broker on {host}:{port}")
                     time.sleep(0.05)
+        resources.callback(self._close_buses)  # after everything that uses them has stopped
         self.refuse_busy_channel()  # a bad spec fails here, before any process is started
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
+            resources.callback(self._stop_recorder)
         if self.firmware_process:
-            self._flash_dir = tempfile.TemporaryDirectory(prefix="rover-bench-flash-")  # this bench's own flash
-            job = {
-                "bus": self.spec,
-                "impl": self.firmware_impl,
-                "flash": str(Path(self._flash_dir.name) / "flash.json"),
-            }
-            self._firmware_out = open(Path(self._flash_dir.name) / "firmware.out", "w+")  # noqa: SIM115
+            # this bench's own flash
+            flash_dir = Path(resources.enter_context(tempfile.TemporaryDirectory(prefix="rover-bench-flash-")))
+            job = {"bus": self.spec, "impl": self.firmware_impl, "flash": str(flash_dir / "flash.json")}
+            self._firmware_out = open(flash_dir / "firmware.out", "w+")  # noqa: SIM115 - closed by the stack
+            resources.callback(self._close_firmware_out)
             self.firmware = spawn(child_command("firmware", job), stdout=self._firmware_out, stderr=subprocess.STDOUT)
+            resources.callback(stop_process, self.firmware)
         else:
             ecu = Ecu(control=make_control_step(self.firmware_impl))
             self.node = EcuNode(self.open_bus(), ecu=ecu).start()
+            resources.callback(self._stop_node)
         self.wait_for_heartbeat(self.start_timeout_s)
 
     def close(self) -> None:
-        """Stop everything this bench started (idempotent)."""
-        if self.node is not None:
-            self.node.stop()
-            self.node = None
-        stop_process(self.firmware)
-        if self._firmware_out is not None:
-            self._firmware_out.close()
-            self._firmware_out = None
-        if self._flash_dir is not None:
-            self._flash_dir.cleanup()
-            self._flash_dir = None
-        if self.recorder is not None:
-            self.recorder.stop()
-            self.recorder = None
+        """Stop everything this bench started, in reverse order of :meth:`start` (idempotent)."""
+        self._resources.close()
+
+    def _stop_node(self) -> None:
+        node, self.node = self.node, None
+        if node is not None:
+            node.stop()
+
+    def _close_firmware_out(self) -> None:
+        out, self._firmware_out = self._firmware_out, None
+        if out is not None:
+            out.close()
+
+    def _stop_recorder(self) -> None:
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            recorder.stop()
+
+    def _close_buses(self) -> None:
         for bus in list(self._buses):
             self._close_bus(bus)
+
+    def _let_broker_go(self) -> None:
         broker, self.broker = self.broker, None
         if broker is not None:  # it ends itself once idle; still running after that: another bench uses it
             with contextlib.suppress(subprocess.TimeoutExpired):
