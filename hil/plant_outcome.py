@@ -1,6 +1,6 @@
 """What a plant run on the bus reports: its fault counters, loop figures and options (typed, JSON-ready).
 
-:class:`PlantRun` is what :meth:`hil.plant_node.PlantNode.run` returns; :class:`LoopSummary` is its
+:class:`PlantOutcome` is what :meth:`hil.plant_node.PlantNode.drive` returns; :class:`LoopSummary` is its
 JSON form (``rover hil``'s ``hil`` key); :class:`PlantOptions` are the node's options a bench passes on,
 also to a plant child process.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TypedDict
 
+from bus.trace_stats import percentile
 from plant.evaluate import EvalResult
 
 
@@ -64,8 +65,8 @@ class PlantOptions(TypedDict, total=False):
 
 
 @dataclass
-class PlantRun:
-    """Outcome of :meth:`PlantNode.run`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
+class PlantOutcome:
+    """Outcome of :meth:`PlantNode.drive`: the trials as an ``EvalResult`` of one genome, and the loop's figures."""
 
     result: EvalResult
     faults: PlantFaults
@@ -79,17 +80,14 @@ class PlantRun:
     time_split: dict[str, float] = field(default_factory=dict)  #: plant_s (sense + step), bus_s (send + wait)
 
     def summary(self) -> LoopSummary:
-        """JSON-ready loop figures (cycles/s, latency percentiles, faults, ECU state)."""
+        """JSON-ready loop figures (cycles/s, latency percentiles -- :func:`bus.trace_stats.percentile` --, faults,
+        ECU state)."""
         lat = sorted(self.latencies_s)
-
-        def pct(q: float) -> float | None:
-            return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else None
-
         return {
             "cycles": self.cycles,
             "elapsed_s": self.elapsed_s,
             "cycles_per_s": self.cycles / self.elapsed_s if self.elapsed_s > 0 else None,
-            "latency_s": {"p50": pct(0.50), "p99": pct(0.99), "max": lat[-1] if lat else None},
+            "latency_s": {"p50": percentile(lat, 0.50), "p99": percentile(lat, 0.99), "max": lat[-1] if lat else None},
             "faults": self.faults.as_dict(),
             "ecu_state": self.ecu_state,
             "ecu_faults": self.ecu_faults,
@@ -114,4 +112,4 @@ class PlantRun:
         )
 
 
-__all__ = ["LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantRun"]
+__all__ = ["LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantOutcome"]
