@@ -10,7 +10,11 @@ Trials run one after the other, trial ``i`` of seed ``S`` in arena ``arena_seed`
    ECU discards old counters), starting at ``start_cycle``.
 
 Pacing: lock-step by default (the next cycle starts as soon as the command is applied);
-``realtime`` starts cycle k at ``t0 + k * CYCLE_PERIOD_S``.
+``realtime`` starts cycle k at ``t0 + k * CYCLE_PERIOD_S`` (a plant that is itself behind schedule starts
+the cycle late and the schedule slides: every cycle gives the ECU its whole period to answer).
+
+A wait that ends (missed command, lost ECU) first reads what has already arrived: a plant descheduled
+past its own deadline on a loaded box does not blame the ECU for a frame waiting in its receive queue.
 
 Timeouts (documented defaults):
 
@@ -215,14 +219,16 @@ class PlantNode:
         while True:
             now = time.monotonic()
             lost_at = self._last_alive + self.timeout_s
-            if now >= lost_at:
-                raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
             left = min(wait_until, lost_at) - now
-            if left <= 0:
-                return None
-            msg = recv(left)
+            # time up: still read what has already arrived (recv(0)) -- a plant that was itself descheduled
+            # past the wait must not call a command or a heartbeat sitting in its receive queue missed or lost
+            msg = recv(max(left, 0.0))
             if msg is None:
-                continue
+                if left > 0:
+                    continue
+                if now >= lost_at:
+                    raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
+                return None
             cmd = handle(msg, time.monotonic())
             if cmd is None:
                 continue
@@ -279,15 +285,15 @@ class PlantNode:
         while True:
             now = time.monotonic()
             lost_at = self._last_alive + self.timeout_s
-            if now >= lost_at:
-                raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
-            if now >= t:
+            if now >= t and now < lost_at:
                 return
-            msg = self.bus.recv(min(t, lost_at) - now)
+            msg = self.bus.recv(max(min(t, lost_at) - now, 0.0))  # past lost_at: what has arrived first
             if msg is not None:
                 cmd = self._handle(msg, time.monotonic())
                 if cmd is not None:
                     self.faults.stale_commands += 1
+            elif now >= lost_at:
+                raise EcuLostError(f"ECU lost: no MOTOR_CMD or heartbeat for {self.timeout_s:g} s")
 
     def _run_trial(self, trial: int, latencies: list[float]) -> tuple[BatchPlant, int]:
         plant = BatchPlant(self.terrain, self.seed, np.array([trial]), self.cycles)
@@ -302,8 +308,10 @@ class PlantNode:
             try:
                 if self.realtime:
                     self._idle_until(self._next_start)
-                    deadline = self._next_start + period
-                    self._next_start = max(deadline, time.monotonic())  # behind schedule: no catch-up burst
+                    # behind schedule (the plant itself was late): the cycle starts now and still gives the ECU
+                    # its whole period to answer; the schedule slides, no catch-up burst
+                    deadline = max(self._next_start, time.monotonic()) + period
+                    self._next_start = deadline
                 t0 = time.monotonic()
                 s = plant.sense()
                 words = SensorWords(
