@@ -201,6 +201,7 @@ class EcuNode:
                 with self.lock:
                     if self._epoch_changed():
                         self._restart_control_comms()
+                    self._watchdog_catch_up(self.clock())  # periods that ended before this frame, first
                     done = self.assembler.feed(msg)
                     if done is not None:
                         self.stats["sets"] += 1
@@ -268,14 +269,12 @@ class EcuNode:
         """One pass of the watchdog / heartbeat timer at time ``now`` (the runner's clock): the watchdog
         ticks once per elapsed cycle period, the heartbeat goes out when due; returns when the timer is next
         due. The timer thread calls it; tests drive it with explicit times instead."""
-        if self._next_tick is None:  # first pass: a heartbeat right away, so the bench sees the ECU is up
-            self._next_tick, self._next_status, self._next_faults = now + self.cycle_period_s, now, now
-        assert self._next_status is not None and self._next_faults is not None
-        if now >= self._next_tick:
-            missed = int((now - self._next_tick) // self.cycle_period_s) + 1
-            with self.lock:
-                self.ecu.tick(missed)
-            self._next_tick += missed * self.cycle_period_s
+        with self.lock:
+            if self._next_tick is None:  # first pass: a heartbeat right away, so the bench sees the ECU is up
+                self._next_tick, self._next_status, self._next_faults = now + self.cycle_period_s, now, now
+            self._watchdog_catch_up(now)
+            next_tick = self._next_tick
+        assert self._next_status is not None and self._next_faults is not None and next_tick is not None
         if now >= self._next_status:
             faults_due = now >= self._next_faults
             for frame in self.heartbeat_frames(with_faults=faults_due):
@@ -284,7 +283,18 @@ class EcuNode:
             self._next_status += _periods_due(now, self._next_status, self.status_period_s) * self.status_period_s
             if faults_due:
                 self._next_faults += _periods_due(now, self._next_faults, self.faults_period_s) * self.faults_period_s
-        return min(self._next_tick, self._next_status)
+        return min(next_tick, self._next_status)
+
+    def _watchdog_catch_up(self, now: float) -> None:
+        """Tick the watchdog for every cycle period that has ended by ``now`` (with ``self.lock`` held).
+
+        The timer thread does it when it wakes, and the receive path before it uses a sensor frame: so a
+        timer woken late on a loaded box never lumps the periods in which sets did arrive into one burst
+        of idle ticks (that tripped SAFE_STOP during a run whose every set came in time)."""
+        if self._next_tick is not None and now >= self._next_tick:
+            missed = int((now - self._next_tick) // self.cycle_period_s) + 1
+            self.ecu.tick(missed)
+            self._next_tick += missed * self.cycle_period_s
 
     def _run_timer(self) -> None:
         while not self._stop.is_set():

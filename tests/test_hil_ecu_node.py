@@ -147,6 +147,31 @@ def test_heartbeat_periods_and_watchdog_by_ticks():
         pbus.shutdown()
 
 
+def test_a_late_timer_does_not_lump_periods_with_sets_into_a_watchdog_trip():
+    """The timer thread woken late (a loaded box): sets came every period meanwhile, so no SAFE_STOP; the
+    periods that ended before a set are ticked before it is used, in order. A real silence still trips."""
+    ecu = Ecu()
+    ecu.stage(genome.pack(G))
+    ecu.activate_staged()
+    t = [0.0]
+    ebus, pbus = can.Bus(interface="virtual", channel="node-late"), can.Bus(interface="virtual", channel="node-late")
+    node = EcuNode(ebus, ecu, clock=lambda: t[0])  # not started: the test is the clock
+    try:
+        tx = E2ESender()
+        node.timer_step(0.0)
+        for k, at in enumerate((0.05, 0.15, 0.25, 0.32)):  # one set per period, the timer asleep throughout
+            t[0] = at
+            for f in encode_sensor_frames(k, WORDS, tx):
+                node.on_frame(f)
+        node.timer_step(0.35)  # 3 periods late: 0.1, 0.2 and 0.3 were ticked by the sets that followed them
+        assert ecu.state is EcuState.RUNNING and ecu.faults.watchdog_trips == 0
+        node.timer_step(0.65)  # no set since 0.32: 0.4, 0.5, 0.6 are idle -> SAFE_STOP
+        assert ecu.state is EcuState.SAFE_STOP and ecu.faults.watchdog_trips == 1
+    finally:
+        ebus.shutdown()
+        pbus.shutdown()
+
+
 def test_uds_is_served_while_the_loop_runs(bench):
     node, pbus, ch = bench
     stop = threading.Event()
