@@ -26,6 +26,7 @@ import re
 import struct
 import time
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,7 @@ class TraceRecorder(can.Listener):
         self._notifier: can.Notifier | None = None
         self._stopped = False
         self.frames = 0  #: frames written so far
+        self.by_id: Counter[int] = Counter()  #: frames written so far by arbitration id
         if isinstance(source, can.Notifier):
             self._notifier = source
             source.add_listener(self)
@@ -79,6 +81,7 @@ class TraceRecorder(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         """Listener side (called by the Notifier's thread)."""
         self.frames += 1
+        self.by_id[msg.arbitration_id] += 1
         self._logger.on_message_received(msg)
 
     def write(self, msg: can.Message, is_rx: bool | None = None) -> None:

@@ -15,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import wait_until
 
+from bus import dbc
 from bus.broker import Broker
 from bus.e2e import E2EReceiver
 from bus.messages import EcuStatus, decode_status
@@ -137,9 +139,11 @@ def test_firmware_killed_mid_run_plant_notices_within_three_cycles(tmp_path):
                 stderr=subprocess.PIPE,
                 text=True,
             )
-            deadline = time.monotonic() + 30
-            while rec.frames < 100 and time.monotonic() < deadline:  # ~15 realtime cycles on the bus
-                time.sleep(0.05)
+            # 15 answered cycles in the trace (counted by the recorder, not by the clock or by all frames: the
+            # heartbeats before a slow plant start would make up most of any frame count); each set is on the
+            # recorder's connection before the ECU could answer it, so the trace holds >= 15 sets
+            motor = dbc.frame_id("MOTOR_CMD")
+            wait_until(lambda: rec.by_id[motor] >= 15 or plant.poll() is not None, 60.0, "15 answered cycles")
             assert plant.poll() is None, plant.stderr.read() if plant.stderr else ""
             fw.send_signal(signal.SIGKILL)
             err = plant.stderr.readline()  # the plant's one line, flushed when it notices
