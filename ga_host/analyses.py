@@ -1,10 +1,10 @@
 """The paper's analyses as computations: threshold swap (Fig. 6), fitness by generation (Fig. 4), the
 paper's figures and the controller loaders they share with robustness (Fig. 5, :mod:`ga_host.robustness`).
 
-They return plain dicts (JSON-ready) and build their tables as markdown and CSV text;
-the figures are drawn by :mod:`ga_host.plots`. Controllers are given as genome files or
-run directories (a run directory stands for the best genome of its last generation,
-the paper's "best controller from the last generation of each run").
+They return the result types of :mod:`ga_host.results` (``to_json()``: the JSON the commands print)
+and build their tables as markdown and CSV text; the figures are drawn by :mod:`ga_host.plots`.
+Controllers are given as genome files or run directories (a run directory stands for the best genome
+of its last generation, the paper's "best controller from the last generation of each run").
 """
 
 from __future__ import annotations
@@ -13,10 +13,23 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 
 from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
 from firmware_model.spec import THRESHOLD_GENE
 from ga_host.evaluators import Evaluator, PartsProgress
+from ga_host.results import (
+    CURVE_KEYS,
+    Band,
+    CurvesAggregate,
+    CurvesResult,
+    GenomeSummary,
+    Json,
+    MeanStd,
+    RunCurve,
+    SwapCase,
+    SwapResult,
+)
 from ga_host.rundir import RunDir, RunDirError
 from plant.terrain import ARENA_SEED
 
@@ -53,7 +66,7 @@ def termination_names() -> tuple[str, ...]:
     return TERMINATION_NAMES
 
 
-def load_controller(path: str | Path) -> tuple[str, np.ndarray]:
+def load_controller(path: str | Path) -> tuple[str, npt.NDArray[np.float64]]:
     """(label, float genes on the Q14 grid) of a genome file/image or a run directory's final best."""
     p = Path(path)
     if p.is_dir():
@@ -63,7 +76,7 @@ def load_controller(path: str | Path) -> tuple[str, np.ndarray]:
     return p.stem, dequantize(load_any_q14(p))
 
 
-def load_controllers(paths: list[str]) -> list[tuple[str, np.ndarray]]:
+def load_controllers(paths: list[str]) -> list[tuple[str, npt.NDArray[np.float64]]]:
     """Every controller named on the command line; raises ValueError with a clear line on a bad one."""
     out = []
     for path in paths:
@@ -74,7 +87,7 @@ def load_controllers(paths: list[str]) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
+def per_genome(result: EvalResult, names: tuple[str, ...]) -> list[GenomeSummary]:
     """Per-genome summaries of an EvalResult: fitness (eq. 2), its std over trials, exploration % (footprint
     and centre), causes."""
     fit_trials = np.asarray(result.fitness, dtype=np.float64)
@@ -85,18 +98,18 @@ def per_genome(result: EvalResult, names: tuple[str, ...]) -> list[dict]:
     for i in range(fit_trials.shape[0]):
         counts = {n: int(np.sum(term[i] == k)) for k, n in enumerate(names)}
         out.append(
-            {
-                "fitness": float(fit_trials[i].mean()),
-                "fitness_trial_std": float(fit_trials[i].std()),
-                "exploration_pct": 100.0 * float(expl[i].mean()),
-                "exploration_centre_pct": 100.0 * float(centre[i].mean()),
-                "terminations": counts,
-            }
+            GenomeSummary(
+                float(fit_trials[i].mean()),
+                float(fit_trials[i].std()),
+                100.0 * float(expl[i].mean()),
+                100.0 * float(centre[i].mean()),
+                counts,
+            )
         )
     return out
 
 
-def with_threshold(genes: np.ndarray, threshold: float) -> np.ndarray:
+def with_threshold(genes: npt.NDArray[np.float64], threshold: float) -> npt.NDArray[np.float64]:
     """A copy of ``genes`` with gene 43 (the ground-sensor threshold) replaced."""
     g = np.array(genes, dtype=np.float64)
     g[THRESHOLD_GENE] = threshold
@@ -115,7 +128,7 @@ def threshold_swap(
     terrain: str | None = None,
     arena_seed: int | None = None,
     progress: PartsProgress | None = None,
-) -> dict:
+) -> SwapResult:
     """Fig. 6: best of ``gen`` with its own threshold and with the best threshold of ``threshold_of``, and
     reverse; on the run's terrain and arena unless ``terrain`` / ``arena_seed`` say otherwise."""
     params = run.params()
@@ -135,43 +148,35 @@ def threshold_swap(
 
     result = evaluator.evaluate(quantize(genomes), TrialSpec(terrain, trials, cycles, seed, arena_seed), progress)
     rows = per_genome(result, termination_names())
-    out_cases = [
-        {"label": lab, "individual_of": g, "threshold": t, **r} for (lab, g, t), r in zip(cases, rows, strict=True)
-    ]
-    return {
-        "analysis": "threshold-swap",
-        "run": str(run.path),
-        "gen": gen,
-        "threshold_of": threshold_of,
-        "trials": trials,
-        "cycles": cycles,
-        "seed": seed,
-        "terrain": terrain,
-        "arena_seed": arena_seed,
-        "cases": out_cases,
-    }
+    out_cases = [SwapCase(lab, g, t, r) for (lab, g, t), r in zip(cases, rows, strict=True)]
+    return SwapResult(str(run.path), gen, threshold_of, trials, cycles, seed, terrain, arena_seed, out_cases)
 
 
-def threshold_swap_table(res: dict) -> tuple[str, str]:
+def threshold_swap_table(res: SwapResult) -> tuple[str, str]:
     """(markdown, csv) of a threshold-swap result."""
     md = [
         "| individual | threshold | fitness | sd over trials | exploration % (footprint) | centre-square % |",
         "|---|---|---|---|---|---|",
     ]
     csv = ["label,individual_of,threshold,fitness,fitness_trial_std,exploration_pct,exploration_centre_pct"]
-    for c in res["cases"]:
+    for c in res.cases:
+        f = c.figures
         md.append(
-            f"| {c['label']} | {c['threshold']:.3f} | {c['fitness']:.3f} | {c['fitness_trial_std']:.3f} | "
-            f"{c['exploration_pct']:.1f} | {c['exploration_centre_pct']:.1f} |"
+            f"| {c.label} | {c.threshold:.3f} | {f.fitness:.3f} | {f.fitness_trial_std:.3f} | "
+            f"{f.exploration_pct:.1f} | {f.exploration_centre_pct:.1f} |"
         )
         csv.append(
-            f'"{c["label"]}",{c["individual_of"]},{c["threshold"]!r},{c["fitness"]!r},'
-            f"{c['fitness_trial_std']!r},{c['exploration_pct']!r},{c['exploration_centre_pct']!r}"
+            f'"{c.label}",{c.individual_of},{c.threshold!r},{f.fitness!r},'
+            f"{f.fitness_trial_std!r},{f.exploration_pct!r},{f.exploration_centre_pct!r}"
         )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
-def runs_curves(dirs: list[str]) -> dict:
+def _band(arr: npt.NDArray[np.float64]) -> Band:
+    return Band(arr.mean(axis=0).tolist(), arr.std(axis=0).tolist(), arr.min(axis=0).tolist(), arr.max(axis=0).tolist())
+
+
+def runs_curves(dirs: list[str]) -> CurvesResult:
     """Fig. 4 data: per-run rows of generations.csv, and the mean/min/max/std over runs by generation."""
     runs = []
     for d in dirs:
@@ -182,53 +187,39 @@ def runs_curves(dirs: list[str]) -> dict:
             raise ValueError(f"{d}: generations.csv has no rows yet")
         runs.append((str(d), rows))
     n = min(len(r) for _, r in runs)
-    keys = ("best", "mean", "best_threshold", "mean_threshold")
-    stacked = {k: np.array([[row[k] for row in rows[:n]] for _, rows in runs]) for k in keys}
-    agg: dict[str, object] = {"generation": list(range(n))}
-    for k, arr in stacked.items():
-        agg[k] = {
-            "mean": arr.mean(axis=0).tolist(),
-            "std": arr.std(axis=0).tolist(),
-            "min": arr.min(axis=0).tolist(),
-            "max": arr.max(axis=0).tolist(),
-        }
+    stacked = {k: np.array([[row[k] for row in rows[:n]] for _, rows in runs]) for k in CURVE_KEYS}
     from ga_host.halloffame import HallOfFame
 
     hofs = [HallOfFame.read(d) for d, _ in runs]
-    hall_of_fame = None
+    hof_curve, hall_of_fame = None, None
     if all(h is not None and len(h.history) >= n for h in hofs):
         arr = np.array([[row["hof_fitness"] for row in h.history[:n]] for h in hofs if h is not None])
-        agg["hall_of_fame"] = {"mean": arr.mean(axis=0).tolist(), "std": arr.std(axis=0).tolist()}
+        hof_curve = MeanStd(arr.mean(axis=0).tolist(), arr.std(axis=0).tolist())
         hall_of_fame = {d: h.best for (d, _), h in zip(runs, hofs, strict=True) if h is not None}
-    return {
-        "analysis": "fitness-by-generation",
-        "runs": [d for d, _ in runs],
-        "generations": n,
-        "aggregate": agg,
-        "per_run": {d: {k: [row[k] for row in rows] for k in keys} for d, rows in runs},
-        "hall_of_fame": hall_of_fame,
-    }
+    agg = CurvesAggregate(list(range(n)), **{k: _band(stacked[k]) for k in CURVE_KEYS}, hall_of_fame=hof_curve)
+    per_run = {d: RunCurve(**{k: [row[k] for row in rows] for k in CURVE_KEYS}) for d, rows in runs}
+    return CurvesResult([d for d, _ in runs], n, agg, per_run, hall_of_fame)
 
 
-def curves_table(res: dict) -> tuple[str, str]:
+def curves_table(res: CurvesResult) -> tuple[str, str]:
     """(markdown, csv) of Fig. 4's averaged curves (markdown: every 10th generation and the last)."""
-    a = res["aggregate"]
-    gens = a["generation"]
+    a = res.aggregate
+    gens = a.generation
     csv = [
         "generation,best_mean,best_std,mean_mean,mean_std,best_threshold_mean,best_threshold_std,mean_threshold_mean"
     ]
     for i, g in enumerate(gens):
         csv.append(
-            f"{g},{a['best']['mean'][i]!r},{a['best']['std'][i]!r},{a['mean']['mean'][i]!r},"
-            f"{a['mean']['std'][i]!r},{a['best_threshold']['mean'][i]!r},{a['best_threshold']['std'][i]!r},"
-            f"{a['mean_threshold']['mean'][i]!r}"
+            f"{g},{a.best.mean[i]!r},{a.best.std[i]!r},{a.mean.mean[i]!r},"
+            f"{a.mean.std[i]!r},{a.best_threshold.mean[i]!r},{a.best_threshold.std[i]!r},"
+            f"{a.mean_threshold.mean[i]!r}"
         )
-    several = len(res["runs"]) > 1
-    hof = a.get("hall_of_fame")
+    several = len(res.runs) > 1
+    hof = a.hall_of_fame
 
-    def cell(key: str, i: int) -> str:  # "mean ± sd" over runs; one run has no spread to show
-        m = a[key]["mean"][i]
-        return f"{m:.3f} ± {a[key]['std'][i]:.3f}" if several else f"{m:.3f}"
+    def cell(curve: Band | MeanStd, i: int) -> str:  # "mean ± sd" over runs; one run has no spread to show
+        m = curve.mean[i]
+        return f"{m:.3f} ± {curve.std[i]:.3f}" if several else f"{m:.3f}"
 
     head = "| generation | best fitness | mean fitness | best's threshold | mean threshold |"
     rule = "|---|---|---|---|---|"
@@ -238,14 +229,14 @@ def curves_table(res: dict) -> tuple[str, str]:
     picks = sorted({*range(0, len(gens), 10), len(gens) - 1})
     for i in picks:
         line = (
-            f"| {gens[i]} | {cell('best', i)} | {cell('mean', i)} | {cell('best_threshold', i)} | "
-            f"{a['mean_threshold']['mean'][i]:.3f} |"
+            f"| {gens[i]} | {cell(a.best, i)} | {cell(a.mean, i)} | {cell(a.best_threshold, i)} | "
+            f"{a.mean_threshold.mean[i]:.3f} |"
         )
         if hof is not None:
-            line += f" {cell('hall_of_fame', i)} |"
+            line += f" {cell(hof, i)} |"
         md.append(line)
-    if res.get("hall_of_fame"):
-        for d, b in res["hall_of_fame"].items():
+    if res.hall_of_fame:
+        for d, b in res.hall_of_fame.items():
             if b:
                 md.append(
                     f"\nHall of fame of {d}: generation {b['generation']}, validation fitness "
@@ -254,7 +245,7 @@ def curves_table(res: dict) -> tuple[str, str]:
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
 
 
-def write_outputs(out_png: str | Path, obj: dict, md: str, csv: str) -> dict:
+def write_outputs(out_png: str | Path, obj: Json, md: str, csv: str) -> dict[str, str]:
     """Beside the PNG: ``<stem>.md`` (table), ``<stem>.csv`` and ``<stem>.json`` (the full result)."""
     import json
 

@@ -1,8 +1,9 @@
 """docs/results.md from real data: the run directories and the analyses' JSON, set beside the paper.
 
 Every number in the page is read from the runs (config.json, generations.csv) and from
-the JSON the analyses wrote next to their figures; nothing is typed in by hand except
-the paper's own figures (:data:`ga_host.analyses.PAPER`) and optional notes.
+the JSON the analyses wrote next to their figures (read back as their result types,
+``from_json``); nothing is typed in by hand except the paper's own figures
+(:data:`ga_host.analyses.PAPER`) and optional notes.
 """
 
 from __future__ import annotations
@@ -11,10 +12,13 @@ import json
 import platform
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ga_host.analyses import PAPER
+from ga_host.results import SwapResult, SweepResult
+from ga_host.robustness_results import OverArenas, RobustnessResult
 from ga_host.rundir import RunDir
 from plant import TERRAIN_NAMES
 
@@ -32,7 +36,7 @@ def _verdict(ours: float, lo: float, hi: float, tol: float = 0.0) -> str:
     return "below" if ours < lo else "above"
 
 
-def run_table(dirs: list[str]) -> tuple[str, dict]:
+def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
     """Per-run markdown table (seed, final best/mean, thresholds, best ever, seconds/generation) and its data."""
     lines = [
         "| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
@@ -97,9 +101,9 @@ def _with_previous(rows: list[str], previous: list[str] | None, label: str) -> l
 
 
 def comparison_table(
-    data: dict,
-    robust: dict | None,
-    obstacle_squares: dict | None,
+    data: dict[str, list[float]],
+    robust: RobustnessResult | None,
+    obstacle_squares: dict[str, int] | None,
     previous: list[str] | None = None,
     previous_label: str = "previous",
 ) -> str:
@@ -123,25 +127,25 @@ def comparison_table(
         f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |"
     )
     if robust is not None:
-        n_arenas = len(robust.get("arena_seeds") or [None])
+        n_arenas = len(robust.arena_seeds) or 1
         over = f"mean over {n_arenas} arenas" if n_arenas > 1 else "one arena"
-        for t in [t for t in TERRAIN_NAMES if t in robust["terrains"]]:
-            r = robust["terrains"][t]
+        for t in [t for t in TERRAIN_NAMES if t in robust.terrains]:
+            r = robust.terrains[t]
             pf = PAPER["robustness_fitness"].get(t)
             pe = PAPER["exploration_pct"].get(t)
             if pf is not None:
                 rows.append(
-                    f"| robustness fitness on `{t}` ({robust['trials']} x {robust['cycles']} cycles, {over}) | "
-                    f"~{pf:.2f} | {r['fitness_mean']:.3f}{_arena_spread(r, 'fitness', '.3f')} | "
-                    f"{_verdict(r['fitness_mean'], pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g}) |"
+                    f"| robustness fitness on `{t}` ({robust.trials} x {robust.cycles} cycles, {over}) | "
+                    f"~{pf:.2f} | {r.fitness.mean:.3f}{_arena_spread(r.fitness, len(r.arenas), '.3f')} | "
+                    f"{_verdict(r.fitness.mean, pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g}) |"
                 )
             if pe is not None:
-                centre = r.get("exploration_centre_pct_mean")
-                beside = "" if centre is None else f"; centre square {centre:.1f} %"
+                beside = f"; centre square {r.exploration_centre_pct.mean:.1f} %"
+                spread = _arena_spread(r.exploration_pct, len(r.arenas), ".1f")
                 rows.append(
                     f"| exploration on `{t}` (eq. 3, footprint, {over}) | {pe:.1f} % | "
-                    f"{r['exploration_pct_mean']:.1f} %{_arena_spread(r, 'exploration_pct', '.1f')}{beside} | "
-                    f"{_verdict(r['exploration_pct_mean'], pe - EXPLORE_TOL, pe + EXPLORE_TOL)} "
+                    f"{r.exploration_pct.mean:.1f} %{spread}{beside} | "
+                    f"{_verdict(r.exploration_pct.mean, pe - EXPLORE_TOL, pe + EXPLORE_TOL)} "
                     f"(±{EXPLORE_TOL:g} points) |"
                 )
     if obstacle_squares:
@@ -155,17 +159,15 @@ ROBUST_TOL = 0.07
 EXPLORE_TOL = 5.0
 
 
-def _arena_spread(r: dict, key: str, fmt: str) -> str:
-    """`` (sd s over arenas, min–max)`` of a robustness figure; ``± sd over controllers`` for older results."""
-    if f"{key}_arena_std" not in r:
-        return f" ± {format(r[f'{key}_std'], fmt)} (sd over controllers)"
-    if len(r.get("arenas") or ()) <= 1:
+def _arena_spread(f: OverArenas, n_arenas: int, fmt: str) -> str:
+    """`` (sd s over arenas, min–max)`` of a robustness figure over ``n_arenas`` arenas; nothing for one."""
+    if n_arenas <= 1:
         return ""
-    lo, hi = format(r[f"{key}_arena_min"], fmt), format(r[f"{key}_arena_max"], fmt)
-    return f" (sd {format(r[f'{key}_arena_std'], fmt)} over arenas, {lo}–{hi})"
+    lo, hi = format(f.arena_min, fmt), format(f.arena_max, fmt)
+    return f" (sd {format(f.arena_std, fmt)} over arenas, {lo}–{hi})"
 
 
-def _obstacle_squares() -> dict | None:
+def _obstacle_squares() -> dict[str, int] | None:
     """Obstacle squares per terrain (paper eq. 3's S_obstacles) from the plant's arenas."""
     try:
         from plant.arena import load_terrain
@@ -180,9 +182,12 @@ def build_results_md(
     """The whole page; ``figures`` holds fig4_fitness.*, fig5_robustness.*, fig6_threshold_swap.*,
     fig7_threshold_sweep.*; ``previous`` = (label, an earlier results.md) adds its figures beside ours."""
     figures = Path(figures)
-    robust = _load(figures / "fig5_robustness.json")
-    swap = _load(figures / "fig6_threshold_swap.json")
-    sweep = _load(figures / "fig7_threshold_sweep.json")
+    robust_json = _load(figures / "fig5_robustness.json")
+    robust = None if robust_json is None else RobustnessResult.from_json(robust_json)
+    swap_json = _load(figures / "fig6_threshold_swap.json")
+    swap = None if swap_json is None else SwapResult.from_json(swap_json)
+    sweep_json = _load(figures / "fig7_threshold_sweep.json")
+    sweep = None if sweep_json is None else SweepResult.from_json(sweep_json)
     prev = None if previous is None else previous_ours(previous[1])
     runs_md, data = run_table(dirs)
     p0 = RunDir(dirs[0]).params()
@@ -217,9 +222,9 @@ def build_results_md(
         out += [
             "## Fig. 5: robustness and exploration on three terrains",
             "",
-            f"The best controller of each run's last generation, {robust['trials']} trials x {robust['cycles']} "
-            f"cycles from random poses (trial seed {robust['seed']}) in each of the arena seeds "
-            f"{', '.join(map(str, robust.get('arena_seeds') or ['(the fixed arena)']))} of every terrain; the "
+            f"The best controller of each run's last generation, {robust.trials} trials x {robust.cycles} "
+            f"cycles from random poses (trial seed {robust.seed}) in each of the arena seeds "
+            f"{', '.join(map(str, robust.arena_seeds)) or '(the fixed arena)'} of every terrain; the "
             "ours-vs-paper rows use the mean over arena seeds, with its spread over them.",
             "",
             "![Fig. 5](fig5_robustness.png)",
@@ -230,9 +235,9 @@ def build_results_md(
         out += [
             "## Fig. 6: threshold swap",
             "",
-            f"Run `{Path(swap['run']).name}`: the best of generation {swap['gen']} with its own threshold and "
-            f"with the best threshold of generation {swap['threshold_of']}, and the reverse; "
-            f"{swap['trials']} trials x {swap['cycles']} cycles on `{swap['terrain']}`.",
+            f"Run `{Path(swap.run).name}`: the best of generation {swap.gen} with its own threshold and "
+            f"with the best threshold of generation {swap.threshold_of}, and the reverse; "
+            f"{swap.trials} trials x {swap.cycles} cycles on `{swap.terrain}`.",
             "",
             "![Fig. 6](fig6_threshold_swap.png)",
             "",
@@ -242,8 +247,8 @@ def build_results_md(
         out += [
             "## The threshold landscape",
             "",
-            f"The same controllers with their threshold gene alone swept (weights fixed), {sweep['trials']} trials "
-            f"x {sweep['cycles']} cycles on `{sweep['terrain']}` (arena {sweep['arena_seed']}): where the fitness "
+            f"The same controllers with their threshold gene alone swept (weights fixed), {sweep.trials} trials "
+            f"x {sweep.cycles} cycles on `{sweep.terrain}` (arena {sweep.arena_seed}): where the fitness "
             "peaks, and how the trials end on either side of the peak.",
             "",
             "![threshold landscape](fig7_threshold_sweep.png)",
@@ -255,7 +260,7 @@ def build_results_md(
     return "\n".join(out).rstrip() + "\n"
 
 
-def _load(path: Path) -> dict | None:
+def _load(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 

@@ -5,7 +5,8 @@ pair; per terrain it reports each figure's mean over arena seeds (the figure set
 its spread over them (sd, min, max of the arenas' means over controllers), the default arena's
 figures (``plant.terrain.ARENA_SEED``, each named terrain's fixed arena) and every arena's, so no
 conclusion rests on one layout. Figures: fitness (eq. 2), exploration % (eq. 3, the squares the
-rover's footprint touched) and the centre-square exploration % beside it.
+rover's footprint touched) and the centre-square exploration % beside it. The result is a
+:class:`ga_host.robustness_results.RobustnessResult`.
 """
 
 from __future__ import annotations
@@ -15,51 +16,71 @@ import numpy as np
 from firmware_model.genome import quantize
 from ga_host.analyses import PAPER, per_genome, termination_names
 from ga_host.evaluators import Evaluator, PartsProgress
+from ga_host.results import GenomeSummary
+from ga_host.robustness_results import (
+    ROBUST_KEYS,
+    ArenaFigures,
+    ControllerOverArenas,
+    OverArenas,
+    OverControllers,
+    RobustnessResult,
+    TerrainFigures,
+)
 from plant import TERRAIN_NAMES
 from plant.terrain import ARENA_SEED
 
 #: ``rover analyze robustness``'s arenas: the named terrains' fixed arena first, then the next four seeds
 ROBUSTNESS_ARENA_SEEDS = tuple(ARENA_SEED + i for i in range(5))
 
-#: the per-controller figures a robustness summary averages (mean and sd over controllers)
-ROBUST_KEYS = ("fitness", "exploration_pct", "exploration_centre_pct")
+
+def _over_controllers(values: list[float]) -> OverControllers:
+    v = np.array(values, dtype=np.float64)
+    return OverControllers(float(v.mean()), float(v.std()))
 
 
-def _over_controllers(rows: list[dict]) -> dict[str, float]:
-    """``<key>_mean`` / ``<key>_std`` over controllers of every :data:`ROBUST_KEYS` figure."""
-    out = {}
-    for key in ROBUST_KEYS:
-        v = np.array([r[key] for r in rows], dtype=np.float64)
-        out[f"{key}_mean"], out[f"{key}_std"] = float(v.mean()), float(v.std())
-    return out
-
-
-def _arena_summary(rows: list[dict], labels: list[str]) -> dict:
+def _arena_summary(rows: list[GenomeSummary], labels: list[str]) -> ArenaFigures:
     """One arena of one terrain: the figures over controllers and the per-controller rows."""
-    return {**_over_controllers(rows), "controllers": dict(zip(labels, rows, strict=True))}
+    return ArenaFigures(
+        _over_controllers([r.fitness for r in rows]),
+        _over_controllers([r.exploration_pct for r in rows]),
+        _over_controllers([r.exploration_centre_pct for r in rows]),
+        dict(zip(labels, rows, strict=True)),
+    )
 
 
-def _over_arenas(arenas: dict[str, dict], labels: list[str]) -> dict:
+def _controller_over_arenas(rows: list[GenomeSummary]) -> ControllerOverArenas:
+    """One controller's figures' means over its arenas, its fitness sd over them, its endings summed."""
+    return ControllerOverArenas(
+        float(np.mean([r.fitness for r in rows])),
+        float(np.mean([r.exploration_pct for r in rows])),
+        float(np.mean([r.exploration_centre_pct for r in rows])),
+        float(np.std([r.fitness for r in rows])),
+        {n: sum(r.terminations[n] for r in rows) for n in rows[0].terminations},
+    )
+
+
+def _figure_over_arenas(arena_means: list[float], controller_means: list[float]) -> OverArenas:
+    means = np.array(arena_means, dtype=np.float64)
+    return OverArenas(
+        float(means.mean()), float(np.std(controller_means)), float(means.std()), float(means.min()), float(means.max())
+    )
+
+
+def _over_arenas(arenas: dict[int, ArenaFigures], labels: list[str]) -> TerrainFigures:
     """One terrain over its arenas: each figure's mean over arena seeds (the headline) and its spread over
-    them (``_arena_std``, ``_arena_min``, ``_arena_max`` of the per-arena means over controllers); the sd over
-    controllers of the per-controller means over arenas; per controller its figures' means over arenas."""
-    out: dict = {}
+    them (sd, min, max of the per-arena means over controllers); the sd over controllers of the
+    per-controller means over arenas; per controller its figures' means over arenas."""
     per_arena = list(arenas.values())
-    controllers = {}
-    for lab in labels:
-        rows = [a["controllers"][lab] for a in per_arena]
-        c: dict = {k: float(np.mean([r[k] for r in rows])) for k in ROBUST_KEYS}
-        c["fitness_arena_std"] = float(np.std([r["fitness"] for r in rows]))
-        c["terminations"] = {n: sum(r["terminations"][n] for r in rows) for n in rows[0]["terminations"]}
-        controllers[lab] = c
-    for key in ROBUST_KEYS:
-        means = np.array([a[f"{key}_mean"] for a in per_arena], dtype=np.float64)
-        out[f"{key}_mean"] = float(means.mean())
-        out[f"{key}_std"] = float(np.std([c[key] for c in controllers.values()]))
-        out[f"{key}_arena_std"] = float(means.std())
-        out[f"{key}_arena_min"], out[f"{key}_arena_max"] = float(means.min()), float(means.max())
-    out["controllers"] = controllers
-    return out
+    controllers = {lab: _controller_over_arenas([a.controllers[lab] for a in per_arena]) for lab in labels}
+    cs = list(controllers.values())
+    return TerrainFigures(
+        _figure_over_arenas([a.fitness.mean for a in per_arena], [c.fitness for c in cs]),
+        _figure_over_arenas([a.exploration_pct.mean for a in per_arena], [c.exploration_pct for c in cs]),
+        _figure_over_arenas([a.exploration_centre_pct.mean for a in per_arena], [c.exploration_centre_pct for c in cs]),
+        controllers,
+        default_arena=arenas.get(ARENA_SEED),
+        arenas=arenas,
+    )
 
 
 def robustness(
@@ -72,7 +93,7 @@ def robustness(
     terrains: tuple[str, ...] = TERRAIN_NAMES,
     arena_seeds: tuple[int, ...] = ROBUSTNESS_ARENA_SEEDS,
     progress: PartsProgress | None = None,
-) -> dict:
+) -> RobustnessResult:
     """Fig. 5: every controller ``trials`` times from random poses on each terrain, in each of its arenas
     ``arena_seeds``; per terrain the figures' mean over arena seeds, their spread over them, the default
     arena's figures (``default_arena``, None when ``ARENA_SEED`` is not among them) and every arena's."""
@@ -88,32 +109,28 @@ def robustness(
     results = dict(zip(plan, evaluator.evaluate_many(jobs, progress), strict=True))
     per_terrain = {}
     for terrain in terrains:
-        arenas = {str(a): _arena_summary(per_genome(results[terrain, a], names), labels) for a in arena_seeds}
-        per_terrain[terrain] = {
-            **_over_arenas(arenas, labels),
-            "default_arena": arenas.get(str(ARENA_SEED)),
-            "arenas": arenas,
-        }
-    return {
-        "analysis": "robustness",
-        "trials": trials,
-        "cycles": cycles,
-        "seed": seed,
-        "arena_seeds": list(arena_seeds),
-        "default_arena_seed": ARENA_SEED,
-        "controllers": labels,
-        "terrains": per_terrain,
-        "paper": {"fitness": PAPER["robustness_fitness"], "exploration_pct": PAPER["exploration_pct"]},
-    }
+        arenas = {a: _arena_summary(per_genome(results[terrain, a], names), labels) for a in arena_seeds}
+        per_terrain[terrain] = _over_arenas(arenas, labels)
+    return RobustnessResult(
+        trials,
+        cycles,
+        seed,
+        list(arena_seeds),
+        ARENA_SEED,
+        labels,
+        per_terrain,
+        PAPER["robustness_fitness"],
+        PAPER["exploration_pct"],
+    )
 
 
-def _spread(r: dict, key: str, fmt: str) -> str:
+def _spread(f: OverArenas, n_arenas: int, fmt: str) -> str:
     """``mean (sd s over arenas; min–max)`` of a terrain's figure, or just the mean for one arena."""
-    m = format(r[f"{key}_mean"], fmt)
-    if len(r["arenas"]) == 1:
+    m = format(f.mean, fmt)
+    if n_arenas == 1:
         return m
-    lo, hi = format(r[f"{key}_arena_min"], fmt), format(r[f"{key}_arena_max"], fmt)
-    return f"{m} (sd {format(r[f'{key}_arena_std'], fmt)}; {lo}–{hi})"
+    lo, hi = format(f.arena_min, fmt), format(f.arena_max, fmt)
+    return f"{m} (sd {format(f.arena_std, fmt)}; {lo}–{hi})"
 
 
 ROBUST_CSV_COLUMNS = (
@@ -123,12 +140,12 @@ ROBUST_CSV_COLUMNS = (
 )
 
 
-def robustness_table(res: dict) -> tuple[str, str]:
+def robustness_table(res: RobustnessResult) -> tuple[str, str]:
     """(markdown, csv) of a robustness result: per terrain the mean over arena seeds with its spread, the
     default arena beside it and the paper's figure; then every arena. CSV: one ``arena_seed=all`` row per
     terrain (over arenas) and one row per arena."""
-    seeds = res["arena_seeds"]
-    default = res.get("default_arena_seed", ARENA_SEED)
+    seeds = res.arena_seeds
+    default = res.default_arena_seed
     md = [
         "| terrain | fitness: mean over arenas (sd over arenas; min–max) | default arena | paper "
         "| exploration % (footprint) over arenas | default arena | centre-square % over arenas | paper |",
@@ -139,28 +156,26 @@ def robustness_table(res: dict) -> tuple[str, str]:
         "| terrain | arena seed | fitness | exploration % (footprint) | centre-square % |",
         "|---|---|---|---|---|",
     ]
-    for t, r in res["terrains"].items():
-        pf, pe = res["paper"]["fitness"].get(t, float("nan")), res["paper"]["exploration_pct"].get(t, float("nan"))
-        d = r.get("default_arena")
-        df = "—" if d is None else f"{d['fitness_mean']:.3f}"
-        de = "—" if d is None else f"{d['exploration_pct_mean']:.1f}"
+    for t, r in res.terrains.items():
+        pf, pe = res.paper_fitness.get(t, float("nan")), res.paper_exploration_pct.get(t, float("nan"))
+        d, n = r.default_arena, len(r.arenas)
+        df = "—" if d is None else f"{d.fitness.mean:.3f}"
+        de = "—" if d is None else f"{d.exploration_pct.mean:.1f}"
         md.append(
-            f"| {t} | {_spread(r, 'fitness', '.3f')} | {df} | {pf:.2f} | {_spread(r, 'exploration_pct', '.1f')} "
-            f"| {de} | {_spread(r, 'exploration_centre_pct', '.1f')} | {pe:.1f} |"
+            f"| {t} | {_spread(r.fitness, n, '.3f')} | {df} | {pf:.2f} | {_spread(r.exploration_pct, n, '.1f')} "
+            f"| {de} | {_spread(r.exploration_centre_pct, n, '.1f')} | {pe:.1f} |"
         )
         figures = ",".join(
-            f"{r[f'{k}_mean']!r},{r[f'{k}_std']!r},{r[f'{k}_arena_std']!r},{r[f'{k}_arena_min']!r},"
-            f"{r[f'{k}_arena_max']!r}"
-            for k in ROBUST_KEYS
+            f"{f.mean!r},{f.std!r},{f.arena_std!r},{f.arena_min!r},{f.arena_max!r}" for _, f in r.figures()
         )
         csv.append(f"{t},all,{figures},{pf},{pe}")
-        for a, ar in r["arenas"].items():
-            figures = ",".join(f"{ar[f'{k}_mean']!r},{ar[f'{k}_std']!r},,," for k in ROBUST_KEYS)
+        for a, ar in r.arenas.items():
+            figures = ",".join(f"{f.mean!r},{f.std!r},,," for _, f in ar.figures())
             csv.append(f"{t},{a},{figures},{pf},{pe}")
             arena_rows.append(
-                f"| {t} | {a}{' (default)' if int(a) == default else ''} | {ar['fitness_mean']:.3f} ± "
-                f"{ar['fitness_std']:.3f} | {ar['exploration_pct_mean']:.1f} ± {ar['exploration_pct_std']:.1f} | "
-                f"{ar['exploration_centre_pct_mean']:.1f} ± {ar['exploration_centre_pct_std']:.1f} |"
+                f"| {t} | {a}{' (default)' if a == default else ''} | {ar.fitness.mean:.3f} ± "
+                f"{ar.fitness.std:.3f} | {ar.exploration_pct.mean:.1f} ± {ar.exploration_pct.std:.1f} | "
+                f"{ar.exploration_centre_pct.mean:.1f} ± {ar.exploration_centre_pct.std:.1f} |"
             )
     note = (
         f"\nFigures over {len(seeds)} arena seed(s) ({', '.join(map(str, seeds))}): the mean over arenas is the "

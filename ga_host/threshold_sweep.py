@@ -10,11 +10,13 @@ turning and slowing). The controllers' own thresholds and the argmax per control
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from firmware_model.genome import quantize
 from firmware_model.spec import THRESHOLD_GENE
 from ga_host.analyses import per_genome, termination_names, with_threshold
 from ga_host.evaluators import Evaluator, PartsProgress
+from ga_host.results import SweepController, SweepResult, SweepRow
 from plant.terrain import ARENA_SEED
 
 #: the thresholds swept by default: dense around the paper's ~0.3 and ours
@@ -22,7 +24,7 @@ SWEEP_THRESHOLDS = (0.15, 0.20, 0.22, 0.24, 0.26, 0.28, 0.30, 0.33, 0.36, 0.40, 
 
 
 def threshold_sweep(
-    controllers: list[tuple[str, np.ndarray]],
+    controllers: list[tuple[str, npt.NDArray[np.float64]]],
     evaluator: Evaluator,
     *,
     thresholds: tuple[float, ...] = SWEEP_THRESHOLDS,
@@ -32,7 +34,7 @@ def threshold_sweep(
     terrain: str = "original",
     arena_seed: int = ARENA_SEED,
     progress: PartsProgress | None = None,
-) -> dict:
+) -> SweepResult:
     """Every controller with every threshold (weights fixed), ``trials`` trials of ``cycles`` cycles each."""
     if not thresholds or any(not 0.0 <= t <= 1.0 for t in thresholds):
         raise ValueError(f"thresholds must be in [0, 1], got {list(thresholds)}")
@@ -42,49 +44,41 @@ def threshold_sweep(
     result = evaluator.evaluate(quantize(genomes), TrialSpec(terrain, trials, cycles, seed, arena_seed), progress)
     rows = per_genome(result, termination_names())
     k = len(thresholds)
-    per_controller: list[dict] = []
+    per_controller: list[SweepController] = []
     for i, (label, genes) in enumerate(controllers):
         mine = rows[i * k : (i + 1) * k]
-        fit_c = [r["fitness"] for r in mine]
+        fit_c = [r.fitness for r in mine]
         per_controller.append(
-            {
-                "label": label,
-                "own_threshold": float(genes[THRESHOLD_GENE]),
-                "best_threshold": float(thresholds[int(np.argmax(fit_c))]),
-                "fitness": fit_c,
-                "terminations": [r["terminations"] for r in mine],
-            }
+            SweepController(
+                label,
+                float(genes[THRESHOLD_GENE]),
+                float(thresholds[int(np.argmax(fit_c))]),
+                fit_c,
+                [r.terminations for r in mine],
+            )
         )
     summary = []
     names = termination_names()
     for j, t in enumerate(thresholds):
-        fit = np.array([c["fitness"][j] for c in per_controller])
-        ends = {n: sum(c["terminations"][j][n] for c in per_controller) for n in names}
+        fit = np.array([c.fitness[j] for c in per_controller])
+        ends = {n: sum(c.terminations[j][n] for c in per_controller) for n in names}
         total = max(1, sum(ends.values()))
-        summary.append(
-            {
-                "threshold": float(t),
-                "fitness_mean": float(fit.mean()),
-                "fitness_std": float(fit.std()),
-                **{f"{n}_fraction": ends[n] / total for n in names},
-            }
-        )
-    return {
-        "analysis": "threshold-sweep",
-        "terrain": terrain,
-        "arena_seed": arena_seed,
-        "trials": trials,
-        "cycles": cycles,
-        "seed": seed,
-        "thresholds": [float(t) for t in thresholds],
-        "summary": summary,
-        "controllers": per_controller,
-        "own_threshold_mean": float(np.mean([c["own_threshold"] for c in per_controller])),
-        "best_threshold_mean": float(np.mean([c["best_threshold"] for c in per_controller])),
-    }
+        summary.append(SweepRow(float(t), float(fit.mean()), float(fit.std()), {n: ends[n] / total for n in names}))
+    return SweepResult(
+        terrain,
+        arena_seed,
+        trials,
+        cycles,
+        seed,
+        [float(t) for t in thresholds],
+        summary,
+        per_controller,
+        float(np.mean([c.own_threshold for c in per_controller])),
+        float(np.mean([c.best_threshold for c in per_controller])),
+    )
 
 
-def threshold_sweep_table(res: dict) -> tuple[str, str]:
+def threshold_sweep_table(res: SweepResult) -> tuple[str, str]:
     """(markdown, csv) of a threshold sweep: one row per threshold."""
     names = termination_names()
     head = " | ".join(f"{n} %" for n in names)
@@ -93,15 +87,15 @@ def threshold_sweep_table(res: dict) -> tuple[str, str]:
         "|---|---|" + "---|" * len(names),
     ]
     csv = ["threshold,fitness_mean,fitness_std," + ",".join(f"{n}_fraction" for n in names)]
-    for row in res["summary"]:
-        ends = " | ".join(f"{100 * row[f'{n}_fraction']:.0f}" for n in names)
-        md.append(f"| {row['threshold']:.2f} | {row['fitness_mean']:.3f} ± {row['fitness_std']:.3f} | {ends} |")
-        fr = ",".join(repr(row[f"{n}_fraction"]) for n in names)
-        csv.append(f"{row['threshold']!r},{row['fitness_mean']!r},{row['fitness_std']!r},{fr}")
+    for row in res.summary:
+        ends = " | ".join(f"{100 * row.fractions[n]:.0f}" for n in names)
+        md.append(f"| {row.threshold:.2f} | {row.fitness_mean:.3f} ± {row.fitness_std:.3f} | {ends} |")
+        fr = ",".join(repr(row.fractions[n]) for n in names)
+        csv.append(f"{row.threshold!r},{row.fitness_mean!r},{row.fitness_std!r},{fr}")
     md.append("")
     md.append(
-        f"{len(res['controllers'])} controller(s), {res['trials']} trials x {res['cycles']} cycles on "
-        f"`{res['terrain']}` (arena {res['arena_seed']}); their own thresholds average "
-        f"{res['own_threshold_mean']:.3f}, the best of the swept ones {res['best_threshold_mean']:.3f}."
+        f"{len(res.controllers)} controller(s), {res.trials} trials x {res.cycles} cycles on "
+        f"`{res.terrain}` (arena {res.arena_seed}); their own thresholds average "
+        f"{res.own_threshold_mean:.3f}, the best of the swept ones {res.best_threshold_mean:.3f}."
     )
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"

@@ -81,28 +81,28 @@ def test_robustness_over_arenas_is_the_per_arena_figures_summarised():
     seeds = (ARENA_SEED, 5, 6)
     res = robustness(_controllers(), InProcessEvaluator(), trials=2, cycles=80, seed=3, terrains=("original",),
                      arena_seeds=seeds)  # fmt: skip
-    r = res["terrains"]["original"]
-    assert res["arena_seeds"] == list(seeds) and list(r["arenas"]) == [str(s) for s in seeds]
+    r = res.terrains["original"]
+    assert res.arena_seeds == list(seeds) and list(r.arenas) == list(seeds)
     for seed in seeds:  # every arena's figures are that arena's own evaluation
         one = evaluate(quantize(np.stack([c[1] for c in _controllers()])), "original", 2, 80, 3, arena_seed=seed)
-        a = r["arenas"][str(seed)]
-        assert a["fitness_mean"] == pytest.approx(float(one.fitness.mean(axis=1).mean()), abs=1e-15)
-        assert a["controllers"]["c1"]["exploration_centre_pct"] == pytest.approx(
+        a = r.arenas[seed]
+        assert a.fitness.mean == pytest.approx(float(one.fitness.mean(axis=1).mean()), abs=1e-15)
+        assert a.controllers["c1"].exploration_centre_pct == pytest.approx(
             100 * float(one.exploration_centre[1].mean()), abs=1e-12
         )
-    for key in ("fitness", "exploration_pct", "exploration_centre_pct"):
-        means = np.array([r["arenas"][str(s)][f"{key}_mean"] for s in seeds])
-        assert r[f"{key}_mean"] == pytest.approx(means.mean(), abs=1e-12)
-        assert r[f"{key}_arena_std"] == pytest.approx(means.std(), abs=1e-12)
-        assert (r[f"{key}_arena_min"], r[f"{key}_arena_max"]) == (means.min(), means.max())
-    assert r["exploration_pct_arena_std"] > 0  # the arenas differ: a spread to report
-    assert r["default_arena"] == r["arenas"][str(ARENA_SEED)]
+    for i, (key, f) in enumerate(r.figures()):
+        means = np.array([r.arenas[s].figures()[i][1].mean for s in seeds])
+        assert f.mean == pytest.approx(means.mean(), abs=1e-12), key
+        assert f.arena_std == pytest.approx(means.std(), abs=1e-12)
+        assert (f.arena_min, f.arena_max) == (means.min(), means.max())
+    assert r.exploration_pct.arena_std > 0  # the arenas differ: a spread to report
+    assert r.default_arena == r.arenas[ARENA_SEED]
     md, table = robustness_table(res)
     assert "mean over arenas" in md and f"arena {ARENA_SEED}" in md and f"| original | {ARENA_SEED} (default) |" in md
     rows = list(csv.DictReader(io.StringIO(table)))
     assert [row["arena_seed"] for row in rows] == ["all", *map(str, seeds)]
-    assert float(rows[0]["exploration_centre_pct_mean"]) == r["exploration_centre_pct_mean"]
-    assert float(rows[2]["fitness_mean"]) == r["arenas"]["5"]["fitness_mean"]
+    assert float(rows[0]["exploration_centre_pct_mean"]) == r.exploration_centre_pct.mean
+    assert float(rows[2]["fitness_mean"]) == r.arenas[5].fitness.mean
 
 
 def test_robustness_defaults_to_five_arenas_the_fixed_one_first():
@@ -126,12 +126,14 @@ def test_cli_robustness_arena_seed_is_that_one_arena_and_plot_and_report_show_th
     assert two["terrains"]["original"]["arenas"]["6"] == one["terrains"]["original"]["arenas"]["6"]
     assert (tmp_path / "two.png").read_bytes()[:4] == b"\x89PNG"
     from ga_host.report import comparison_table
+    from ga_host.robustness_results import RobustnessResult
 
     data = {"final_best": [0.7], "threshold_gen50": [0.3], "gen50": [50], "final_threshold": [0.3]}
-    row = next(line for line in comparison_table(data, two, None).splitlines() if "robustness fitness" in line)
+    robust = RobustnessResult.from_json(two)
+    row = next(line for line in comparison_table(data, robust, None).splitlines() if "robustness fitness" in line)
     r = two["terrains"]["original"]
     assert "mean over 2 arenas" in row and f"{r['fitness_mean']:.3f} (sd {r['fitness_arena_std']:.3f}" in row
-    expl = next(line for line in comparison_table(data, two, None).splitlines() if "exploration on" in line)
+    expl = next(line for line in comparison_table(data, robust, None).splitlines() if "exploration on" in line)
     assert f"centre square {r['exploration_centre_pct_mean']:.1f} %" in expl
 
 

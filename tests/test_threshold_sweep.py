@@ -29,14 +29,14 @@ def test_each_case_is_the_genome_with_that_threshold():
     res = threshold_sweep(ctrl, InProcessEvaluator(), thresholds=th, trials=3, cycles=150, seed=4, arena_seed=9)
     for i, (_, g) in enumerate(ctrl):
         direct = evaluate(quantize(np.stack([with_threshold(g, t) for t in th])), "original", 3, 150, 4, arena_seed=9)
-        assert res["controllers"][i]["fitness"] == direct.mean_fitness.tolist()
-        assert res["controllers"][i]["own_threshold"] == float(g[THRESHOLD_GENE])
+        assert res.controllers[i].fitness == direct.mean_fitness.tolist()
+        assert res.controllers[i].own_threshold == float(g[THRESHOLD_GENE])
         best = th[int(np.argmax(direct.mean_fitness))]
-        assert res["controllers"][i]["best_threshold"] == best
-    for j, row in enumerate(res["summary"]):
-        f = [c["fitness"][j] for c in res["controllers"]]
-        assert row["fitness_mean"] == pytest.approx(np.mean(f))
-        fractions = [row[k] for k in row if k.endswith("_fraction")]
+        assert res.controllers[i].best_threshold == best
+    for j, row in enumerate(res.summary):
+        f = [c.fitness[j] for c in res.controllers]
+        assert row.fitness_mean == pytest.approx(np.mean(f))
+        fractions = list(row.fractions.values())
         assert sum(fractions) == pytest.approx(1.0)
     md, csv = threshold_sweep_table(res)
     assert md.count("\n| 0.") == 3 and csv.count("\n") == 4

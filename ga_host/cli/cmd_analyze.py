@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ga_host.cli.common import (
     MAX_ARENA_SEED,
@@ -25,6 +25,9 @@ from ga_host.cli.registry import Registry, UserError
 if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
     from ga_host.progress import WorkProgress
+    from ga_host.results import AnalysisResult
+
+Result = TypeVar("Result", bound="AnalysisResult")
 
 GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6) and the threshold landscape"
 
@@ -231,9 +234,9 @@ def _run_analysis(
     terrains: tuple[str, ...],
     arenas: tuple[int, ...],
     what: str,
-    compute: Callable[[Evaluator, _PartsBar], dict],
-    table: Callable[[dict], tuple[str, str]],
-    plot: Callable[[dict, str], None],
+    compute: Callable[[Evaluator, _PartsBar], Result],
+    table: Callable[[Result], tuple[str, str]],
+    plot: Callable[[Result, str], None],
 ) -> int:
     """The shape every analysis command shares: an evaluator warmed for (terrain, arena), a progress bar,
     ``compute(evaluator, progress)``, both closed whatever happens, then the table, the figure and the output."""
