@@ -4,6 +4,7 @@ Modules: ``ga`` (the paper's GA operators), ``evolution`` (the generation loop),
 directories and checkpoints), ``progress``, ``evaluators`` (the ``Evaluator`` base class, in-process, the
 registry of kinds: plug-ins are entry points of the group ``rover_hil.evaluators``), ``evaluator_pool`` (the
 local process pool and the chunk plumbing it shares with Dask), ``evaluator_dask``, ``evaluator_hil`` (the
-``hil`` plug-in, over the bench of :mod:`hil`), ``analyses``, ``plots``, ``report``; ``cli/`` is the ``rover``
-command (nothing outside it imports it).
+``hil`` plug-in, over the bench of :mod:`hil`), ``analyses``, ``results`` (the analyses' result types and their
+JSON), ``robustness_results`` (Fig. 5's), ``plots``, ``report``; ``cli/`` is the ``rover`` command (nothing
+outside it imports it).
 """
