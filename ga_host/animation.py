@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARES
 from plant.rover import GROUND_AZIMUTH_DEG, GROUND_DOWN_DEG, MAST_HEIGHT_M, MAST_X_M, N_GROUND_RAYS
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
 from plant.world import BatchPlant
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
 
 ANIMATION_SUFFIXES = (".gif", ".mp4")
 ROVER_LENGTH_M, ROVER_WIDTH_M = 2.9, 2.7
@@ -91,7 +95,7 @@ def write_animation(
     az = np.radians(GROUND_AZIMUTH_DEG)
     pose, active, visited = rec["pose"], rec["active"], rec["visited"]
 
-    def draw(i: int) -> tuple:
+    def draw(i: int) -> tuple[Artist, ...]:
         x, y, h = pose[i]
         rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
         body.set_xy(corners @ rot.T + [x, y])

@@ -47,15 +47,15 @@ class RunSummary:
     best_genome: str
     seconds: float
     seconds_per_generation: float
-    hall_of_fame: dict | None = None  #: best-ever by validation fitness (ga_host.halloffame)
+    hall_of_fame: dict[str, object] | None = None  #: best-ever by validation fitness (ga_host.halloffame)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
 
 
 def _restore(
     run: RunDir, params: GAParams
-) -> tuple[int, np.ndarray, np.random.Generator, np.random.Generator, list[dict]]:
+) -> tuple[int, np.ndarray, np.random.Generator, np.random.Generator, list[dict[str, float]]]:
     """State to continue from: the checkpoint's, or a fresh start if none was written yet."""
     rng_ga, rng_trials = make_generators(params.seed)
     cp = run.read_checkpoint()

@@ -20,6 +20,7 @@ per generation is fixed and a run is reproducible from the generator state alone
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class GAParams:
         if not 0 <= self.arena_seed <= MAX_ARENA_SEED:
             raise ValueError(f"--arena-seed must be in 0..{MAX_ARENA_SEED}, got {self.arena_seed}")
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 

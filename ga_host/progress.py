@@ -16,7 +16,7 @@ class Progress(Protocol):
 
     def start(self, total: int, initial: int) -> None: ...
 
-    def update(self, row: dict) -> None: ...
+    def update(self, row: dict[str, float]) -> None: ...
 
     def close(self) -> None: ...
 
@@ -27,7 +27,7 @@ class NullProgress:
     def start(self, total: int, initial: int) -> None:
         pass
 
-    def update(self, row: dict) -> None:
+    def update(self, row: dict[str, float]) -> None:
         pass
 
     def close(self) -> None:
@@ -54,7 +54,7 @@ class BarProgress:
             smoothing=0.3,
         )
 
-    def update(self, row: dict) -> None:
+    def update(self, row: dict[str, float]) -> None:
         assert self._bar is not None, "start() first"
         self._bar.set_postfix_str(
             f"gen {int(row['generation'])} best {row['best']:.4f} mean {row['mean']:.4f} "
@@ -81,7 +81,7 @@ class LogProgress:
         self._total, self._done, self._t0 = total, initial, time.perf_counter()
         self._initial = initial
 
-    def update(self, row: dict) -> None:
+    def update(self, row: dict[str, float]) -> None:
         self._done += 1
         elapsed = time.perf_counter() - self._t0
         rate = elapsed / max(1, self._done - self._initial)

@@ -12,6 +12,7 @@ rover's footprint touched) and the centre-square exploration % beside it. The re
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from firmware_model.genome import quantize
 from ga_host.analyses import PAPER, per_genome, termination_names
@@ -84,7 +85,7 @@ def _over_arenas(arenas: dict[int, ArenaFigures], labels: list[str]) -> TerrainF
 
 
 def robustness(
-    controllers: list[tuple[str, np.ndarray]],
+    controllers: list[tuple[str, npt.NDArray[np.float64]]],
     evaluator: Evaluator,
     *,
     trials: int = 100,

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from firmware_model.errors import BadInputError
 from firmware_model.genome import GENE_MAX_Q14, GENE_MIN_Q14, dequantize, load_file, save_file, to_json_obj
@@ -42,6 +43,9 @@ from ga_host.ga import GAParams
 
 CSV_COLUMNS = ("generation", "best", "mean", "std", "best_threshold", "mean_threshold", "seconds")
 ROW_INT_FIELDS = ("trial_seed", "best_index")  #: per-row integers the checkpoint keeps besides the CSV columns
+#: one generation's row (generations.csv, the checkpoint's ``rows``): column -> number; generation and the
+#: :data:`ROW_INT_FIELDS` are ints
+Row = dict[str, float]
 MAX_CHECKPOINT_BYTES = 256 * 1024 * 1024  #: larger checkpoint files are refused before reading
 CHECKPOINT_FORMAT = "rover-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -74,12 +78,12 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def format_row(row: dict) -> list[str]:
+def format_row(row: Row) -> list[str]:
     """A generations.csv row: floats with repr precision (exact round trip), ints as ints."""
     return [str(int(row[c])) if c == "generation" else repr(float(row[c])) for c in CSV_COLUMNS]
 
 
-def rows_to_csv(rows: list[dict]) -> str:
+def rows_to_csv(rows: list[Row]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
@@ -92,12 +96,12 @@ def rows_to_csv(rows: list[dict]) -> str:
 class Checkpoint:
     """The state between two generations: enough to continue bit for bit."""
 
-    params: dict
+    params: dict[str, Any]
     next_generation: int
-    population_q14: np.ndarray  #: (P, 43) int16: the population about to be evaluated
+    population_q14: npt.NDArray[np.int16]  #: (P, 43) int16: the population about to be evaluated
     rng_ga_state: Mapping[str, Any]
     rng_trials_state: Mapping[str, Any]
-    rows: list[dict]
+    rows: list[Row]
 
 
 class RunDir:
@@ -163,7 +167,7 @@ class RunDir:
         atomic_write_text(self.config_path, json.dumps(cfg, indent=2, sort_keys=True) + "\n")
         return changed
 
-    def read_config(self) -> dict:
+    def read_config(self) -> dict[str, Any]:
         if not self.config_path.is_file():
             raise RunDirError(f"{self.path} is not a run directory (no config.json)")
         try:
@@ -177,18 +181,18 @@ class RunDir:
         return GAParams(**self.read_config()["params"])
 
     # --- per generation ------------------------------------------------------
-    def write_best_genome(self, generation: int, genes: np.ndarray) -> None:
+    def write_best_genome(self, generation: int, genes: npt.NDArray[np.float64]) -> None:
         self.genomes_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.best_genome_path(generation), json.dumps(to_json_obj(genes), indent=2) + "\n")
 
-    def append_row(self, row: dict) -> None:
+    def append_row(self, row: Row) -> None:
         with open(self.csv_path, "a", newline="") as fh:
             csv.writer(fh, lineterminator="\n").writerow(format_row(row))
 
-    def write_rows(self, rows: list[dict]) -> None:
+    def write_rows(self, rows: list[Row]) -> None:
         atomic_write_text(self.csv_path, rows_to_csv(rows))
 
-    def read_rows(self) -> list[dict]:
+    def read_rows(self) -> list[Row]:
         """generations.csv as dicts of floats (generation as int)."""
         if not self.csv_path.is_file():
             raise RunDirError(f"{self.path} has no generations.csv")
@@ -198,7 +202,9 @@ class RunDir:
                 raise RunDirError(f"{self.csv_path}: unexpected columns {reader.fieldnames}")
             return [{k: (int(v) if k == "generation" else float(v)) for k, v in r.items()} for r in reader]
 
-    def write_last_population(self, population: np.ndarray, fitness: np.ndarray, order: np.ndarray) -> None:
+    def write_last_population(
+        self, population: npt.NDArray[np.float64], fitness: npt.NDArray[np.float64], order: npt.NDArray[np.intp]
+    ) -> None:
         d = self.last_population_dir
         d.mkdir(parents=True, exist_ok=True)
         for i, g in enumerate(population):
@@ -210,7 +216,7 @@ class RunDir:
         ]
         atomic_write_text(d / "fitness.csv", "\n".join(lines) + "\n")
 
-    def load_best_genome(self, generation: int) -> np.ndarray:
+    def load_best_genome(self, generation: int) -> npt.NDArray[np.float64]:
         p = self.best_genome_path(generation)
         if not p.is_file():
             raise RunDirError(f"{self.path} has no best genome for generation {generation}")
@@ -269,7 +275,7 @@ def _check_rng_state(state: object, what: str) -> None:
         raise RunDirError(f"{what}: bad generator state ({exc})") from exc
 
 
-def _check_rows(rows: object, next_generation: int, where: str) -> list[dict]:
+def _check_rows(rows: object, next_generation: int, where: str) -> list[Row]:
     if not isinstance(rows, list) or len(rows) != next_generation:
         n = len(rows) if isinstance(rows, list) else type(rows).__name__
         raise RunDirError(f"{where}: {n} rows for next_generation {next_generation} (one per generation)")
@@ -337,7 +343,7 @@ def parse_checkpoint(obj: object, where: str) -> Checkpoint:
     )
 
 
-def check_same_run(stored: GAParams, asked: dict, what: str) -> None:
+def check_same_run(stored: GAParams, asked: dict[str, object], what: str) -> None:
     """Raise RunDirError when an explicitly asked parameter differs from the stored run's (except resumables)."""
     s = stored.to_dict()
     for k, v in asked.items():
@@ -347,6 +353,6 @@ def check_same_run(stored: GAParams, asked: dict, what: str) -> None:
             raise RunDirError(f"{what} was run with {k}={s.get(k)!r}; --resume cannot change it to {v!r}")
 
 
-def population_from_q14(population_q14: np.ndarray) -> np.ndarray:
+def population_from_q14(population_q14: npt.NDArray[np.int16]) -> npt.NDArray[np.float64]:
     """Checkpointed Q14 population -> the float population (exact: it lives on the Q14 grid)."""
     return dequantize(np.asarray(population_q14, dtype=np.int16))

@@ -41,7 +41,7 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_c_footprint(c: dict) -> None:
+def _print_c_footprint(c: dict[str, Any]) -> None:
     counted = c["counted"]
     print(
         f"C firmware for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "

@@ -20,7 +20,7 @@ import argparse
 import logging
 import os
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -155,13 +155,13 @@ def _plant_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _nonzero(counters: dict | None) -> str:
+def _nonzero(counters: dict[str, Any] | None) -> str:
     """``name=N`` of the counters that are not zero, or ``none``."""
     items = [f"{k}={v}" for k, v in sorted((counters or {}).items()) if v and k != "frames_sent"]
     return " ".join(items) or "none"
 
 
-def _print_result(out: dict, verbose: bool = False) -> None:
+def _print_result(out: dict[str, Any], verbose: bool = False) -> None:
     """The run on stdout: fitness, one line per trial, then one line per process (plant, ECU) and the loop;
     ``verbose`` adds every counter of both."""
     print(
