@@ -141,7 +141,9 @@ def _fields_of(msg: cantools.database.can.Message) -> tuple[SignalField, ...]:
     return tuple(fields)
 
 
-def _generate(name: str, length: int, fields: tuple[SignalField, ...]) -> tuple[Callable, Callable]:
+def _generate(
+    name: str, length: int, fields: tuple[SignalField, ...]
+) -> tuple[Callable[..., bytes], Callable[[bytes], tuple[int, ...]]]:
     args = ", ".join(f.name for f in fields)
     checks = " and ".join(f"{f.minimum} <= {f.name} <= {f.maximum}" for f in fields) or "True"
     expr = " | ".join(f"({f.name} << {f.start})" if f.start else f.name for f in fields) or "0"
@@ -161,7 +163,9 @@ def _generate(name: str, length: int, fields: tuple[SignalField, ...]) -> tuple[
     return namespace["pack"], namespace["unpack"]
 
 
-def _range_error(msg: str, names: tuple[str, ...], limits: tuple[tuple[int, int], ...], values: tuple) -> None:
+def _range_error(
+    msg: str, names: tuple[str, ...], limits: tuple[tuple[int, int], ...], values: tuple[object, ...]
+) -> None:
     for n, (lo, hi), v in zip(names, limits, values, strict=True):
         if not (isinstance(v, int) and lo <= v <= hi):
             raise ValueError(f"{msg}.{n} = {v!r} outside [{lo}, {hi}]")

@@ -29,6 +29,7 @@ import json
 import struct
 import zlib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -150,7 +151,7 @@ def random_genes(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
     return g
 
 
-def to_json_obj(genes: np.ndarray) -> dict:
+def to_json_obj(genes: np.ndarray) -> dict[str, Any]:
     """Float genes -> the JSON genome-file object."""
     g = [float(x) for x in np.asarray(genes, dtype=np.float64)]
     weights, biases = [], []
@@ -167,7 +168,7 @@ def to_json_obj(genes: np.ndarray) -> dict:
     }
 
 
-def from_json_obj(obj: dict) -> np.ndarray:
+def from_json_obj(obj: dict[str, Any]) -> np.ndarray:
     """The JSON genome-file object -> float genes (validated shape, ranges and version)."""
     try:
         if obj.get("format") != FILE_FORMAT or obj.get("version") != GENOME_FORMAT_VERSION:
