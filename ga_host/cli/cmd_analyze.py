@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from ga_host.cli.common import (
     MAX_ARENA_SEED,
@@ -25,6 +25,9 @@ from ga_host.cli.registry import Registry, UserError
 if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
     from ga_host.progress import WorkProgress
+    from ga_host.results import AnalysisResult
+
+Result = TypeVar("Result", bound="AnalysisResult")
 
 GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6), the threshold landscape and their behaviour"
 
@@ -157,7 +160,7 @@ def run_behaviour(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     md, csv = behaviour_table(run)
-    return finish_analysis(args, run.to_json(), md, csv, lambda out: plot_behaviour(run, out))
+    return finish_analysis(args, run, md, csv, lambda out: plot_behaviour(run, out))
 
 
 def _register_sweep(reg: Registry) -> None:
@@ -287,9 +290,9 @@ def _run_analysis(
     terrains: tuple[str, ...],
     arenas: tuple[int, ...],
     what: str,
-    compute: Callable[[Evaluator, _PartsBar], dict],
-    table: Callable[[dict], tuple[str, str]],
-    plot: Callable[[dict, str], None],
+    compute: Callable[[Evaluator, _PartsBar], Result],
+    table: Callable[[Result], tuple[str, str]],
+    plot: Callable[[Result, str], None],
 ) -> int:
     """The shape every analysis command shares: an evaluator warmed for (terrain, arena), a progress bar,
     ``compute(evaluator, progress)``, both closed whatever happens, then the table, the figure and the output."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ga_host.cli.common import add_trial_args, quiet_arg
 from ga_host.cli.registry import UserError
@@ -82,13 +82,13 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
     quiet_arg(p)
 
 
-def _nonzero(counters: dict | None) -> str:
+def _nonzero(counters: dict[str, int] | None) -> str:
     """``name=N`` of the counters that are not zero, or ``none``."""
     items = [f"{k}={v}" for k, v in sorted((counters or {}).items()) if v and k != "frames_sent"]
     return " ".join(items) or "none"
 
 
-def print_result(out: dict, verbose: bool = False) -> None:
+def print_result(out: dict[str, Any], verbose: bool = False) -> None:
     """The run on stdout: fitness, one line per trial, then one line per process (plant, ECU) and the loop;
     ``verbose`` adds every counter of both."""
     print(
