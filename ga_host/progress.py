@@ -152,3 +152,20 @@ class WorkProgress:
             self._bar.close()
             self._bar = None
         self._quiet = True  # closed: report nothing more
+
+
+class PartsBar:
+    """The evaluator's ``progress(done, total)`` on a :class:`WorkProgress` (made on first call)."""
+
+    def __init__(self, desc: str, quiet: bool) -> None:
+        self.desc, self.quiet = desc, quiet
+        self._bar: WorkProgress | None = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._bar is None:
+            self._bar = WorkProgress(self.desc, total, "parts", quiet=self.quiet)
+        self._bar.add(done - self._bar.done)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()

@@ -24,7 +24,7 @@ from ga_host.cli.registry import Registry, UserError
 
 if TYPE_CHECKING:
     from ga_host.evaluators import Evaluator
-    from ga_host.progress import WorkProgress
+    from ga_host.progress import PartsBar
     from ga_host.results import AnalysisResult
 
 Result = TypeVar("Result", bound="AnalysisResult")
@@ -259,30 +259,13 @@ def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...], arena_seeds:
         raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
 
 
-class _PartsBar:
-    """The evaluator's ``progress(done, total)`` on a :class:`ga_host.progress.WorkProgress` (made on first call)."""
+def _parts_progress(args: argparse.Namespace, what: str) -> PartsBar:
+    from ga_host.progress import PartsBar
 
-    def __init__(self, desc: str, quiet: bool) -> None:
-        self.desc, self.quiet = desc, quiet
-        self._bar: WorkProgress | None = None
-
-    def __call__(self, done: int, total: int) -> None:
-        from ga_host.progress import WorkProgress
-
-        if self._bar is None:
-            self._bar = WorkProgress(self.desc, total, "parts", quiet=self.quiet)
-        self._bar.add(done - self._bar.done)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
-def _parts_progress(args: argparse.Namespace, what: str) -> _PartsBar:
     name = f"rover analyze {args.analysis}"
     if not args.quiet:
         print(f"{name}: {what}", file=sys.stderr, flush=True)
-    return _PartsBar(name, args.quiet)
+    return PartsBar(name, args.quiet)
 
 
 def _run_analysis(
@@ -290,7 +273,7 @@ def _run_analysis(
     terrains: tuple[str, ...],
     arenas: tuple[int, ...],
     what: str,
-    compute: Callable[[Evaluator, _PartsBar], Result],
+    compute: Callable[[Evaluator, PartsBar], Result],
     table: Callable[[Result], tuple[str, str]],
     plot: Callable[[Result, str], None],
 ) -> int:
