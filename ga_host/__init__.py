@@ -1,10 +1,24 @@
 """The host: the paper's GA, evaluators, run directories, analyses, and the ``rover`` CLI.
 
-Modules: ``ga`` (the paper's GA operators), ``evolution`` (the generation loop), ``rundir`` (run
-directories and checkpoints), ``progress``, ``evaluators`` (the ``Evaluator`` base class, in-process, the
-registry of kinds: plug-ins are entry points of the group ``rover_hil.evaluators``), ``evaluator_pool`` (the
-local process pool and the chunk plumbing it shares with Dask), ``evaluator_dask``, ``evaluator_hil`` (the
-``hil`` plug-in, over the bench of :mod:`hil`), ``analyses``, ``behaviour`` (how controllers drive and how
-their trials end) over ``behaviour_record`` (its per-cycle observer), ``plots``, ``report``; ``cli/`` is the ``rover``
-command (nothing outside it imports it).
+Modules:
+
+* ``ga`` -- the paper's GA (II.B): parameters, ranking, truncation selection, elitism, mutation
+* ``evolution`` -- the generation loop: GA + evaluator + run directory, resumable
+* ``rundir`` -- the run directory of ``rover evolve``: layout, config, per-generation records, checkpoint
+* ``halloffame`` -- the best-ever genome, by re-evaluation on one fixed validation trial set
+* ``progress`` -- progress of an evolution on stderr: a tqdm bar on a terminal, one line per generation in a log
+* ``evaluators`` -- the ``Evaluator`` base class, in-process, the registry of kinds (plug-ins: ``rover_hil.evaluators``)
+* ``evaluator_pool`` -- the local process pool (``--workers N``) and the chunk plumbing it shares with Dask
+* ``evaluator_dask`` -- the Dask evaluator (``--scheduler ADDRESS``): the pool's chunks on a cluster
+* ``evaluator_hil`` -- the ``hil`` plug-in: the GA evaluating through the bench of :mod:`hil`
+* ``analyses`` -- the paper's analyses as computations (Fig. 4, Fig. 6) and the controller loaders they share
+* ``robustness`` -- Fig. 5: the best controllers from random poses on each terrain, over several arenas
+* ``threshold_sweep`` -- the threshold landscape: fitness as the threshold gene alone is swept
+* ``behaviour`` -- ``rover analyze behaviour``: how controllers drive and how and where their trials end
+* ``behaviour_record`` -- the per-cycle recorder of ``behaviour``: what every rover of a batch did
+* ``plots`` -- the paper's figures with matplotlib (PNG): Fig. 4 curves, Fig. 5 bars, Fig. 6 swap, the sweep
+* ``animation`` -- one trial animated: the footprint over the arena, ground rays by activation, visited squares
+* ``html_report`` -- ``rover report``: one self-contained HTML page of one or several runs
+* ``report`` -- ``docs/results.md`` from the run directories and the analyses' JSON, beside the paper
+* ``cli`` -- (subpackage) the ``rover`` command; nothing outside it imports it
 """

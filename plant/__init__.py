@@ -2,18 +2,18 @@
 
 Modules, one home per stage of the cycle (sense -> [controller] -> actuate -> move -> account):
 
-* ``terrain``: the terrain type, sampling, hand-built scenes
-* ``arena``: the named arenas: recipe and generator
-* ``rover``: geometry and parameters
-* ``sensors``: sensing: ground rays, lateral cones, proprio words (models, constants, kernels)
-* ``actuators``: actuation: motor words -> commands -> first-order lags
-* ``motion``: steering kinematics and planar motion
-* ``suspension``: analytic rocker-bogie, the terrain under the wheels
-* ``accounting``: who ended, the fitness term, the exploration squares
-* ``noise``: per-trial randomness: trial keys, start poses, counter-based noise
-* ``world``: ``BatchPlant``: N rovers in one pymunk Space, the cycle through the stages
-* ``evaluate``: the fast path
-* ``render``: arena maps
+* ``terrain`` -- the terrain type (heightmap + obstacle lists), sampling, hand-built scenes
+* ``arena`` -- the named arenas: the terrain recipe, the generator, cached loading
+* ``rover`` -- the rover's geometry and physical parameters (MSL-like), in the chassis frame
+* ``sensors`` -- sensing: ground rays, lateral cones, proprio words (models, constants, kernels)
+* ``actuators`` -- actuation: motor words -> speed and steering commands -> first-order lags
+* ``motion`` -- steering kinematics and one cycle of planar motion
+* ``suspension`` -- analytic rocker-bogie: the body and joints from the terrain under the wheels
+* ``accounting`` -- the end of a cycle: who ended it, the fitness term, the exploration squares
+* ``noise`` -- per-trial randomness: trial keys, start poses, counter-based noise
+* ``world`` -- ``BatchPlant``: N rovers in one pymunk Space, the cycle through the stages
+* ``evaluate`` -- the fast path: G genomes x T trials as one batch, ``EvalResult``, the run JSON
+* ``render`` -- arena maps: shading, obstacles, one trial's trajectory and visited squares
 
 The per-cycle arithmetic is compiled (numba) loops in the stage modules, compiled on first use and
 cached on disk (beside the module or, if that is read-only, under ``NUMBA_CACHE_DIR`` / the user's

@@ -7,7 +7,7 @@ Modules:
 * ``common`` -- argument checks and loaders the commands share (trials, genomes, output and trace files, ``--bus``)
 * ``loop_common`` -- what the HIL loop's commands share: a node's bus, the plant's flags, a run as text
 * ``outputs`` -- the shared ending of the analysis commands (files, then stdout)
-* ``cmd_analyze`` -- ``rover analyze robustness|threshold-swap|threshold-sweep``
+* ``cmd_analyze`` -- ``rover analyze robustness|threshold-swap|threshold-sweep|behaviour``
 * ``cmd_animate`` -- ``rover animate``
 * ``cmd_bus`` -- ``rover bus serve|dbc``
 * ``cmd_eval`` -- ``rover eval``
