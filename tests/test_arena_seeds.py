@@ -1,5 +1,6 @@
-"""Arena seeds through the whole tool (issue 12): the fast path, the JSON, the evaluators, the commands, the
-robustness analysis over several arenas (its figures, table, plot and report rows) and the threshold swap.
+"""The arena seed is carried through the whole tool: the fast path, the JSON, the evaluators, the commands, the
+robustness analysis over several arenas (its figures, table, plot and report rows) and the threshold swap
+(issue 12).
 
 Everything here is small (a few trials of tens of cycles): the point is that the arena seed is carried and
 that the figures over arenas are what the per-arena figures say, not the plant's physics.

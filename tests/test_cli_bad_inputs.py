@@ -3,8 +3,8 @@ problem on stderr, never a traceback.
 
 The table runs in this process (``ga_host.cli.main.main``: an exception escaping it fails the test with
 its traceback); a few rows run again as real processes to check what a user's terminal shows. Hostile
-*file contents* (random bytes as a genome, garbage .blf, truncated traces) are issue 16's table
-(``tests/test_cli_hostile_inputs.py``); this one covers numbers, paths, outputs, bus specs and servers.
+*file contents* (random bytes as a genome, garbage .blf, truncated traces) are
+``tests/test_cli_hostile_inputs.py``'s table; this one covers numbers, paths, outputs, bus specs and servers.
 """
 
 from __future__ import annotations

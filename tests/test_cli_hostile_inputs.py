@@ -1,5 +1,5 @@
 """Hostile inputs through the real ``rover`` CLI (subprocesses): one line on stderr, the documented exit code,
-never a traceback (issue 16, point 7), and a run directory left untouched by a refused resume."""
+never a traceback, and a run directory left untouched by a refused resume (issue 16, point 7)."""
 
 from __future__ import annotations
 

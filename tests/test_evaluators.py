@@ -1,5 +1,5 @@
-"""The evaluator base class and the plug-in registry (issue 20, point 2): what ``Evaluator`` gives a subclass
-that implements only its one hook, and evaluator kinds found through entry points (``importlib.metadata``)."""
+"""The evaluator base class and the plug-in registry: what ``Evaluator`` gives a subclass that implements only
+its one hook, and evaluator kinds found through entry points (``importlib.metadata``) (issue 20, point 2)."""
 
 from __future__ import annotations
 

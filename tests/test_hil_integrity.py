@@ -1,7 +1,7 @@
-"""A disturbed HIL run never reports success (issue 16, point 1): ``rover hil`` through a broker, disturbed
+"""A disturbed HIL run never reports success: ``rover hil`` through a broker, disturbed
 from outside while it runs -- the plant stopped until the ECU's watchdog trips, a forged E2E-valid sensor
 set (cycle + 10), an ECUReset from another client -- prints its JSON with ``clean: false`` and exits 1 with
-one line saying why; ``--allow-faults`` makes it exit 0."""
+one line saying why; ``--allow-faults`` makes it exit 0 (issue 16, point 1)."""
 
 from __future__ import annotations
 

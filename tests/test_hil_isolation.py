@@ -1,5 +1,5 @@
-"""Bench isolation (issue 16, point 3): ``rover hil`` refuses a channel where another ECU talks, takes a channel
-of its own by default, and a bench that uses the broker another bench started outlives that bench."""
+"""Bench isolation: ``rover hil`` refuses a channel where another ECU talks, takes a channel of its own by
+default, and a bench that uses the broker another bench started outlives that bench (issue 16, point 3)."""
 
 from __future__ import annotations
 

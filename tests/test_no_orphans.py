@@ -1,6 +1,6 @@
-"""No orphans (issue 16, point 4): SIGKILL ``rover evolve`` (pool workers, forkserver, resource tracker) and
+"""No orphans: SIGKILL ``rover evolve`` (pool workers, forkserver, resource tracker) and
 ``rover hil`` (broker, firmware, plant) -- 5 s later no process of theirs is left, and the caller's pipes
-close (a caller waiting on them does not hang)."""
+close (a caller waiting on them does not hang) (issue 16, point 4)."""
 
 from __future__ import annotations
 

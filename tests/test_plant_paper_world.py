@@ -1,4 +1,5 @@
-"""Issue 12: the paper's world -- the terrain recipe, sensor reach into holes, wheel width, rough patches.
+"""The paper's world keeps its recipe: obstacle counts and passages, sensor reach into holes, wheel width,
+rough patches (issue 12).
 
 Every named terrain on the default arena and on the robustness analysis's arena seeds (plus a few
 more) is checked for the recipe's promises: the paper's obstacle-square counts, many rocks of

@@ -30,7 +30,7 @@ def _plant(terrain, heading=0.0):
 
 
 def test_sensor_curve_values():
-    # the calibration points: flat ground ~3 m -> ~0.18, a rock cutting the range to 2.4 m -> ~0.3
+    # the curve's reference points (plant.sensors): flat ground ~3 m -> ~0.18, a rock cutting the range to 2.4 m -> ~0.3
     assert reading_at(3.11) == pytest.approx(0.18, abs=0.01)
     assert reading_at(2.4) == pytest.approx(0.30, abs=0.01)
     assert reading_at(0.5) == 1.0  # closer than the 105 cm calibrated range saturates

@@ -1,5 +1,5 @@
-"""The one DID table (issue 20, point 4): what the ECU serves for each DID is what the table says and what the
-tester's codec decodes."""
+"""The one DID table: what the ECU serves for each DID is what the table says and what the tester's codec
+decodes (issue 20, point 4)."""
 
 from __future__ import annotations
 

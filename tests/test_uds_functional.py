@@ -1,6 +1,6 @@
-"""Functional addressing (issue 16, point 8): requests on 0x7DF served for TesterPresent and
+"""Functional addressing: requests on 0x7DF served for TesterPresent and
 DiagnosticSessionControl, answered on 0x7E8; other services and the NRCs ISO 14229-1 suppresses get no
-answer; functional ``3E 80`` keeps a non-default session alive (what flash tools send)."""
+answer; functional ``3E 80`` keeps a non-default session alive (what flash tools send) (issue 16, point 8)."""
 
 from __future__ import annotations
 

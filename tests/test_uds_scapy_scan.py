@@ -1,6 +1,7 @@
-"""An outside tool scans the ECU (issue 16, "Done when"): scapy's ``UDS_Scanner`` against ``rover firmware run``
+"""An outside tool scans the ECU: scapy's ``UDS_Scanner`` against ``rover firmware run``
 through the broker, unmodified, over python-can's socketcand interface (``PythonCANSocket``) and scapy's own
-ISO-TP. It must find exactly the documented surface and leave the ECU as it was (active genome CRC, state).
+ISO-TP. It must find exactly the documented surface and leave the ECU as it was (active genome CRC, state)
+(issue 16, "Done when").
 
 Bounded (about 5 s of scanning here): ServiceEnumerator (every SID without the 0x40 bit, scapy's default
 range), DSCEnumerator (sessions 1..4), TPEnumerator, RDBIEnumerator over 0xF180..0xF1AF, each in every

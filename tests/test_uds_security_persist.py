@@ -1,6 +1,7 @@
-"""SecurityAccess across resets and restarts (issue 16, point 2): seeds from ``secrets`` by default, the attempt
+"""SecurityAccess across resets and restarts: seeds from ``secrets`` by default, the attempt
 counter and the delay kept with the flash image (ECUReset and a restart of ``rover firmware run``), a key
-sniffed once useless after a restart; the flash file itself (bad one: one line, exit 2)."""
+sniffed once useless after a restart; the flash file itself (bad one: one line, exit 2)
+(issue 16, point 2)."""
 
 from __future__ import annotations
 

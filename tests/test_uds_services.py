@@ -1,5 +1,5 @@
-"""The one service table (issue 20, point 4): every record of ``uds_server.SERVICES`` means what it says on the
-server -- its sessions (0x7F elsewhere), its sub-function byte (0x13 without it) and functional addressing."""
+"""The one service table: every record of ``uds_server.SERVICES`` means what it says on the server -- its
+sessions (0x7F elsewhere), its sub-function byte (0x13 without it) and functional addressing (issue 20, point 4)."""
 
 from __future__ import annotations
 
