@@ -2,7 +2,7 @@
 
 The base lives here because ``firmware_model`` imports no other project package, so every
 package can derive from it. A family says what happened *for the user* and carries the
-``rover`` command's exit code (the README's table; ``CONTRACT.md`` "Exit codes"):
+``rover`` command's exit code (README.md, "Exit codes"):
 
 =====  ==========================  =============================================================
 code   family                      meaning

@@ -7,7 +7,7 @@
   plus the control path's working set (20 x int32 inputs, 2 x int32 accumulators,
   2 x uint16 motor words).
 * operations per cycle: counted by running one real control cycle of the scalar
-  firmware with an :class:`~firmware_model.perceptron.OpCounter` attached.
+  firmware with an :class:`~firmware_model.opcount.OpCounter` attached.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""The package layering (DESIGN.md "Imports run one way"), read from the source with ``ast``: top-level and
-in-function imports alike, so a lazy import cannot hide a wrong dependency."""
+"""The package layering: a package imports only the packages its row of README.md's "Map of the packages" names
+(``ALLOWED`` below), read from the source with ``ast``: top-level and in-function imports alike, so a lazy import
+cannot hide a wrong dependency."""
 
 from __future__ import annotations
 
