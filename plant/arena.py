@@ -20,6 +20,7 @@ obstacles are that far apart (or overlap) and that far from the border
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,8 +159,8 @@ def _candidate(rng: np.random.Generator, hole: bool, rock: bool) -> tuple[bool, 
 def _place_obstacles(
     rng: np.random.Generator,
     target: int,
-    rocks: list,
-    holes: list,
+    rocks: list[tuple[float, ...]],
+    holes: list[tuple[float, ...]],
     covered: set[tuple[int, int]],
     n_holes_first: int = 0,
     no_more_holes: bool = False,
@@ -206,7 +207,7 @@ def _rough_patches(rng: np.random.Generator) -> list[tuple[float, float, float, 
 
 
 def _patch_rocks(
-    rng: np.random.Generator, patches: list, cobble_gain: float
+    rng: np.random.Generator, patches: Sequence[tuple[float, ...]], cobble_gain: float
 ) -> list[tuple[float, float, float, float]]:
     """The cobbles of the cobble fields and the boulders of the boulder fields (x, y, radius, height), uniform over
     each field's disk (heightmap only: the rover drives over them, and a boulder under a wheel tips it over)."""
@@ -230,7 +231,9 @@ def _patch_rocks(
     return out
 
 
-def _add_patches(h: np.ndarray, X: np.ndarray, Y: np.ndarray, patches: list, rng: np.random.Generator) -> None:
+def _add_patches(
+    h: np.ndarray, X: np.ndarray, Y: np.ndarray, patches: Sequence[tuple[float, ...]], rng: np.random.Generator
+) -> None:
     """Value-noise roughness inside each cobble field, tapered to zero over its outer 30 %."""
     noise = value_noise(rng, RECIPE.patch_noise_step_m)
     for cx, cy, r, amp in patches:
@@ -260,8 +263,8 @@ def generate_terrain(name: str, seed: int = ARENA_SEED) -> Terrain:
     h += RECIPE.background_rough_m * value_noise(g, 0.5)
     small = [_small_rock(g) for _ in range(RECIPE.small_rocks)]
 
-    rocks: list = []
-    holes: list = []
+    rocks: list[tuple[float, ...]] = []
+    holes: list[tuple[float, ...]] = []
     covered: set[tuple[int, int]] = set()
     _place_obstacles(
         np.random.default_rng(layout_ss), OBSTACLE_SQUARE_TARGET["original"], rocks, holes, covered, RECIPE.holes, True

@@ -25,7 +25,7 @@ hand-made scenes for tests and demos.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,9 +179,9 @@ def assemble(
     seed: int,
     h: np.ndarray,
     clear: np.ndarray,
-    rocks: list,
-    holes: list,
-    walls: list,
+    rocks: Sequence[tuple[float, ...]],
+    holes: Sequence[tuple[float, ...]],
+    walls: Sequence[tuple[float, ...]],
     covered: Iterable[tuple[int, int]],
     patches: Iterable[tuple[float, ...]] = (),
 ) -> Terrain:
