@@ -73,9 +73,9 @@ def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
     return "\n".join(lines) + "\n", data
 
 
-def previous_ours(results_md: str) -> list[str]:
-    """The "ours" column of an earlier results.md's ours-vs-paper table, row by row (its third column)."""
-    out: list[str] = []
+def previous_ours(results_md: str) -> dict[str, str]:
+    """The "ours" column of an earlier results.md's ours-vs-paper table, by quantity (its first column)."""
+    out: dict[str, str] = {}
     in_table = False
     for ln in results_md.split("## Ours beside the paper", 1)[-1].splitlines():
         if not ln.startswith("|"):
@@ -85,18 +85,19 @@ def previous_ours(results_md: str) -> list[str]:
         in_table = True
         cells = ln.strip().strip("|").split("|")
         if len(cells) >= 3 and not cells[0].strip().startswith("---") and cells[0].strip() != "quantity":
-            out.append(cells[2].strip())
+            out[cells[0].strip()] = cells[2].strip()
     return out
 
 
-def _with_previous(rows: list[str], previous: list[str] | None, label: str) -> list[str]:
-    """The table's rows with a column of the previous figures inserted after "ours" (same row order)."""
+def _with_previous(rows: list[str], previous: dict[str, str] | None, label: str) -> list[str]:
+    """The table's rows with a column of the previous figures inserted after "ours": the earlier page's figure
+    of the same quantity (empty for a quantity it did not have)."""
     if previous is None:
         return rows
     out = []
     for i, ln in enumerate(rows):
         cells = ln.strip("|").split("|")
-        extra = label if i == 0 else "---" if i == 1 else (previous[i - 2] if i - 2 < len(previous) else "")
+        extra = label if i == 0 else "---" if i == 1 else previous.get(cells[0].strip(), "")
         out.append("|" + "|".join([*cells[:3], f" {extra} ", *cells[3:]]) + "|")
     return out
 
@@ -105,7 +106,7 @@ def comparison_table(
     data: dict[str, list[float]],
     robust: RobustnessResult | None,
     obstacle_squares: dict[str, int] | None,
-    previous: list[str] | None = None,
+    previous: dict[str, str] | None = None,
     previous_label: str = "previous",
 ) -> str:
     """The side-by-side table: the paper's figures and ours (and an earlier reproduction's, when given)."""
@@ -128,27 +129,8 @@ def comparison_table(
         f"{_fmt_range(data['final_threshold'])} | {_verdict(tf, 0.23, 0.37)} |"
     )
     if robust is not None:
-        n_arenas = len(robust.arena_seeds) or 1
-        over = f"mean over {n_arenas} arenas" if n_arenas > 1 else "one arena"
         for t in [t for t in TERRAIN_NAMES if t in robust.terrains]:
-            r = robust.terrains[t]
-            pf = PAPER["robustness_fitness"].get(t)
-            pe = PAPER["exploration_pct"].get(t)
-            if pf is not None:
-                rows.append(
-                    f"| robustness fitness on `{t}` ({robust.trials} x {robust.cycles} cycles, {over}) | "
-                    f"~{pf:.2f} | {r.fitness.mean:.3f}{_arena_spread(r.fitness, len(r.arenas), '.3f')} | "
-                    f"{_verdict(r.fitness.mean, pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g}) |"
-                )
-            if pe is not None:
-                beside = f"; centre square {r.exploration_centre_pct.mean:.1f} %"
-                spread = _arena_spread(r.exploration_pct, len(r.arenas), ".1f")
-                rows.append(
-                    f"| exploration on `{t}` (eq. 3, footprint, {over}) | {pe:.1f} % | "
-                    f"{r.exploration_pct.mean:.1f} %{spread}{beside} | "
-                    f"{_verdict(r.exploration_pct.mean, pe - EXPLORE_TOL, pe + EXPLORE_TOL)} "
-                    f"(±{EXPLORE_TOL:g} points) |"
-                )
+            rows += _robustness_rows(robust, t)
     if obstacle_squares:
         for t, n in obstacle_squares.items():
             rows.append(
@@ -160,6 +142,65 @@ def comparison_table(
 #: how close to the paper a robustness row must be (issue 12's goal: fitness within 0.07, exploration 5 points)
 ROBUST_TOL = 0.07
 EXPLORE_TOL = 5.0
+#: how close the mean over arena seeds should be to the default arena's figure (issue 21's goal)
+GENERALISE_FITNESS_TOL = 0.05
+GENERALISE_EXPLORE_TOL = 5.0
+
+
+def _robustness_rows(robust: RobustnessResult, t: str) -> list[str]:
+    """Terrain t's rows: the paper's test on the paper's setting (its one arena: our default arena) beside the
+    paper's figure, then the mean over arena seeds -- generalisation to new layouts, our own row (no paper
+    figure) -- beside the default arena's. Without the default arena among the seeds, the mean over arenas
+    stands beside the paper's figure."""
+    r = robust.terrains[t]
+    n_arenas = len(robust.arena_seeds) or 1
+    size = f"{robust.trials} x {robust.cycles} cycles"
+    over = f"mean over {n_arenas} arenas" if n_arenas > 1 else "one arena"
+    pf, pe = PAPER["robustness_fitness"].get(t), PAPER["exploration_pct"].get(t)
+    d = r.default_arena
+    rows: list[str] = []
+    if d is not None:
+        seed = robust.default_arena_seed
+        if pf is not None:
+            rows.append(
+                f"| robustness fitness on `{t}` ({size}, default arena {seed}: the paper's setting) | ~{pf:.2f} | "
+                f"{d.fitness.mean:.3f} (sd {d.fitness.std:.3f} over controllers) | "
+                f"{_verdict(d.fitness.mean, pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g}) |"
+            )
+        if pe is not None:
+            rows.append(
+                f"| exploration on `{t}` (eq. 3, footprint, default arena {seed}: the paper's setting) | "
+                f"{pe:.1f} % | {d.exploration_pct.mean:.1f} % (sd {d.exploration_pct.std:.1f} over controllers); "
+                f"centre square {d.exploration_centre_pct.mean:.1f} % | "
+                f"{_verdict(d.exploration_pct.mean, pe - EXPLORE_TOL, pe + EXPLORE_TOL)} (±{EXPLORE_TOL:g} points) |"
+            )
+    if pf is not None:
+        ours = f"{r.fitness.mean:.3f}{_arena_spread(r.fitness, len(r.arenas), '.3f')}"
+        if d is None:
+            cmp = f"~{pf:.2f} | {ours} | {_verdict(r.fitness.mean, pf - ROBUST_TOL, pf + ROBUST_TOL)} (±{ROBUST_TOL:g})"
+        else:
+            beside = _beside_default(r.fitness.mean, d.fitness.mean, GENERALISE_FITNESS_TOL)
+            cmp = f"— (new layouts) | {ours} | {beside}"
+        rows.append(f"| robustness fitness on `{t}` ({size}, {over}) | {cmp} |")
+    if pe is not None:
+        spread = _arena_spread(r.exploration_pct, len(r.arenas), ".1f")
+        ours = f"{r.exploration_pct.mean:.1f} %{spread}; centre square {r.exploration_centre_pct.mean:.1f} %"
+        if d is None:
+            verdict = _verdict(r.exploration_pct.mean, pe - EXPLORE_TOL, pe + EXPLORE_TOL)
+            cmp = f"{pe:.1f} % | {ours} | {verdict} (±{EXPLORE_TOL:g} points)"
+        else:
+            cmp = (
+                f"— (new layouts) | {ours} | "
+                f"{_beside_default(r.exploration_pct.mean, d.exploration_pct.mean, GENERALISE_EXPLORE_TOL)}"
+            )
+        rows.append(f"| exploration on `{t}` (eq. 3, footprint, {over}) | {cmp} |")
+    return rows
+
+
+def _beside_default(over: float, default: float, tol: float) -> str:
+    """How the mean over arenas stands beside the default arena's figure (generalisation, no paper figure)."""
+    diff = over - default
+    return f"{'within' if abs(diff) <= tol else 'outside'} ±{tol:g} of the default arena ({diff:+.3g})"
 
 
 def _arena_spread(f: OverArenas, n_arenas: int, fmt: str) -> str:
@@ -183,7 +224,8 @@ def build_results_md(
     dirs: list[str], figures: Path, command: str, notes: str = "", previous: tuple[str, str] | None = None
 ) -> str:
     """The whole page; ``figures`` holds fig4_fitness.*, fig5_robustness.*, fig6_threshold_swap.*,
-    fig7_threshold_sweep.*; ``previous`` = (label, an earlier results.md) adds its figures beside ours."""
+    fig7_threshold_sweep.*, fig8_behaviour.*; ``previous`` = (label, an earlier results.md) adds its figures
+    beside ours (matched by quantity)."""
     figures = Path(figures)
     robust_json = _load(figures / "fig5_robustness.json")
     robust = None if robust_json is None else RobustnessResult.from_json(robust_json)
@@ -227,8 +269,10 @@ def build_results_md(
             "",
             f"The best controller of each run's last generation, {robust.trials} trials x {robust.cycles} "
             f"cycles from random poses (trial seed {robust.seed}) in each of the arena seeds "
-            f"{', '.join(map(str, robust.arena_seeds)) or '(the fixed arena)'} of every terrain; the "
-            "ours-vs-paper rows use the mean over arena seeds, with its spread over them.",
+            f"{', '.join(map(str, robust.arena_seeds)) or '(the fixed arena)'} of every terrain. The paper "
+            "tested on its one arena, so the ours-vs-paper rows use the default arena "
+            f"({robust.default_arena_seed}); the mean over arena seeds, with its spread, stands beside them as "
+            "our own row (generalisation to new layouts; the paper has no such figure).",
             "",
             "![Fig. 5](fig5_robustness.png)",
             "",
@@ -257,6 +301,19 @@ def build_results_md(
             "![threshold landscape](fig7_threshold_sweep.png)",
             "",
             _read(figures / "fig7_threshold_sweep.md"),
+        ]
+    behaviour = _load(figures / "fig8_behaviour.json")
+    if behaviour is not None:
+        out += [
+            "## How the controllers drive, and how their trials end",
+            "",
+            f"`rover analyze behaviour`: the same controllers, {behaviour['trials']} trials x {behaviour['cycles']} "
+            f"cycles on `{behaviour['terrain']}` (arena {behaviour['arena_seed']}, trial seed {behaviour['seed']}), "
+            "observed cycle by cycle on the fast path's own trajectories (definitions in the README).",
+            "",
+            "![behaviour](fig8_behaviour.png)",
+            "",
+            _read(figures / "fig8_behaviour.md"),
         ]
     if notes.strip():
         out += ["## Where ours differs, and why", "", notes.strip(), ""]

@@ -131,11 +131,14 @@ def test_cli_robustness_arena_seed_is_that_one_arena_and_plot_and_report_show_th
 
     data = {"final_best": [0.7], "threshold_gen50": [0.3], "gen50": [50], "final_threshold": [0.3]}
     robust = RobustnessResult.from_json(two)
-    row = next(line for line in comparison_table(data, robust, None).splitlines() if "robustness fitness" in line)
+    lines = comparison_table(data, robust, None).splitlines()
+    row = next(line for line in lines if "robustness fitness" in line and "mean over" in line)
     r = two["terrains"]["original"]
     assert "mean over 2 arenas" in row and f"{r['fitness_mean']:.3f} (sd {r['fitness_arena_std']:.3f}" in row
-    expl = next(line for line in comparison_table(data, robust, None).splitlines() if "exploration on" in line)
+    expl = next(line for line in lines if "exploration on" in line and "mean over" in line)
     assert f"centre square {r['exploration_centre_pct_mean']:.1f} %" in expl
+    paper_row = next(line for line in lines if "robustness fitness" in line and "the paper's setting" in line)
+    assert f"| {r['default_arena']['fitness_mean']:.3f} (sd " in paper_row  # the paper's row: its one arena
 
 
 def test_cli_eval_render_animate_take_the_arena_seed(tmp_path: Path, capsys):

@@ -13,8 +13,14 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     runs, docs = tmp_path / "runs", tmp_path / "docs"
     notes = tmp_path / "notes.md"
     notes.write_text("Toy scale: nothing to compare.\n")
-    earlier = tmp_path / "earlier.md"  # an earlier page: its "ours" column goes beside the new one
-    rows = [f"| q{i} | p | old{i} | within |" for i in range(12)]
+    earlier = tmp_path / "earlier.md"  # an earlier page: its "ours" column goes beside the new one, by quantity
+    quantities = [  # rows of the page before the default-arena rows; "gone" is a quantity the new table lacks
+        "best fitness, final generation (mean of runs)",
+        *(f"robustness fitness on `{t}` (2 x 50 cycles, mean over 2 arenas)" for t in ("original", "rough")),
+        "exploration on `obstacles` (eq. 3, footprint, mean over 2 arenas)",
+        "gone",
+    ]
+    rows = [f"| {q} | p | old{i} | within |" for i, q in enumerate(quantities)]
     earlier.write_text("# x\n\n## Ours beside the paper\n\n| quantity | paper | ours | v |\n|---|---|---|---|\n")
     earlier.write_text(earlier.read_text() + "\n".join(rows) + "\n\n## Fig. 4\n| not | this |\n")
     argv = [
@@ -54,7 +60,7 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     assert reproduce(argv) == 0
     assert "evolve gen 1 (2/2)" in (runs / "seed_02.log").read_text()  # the two runs ran as subprocesses
     md = (docs / "results.md").read_text()
-    for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap", "fig7_threshold_sweep"):
+    for fig in ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap", "fig7_threshold_sweep", "fig8_behaviour"):
         assert (docs / f"{fig}.png").read_bytes()[:4] == b"\x89PNG"
         assert f"]({fig}.png)" in md
     # the numbers in the page are the runs' numbers
@@ -67,9 +73,23 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     assert rob["arena_seeds"] == [2011, 5] and set(rob["terrains"]["original"]["arenas"]) == {"2011", "5"}
     assert "mean over 2 arenas" in md  # the ours-vs-paper rows say which figure they use
     assert "| 0.69–0.79 |" in md and "41.8 %" in md and "Toy scale" in md
+    beh = json.loads((docs / "fig8_behaviour.json").read_text())
+    assert beh["analysis"] == "behaviour" and "## How the controllers drive" in md
+    assert f"| seed_01@1 | {beh['controllers'][0]['ends']['survived']} |" in md
     table = md.split("## Ours beside the paper")[1].split("##")[0]
     assert "| quantity | paper | ours | before issue 12 | ours vs paper |" in table
-    assert all(f"| old{i} |" in table for i in range(12)) and "| not |" not in table
+    # the paper's rows on the paper's setting: the default arena beside the paper, the arenas' mean beside it
+    fit = rob["terrains"]["original"]
+    default_row = next(r for r in table.splitlines() if "robustness fitness on `original`" in r and "default" in r)
+    assert "default arena 2011: the paper's setting" in default_row and "| ~0.50 |" in default_row
+    assert f"| {fit['default_arena']['fitness_mean']:.3f} (sd " in default_row
+    over_row = next(r for r in table.splitlines() if "robustness fitness on `original` (2 x 50 cycles, mean" in r)
+    assert "| — (new layouts) |" in over_row and "of the default arena" in over_row
+    # the earlier page's figures stand in the rows of the same quantity; the new rows have none
+    assert all(f"| old{i} |" in table for i in range(4)) and "| old4 |" not in table and "| not |" not in table
+    assert f"{fit['fitness_mean']:.3f}" in over_row and "| old1 |" in over_row
+    assert "| old0 |" in next(r for r in table.splitlines() if r.startswith("| best fitness, final"))
+    assert "|  |" in default_row  # no earlier figure for the default arena
     # a second invocation keeps the finished runs (no re-evolution) and rewrites the page
     before = (runs / "seed_01" / "generations.csv").read_text()
     assert reproduce(argv) == 0

@@ -1,4 +1,5 @@
-"""The paper's whole experiment, end to end: N runs, Fig. 4, Fig. 5, Fig. 6, then docs/results.md.
+"""The paper's whole experiment, end to end: N runs, Fig. 4, Fig. 5, Fig. 6, the threshold landscape, the
+behaviour analysis (on the default arena, the robustness trials), then docs/results.md.
 
 A script over the ``rover`` commands (so it lives in ``ga_host/cli``: nothing outside it imports the CLI).
 
@@ -206,6 +207,26 @@ def main(argv: list[str] | None = None) -> int:
         ),
         "threshold-sweep",
     )
+    t3 = time.perf_counter()
+    _check(
+        rover(
+            [
+                "analyze",
+                "behaviour",
+                *dirs,
+                "--trials",
+                str(args.robust_trials),
+                "--cycles",
+                str(args.robust_cycles),
+                "--seed",
+                str(args.analysis_seed),
+                "--out",
+                str(docs / "fig8_behaviour.png"),
+            ]
+        ),
+        "behaviour",
+    )
+    t_behaviour = time.perf_counter() - t3
     notes = Path(args.notes).read_text() if args.notes else ""
     previous = None
     if args.previous:
@@ -214,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes, previous))
     print(
         f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
-        f"threshold swap {t_swap:.0f} s",
+        f"threshold swap {t_swap:.0f} s, behaviour {t_behaviour:.0f} s",
         file=sys.stderr,
     )
     return 0
