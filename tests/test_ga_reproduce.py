@@ -94,6 +94,14 @@ def test_reproduce_toy_scale_writes_results_from_the_runs(tmp_path: Path):
     before = (runs / "seed_01" / "generations.csv").read_text()
     assert reproduce(argv) == 0
     assert (runs / "seed_01" / "generations.csv").read_text() == before
+    # --report-only rewrites the page from what is there, recomputing nothing; a missing figure is an error
+    (docs / "results.md").unlink()
+    stamp = (docs / "fig5_robustness.json").stat().st_mtime_ns
+    assert reproduce([*argv, "--report-only"]) == 0
+    assert "## How the controllers drive" in (docs / "results.md").read_text()
+    assert (docs / "fig5_robustness.json").stat().st_mtime_ns == stamp
+    (docs / "fig8_behaviour.json").unlink()
+    assert reproduce([*argv, "--report-only"]) == 2
 
 
 def test_swap_choice_picks_the_largest_threshold_change(tmp_path):

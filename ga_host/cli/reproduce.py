@@ -61,6 +61,12 @@ def _parser() -> argparse.ArgumentParser:
         metavar="LABEL=FILE",
         help="an earlier results.md whose ours-vs-paper figures go beside the new ones, in a column LABEL",
     )
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="only rewrite results.md from the complete runs and the analyses' JSON already in --docs "
+        "(nothing is evolved or recomputed; a missing run or figure is an error)",
+    )
     return p
 
 
@@ -114,6 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     ev = (["--scheduler", args.scheduler] if args.scheduler else []) + (
         ["--workers", str(args.workers)] if args.workers else []
     )  # for the analyses
+    if args.report_only:
+        return _write_report(
+            args, command, [str(runs_dir / f"seed_{args.first_seed + i:02d}") for i in range(args.runs)]
+        )
     dirs, jobs = [], []
     for i in range(args.runs):
         seed = args.first_seed + i
@@ -227,17 +237,35 @@ def main(argv: list[str] | None = None) -> int:
         "behaviour",
     )
     t_behaviour = time.perf_counter() - t3
+    _write_report(args, command, dirs)
+    print(
+        f"reproduce: evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
+        f"threshold swap {t_swap:.0f} s, behaviour {t_behaviour:.0f} s",
+        file=sys.stderr,
+    )
+    return 0
+
+
+#: the analyses' JSON the page is built from (``--report-only`` needs them all)
+FIGURES = ("fig4_fitness", "fig5_robustness", "fig6_threshold_swap", "fig7_threshold_sweep", "fig8_behaviour")
+
+
+def _write_report(args: argparse.Namespace, command: str, dirs: list[str]) -> int:
+    """docs/results.md from the runs and the figures' JSON in ``args.docs``."""
+    docs = Path(args.docs)
+    if args.report_only:
+        missing = [d for d in dirs if not (Path(d) / "config.json").is_file()]
+        missing += [str(docs / f"{f}.json") for f in FIGURES if not (docs / f"{f}.json").is_file()]
+        if missing:
+            print(f"reproduce: error: --report-only needs {', '.join(missing)}", file=sys.stderr)
+            return 2
     notes = Path(args.notes).read_text() if args.notes else ""
     previous = None
     if args.previous:
         label, _, path = args.previous.partition("=")
         previous = (label, Path(path).read_text())
     (docs / "results.md").write_text(build_results_md(dirs, docs, command, notes, previous))
-    print(
-        f"reproduce: wrote {docs / 'results.md'}; evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
-        f"threshold swap {t_swap:.0f} s, behaviour {t_behaviour:.0f} s",
-        file=sys.stderr,
-    )
+    print(f"reproduce: wrote {docs / 'results.md'}", file=sys.stderr)
     return 0
 
 
