@@ -49,6 +49,11 @@ def _controllers_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _trials_args(p: argparse.ArgumentParser, per: str, cycles: int) -> None:
+    p.add_argument("--trials", type=int, default=100, metavar="N", help=f"trials per {per} (default 100)")
+    p.add_argument("--cycles", type=int, default=cycles, metavar="C", help=f"cycles per trial (default {cycles})")
+
+
 def _out_arg(p: argparse.ArgumentParser, default: str, what: str) -> None:
     p.add_argument(
         "--out",
@@ -68,8 +73,7 @@ def register(reg: Registry) -> None:
     )
     p.set_defaults(analysis="robustness")
     _controllers_arg(p)
-    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per terrain (default 100)")
-    p.add_argument("--cycles", type=int, default=10_000, metavar="C", help="cycles per trial (default 10000)")
+    _trials_args(p, "terrain", 10_000)
     p.add_argument(
         "--terrains",
         default="original,rough,obstacles",
@@ -119,8 +123,7 @@ def _register_behaviour(reg: Registry) -> None:
     )
     p.set_defaults(analysis="behaviour")
     _controllers_arg(p)
-    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per controller (default 100)")
-    p.add_argument("--cycles", type=int, default=10_000, metavar="C", help="cycles per trial (default 10000)")
+    _trials_args(p, "controller", 10_000)
     p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
     arena_seed_arg(p, "the terrain's fixed arena")
     _out_arg(p, "behaviour.png", "figure")
@@ -181,8 +184,7 @@ def _register_sweep(reg: Registry) -> None:
         metavar="T,T",
         help=f"comma-separated thresholds in [0, 1] (default {','.join(f'{t:g}' for t in SWEEP_THRESHOLDS)})",
     )
-    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per threshold (default 100)")
-    p.add_argument("--cycles", type=int, default=3000, metavar="C", help="cycles per trial (default 3000)")
+    _trials_args(p, "threshold", 3000)
     p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
     arena_seed_arg(p, "the terrain's fixed arena")
     _out_arg(p, "threshold_sweep.png", "figure")

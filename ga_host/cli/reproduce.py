@@ -152,6 +152,9 @@ def main(argv: list[str] | None = None) -> int:
     _run_evolutions(jobs, args)
     t_evolve = time.perf_counter() - t0
     _check(rover(["plot", *dirs, "--out", str(docs / "fig4_fitness.png")]), "plot")
+    #: robustness and behaviour: the same trials (Fig. 5's test)
+    robust_trials = ["--trials", str(args.robust_trials), "--cycles", str(args.robust_cycles)]
+    robust_trials += ["--seed", str(args.analysis_seed)]
     t1 = time.perf_counter()
     _check(
         rover(
@@ -159,12 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                 "analyze",
                 "robustness",
                 *dirs,
-                "--trials",
-                str(args.robust_trials),
-                "--cycles",
-                str(args.robust_cycles),
-                "--seed",
-                str(args.analysis_seed),
+                *robust_trials,
                 *(["--arena-seeds", args.robust_arena_seeds] if args.robust_arena_seeds else []),
                 *ev,
                 "--out",
@@ -224,12 +222,7 @@ def main(argv: list[str] | None = None) -> int:
                 "analyze",
                 "behaviour",
                 *dirs,
-                "--trials",
-                str(args.robust_trials),
-                "--cycles",
-                str(args.robust_cycles),
-                "--seed",
-                str(args.analysis_seed),
+                *robust_trials,
                 "--out",
                 str(docs / "fig8_behaviour.png"),
             ]
