@@ -117,13 +117,21 @@ def main(argv: list[str] | None = None) -> int:
     command = "python -m ga_host.cli.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
     runs_dir, docs = Path(args.runs_dir), Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
-    ev = (["--scheduler", args.scheduler] if args.scheduler else []) + (
-        ["--workers", str(args.workers)] if args.workers else []
-    )  # for the analyses
     if args.report_only:
         return _write_report(
             args, command, [str(runs_dir / f"seed_{args.first_seed + i:02d}") for i in range(args.runs)]
         )
+    dirs, jobs = _evolution_jobs(args, runs_dir)
+    t0 = time.perf_counter()
+    _run_evolutions(jobs, args)
+    seconds = {"evolution": time.perf_counter() - t0, **_analyses(args, dirs, docs)}
+    _write_report(args, command, dirs)
+    print("reproduce: " + ", ".join(f"{k} {v:.0f} s" for k, v in seconds.items()), file=sys.stderr)
+    return 0
+
+
+def _evolution_jobs(args: argparse.Namespace, runs_dir: Path) -> tuple[list[str], list[tuple[Path, list[str]]]]:
+    """Every run's directory, and the ``rover evolve`` arguments of those not complete (new or resumed)."""
     dirs, jobs = [], []
     for i in range(args.runs):
         seed = args.first_seed + i
@@ -137,106 +145,69 @@ def main(argv: list[str] | None = None) -> int:
         if (d / "config.json").is_file():
             argv_run.append("--resume")
         else:
-            argv_run += [
-                "--seed",
-                str(seed),
-                "--population",
-                str(args.population),
-                "--trials",
-                str(args.trials),
-                "--cycles",
-                str(args.cycles),
-            ]
+            argv_run += ["--seed", str(seed), "--population", str(args.population)]
+            argv_run += ["--trials", str(args.trials), "--cycles", str(args.cycles)]
         jobs.append((d, argv_run))
-    t0 = time.perf_counter()
-    _run_evolutions(jobs, args)
-    t_evolve = time.perf_counter() - t0
-    _check(rover(["plot", *dirs, "--out", str(docs / "fig4_fitness.png")]), "plot")
+    return dirs, jobs
+
+
+def _analyses(args: argparse.Namespace, dirs: list[str], docs: Path) -> dict[str, float]:
+    """Fig. 4 to the behaviour analysis into ``docs``; the seconds each took."""
+    ev = (["--scheduler", args.scheduler] if args.scheduler else []) + (
+        ["--workers", str(args.workers)] if args.workers else []
+    )
     #: robustness and behaviour: the same trials (Fig. 5's test)
-    robust_trials = ["--trials", str(args.robust_trials), "--cycles", str(args.robust_cycles)]
-    robust_trials += ["--seed", str(args.analysis_seed)]
-    t1 = time.perf_counter()
-    _check(
-        rover(
-            [
-                "analyze",
-                "robustness",
-                *dirs,
-                *robust_trials,
-                *(["--arena-seeds", args.robust_arena_seeds] if args.robust_arena_seeds else []),
-                *ev,
-                "--out",
-                str(docs / "fig5_robustness.png"),
-            ]
-        ),
-        "robustness",
-    )
-    t_robust = time.perf_counter() - t1
+    robust = [
+        "--trials",
+        str(args.robust_trials),
+        "--cycles",
+        str(args.robust_cycles),
+        "--seed",
+        str(args.analysis_seed),
+    ]
+    arenas = ["--arena-seeds", args.robust_arena_seeds] if args.robust_arena_seeds else []
     best_dir, last, mid = swap_choice(dirs)
-    t2 = time.perf_counter()
-    _check(
-        rover(
-            [
-                "analyze",
-                "threshold-swap",
-                best_dir,
-                "--gen",
-                str(last),
-                "--threshold-of",
-                str(mid),
-                "--trials",
-                str(args.swap_trials),
-                "--seed",
-                str(args.analysis_seed),
-                *ev,
-                "--out",
-                str(docs / "fig6_threshold_swap.png"),
-            ]
-        ),
-        "threshold-swap",
-    )
-    t_swap = time.perf_counter() - t2
-    _check(
-        rover(
-            [
-                "analyze",
-                "threshold-sweep",
-                *dirs,
-                "--trials",
-                str(args.sweep_trials),
-                "--cycles",
-                str(args.cycles),
-                "--seed",
-                str(args.analysis_seed),
-                *ev,
-                "--out",
-                str(docs / "fig7_threshold_sweep.png"),
-            ]
-        ),
-        "threshold-sweep",
-    )
-    t3 = time.perf_counter()
-    _check(
-        rover(
-            [
-                "analyze",
-                "behaviour",
-                *dirs,
-                *robust_trials,
-                "--out",
-                str(docs / "fig8_behaviour.png"),
-            ]
-        ),
-        "behaviour",
-    )
-    t_behaviour = time.perf_counter() - t3
-    _write_report(args, command, dirs)
-    print(
-        f"reproduce: evolution {t_evolve:.0f} s, robustness {t_robust:.0f} s, "
-        f"threshold swap {t_swap:.0f} s, behaviour {t_behaviour:.0f} s",
-        file=sys.stderr,
-    )
-    return 0
+    swap = [best_dir, "--gen", str(last), "--threshold-of", str(mid), "--trials", str(args.swap_trials)]
+    sweep = [*dirs, "--trials", str(args.sweep_trials), "--cycles", str(args.cycles)]
+    seed = ["--seed", str(args.analysis_seed)]
+    steps = {
+        "plot": ["plot", *dirs, "--out", str(docs / "fig4_fitness.png")],
+        "robustness": [
+            "analyze",
+            "robustness",
+            *dirs,
+            *robust,
+            *arenas,
+            *ev,
+            "--out",
+            str(docs / "fig5_robustness.png"),
+        ],
+        "threshold-swap": [
+            "analyze",
+            "threshold-swap",
+            *swap,
+            *seed,
+            *ev,
+            "--out",
+            str(docs / "fig6_threshold_swap.png"),
+        ],
+        "threshold-sweep": [
+            "analyze",
+            "threshold-sweep",
+            *sweep,
+            *seed,
+            *ev,
+            "--out",
+            str(docs / "fig7_threshold_sweep.png"),
+        ],
+        "behaviour": ["analyze", "behaviour", *dirs, *robust, "--out", str(docs / "fig8_behaviour.png")],
+    }
+    seconds = {}
+    for name, argv in steps.items():
+        t = time.perf_counter()
+        _check(rover(argv), name)
+        seconds[name] = time.perf_counter() - t
+    return seconds
 
 
 #: the analyses' JSON the page is built from (``--report-only`` needs them all)
