@@ -263,6 +263,18 @@ def build_results_md(
         "",
         runs_md,
     ]
+    out += _analysis_sections(figures, robust, swap, sweep)
+    if notes.strip():
+        out += ["## Where ours differs, and why", "", notes.strip(), ""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _analysis_sections(
+    figures: Path, robust: RobustnessResult | None, swap: SwapResult | None, sweep: SweepResult | None
+) -> list[str]:
+    """The page's sections after Fig. 4: Fig. 5, Fig. 6, the threshold landscape, the behaviour analysis
+    (each only when its JSON is there)."""
+    out: list[str] = []
     if robust is not None:
         out += [
             "## Fig. 5: robustness and exploration on three terrains",
@@ -315,9 +327,7 @@ def build_results_md(
             "",
             _read(figures / "fig8_behaviour.md"),
         ]
-    if notes.strip():
-        out += ["## Where ours differs, and why", "", notes.strip(), ""]
-    return "\n".join(out).rstrip() + "\n"
+    return out
 
 
 def _load(path: Path) -> dict[str, Any] | None:
