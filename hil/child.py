@@ -140,7 +140,7 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
     finally:
         node.stop()
         bus.shutdown()
-    return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict()}
+    return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict(), "stats": dict(node.stats)}
 
 
 def _progress_line(done: int, total: int) -> None:

@@ -17,6 +17,11 @@ One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus
   ECU's watchdog once per ``CYCLE_PERIOD_S`` (the ECU itself takes injected time)
   and sends the heartbeat: ``ECU_STATUS`` (state, active genome CRC32, last cycle)
   every ``GenMsgCycleTime`` of the DBC (100 ms) and ``ECU_FAULTS`` every 1000 ms.
+* a watchdog trip (RUNNING -> SAFE_STOP, on either thread) is announced at once by an extra ``ECU_STATUS``
+  carrying the last cycle accepted *before* the trip (sent before any answer in SAFE_STOP): a trace says
+  exactly where the live ECU's wall-clock watchdog decided, which :mod:`hil.replay` follows. Sets answered
+  with neutral words in SAFE_STOP are counted (``stats["safe_stop_answers"]``): non-zero after a run means
+  the watchdog tripped before the plant's last set (the bench reports the run disturbed).
 * one lock guards the Ecu: the notifier, the timer and the UDS threads all take it.
 * the control loop's E2E state (sensor receiver, MOTOR_CMD alive counter) counts as ECU RAM:
   an ECUReset or a genome activation starts it afresh, so a new plant process after a new
@@ -24,7 +29,10 @@ One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus
 
 Watchdog rule (``firmware_model.ecu``): K = ``WATCHDOG_CYCLES`` cycle periods
 without a valid sensor set while RUNNING -> SAFE_STOP (neutral motor words from
-then on, until a genome is activated again or the ECU is reset).
+then on, until a genome is activated again or the ECU is reset). The node's cycle clock is
+retriggered by every accepted set (its next period ends one period after that set), so the
+trip comes K whole periods after the last set: a set late by less than K - 1 periods (a plant
+paced at the period and descheduled for a while) never trips it.
 """
 
 from __future__ import annotations
@@ -47,7 +55,7 @@ from bus.messages import (
     encode_ecu_status,
     encode_motor_command,
 )
-from firmware_model.ecu import Ecu
+from firmware_model.ecu import Ecu, EcuState
 from firmware_model.errors import LoopLostError
 from firmware_model.spec import CYCLE_PERIOD_S
 from firmware_model.uds_server import UdsServer
@@ -132,6 +140,8 @@ class EcuNode:
             "listener_errors": 0,
             "heartbeats": 0,
             "send_errors": 0,
+            "safe_stop_answers": 0,  #: sensor sets answered with neutral motor words while in SAFE_STOP
+            "trip_announcements": 0,  #: ECU_STATUS frames sent at a watchdog trip (besides the cyclic ones)
         }
         #: set when the bus failed: the notifier's receive raised or a send failed (``bus_error``); python-can's
         #: socketcand client does not raise on a closed connection, a heartbeat send finds it within ~0.2 s
@@ -140,6 +150,7 @@ class EcuNode:
         self._motor_tx, self._status_tx = E2ESender(), E2ESender()
         self._epoch = self._control_epoch()
         self._send_lock = threading.Lock()
+        self._status_lock = threading.Lock()  #: ECU_STATUS / ECU_FAULTS go out in their E2E counters' order
         self._sensor_ids = frozenset(dbc.frame_id(n) for n in dbc.SENSOR_FRAMES)
         self._diag_ids = frozenset((dbc.diag_ids()[0], dbc.diag_functional_id()))  #: physical, functional
         self._notifier: can.Notifier | None = None
@@ -201,14 +212,23 @@ class EcuNode:
                 with self.lock:
                     if self._epoch_changed():
                         self._restart_control_comms()
-                    self._watchdog_catch_up(self.clock())  # periods that ended before this frame, first
+                    was, last, now = self.ecu.state, self.ecu.ram.last_cycle, self.clock()
+                    self._watchdog_catch_up(now)  # periods that ended before this frame, first
                     done = self.assembler.feed(msg)
                     if done is not None:
                         self.stats["sets"] += 1
                         cycle, words = done
                         motor = self.ecu.step(cycle, words)
-                        if motor is not None:
+                        if motor is not None:  # accepted: the watchdog's period restarts here (a retriggered
+                            # watchdog: SAFE_STOP exactly K whole periods after the last set, not 2..3 of them)
+                            if self._next_tick is not None:
+                                self._next_tick = now + self.cycle_period_s
+                            if self.ecu.state is EcuState.SAFE_STOP:
+                                self.stats["safe_stop_answers"] += 1
                             reply = encode_motor_command(cycle, motor[0], motor[1], self._motor_tx)
+                    trip = self._trip(was, last)
+                if trip is not None:
+                    self._announce_trip(*trip)  # before the neutral answer it may cause
                 if reply is not None:
                     self._send(reply)
                     self.stats["commands"] += 1
@@ -251,6 +271,18 @@ class EcuNode:
             self.failed.set()
 
     # --- watchdog and heartbeat (timer thread) ---------------------------------------------
+    def _trip(self, was: EcuState, last: int) -> tuple[int, int] | None:
+        """(genome CRC, last cycle accepted before it) when the watchdog just took RUNNING -> SAFE_STOP
+        (``self.lock`` held; ``was`` and ``last`` are the state and last cycle before the step)."""
+        if was is EcuState.RUNNING and self.ecu.state is EcuState.SAFE_STOP:
+            return self.ecu.active_crc or 0, max(last, 0)
+        return None
+
+    def _announce_trip(self, crc: int, last: int) -> None:
+        with self._status_lock:
+            self._send(encode_ecu_status(EcuState.SAFE_STOP, crc, self._status_tx, last_cycle=last))
+        self.stats["trip_announcements"] += 1
+
     def heartbeat_frames(self, with_faults: bool = True) -> list[can.Message]:
         """The heartbeat frames for the ECU's current state (advances their E2E counters)."""
         with self.lock:
@@ -272,13 +304,18 @@ class EcuNode:
         with self.lock:
             if self._next_tick is None:  # first pass: a heartbeat right away, so the bench sees the ECU is up
                 self._next_tick, self._next_status, self._next_faults = now + self.cycle_period_s, now, now
+            was, last = self.ecu.state, self.ecu.ram.last_cycle
             self._watchdog_catch_up(now)
+            trip = self._trip(was, last)
             next_tick = self._next_tick
+        if trip is not None:
+            self._announce_trip(*trip)
         assert self._next_status is not None and self._next_faults is not None and next_tick is not None
         if now >= self._next_status:
             faults_due = now >= self._next_faults
-            for frame in self.heartbeat_frames(with_faults=faults_due):
-                self._send(frame)
+            with self._status_lock:
+                for frame in self.heartbeat_frames(with_faults=faults_due):
+                    self._send(frame)
             self.stats["heartbeats"] += 1
             self._next_status += _periods_due(now, self._next_status, self.status_period_s) * self.status_period_s
             if faults_due:

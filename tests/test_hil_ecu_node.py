@@ -129,6 +129,11 @@ def test_heartbeat_periods_and_watchdog_by_ticks():
                     states.append(st.state)
                 elif isinstance(st, EcuFaults):
                     faults_t.append(now)
+        # the trip is announced at once by one ECU_STATUS more (SAFE_STOP, the last cycle before the trip: 1),
+        # sent before that step's cyclic heartbeat
+        first_stop = states.index(EcuState.SAFE_STOP)
+        assert node.stats["trip_announcements"] == 1 and status_t[first_stop] == status_t[first_stop + 1]
+        del status_t[first_stop], states[first_stop]
         # due times are sums of float periods: a heartbeat may land one 10 ms step late, never drift
         assert len(status_t) == 23 and np.abs(np.array(status_t) - STATUS_PERIOD_S * np.arange(23)).max() <= 0.0101
         assert len(faults_t) == 3 and np.abs(np.array(faults_t) - FAULTS_PERIOD_S * np.arange(3)).max() <= 0.0101
@@ -165,7 +170,7 @@ def test_a_late_timer_does_not_lump_periods_with_sets_into_a_watchdog_trip():
                 node.on_frame(f)
         node.timer_step(0.35)  # 3 periods late: 0.1, 0.2 and 0.3 were ticked by the sets that followed them
         assert ecu.state is EcuState.RUNNING and ecu.faults.watchdog_trips == 0
-        node.timer_step(0.65)  # no set since 0.32: 0.4, 0.5, 0.6 are idle -> SAFE_STOP
+        node.timer_step(0.65)  # no set since 0.32: its period restarted there, 0.42, 0.52, 0.62 idle -> SAFE_STOP
         assert ecu.state is EcuState.SAFE_STOP and ecu.faults.watchdog_trips == 1
     finally:
         ebus.shutdown()
