@@ -33,7 +33,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import IO
@@ -53,7 +53,7 @@ from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
-from hil.isolation import own_channel, refuse_busy_channel
+from hil.isolation import own_channel, refuse_busy_channel, resolve_spec
 from hil.plant_node import PlantNode
 from hil.plant_outcome import LoopSummary, PlantOptions, PlantOutcome
 from hil.processes import is_loopback, listening, spawn, stop_process
@@ -66,23 +66,6 @@ FIRMWARE_START_TIMEOUT_S = 20.0  #: interpreter start + imports on a loaded 2-co
 
 class HilError(CheckFailedError):
     """The bench could not run (upload refused, ECU lost, a process failed); the message is one line."""
-
-
-def resolve_spec(spec: str | None) -> str | None:
-    """``--bus`` as given; with none, python-can's configuration (``CAN_INTERFACE``, ``~/.canrc``): None to
-    let every process read it, or ``virtual[:CH]`` when it names the virtual interface or nothing at all."""
-    if spec is not None:
-        return spec.strip()
-    config: Mapping[str, object]
-    try:
-        config = can.util.load_config()
-    except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
-        config = {}
-    interface = config.get("interface") if config else None
-    if interface in (None, "virtual"):
-        channel = config.get("channel") if config else None
-        return f"virtual:{channel}" if channel else "virtual"
-    return None
 
 
 class HilBench:
@@ -254,6 +237,21 @@ class HilBench:
                     return st.state
         raise HilError(f"no ECU heartbeat on {self.spec or 'the configured bus'} within {timeout_s:g} s")
 
+    def safe_stop_answers(self) -> int | None:
+        """Sensor sets the ECU answered with neutral words in SAFE_STOP since it started (its node's count), None
+        when it cannot be told. A firmware process tells it only in its outcome line: it is stopped first."""
+        if self.node is not None:
+            return self.node.stats["safe_stop_answers"]
+        if self.firmware is None or self._firmware_out is None:
+            return None
+        stop_process(self.firmware)
+        self._firmware_out.seek(0)
+        try:
+            stats = read_outcome(self._firmware_out.read(), self.firmware.returncode).get("stats")
+        except RoverError:
+            return None
+        return int(stats["safe_stop_answers"]) if isinstance(stats, dict) and "safe_stop_answers" in stats else None
+
     # --- UDS ---------------------------------------------------------------------------------
     def upload(self, image: bytes, *, reset_first: bool = False) -> UploadSummary:
         """ECUReset (optional: a RUNNING ECU refuses downloads), then the UDS download; HilError on refusal."""
@@ -357,21 +355,40 @@ def run_bench(
 ) -> BenchOutcome:
     """The one-command bench: start, upload, run the trials, read the ECU, stop everything
     (``progress(done, total)`` after each trial)."""
-    image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
     with HilBench(bus_spec, trace=trace, firmware_impl=firmware_impl) as bench:
-        in_process = bench.virtual if plant_process is None else not plant_process
-        bench.next_cycle = start_cycle
-        upload = bench.upload(image)
-        before = bench.read_ecu()["history"]  # the bench sends no reset or session change from here on
-        if in_process:
-            run = bench.run_plant(spec, plant_options, progress)
-            result, loop = run.result, run.summary()
-        else:
-            result, loop = bench.run_plant_process(spec, plant_options, progress)
-        bench.check_alive()
-        ecu = bench.read_ecu()
+        return run_on_bench(bench, genome_q14, spec, plant_process, plant_options, start_cycle, progress)
+
+
+def run_on_bench(
+    bench: HilBench,
+    genome_q14: np.ndarray,
+    spec: TrialSpec,
+    plant_process: bool | None = None,
+    plant_options: PlantOptions | None = None,
+    start_cycle: int = 0,
+    progress: TrialProgress | None = None,
+) -> BenchOutcome:
+    """:func:`run_bench` on a started ``bench``; a firmware process is stopped at the end (its outcome line
+    says how many sets it answered in SAFE_STOP)."""
+    image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
+    in_process = bench.virtual if plant_process is None else not plant_process
+    bench.next_cycle = start_cycle
+    upload = bench.upload(image)
+    before = bench.read_ecu()["history"]  # the bench sends no reset or session change from here on
+    answered_before = bench.safe_stop_answers() if bench.node is not None else 0
+    if in_process:
+        run = bench.run_plant(spec, plant_options, progress)
+        result, loop = run.result, run.summary()
+    else:
+        result, loop = bench.run_plant_process(spec, plant_options, progress)
+    bench.check_alive()
+    ecu = bench.read_ecu()
+    answered = bench.safe_stop_answers()
     foreign = {k: ecu["history"][k] - before[k] for k in before}
-    return BenchOutcome(result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign)
+    in_safe_stop = None if answered is None or answered_before is None else answered - answered_before
+    return BenchOutcome(
+        result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign, safe_stop_answers=in_safe_stop
+    )
 
 
 __all__ = [
@@ -381,4 +398,5 @@ __all__ = [
     "HilError",
     "resolve_spec",
     "run_bench",
+    "run_on_bench",
 ]

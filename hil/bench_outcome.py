@@ -3,7 +3,7 @@
 :meth:`BenchOutcome.disturbances` is the one place that says why a completed HIL run is not the fast
 path's (``rover hil`` exits 1 on a non-empty list unless ``--allow-faults``): what the plant saw
 (drops, corruption, missed or stale commands, a cycle jump, SAFE_STOP), what the ECU counted
-(E2E errors, stale cycles) and ECUResets / session changes the bench did not make.
+(E2E errors, stale cycles, sets answered in SAFE_STOP) and ECUResets / session changes the bench did not make.
 """
 
 from __future__ import annotations
@@ -39,6 +39,10 @@ class BenchOutcome:
     upload: UploadSummary
     ecu: EcuReadout
     foreign_uds: dict[str, int]  #: ECUResets / session changes during the plant run, none of them the bench's
+    #: sensor sets the ECU answered with neutral words in SAFE_STOP during the run (None: not known). Non-zero:
+    #: its watchdog tripped before the plant's last set -- in the last cycles the plant ends before the
+    #: SAFE_STOP heartbeat comes, and the trip looks like the expected one after the run
+    safe_stop_answers: int | None = 0
 
     def disturbances(self) -> list[str]:
         """Why this run is not the fast path's (empty: clean): what the plant saw, what the ECU counted, and UDS
@@ -52,6 +56,10 @@ class BenchOutcome:
             out.append(f"MOTOR_CMD E2E errors {f['command_e2e_errors']}")
         if self.loop.get("safe_stop_seen"):
             out.append("the ECU went to SAFE_STOP")
+        if self.safe_stop_answers is None:
+            out.append("the ECU's answers in SAFE_STOP could not be read")
+        elif self.safe_stop_answers:
+            out.append(f"the ECU answered {self.safe_stop_answers} sensor sets in SAFE_STOP (neutral motor words)")
         for name in DISTURBING_ECU_FAULTS:
             if self.ecu["faults"].get(name):
                 out.append(f"ECU {name.replace('_', ' ')} {self.ecu['faults'][name]}")
@@ -68,7 +76,12 @@ class BenchOutcome:
         return run_json(
             self.result,
             spec,
-            faults={"plant": plant_faults, "ecu": self.ecu["faults"], "foreign_uds": self.foreign_uds},
+            faults={
+                "plant": plant_faults,
+                "ecu": self.ecu["faults"],
+                "foreign_uds": self.foreign_uds,
+                "safe_stop_answers": self.safe_stop_answers,
+            },
             ecu_state=self.ecu["state"],
             hil=loop,
             upload=dict(self.upload),

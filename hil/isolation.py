@@ -1,4 +1,5 @@
-"""Bench isolation: a channel of the bench's own, and no start on a channel where another ECU already talks.
+"""Bench isolation: which bus a bench uses (:func:`resolve_spec`), a channel of the bench's own, and no start
+on a channel where another ECU already talks.
 
 Two ECUs on one channel would both answer on 0x7E8 and both send MOTOR_CMD, and the upload would
 fail with another bench's NRC. So a ``socketcand://HOST:PORT`` spec without a channel gets
@@ -12,6 +13,7 @@ from __future__ import annotations
 import os
 import time
 import urllib.parse
+from collections.abc import Mapping
 
 import can
 
@@ -25,6 +27,23 @@ ECU_FRAME_IDS = frozenset(dbc.frame_id(n) for n in ("MOTOR_CMD", *dbc.STATUS_FRA
 
 class ChannelBusyError(BadInputError):
     """Another ECU already sends on the bench's channel (two ECUs would answer on one set of ids)."""
+
+
+def resolve_spec(spec: str | None) -> str | None:
+    """``--bus`` as given; with none, python-can's configuration (``CAN_INTERFACE``, ``~/.canrc``): None to
+    let every process read it, or ``virtual[:CH]`` when it names the virtual interface or nothing at all."""
+    if spec is not None:
+        return spec.strip()
+    config: Mapping[str, object]
+    try:
+        config = can.util.load_config()
+    except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
+        config = {}
+    interface = config.get("interface") if config else None
+    if interface in (None, "virtual"):
+        channel = config.get("channel") if config else None
+        return f"virtual:{channel}" if channel else "virtual"
+    return None
 
 
 def own_channel(spec: str | None) -> str | None:
@@ -49,4 +68,11 @@ def refuse_busy_channel(bus: can.BusABC, spec: str | None, listen_s: float = BUS
             )
 
 
-__all__ = ["BUSY_LISTEN_S", "ECU_FRAME_IDS", "ChannelBusyError", "own_channel", "refuse_busy_channel"]
+__all__ = [
+    "BUSY_LISTEN_S",
+    "ECU_FRAME_IDS",
+    "ChannelBusyError",
+    "own_channel",
+    "refuse_busy_channel",
+    "resolve_spec",
+]
