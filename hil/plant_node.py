@@ -11,7 +11,9 @@ Trials run one after the other, trial ``i`` of seed ``S`` in arena ``arena_seed`
 
 Pacing: lock-step by default (the next cycle starts as soon as the command is applied);
 ``realtime`` starts cycle k at ``t0 + k * CYCLE_PERIOD_S`` (a plant that is itself behind schedule starts
-the cycle late and the schedule slides: every cycle gives the ECU its whole period to answer).
+the cycle late and the schedule slides: every cycle gives the ECU its whole period to answer);
+``paced`` starts cycles on the same schedule (the ECU sees one set per period) but waits for each command
+as lock-step does: a late answer stretches its cycle instead of being missed.
 
 A wait that ends (missed command, lost ECU) first reads what has already arrived: a plant descheduled
 past its own deadline on a loaded box does not blame the ECU for a frame waiting in its receive queue.
@@ -93,6 +95,7 @@ class PlantNode:
         cycles: int,
         *,
         realtime: bool = False,
+        paced: bool = False,
         timeout_s: float = DEFAULT_TIMEOUT_S,
         startup_timeout_s: float = DEFAULT_STARTUP_TIMEOUT_S,
         drop_rate: float = 0.0,
@@ -105,13 +108,15 @@ class PlantNode:
     ) -> None:
         if trials < 1 or cycles < 1:
             raise ValueError("trials and cycles must be >= 1")
+        if realtime and paced:
+            raise ValueError("realtime and paced are two pacings: choose one")
         if timeout_s <= 0:
             raise ValueError("timeout must be > 0")
         if not (0.0 <= drop_rate <= 1.0 and 0.0 <= corrupt_rate <= 1.0 and drop_rate + corrupt_rate <= 1.0):
             raise ValueError("drop and corrupt rates must be in [0, 1] and sum to at most 1")
         self.bus = bus
         self.terrain = load_terrain(terrain, arena_seed)
-        self.seed, self.cycles, self.realtime = seed, cycles, realtime
+        self.seed, self.cycles, self.realtime, self.paced = seed, cycles, realtime, paced
         self.trial_indices = list(range(trials)) if trial_indices is None else list(trial_indices)
         self.timeout_s, self.startup_timeout_s = timeout_s, startup_timeout_s
         self.drop_rate, self.corrupt_rate = drop_rate, corrupt_rate
@@ -306,7 +311,7 @@ class PlantNode:
                 break
             k = self.cycle
             try:
-                if self.realtime:
+                if self.realtime or self.paced:
                     self._idle_until(self._next_start)
                     # behind schedule (the plant itself was late): the cycle starts now and still gives the ECU
                     # its whole period to answer; the schedule slides, no catch-up burst

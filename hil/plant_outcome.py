@@ -58,6 +58,7 @@ class PlantOptions(TypedDict, total=False):
     """:class:`PlantNode`'s keyword options that a bench passes on (also to a plant child process)."""
 
     realtime: bool
+    paced: bool
     timeout_s: float
     drop_rate: float
     corrupt_rate: float

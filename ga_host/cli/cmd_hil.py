@@ -27,6 +27,10 @@ def _hil(args: argparse.Namespace) -> int:
     quiet_uds_logs()
     spec = trial_spec(args)
     options = plant_options(args)
+    if args.paced:
+        if args.realtime:
+            raise UserError("--paced and --realtime are two pacings: give one")
+        options["paced"] = True
     if args.trace is not None:
         from bus.trace import TRACE_SUFFIXES
 
@@ -80,6 +84,12 @@ def register(reg: Registry) -> None:
     p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary image or run directory")
     bus_arg(p)
     add_plant_args(p)
+    p.add_argument(
+        "--paced",
+        action="store_true",
+        help="start cycles at the cycle period as --realtime does, but wait for each command (a late one "
+        "stretches its cycle, it is not missed)",
+    )
     p.add_argument("--trace", metavar="FILE", help="record every frame (.log candump, .asc, .blf)")
     p.add_argument(
         "--firmware-impl",
