@@ -148,16 +148,30 @@ def test_kernel_socketcan_equals_fast_path():
     _assert_same(run.result, evaluate(g[None], "original", 2, 200, 31))
 
 
-def test_realtime_pacing_keeps_the_cycle_period_and_the_results():
+def test_paced_runs_keep_the_cycle_period_and_the_results():
+    """Paced: cycle k starts no earlier than t0 + k periods, and a late answer stretches its cycle: the results
+    are the fast path's however loaded the box is."""
+    from firmware_model.spec import CYCLE_PERIOD_S
+
+    g = _genome(10)
+    run = run_bench(g, "virtual:paced", TrialSpec("original", 1, 25, 13), plant_options={"paced": True})
+    _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
+    assert run.disturbances() == [] and run.safe_stop_answers == 0
+    n = run.loop["cycles"]
+    # paced: the run cannot be shorter (an upper bound would be a wall-clock assert: a loaded box may stretch it)
+    assert run.loop["elapsed_s"] >= (n - 1) * CYCLE_PERIOD_S
+
+
+def test_realtime_pacing_gives_the_results_or_says_it_was_disturbed():
+    """Realtime: a command later than its period is a real disturbance (a loaded box makes one now and then):
+    the run is either clean and exactly the fast path's, or reported disturbed -- never different and clean."""
     from firmware_model.spec import CYCLE_PERIOD_S
 
     g = _genome(10)
     run = run_bench(g, "virtual:realtime", TrialSpec("original", 1, 25, 13), plant_options={"realtime": True})
-    _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
-    n = run.loop["cycles"]
-    # paced: cycle k starts at t0 + k periods, so the run cannot be shorter (an upper bound would be a
-    # wall-clock assert: a loaded box may stretch it)
-    assert run.loop["elapsed_s"] >= (n - 1) * CYCLE_PERIOD_S
+    assert run.loop["elapsed_s"] >= (run.loop["cycles"] - 1) * CYCLE_PERIOD_S
+    if not run.disturbances():
+        _assert_same(run.result, evaluate(g[None], "original", 1, 25, 13))
 
 
 def test_consecutive_runs_on_one_bench_stay_exact():

@@ -37,7 +37,7 @@ def hil(tmp_path: Path, url: str, cycles: int) -> subprocess.Popen:
         "1",
         "--cycles",
         str(cycles),
-        "--realtime",
+        "--paced",  # long enough to overlap the other bench, and undisturbed however late the ECU answers
         "--quiet",
         "--json",
     ]
