@@ -7,11 +7,11 @@ Modules:
 * ``plant_outcome`` -- what the plant node reports: fault counters, loop figures, its options
 * ``bench`` -- starts broker, firmware and plant, uploads the genome, stops it all (:func:`run_bench`)
 * ``bench_outcome`` -- a bench run's outcome and its disturbances
-* ``isolation`` -- a channel of the bench's own, a busy channel refused
+* ``isolation`` -- which bus a bench uses, a channel of its own, a busy channel refused
 * ``flash_file`` -- the ECU's flash across restarts
 * ``child`` -- the entry point of the bench's child processes
 * ``processes`` -- spawning and stopping them
-* ``replay`` -- a fresh ECU on a recorded trace
+* ``replay`` -- a fresh ECU on a recorded trace (its watchdog trips where the live ECU announced it did)
 * ``trace_genome`` -- the genome a trace's UDS download carries
 * ``tester`` -- the host's UDS client: genome download
 """
