@@ -36,7 +36,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import can
 import numpy as np
@@ -88,8 +88,8 @@ class HilBench:
             raise HilError("a virtual bus lives inside one process: the firmware must run in threads here")
         self.trace = Path(trace) if trace is not None else None
         self.start_timeout_s = start_timeout_s
-        self.broker: subprocess.Popen | None = None
-        self.firmware: subprocess.Popen | None = None
+        self.broker: subprocess.Popen[Any] | None = None
+        self.firmware: subprocess.Popen[Any] | None = None
         self.node: EcuNode | None = None  #: the ECU when it runs in this process
         self.recorder: TraceRecorder | None = None
         self._buses: list[can.BusABC] = []
@@ -328,7 +328,7 @@ class HilBench:
         return result, loop
 
 
-def _relay_stderr(proc: subprocess.Popen, progress: TrialProgress | None) -> None:
+def _relay_stderr(proc: subprocess.Popen[str], progress: TrialProgress | None) -> None:
     """Copy a child's stderr to ours line by line; its progress lines become ``progress(done, total)`` calls."""
     assert proc.stderr is not None
     for line in proc.stderr:

@@ -41,7 +41,7 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def spawn(args: list[str], *, die_with_parent: bool = True, **kwargs: Any) -> subprocess.Popen:
+def spawn(args: list[str], *, die_with_parent: bool = True, **kwargs: Any) -> subprocess.Popen[Any]:
     """Start a child in its own process group that gets SIGTERM when its parent dies (Linux
     ``PR_SET_PDEATHSIG``: strictly, when the spawning *thread* ends -- spawn from a long-lived thread).
     ``die_with_parent=False`` is for a child that ends itself (the bench's broker: it exits when idle)."""
@@ -49,7 +49,7 @@ def spawn(args: list[str], *, die_with_parent: bool = True, **kwargs: Any) -> su
     return subprocess.Popen(args, start_new_session=True, preexec_fn=preexec, **kwargs)
 
 
-def stop_process(proc: subprocess.Popen | None, timeout: float = CHILD_STOP_TIMEOUT_S) -> int | None:
+def stop_process(proc: subprocess.Popen[Any] | None, timeout: float = CHILD_STOP_TIMEOUT_S) -> int | None:
     """SIGTERM, wait, then SIGKILL (the whole process group); returns the exit code."""
     if proc is None:
         return None
