@@ -22,6 +22,8 @@ import statistics
 from pathlib import Path
 
 SETTLE_BAND = 0.05
+#: the decision rule of docs/calibration.md: distance to Fig. 4's targets in units of TARGET_SCALE
+TARGET_BEST, TARGET_THRESHOLD, TARGET_SCALE = 0.74, 0.30, 0.05
 TERRAINS = ("original", "rough", "obstacles")
 
 
@@ -66,6 +68,8 @@ def arm_summary(arm_dir: Path) -> dict[str, object] | None:
         "mean_last": statistics.fmean(x["mean"] for x in last),
         "best_threshold": statistics.fmean(x["best_threshold"] for x in last),
         "mean_threshold": statistics.fmean(x["mean_threshold"] for x in last),
+        "score": abs(statistics.fmean(best) - TARGET_BEST) / TARGET_SCALE
+        + abs(statistics.fmean(x["best_threshold"] for x in last) - TARGET_THRESHOLD) / TARGET_SCALE,
         "settle_gen": statistics.median(settle_generation([g["mean_threshold"] for g in r[:n_gen]]) for r in rows),
     }
 
@@ -79,19 +83,26 @@ def main() -> None:
     arms.sort(key=lambda d: (d.name != "baseline", d.name))
     head = (
         "| arm | seeds x gens | best at last gen (sd; min-max) | best, last 10 gens | mean | thr best / pop "
-        "| settles by |"
+        "| settles by | score | beats baseline |"
     )
     print(head)
     print("|---" * (head.count("|") - 1) + "|")
+    base = arm_summary(arms[0]) if arms and arms[0].name == "baseline" else None
     for d in arms:
         s = arm_summary(d)
         if s is None:
             continue
+        beats = "-"
+        if base is not None and d.name != "baseline":
+            margin = max(float(s["best_last_sd"]), float(base["best_last_sd"]))  # type: ignore[arg-type]
+            gain = float(s["best_last"]) - float(base["best_last"])  # type: ignore[arg-type]
+            beats = f"{'yes' if gain > margin else 'no'} ({gain:+.3f} vs sd {margin:.3f})"
         lo, hi = s["best_last_range"]  # type: ignore[misc]
         print(
             f"| {s['arm']} | {s['seeds']} x {s['generations']} | {s['best_last']:.3f} ({s['best_last_sd']:.3f}; "
             f"{lo:.3f}-{hi:.3f}) | {s['best_tail10']:.3f} | {s['mean_last']:.3f} | "
-            f"{s['best_threshold']:.3f} / {s['mean_threshold']:.3f} | gen {s['settle_gen']:.0f} |"
+            f"{s['best_threshold']:.3f} / {s['mean_threshold']:.3f} | gen {s['settle_gen']:.0f} | {s['score']:.2f} "
+            f"| {beats} |"
         )
     if args.robustness:
         print("\nValidation (never used to choose): the arms' final bests on the default arena, Fig. 5's test\n")
