@@ -14,8 +14,8 @@ never read from a clock. States and transitions::
 Watchdog: ``WATCHDOG_CYCLES`` = K (default 3). It counts cycles without a
 valid sensor set two ways: ``tick()`` (one cycle period of the runner's clock
 passed) and gaps in the cycle counter of arriving sets (k jumps by more than
-K). Either reaching K while RUNNING trips it: SAFE_STOP, neutral motor words
-(``MOTOR_NEUTRAL``: zero speed, straight wheels) for every later set.
+K). Either reaching K while RUNNING trips it: SAFE_STOP, the safe motor words
+(``MOTOR_SAFE``: no drive, straight wheels) for every later set.
 
 Cycle counters are 16 bit and wrap; a set whose counter is not ahead of the
 last accepted one (modular, half range) is repeated or stale: discarded and
@@ -37,7 +37,7 @@ from firmware_model.control import ControlStep, PythonControlStep
 from firmware_model.perceptron import SensorWords, threshold_counts
 from firmware_model.spec import (
     CYCLE_COUNTER_MOD,
-    MOTOR_NEUTRAL,
+    MOTOR_SAFE,
     THRESHOLD_GENE,
     WATCHDOG_CYCLES,
 )
@@ -247,7 +247,7 @@ class Ecu:
         ram.last_cycle = cycle
         ram.idle_cycles = 0
         if ram.state is EcuState.SAFE_STOP:
-            return MOTOR_NEUTRAL, MOTOR_NEUTRAL
+            return MOTOR_SAFE
         ram.state = EcuState.RUNNING
         return self.control.step(words)
 

@@ -25,7 +25,7 @@ from firmware_model.spec import (
     N_OUTPUTS,
 )
 
-_CONTROL_CONSTANTS_BYTES = 2 * 2  #: INPUT_ONE (Q12 1.0) and MOTOR_NEUTRAL as uint16
+_CONTROL_CONSTANTS_BYTES = 2 * 2  #: INPUT_ONE (Q12 1.0) and MOTOR_STEER_STRAIGHT as uint16 (the stop word is 0)
 
 
 def flash_bytes() -> dict[str, int]:

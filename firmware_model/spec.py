@@ -47,7 +47,12 @@ WEIGHT_ONE = 1 << WEIGHT_FRAC_BITS  #: 16384 == 1.0
 ACC_FRAC_BITS = INPUT_FRAC_BITS + WEIGHT_FRAC_BITS  #: accumulator Q26
 OUT_FRAC_BITS = 15  #: sigmoid output / motor words are Q15
 OUT_MAX = (1 << OUT_FRAC_BITS) - 1  #: 32767
-MOTOR_NEUTRAL = 1 << (OUT_FRAC_BITS - 1)  #: 16384 == 0.5: zero speed, straight wheels
+#: the safe motor words (SAFE_STOP, and the plant's before a first command): the speed neuron's force level 0
+#: (no drive: the plant reads the speed word as a force level, ``plant.actuators``) and the steering word 0.5
+#: (16384: straight wheels)
+MOTOR_SPEED_STOP = 0
+MOTOR_STEER_STRAIGHT = 1 << (OUT_FRAC_BITS - 1)
+MOTOR_SAFE = (MOTOR_SPEED_STOP, MOTOR_STEER_STRAIGHT)
 
 INT16_MIN, INT16_MAX = -(1 << 15), (1 << 15) - 1
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1

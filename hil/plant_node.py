@@ -58,7 +58,7 @@ from bus.socketcand_client import frame_sender
 from firmware_model.ecu import EcuState
 from firmware_model.errors import LoopLostError
 from firmware_model.perceptron import SensorWords
-from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_NEUTRAL, WATCHDOG_CYCLES
+from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_SAFE, WATCHDOG_CYCLES
 from hil.plant_outcome import PlantFaults, PlantOutcome
 from plant.arena import load_terrain
 from plant.evaluate import ARENA_SEED, EvalResult, TrialSpec, compile_kernels
@@ -297,7 +297,7 @@ class PlantNode:
 
     def _run_trial(self, trial: int, latencies: list[float]) -> tuple[BatchPlant, int]:
         plant = BatchPlant(self.terrain, self.seed, np.array([trial]), self.cycles)
-        held = (MOTOR_NEUTRAL, MOTOR_NEUTRAL)
+        held = MOTOR_SAFE
         motor = np.empty((1, 2), dtype=np.int64)
         period = CYCLE_PERIOD_S
         n = 0
@@ -325,7 +325,7 @@ class PlantNode:
                     wait_end = deadline if self.realtime else t_sent + self.timeout_s
                 cmd = self._await_command(k, wait_end)
             except EcuLostError as exc:
-                motor[0] = (MOTOR_NEUTRAL, MOTOR_NEUTRAL)  # safe state: zero speed, straight wheels
+                motor[0] = MOTOR_SAFE  # safe state: no drive, straight wheels
                 plant.step(motor)
                 self.lost_plant = plant
                 raise EcuLostError(

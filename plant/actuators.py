@@ -1,8 +1,11 @@
 """Actuation: the motor words -> speed and steering commands -> the first-order actuators (wheel speed, corner angle).
 
-The motor words (uint16 Q15, 0..32767, ``firmware_model.spec``): speed command
-``(2 * w / 32768 - 1) * VMAX_M_S``, steering command ``(2 * w / 32768 - 1) * STEER_MAX_DEG``
-(word 16384 = stop / straight; words are clipped to 0..32767 first).
+The motor words (uint16 Q15, 0..32767, ``firmware_model.spec``): the speed word is the speed neuron's force
+level in [0, 1) (paper II.B: the motor neurons "modulate the level of the force which is applied to the
+actuators"), speed command ``w / 32768 * VMAX_M_S`` (word 0 = no drive; the rover never reverses); the
+steering command ``(2 * w / 32768 - 1) * STEER_MAX_DEG`` (16384 = straight). Words are clipped to 0..32767
+first. Calibrated against Fig. 4 (``docs/calibration.md``: the signed speed mapping it replaced capped the
+sustained speed at ~0.84 vmax).
 
 Actuators (the motor neurons set force levels, so each responds first-order):
 ``v += (v_cmd - v) * (1 - exp(-dt / SPEED_TAU_S))`` and likewise the corner-wheel angle
@@ -25,8 +28,8 @@ STEER_ALPHA = float(1.0 - np.exp(-CYCLE_PERIOD_S / STEER_TAU_S))
 
 @njit(cache=True, inline="always")
 def speed_command(word: float) -> float:
-    """Motor word 1 -> speed command (m/s), the word clipped to 0..32767 first."""
-    return (min(max(word, 0.0), float(OUT_MAX)) * MOTOR_SCALE - 1.0) * VMAX_M_S
+    """Motor word 1 (a force level) -> speed command (m/s) in [0, VMAX_M_S), the word clipped to 0..32767 first."""
+    return min(max(word, 0.0), float(OUT_MAX)) * MOTOR_SCALE * 0.5 * VMAX_M_S
 
 
 @njit(cache=True, inline="always")

@@ -56,13 +56,12 @@ def wheel_word(angle_deg: np.ndarray) -> np.ndarray:
 
 
 # --- actuation -------------------------------------------------------------------------------
-_COMMAND_RANGE = np.array([VMAX_M_S, STEER_MAX_DEG])  #: motor word 1, 2 full scale
 
 
 def speed_command(motor_word: np.ndarray) -> np.ndarray:
-    """Motor word 1 (uint16 Q15) -> speed command in [-VMAX_M_S, +VMAX_M_S) m/s."""
+    """Motor word 1 (uint16 Q15, a force level) -> speed command in [0, VMAX_M_S) m/s."""
     w = clip(np.asarray(motor_word, dtype=np.float64), 0, OUT_MAX)
-    return (w * MOTOR_SCALE - 1.0) * VMAX_M_S
+    return w * MOTOR_SCALE * 0.5 * VMAX_M_S
 
 
 def steering_command(motor_word: np.ndarray) -> np.ndarray:
@@ -74,10 +73,7 @@ def steering_command(motor_word: np.ndarray) -> np.ndarray:
 def motor_commands(motor_words: np.ndarray) -> np.ndarray:
     """(N, 2) motor words -> (N, 2) (:func:`speed_command`, :func:`steering_command`) in one pass."""
     w = clip(np.asarray(motor_words, dtype=np.float64), 0, OUT_MAX)
-    w *= MOTOR_SCALE
-    w -= 1.0
-    w *= _COMMAND_RANGE
-    return w
+    return np.stack([speed_command(w[:, 0]), steering_command(w[:, 1])], axis=1)
 
 
 def actuate(v: np.ndarray, delta_deg: np.ndarray, v_cmd: np.ndarray, delta_cmd_deg: np.ndarray) -> None:

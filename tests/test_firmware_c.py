@@ -292,9 +292,9 @@ def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
             if k % 100 == 99:
                 e.reset()  # back to READY from SAFE_STOP; the C genome is prepared again at boot
     assert answers[0] == answers[1]
-    live = [a for a in answers[0] if a is not None and a != (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL)]
+    live = [a for a in answers[0] if a is not None and a != spec.MOTOR_SAFE]
     assert len(live) > 1000 and None in answers[0]
-    assert (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL) in answers[0]  # SAFE_STOP after a watchdog trip
+    assert spec.MOTOR_SAFE in answers[0]  # SAFE_STOP after a watchdog trip
     assert ecus[0].faults.as_dict() == ecus[1].faults.as_dict()
     assert make_control_step("python").name == "python" and make_control_step("c").name == "c"
     with pytest.raises(BadInputError, match="unknown control-step"):

@@ -65,16 +65,16 @@ def test_watchdog_by_ticks_goes_to_safe_stop_with_neutral_words():
     for _ in range(spec.WATCHDOG_CYCLES):
         ecu.tick()
     assert ecu.state is EcuState.SAFE_STOP and ecu.faults.watchdog_trips == 1
-    assert ecu.step(2, WORDS) == (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL)
+    assert ecu.step(2, WORDS) == spec.MOTOR_SAFE
     assert ecu.state is EcuState.SAFE_STOP  # latched
 
 
 def test_watchdog_by_counter_gap():
     ecu = _ready_ecu()
     ecu.step(0, WORDS)
-    assert ecu.step(3, WORDS) != (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL)  # 2 missed < 3
+    assert ecu.step(3, WORDS) != spec.MOTOR_SAFE  # 2 missed < 3
     assert ecu.faults.missed_cycles == 2 and ecu.state is EcuState.RUNNING
-    assert ecu.step(7, WORDS) == (spec.MOTOR_NEUTRAL, spec.MOTOR_NEUTRAL)  # 3 missed -> trip
+    assert ecu.step(7, WORDS) == spec.MOTOR_SAFE  # 3 missed -> trip
     assert ecu.state is EcuState.SAFE_STOP and ecu.faults.missed_cycles == 5
 
 

@@ -18,7 +18,7 @@ from bus.messages import EcuFaults, EcuStatus, MotorCommandReceiver, decode_stat
 from firmware_model import genome
 from firmware_model.ecu import Ecu, EcuState
 from firmware_model.perceptron import SensorWords, controller_step
-from firmware_model.spec import DID_ECU_STATE, MOTOR_NEUTRAL
+from firmware_model.spec import DID_ECU_STATE, MOTOR_SAFE
 from hil.ecu_node import FAULTS_PERIOD_S, STATUS_PERIOD_S, EcuNode
 from hil.tester import open_client, upload_image
 
@@ -141,7 +141,7 @@ def test_heartbeat_periods_and_watchdog_by_ticks():
         for f in encode_sensor_frames(2, WORDS, tx):
             node.on_frame(f)
         got = [c for m in iter(lambda: pbus.recv(0), None) if (c := rxm.feed(m)) is not None]
-        assert [(c.speed_word, c.steer_word) for c in got] == [(MOTOR_NEUTRAL, MOTOR_NEUTRAL)]
+        assert [(c.speed_word, c.steer_word) for c in got] == [MOTOR_SAFE]
     finally:
         ebus.shutdown()
         pbus.shutdown()

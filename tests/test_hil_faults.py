@@ -25,7 +25,7 @@ from bus.spec import open_bus
 from bus.trace import decode_trace, record
 from bus.trace_stats import trace_stats
 from firmware_model import genome
-from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, MOTOR_NEUTRAL
+from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, MOTOR_SAFE
 from hil.bench import run_bench
 from hil.processes import spawn, stop_process
 from hil.replay import replay_trace
@@ -74,8 +74,8 @@ def test_consecutive_lost_sets_trip_the_watchdog_to_safe_stop(faulted):
     assert run.loop["safe_stop_seen"]  # the heartbeat said so during the run
     motors = [r.signals for r in decode_trace(trace) if r.name == "MOTOR_CMD"]
     tail = motors[-20:]
-    # decoded in physical units: the neutral words (MOTOR_NEUTRAL) are zero speed, straight wheels
-    assert MOTOR_NEUTRAL == 16384 and all((m["Speed"], m["Steer"]) == (0.0, 0.0) for m in tail)
+    # decoded in physical units: the safe words (MOTOR_SAFE) are zero speed, straight wheels
+    assert MOTOR_SAFE == (0, 16384) and all((m["Speed"], m["Steer"]) == (0.0, 0.0) for m in tail)
 
 
 def test_faulted_trace_stats_and_replay(faulted):

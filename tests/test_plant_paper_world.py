@@ -14,7 +14,7 @@ import pytest
 from plant_reference import reading_at
 from support import ground_ranges_xy
 
-from firmware_model.spec import MOTOR_NEUTRAL, OUT_MAX
+from firmware_model.spec import MOTOR_SAFE, MOTOR_STEER_STRAIGHT, OUT_MAX
 from plant import TERMINATION_CODES, TERRAIN_NAMES
 from plant.arena import RECIPE, generate_terrain, passage_violations
 from plant.rover import (
@@ -116,7 +116,7 @@ def _drive_into(arena, patches, trials):
         poses.append([cx + (r + 1.0) * np.cos(a), cy + (r + 1.0) * np.sin(a), a + np.pi])
     plant = BatchPlant(arena, 0, np.arange(trials), 400, start_poses=np.array(poses))
     cycles = int(max(patches[:, 2]) * 2 / 0.04) + 60
-    m = np.tile([OUT_MAX, MOTOR_NEUTRAL], (trials, 1))
+    m = np.tile([OUT_MAX, MOTOR_STEER_STRAIGHT], (trials, 1))
     for _ in range(cycles):
         plant.step(m)
     return plant.results()
@@ -169,7 +169,7 @@ def test_a_hole_approached_head_on_reads_zero_from_first_sight_until_the_drop(ra
             seen = looking
         if seen is not None:  # a ray that saw the hole keeps reading 0 until the rover drops
             assert (words.ground[0][seen] == 0).all(), f"cycle {cycles}: the hole went out of sight"
-        plant.step(np.array([[OUT_MAX, MOTOR_NEUTRAL]]))
+        plant.step(np.array([[OUT_MAX, MOTOR_STEER_STRAIGHT]]))
         cycles += 1
     assert seen is not None and seen.sum() >= 2
     assert plant.termination[0] == TERMINATION_CODES["hole"]
@@ -187,7 +187,7 @@ def test_no_hole_under_the_footprint_goes_unnoticed():
     )
     for dx, dy in offsets:
         p = BatchPlant(flat_terrain(holes=[(X0 + dx, Y0 + dy, r)]), 0, np.arange(1), 2, start_poses=[[X0, Y0, 0.0]])
-        p.step(np.array([[MOTOR_NEUTRAL, MOTOR_NEUTRAL]]))  # standing still
+        p.step(np.array([list(MOTOR_SAFE)]))  # standing still
         assert p.termination[0] == TERMINATION_CODES["hole"], (dx, dy)
 
 
@@ -200,5 +200,5 @@ def test_wheel_width_catches_a_hole_a_point_wheel_misses():
     hole = (X0 + WHEEL_XY[1, 0], Y0 + mid_y - 0.1 - r, r)
     p = BatchPlant(flat_terrain(holes=[hole]), 0, np.arange(1), 2, start_poses=[[X0, Y0, 0.0]])
     assert p.wheel_ground[0].min() > -1.0  # the wheel centres are all on the ground
-    p.step(np.array([[MOTOR_NEUTRAL, MOTOR_NEUTRAL]]))
+    p.step(np.array([list(MOTOR_SAFE)]))
     assert p.termination[0] == TERMINATION_CODES["hole"]

@@ -16,7 +16,8 @@
 #define RFW_WEIGHT_ONE 16384  /* 1.0 in Q14 */
 #define RFW_ACC_FRAC_BITS 26  /* accumulator Q26 */
 #define RFW_OUT_MAX 32767  /* largest motor word (Q15) */
-#define RFW_MOTOR_NEUTRAL 16384  /* 0.5 in Q15: stop, wheels straight */
+#define RFW_MOTOR_SPEED_STOP 0  /* speed word of SAFE_STOP: force level 0, no drive */
+#define RFW_MOTOR_STEER_STRAIGHT 16384  /* 0.5 in Q15: wheels straight */
 #define RFW_GENES_PER_NEURON 21  /* 20 weights + bias */
 #define RFW_THRESHOLD_GENE 42  /* index of the threshold gene */
 #define RFW_N_GENES 43  /* genes in a genome */
