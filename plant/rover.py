@@ -64,14 +64,13 @@ BOGIE_LIMIT_DEG = 35.0  #: bogie relative to its rocker
 ROCKER_LIMIT_DEG = 25.0  #: each rocker relative to the body (the differential's travel)
 HOLE_DEPTH_M = -1.0  #: terrain below this under a wheel = over a hole / cliff
 
-# --- ground sensors (Sharp GP2Y0A700-like) ---
+# --- ground sensors (the paper's ground sensors; reading linear over the reach, plant.sensors) ---
 N_GROUND_RAYS = 12
 MAST_X_M = 0.8
 MAST_HEIGHT_M = 2.2
 GROUND_DOWN_DEG = 45.0
 GROUND_AZIMUTH_DEG = np.linspace(-40.0, 40.0, N_GROUND_RAYS)  #: sensor 0 = rightmost, 11 = leftmost
-GROUND_RANGE_MIN_CM = 105.0
-GROUND_RANGE_MAX_CM = 553.0  #: the datasheet range the reading is normalised over ...
+GROUND_RANGE_MAX_CM = 553.0  #: the paper's "maximum reach" (the GP2Y0A700's range) ...
 GROUND_REACH_BELOW_M = 0.4  #: ... but a ray returns only down to this depth below ground level (paper II.A)
 GROUND_NOISE_SIGMA = 0.01  #: Gaussian-like noise on the normalised reading (~41 counts)
 

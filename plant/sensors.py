@@ -1,19 +1,19 @@
 """Sensing: the IR sensor models and the proprioceptive words, vectorised over rovers (12 ground rays against the
 heightmap, 6 lateral cones, measured speed and wheel position) -> the integer sensor words.
 
-Ground sensors (Sharp GP2Y0A700-like): each ray leaves the mast head and is marched
+Ground sensors (the paper's 12, with a Sharp GP2Y0A700's range): each ray leaves the mast head and is marched
 against the heightmap in ``RAY_STEPS`` = 12 horizontal steps of ``RAY_STEP_M`` = 0.25 m from
 ``RAY_U0_M`` = 0.7 m to 3.45 m (nearest node, 0.1 m); the first step below the terrain brackets
 the hit, which is then placed by linear interpolation of the height gap (features shorter than
 a step along the ray can slip between samples; collision rocks are >= 1.1 m across). The
 down angle of ray j is ``45 deg - pitch * cos(az_j) - roll * sin(az_j)`` (the mast tilts with
-the body). Slant
-distance d -> voltage ``V = 265 / d_cm + 0.10`` (the datasheet fit over 105..553 cm) ->
-reading ``r = (V - V(553)) / (V(105) - V(553))`` in [0, 1] (1 closer than 105 cm), plus
-noise ``GROUND_NOISE_SIGMA * n`` (counter-based, :mod:`plant.noise`). A ray returns only
-down to ``GROUND_REACH_BELOW_M`` = 0.4 m below ground level (slant ``D_REACH_M`` = 3.68 m, paper
-II.A): no hit within it (holes, cliffs, a tilted body looking past the ground) = no return =
-count 0. Flat ground: d = 3.11 m, r = 0.18; a rock cutting d to 2.4 m: r = 0.31.
+the body). A ray returns only down to ``GROUND_REACH_BELOW_M`` = 0.4 m below ground level (slant
+``D_REACH_M`` = 3.68 m, paper II.A): no hit within it (holes, cliffs, a tilted body looking past the
+ground) = no return = count 0. A hit at slant distance d reads ``r = 1 - d / D_REACH_M`` (linear in
+range over the ray's reach, as the paper's ODE ray reports its contact depth: 0 at the reach, 1 at the
+mast; calibrated against Fig. 4, ``docs/calibration.md``), plus noise ``GROUND_NOISE_SIGMA * n``
+(counter-based, :mod:`plant.noise`). Flat ground: d = 3.11 m, r = 0.154; a 0.5 m rock face cutting d
+to 2.4 m: r = 0.35.
 
 Lateral sensors (Sharp GP2Y3A003-like, binary): each is a 3 m cone of 33 deg; it fires
 when any collision shape (rock or wall; holes are invisible to it) intrudes. The cone is
@@ -51,7 +51,6 @@ from plant.rover import (
     GROUND_DOWN_DEG,
     GROUND_NOISE_SIGMA,
     GROUND_RANGE_MAX_CM,
-    GROUND_RANGE_MIN_CM,
     GROUND_REACH_BELOW_M,
     LATERAL_AXIS_DEG,
     LATERAL_MOUNT_XY,
@@ -75,23 +74,12 @@ AZ_RAD = np.deg2rad(GROUND_AZIMUTH_DEG)
 COS_AZ, SIN_AZ = np.cos(AZ_RAD), np.sin(AZ_RAD)
 _NEG_SIN_AZ = -SIN_AZ
 DOWN_RAD = float(np.deg2rad(GROUND_DOWN_DEG))
-D_MAX_M = GROUND_RANGE_MAX_CM / 100.0
-D_MIN_M = GROUND_RANGE_MIN_CM / 100.0
+D_MAX_M = GROUND_RANGE_MAX_CM / 100.0  #: the paper's "maximum reach of five and half meters"
 #: slant reach: on flat ground a ray returns down to GROUND_REACH_BELOW_M below ground level (3.68 m)
 D_REACH_M = float((MAST_HEIGHT_M + GROUND_REACH_BELOW_M) / np.sin(np.deg2rad(GROUND_DOWN_DEG)))
 assert D_REACH_M <= D_MAX_M
 _MARGIN_M = float(U_F32[-1]) + 0.3
 MAST_LO_M, MAST_HI_M = ORIGIN_M + _MARGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M - _MARGIN_M
-
-
-def volts_at(d_m: np.ndarray) -> np.ndarray:
-    """The GP2Y0A700 fit V = 265 / d_cm + 0.10 (valid 105..553 cm)."""
-    return 265.0 / (np.asarray(d_m) * 100.0) + 0.10
-
-
-V_FAR = float(volts_at(np.array(D_MAX_M)))
-V_NEAR = float(volts_at(np.array(D_MIN_M)))
-_V_SPAN = V_NEAR - V_FAR
 
 
 @njit(cache=True)
@@ -179,8 +167,8 @@ def ground_counts(
 
     ``slant`` and ``has_return`` are indexed by k - lo, ``noise`` and ``counts`` by rover.
 
-    Reading ``r = clip((V(max(d, d_min)) - V_far) / (V_near - V_far), 0, 1)``, plus
-    ``sigma * noise``, clipped again, then ``clip(floor(r * 4095 + 0.5), 1, 4095)``.
+    Reading ``r = clip((D_REACH_M - d) / D_REACH_M, 0, 1)``, plus ``sigma * noise``, clipped again,
+    then ``clip(floor(r * 4095 + 0.5), 1, 4095)``.
     """
     for k in range(lo, hi):
         i = rows[k]
@@ -188,8 +176,7 @@ def ground_counts(
             if not has_return[k - lo, j]:
                 counts[i, j] = 0
                 continue
-            d = max(slant[k - lo, j], D_MIN_M)
-            r = min(max((265.0 / (d * 100.0) + 0.10 - V_FAR) / _V_SPAN, 0.0), 1.0)
+            r = min(max((D_REACH_M - slant[k - lo, j]) / D_REACH_M, 0.0), 1.0)
             r = min(max(r + GROUND_NOISE_SIGMA * noise[i, j], 0.0), 1.0)
             counts[i, j] = np.int32(min(max(np.floor(r * ADC_MAX + 0.5), 1.0), float(ADC_MAX)))
 

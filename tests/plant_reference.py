@@ -23,14 +23,14 @@ from plant import clip
 from plant.actuators import MOTOR_SCALE, SPEED_ALPHA, STEER_ALPHA
 from plant.motion import PT_RAD, TAN_PT
 from plant.rover import D_FRONT_M, POINT_TURN_RADIUS_M
-from plant.sensors import D_MIN_M, V_FAR, V_NEAR, volts_at
+from plant.sensors import D_REACH_M
 
 
 # --- sensing ---------------------------------------------------------------------------------
 def reading_at(d_m: np.ndarray) -> np.ndarray:
-    """Slant distance (m) -> normalised reading in [0, 1] (noise-free); 1 when closer than 105 cm."""
-    d = np.maximum(np.asarray(d_m, dtype=np.float64), D_MIN_M)
-    return clip((volts_at(d) - V_FAR) / (V_NEAR - V_FAR), 0.0, 1.0)
+    """Slant distance (m) -> normalised reading in [0, 1] (noise-free): linear over the ray's reach."""
+    d = np.asarray(d_m, dtype=np.float64)
+    return clip((D_REACH_M - d) / D_REACH_M, 0.0, 1.0)
 
 
 def _round_clip(x: np.ndarray, lo: int, hi: int) -> np.ndarray:

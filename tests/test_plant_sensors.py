@@ -10,7 +10,7 @@ from support import ground_ranges, lateral_bits
 
 from firmware_model.spec import ADC_MAX
 from plant.arena import load_terrain
-from plant.sensors import D_MAX_M
+from plant.sensors import D_MAX_M, D_REACH_M
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, flat_terrain
 from plant.world import BatchPlant
 
@@ -30,22 +30,24 @@ def _plant(terrain, heading=0.0):
 
 
 def test_sensor_curve_values():
-    # the curve's reference points (plant.sensors): flat ground ~3 m -> ~0.18, a rock cutting the range to 2.4 m -> ~0.3
-    assert reading_at(3.11) == pytest.approx(0.18, abs=0.01)
-    assert reading_at(2.4) == pytest.approx(0.30, abs=0.01)
-    assert reading_at(0.5) == 1.0  # closer than the 105 cm calibrated range saturates
-    assert reading_at(D_MAX_M) == pytest.approx(0.0, abs=1e-12)
-    d = np.linspace(1.05, 5.53, 50)
+    # the reading's reference points (plant.sensors): flat ground ~3.1 m -> ~0.154, a 0.5 m rock face at 2.4 m -> ~0.35
+    assert reading_at(3.11) == pytest.approx(0.154, abs=0.005)
+    assert reading_at(2.4) == pytest.approx(0.347, abs=0.005)
+    assert reading_at(0.0) == 1.0 and reading_at(D_REACH_M) == 0.0  # linear over the ray's reach
+    assert reading_at(D_MAX_M) == 0.0  # beyond the reach (no return there anyway) it does not go negative
+    d = np.linspace(0.0, D_REACH_M, 50)
     assert np.all(np.diff(reading_at(d)) < 0)  # monotone: nearer = stronger
+    np.testing.assert_allclose(np.diff(reading_at(d), 2), 0.0, atol=1e-12)  # and linear
 
 
-def test_flat_ground_reads_about_018():
+def test_flat_ground_reads_about_0154():
     slant, ret = _rays(flat_terrain())
     assert ret.all()
     np.testing.assert_allclose(slant, 2.2 * np.sqrt(2), atol=0.01)  # 45 deg down from 2.2 m
     words = _plant(flat_terrain()).sense()
     counts = words.ground[0]
-    assert np.all(np.abs(counts - 0.182 * ADC_MAX) < 3.5 * 0.01 * ADC_MAX + 2)  # noise is bounded at 3.46 sigma
+    flat = float(reading_at(2.2 * np.sqrt(2)))
+    assert np.all(np.abs(counts - flat * ADC_MAX) < 3.5 * 0.01 * ADC_MAX + 2)  # noise is bounded at 3.46 sigma
     assert counts.std() > 0  # noise is there
     assert words.lateral.sum() == 0
     assert words.speed[0] == 2048 and words.wheel[0] == 2048  # standing still, wheels straight
@@ -56,7 +58,7 @@ def test_rock_ahead_raises_the_middle_rays():
     slant, ret = _rays(rock)
     mid = slant[0, 5:7]
     assert ret.all()
-    assert np.all(mid < 2.6) and np.all(reading_at(mid) > 0.27)
+    assert np.all(mid < 2.6) and np.all(reading_at(mid) > 0.29)
     np.testing.assert_allclose(slant[0, [0, 1, 10, 11]], 2.2 * np.sqrt(2), atol=0.01)  # outer rays miss it
     counts = _plant(rock).sense().ground[0]
     assert counts[5:7].min() > counts[[0, 1, 10, 11]].max()
