@@ -1,10 +1,10 @@
 """Golden digests of the plant: every output bit of ``evaluate`` and of per-cycle sensing stays as it was.
 
-The digests were generated once from the plant as committed after issue 12 (the paper's
-world: a physics change on purpose) and hard-coded here, so a change that alters a single bit of a fitness,
-a final pose, a termination, a sensor word or the live rovers' float state fails. A
-10-run evolution ran on that plant (``docs/runs``): its genomes and results stay valid only while
-this holds. Regenerate (only for an intended physics change) with
+The digests were generated once from the plant as calibrated in issue 21 (a model change on
+purpose: docs/calibration.md) and hard-coded here, so a change that alters a single bit of a fitness,
+a final pose, a termination, a sensor word or the live rovers' float state fails. The 10-run
+evolution in ``docs/runs`` ran on the plant before the calibration (issue 12's); the reproduction
+on this plant replaces it. Regenerate (only for an intended physics change) with
 ``.venv/bin/python tests/test_plant_golden.py``. The digests pin this project's environment
 (numpy 2.4.6; one table per machine class, :func:`cpu_class`: numpy's sin/cos/tan/arctan2 differ in the last bit
 between AVX-512 and other x86-64 CPUs, which moves every digest at once).
@@ -140,26 +140,28 @@ def cpu_class() -> str:
     return "x86-64-avx512" if {"avx512f", "avx512dq", "avx512bw", "avx512vl"} <= flags else "baseline"
 
 
-#: per machine class, generated once from the issue-12 plant (the paper's world; commit after a8821cf) with
-#: ``.venv/bin/python tests/test_plant_golden.py``. The earlier tables (commit 44e53cf's plant on an AVX-512 box,
-#: 2e49008 on an AMD EPYC) are in git history; no AVX-512 machine has generated this plant's table yet.
+#: per machine class, generated once from the calibrated plant of issue 21 (the speed word as a force level, the
+#: ground reading linear over the ray's reach; docs/calibration.md) with
+#: ``.venv/bin/python tests/test_plant_golden.py``.
+#: The earlier tables (the issue-12 plant, commit 44e53cf's on an AVX-512 box, 2e49008's on an AMD EPYC) are in git
+#: history; no AVX-512 machine has generated this plant's table yet.
 GOLDEN: dict[str, tuple[dict, dict] | None] = {
     "x86-64-avx512": None,
     "baseline": (
         {
-            ("original", 3): "b8fe77dbad0c0b3a80933282523d00b331912e2fca936dbab2695cf2778ce6d1",
-            ("original", 11): "a60a38cdf71d85029a71e08f90312eb31c3a81728af6d67f2b4c4b6ed9121bbd",
-            ("rough", 3): "3403579e8e74f773491550abb0921d585edb996c7123eb53c6df3a0ad400f975",
-            ("rough", 11): "02a7cbe8b51918e2bdd3fb5d838b3443e65ed598bec3858e3e3f737a12ef4022",
-            ("obstacles", 3): "c745bd3526e775872a9495e85203fa669b62b591692171febee9781db8e04343",
-            ("obstacles", 11): "58373ee722786495778fd035c900feba0e76c51958f63bbacd5ab5fd312d4bb5",
+            ("original", 3): "e670eb30f928f4660f65a94989eafc8145fd05974e27d555a4107b14bb29c040",
+            ("original", 11): "b4a36952ae04014b1d3017716d20869a21021514b5875dba62aaaa15185397f7",
+            ("rough", 3): "622b4c58440dcf8a3e2103f67e51bc2ec1eff737416d390ae7e68c034f10be4a",
+            ("rough", 11): "4aefc79079e1ece2fd6592d23f20b9b5ab137c872cacac6d3f08c8c972015fd7",
+            ("obstacles", 3): "bb3a49229d94802960435e09a5e6540bd3b9ca931e8807eeb99e38a5f655dbd0",
+            ("obstacles", 11): "3f3beb6df8efa221177957494a7bb9aecac6d12fa73b928d7c60da5f141f5c74",
         },
         {
-            ("original", 1, 5): "229fdebacc2fd261a8512712c9110f376d3cfa3ecbe5d20be120792fbc886c7a",
-            ("rough", 1, 2): "86d256e4356dda85cda04b39fc2945e7a865188f9de8a4e9d2119fbdbc6e481c",
-            ("obstacles", 7, 4): "95b9ec0979a31d690e464008e4c96855facf79ff7bb79d41e9e0aed15eba17fe",
-            ("original", 7, 9): "adf0e59c4202708a49583cb7398fda439743e96884f6fc612a2a7daba7761642",
-            ("scene", 7, 1): "3a3aa8b6bbe43c35726157280a5607aef84acb1436a4d4cbc7891baeef2e57e0",
+            ("original", 1, 5): "6e7422e8a46f0871c040a5508fc665fcc27dda4660a6bfa2bc80a04c4c8371ea",
+            ("rough", 1, 2): "bb077124c9aabcb8f080483dacdbec75b03f3a42d36fc2ec614896d0a818abe8",
+            ("obstacles", 7, 4): "584a998a635a6108dcdbdfff07288b22c1f714066dfff9113e609488bacae996",
+            ("original", 7, 9): "fc2a1949a91efd70d049ec697e11ee648170697b3456f23d57a971f59b150d85",
+            ("scene", 7, 1): "1adebb219fce94d9d760c3dc757d49b8295cc46039e1cf0e6e9c87c7f016df13",
         },
     ),
 }
