@@ -106,7 +106,7 @@ def test_decode_names_signals_and_e2e(tmp_path: Path) -> None:
     # decoded in physical units (the DBC's factor and offset): speed word 2047 is -0.5 LSB of 0.244 mm/s
     assert recs[3].signals["Cycle"] == 0 and recs[3].signals["Lateral3"] == 1
     assert recs[3].signals["Speed"] == pytest.approx(2047 / 4095 - 0.5, abs=1e-12)
-    assert recs[4].signals["Speed"] == 0.0  # motor word 16384 = stop
+    assert recs[4].signals["Speed"] == 0.25  # motor word 16384: a force level of 0.5 -> half of vmax (0 = stop)
     assert [r.e2e for r in recs if r.name == "SENS_GROUND_B"] == ["ok", "wrong_crc", "ok_some_lost"]
     status = next(r for r in recs if r.name == "ECU_STATUS")
     assert status.signals["State"] == "RUNNING" and status.signals["GenomeCRC"] == 0xCAFEBABE
@@ -155,7 +155,8 @@ def test_cantools_decode_reads_our_log(tmp_path: Path) -> None:
             check=True,
         ).stdout
     assert out.count("SENS_GROUND_A(") == 2 and out.count("MOTOR_CMD(") == 2
-    assert "Speed: 3.0517578125e-05 m/s" in out and "State: RUNNING" in out and "Ground11: 1200" in out
+    # cycle 1's motor word 16385 in physical units: 16385 / 32768 * 0.5 m/s (the speed word is a force level)
+    assert "Speed: 0.2500152587890625 m/s" in out and "State: RUNNING" in out and "Ground11: 1200" in out
 
 
 def test_cli_decode_and_stats(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
