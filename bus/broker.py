@@ -338,6 +338,8 @@ class Broker:
             if c.bad in (1, 10, 100) or c.bad % 10000 == 0:
                 log.warning("client %s: %s (ignored; %d malformed commands from it so far)", c.peer, exc, c.bad)
             return
+        if act.refused:
+            self.counters.cap_refusals += 1
         if act.open is not None:
             self._channels.join(c, act.open)
         if act.mode is not None:

@@ -6,12 +6,14 @@ once, to every other client of the channel (never back to the sender): a
 stalled client's copy is dropped and counted at the cost of a counter, every
 other client's mode takes it (:meth:`bus.broker_core.Mode.on_frame`). Each
 channel counts its frames and data bytes (control mode's statistics; a virtual
-bus counts each frame as sent and received). :class:`Channels` is the
+bus counts each frame as sent and received) until its last client leaves, when
+it is forgotten. :class:`Channels` is the
 :class:`~bus.broker_core.Wire` the modes act through.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 from bus.broker_budget import Outbox
@@ -48,28 +50,50 @@ class Channels:
         c.channel = ch
 
     def leave(self, c: Client) -> None:
-        if c.channel is not None:
-            c.channel.clients.discard(c)
-            if c.channel.bus is not None:
-                c.channel.bus.forget(c)
+        """``c`` is gone; a channel with no client left is forgotten, its counts with it (names do not pile up)."""
+        ch = c.channel
+        if ch is not None:
+            ch.clients.discard(c)
+            if ch.bus is not None:
+                ch.bus.forget(c)
+            if not ch.clients and self.by_name.get(ch.name) is ch:
+                del self.by_name[ch.name]
 
     # --- the Wire of the modes -------------------------------------------------------
     def push(self, c: Client, line: bytes) -> None:
         """A frame line (BCM, ISO-TP, statistics) for ``c``."""
         self.outbox.push(c, line)
 
-    def emit(self, sender: Client, frame: Frame, now: float) -> None:
-        """A frame from a client onto its channel: through the bus emulation if any, else at once."""
+    def emit(self, sender: Client, frame: Frame, now: float, timed: bool = False) -> bool:
+        """A frame from a client onto its channel: through the bus emulation if any, else at once.
+
+        A ``timed`` frame (a BCM job's) is dropped and counted (``tx_dropped``), returning False, when the
+        sender's transmit queue has no :meth:`room`. A command's frame never is: a full sender is not read.
+        """
         ch = sender.channel
         assert ch is not None
-        self.counters.frames_in += 1
         bus = ch.bus
         if bus is None or frame.error:
+            self.counters.frames_in += 1
             self.deliver(sender, ch, frame, time.time())
-            return
+            return True
+        if timed and not self.room(sender):
+            self.counters.tx_dropped += 1
+            return False
+        self.counters.frames_in += 1
         bus.submit(sender, frame, now)
         if bus.full(sender):
             self.outbox.set_events(sender)
+        return True
+
+    def room(self, sender: Client) -> int:
+        """Frames the sender's timers may queue now (no bus emulation: no limit).
+
+        One short of the transmit queue's limit: timers alone never fill it, so they never pause reading
+        the client (reading is also how the broker sees it hang up).
+        """
+        bus = sender.channel.bus if sender.channel is not None else None
+        return max(0, bus.room(sender) - 1) if bus is not None else sys.maxsize
 
     # --- the frame path --------------------------------------------------------------
     def deliver(self, sender: Client | None, ch: Channel, frame: Frame, timestamp: float) -> None:
@@ -96,7 +120,7 @@ class Channels:
     def complete(self, now: float) -> None:
         """Deliver the frames whose emulated transmission has ended; their senders may be read again."""
         wall = time.time()
-        for ch in self.by_name.values():
+        for ch in list(self.by_name.values()):  # a delivery may drop a client, and so forget its channel
             if ch.bus is None:
                 continue
             for sender, frame, end in ch.bus.complete(now):

@@ -53,6 +53,8 @@ class BrokerCounters:
     accept_errors: int = 0
     error_frames: int = 0
     peak_queued_bytes: int = 0
+    cap_refusals: int = 0  #: commands refused at a per-client cap (BCM jobs, ISO-TP queue); the client stays
+    tx_dropped: int = 0  #: frames a BCM timer made while its sender's emulated transmit queue was full (--bitrate)
 
     def count_bad(self, kind: str) -> None:
         """One malformed command of ``kind`` (a :class:`~bus.broker_protocol.CommandError`'s ``kind``)."""
@@ -79,6 +81,7 @@ class Action:
     mode: Mode | None = None  #: switch the client to this mode
     open: str | None = None  #: join this channel (NO_BUS's ``open``)
     poll: bool = False  #: run the mode's :meth:`Mode.run` now (ISO-TP after ``sendpdu``)
+    refused: bool = False  #: refused at a per-client cap (``reply`` says which); counted, the client stays
 
 
 class Delivery:
@@ -93,11 +96,18 @@ class Delivery:
 
 
 class Wire(Protocol):
-    """What a mode may ask of the broker: a line queued for a client, a frame onto the client's channel."""
+    """What a mode may ask of the broker: a line queued for a client, a frame onto the client's channel.
+
+    ``room`` is how many frames the client's timers may put on its emulated transmit queue now (one short
+    of full; unbounded without bus emulation); ``emit`` of a ``timed`` frame beyond it drops and counts
+    the frame and is False.
+    """
 
     def push(self, c: Client, line: bytes) -> None: ...
 
-    def emit(self, sender: Client, frame: Frame, now: float) -> None: ...
+    def emit(self, sender: Client, frame: Frame, now: float, timed: bool = False) -> bool: ...
+
+    def room(self, sender: Client) -> int: ...
 
 
 class Mode:

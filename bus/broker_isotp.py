@@ -17,17 +17,27 @@ RX_EXT_ADDR (0x200); FORCE_TXSTMIN (0x080) forces our STmin on transmission.
 The other flags (RX padding checks, half duplex, FORCE_RXSTMIN) are accepted and
 ignored. A wrong parameter set (a flag that needs an argument without it) is
 logged and the command ignored, as upstream ("try it once more").
+
+Bounds: at most ``ISOTP_MAX_WAITING_PDUS`` PDUs wait behind the one being sent
+(can-isotp's own queue has no limit); one more is refused with
+``< error isotp transmit queue full >`` and the session goes on. The stack's
+frames go through the channel's transmit limit (``--bitrate``): they wait in
+the channel, and the stack sends nothing new, until the client's transmit
+queue has room. Receptions are bounded by can-isotp's ``max_frame_size``
+(4095 bytes) and go out through the client's budgeted queue.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from typing import ClassVar
 
 import isotp
 
 from bus.broker_core import Action, Client, Delivery, Mode, Wire
+from bus.broker_limits import ISOTP_MAX_WAITING_PDUS, CapError
 from bus.broker_protocol import CommandError, Frame, dec_int, format_pdu, hex_int, parse_id, parse_pdu
 
 CAN_ISOTP_LISTEN_MODE = 0x001
@@ -38,7 +48,8 @@ CAN_ISOTP_FORCE_TXSTMIN = 0x080
 CAN_ISOTP_RX_EXT_ADDR = 0x200
 #: how long the channel may wait for the bus or a peer before can-isotp's own timeouts (ms, can-isotp's unit)
 ISOTP_TIMEOUT_MS = 1000
-_ACTIVE_TICK_S = 0.001  #: poll period while a transfer is in progress (CF pacing, timeouts)
+_ACTIVE_TICK_S = 0.001  #: poll period while a transfer is in progress (CF pacing, timeouts, the bus's room)
+QUEUE_FULL = b"< error isotp transmit queue full >"
 
 log = logging.getLogger("bus.broker")
 
@@ -102,7 +113,7 @@ class IsotpChannel:
         if flags & CAN_ISOTP_TX_PADDING:
             params["tx_data_min_length"] = 8
         self._rx: list[isotp.CanMessage] = []
-        self._tx: list[Frame] = []
+        self._tx: deque[Frame] = deque()  #: the stack's frames not yet on the bus (waiting for the bus's room)
         self.errors = 0
         self.due: float | None = None  #: when :meth:`process` must run again (None: only on new input)
         self.stack = isotp.TransportLayerLogic(
@@ -126,15 +137,26 @@ class IsotpChannel:
         self._rx.append(isotp.CanMessage(frame.can_id, len(frame.data), frame.data, extended_id=frame.extended))
 
     def send(self, pdu: bytes) -> None:
+        """Queue a PDU; CapError if ``ISOTP_MAX_WAITING_PDUS`` already wait behind the one being sent."""
+        if self.stack.tx_queue.qsize() >= ISOTP_MAX_WAITING_PDUS:
+            raise CapError(QUEUE_FULL)
         try:
             self.stack.send(pdu)
         except (RuntimeError, ValueError) as exc:
             raise CommandError(f"sendpdu: {exc}") from None
 
-    def process(self) -> tuple[list[Frame], list[tuple[bytes, float]]]:
-        """Run the stack; (frames to put on the bus, PDUs received with their timestamps)."""
-        self.stack.process()
-        frames, self._tx = self._tx, []
+    def waiting(self) -> tuple[int, int]:
+        """(PDUs waiting in the stack's queue, frames waiting for the bus)."""
+        return self.stack.tx_queue.qsize(), len(self._tx)
+
+    def process(self, room: int) -> tuple[list[Frame], list[tuple[bytes, float]]]:
+        """Run the stack; (at most ``room`` frames to put on the bus, PDUs received with their timestamps).
+
+        The stack transmits only once its earlier frames are all on the bus; its receptions always run.
+        """
+        self.stack.process(do_tx=not self._tx)
+        tx = self._tx
+        frames = [tx.popleft() for _ in range(min(room, len(tx)))]
         pdus = []
         self.due = self.next_deadline(time.monotonic())
         while self.stack.available():
@@ -145,7 +167,7 @@ class IsotpChannel:
 
     def next_deadline(self, now: float) -> float | None:
         s = self.stack
-        if s.is_rx_active() or s.tx_state != s.TxState.IDLE or not s.tx_queue.empty():
+        if self._tx or s.is_rx_active() or s.tx_state != s.TxState.IDLE or not s.tx_queue.empty():
             delay = s.next_cf_delay()
             return now + (min(delay, _ACTIVE_TICK_S) if delay is not None else _ACTIVE_TICK_S)
         return None
@@ -168,7 +190,10 @@ class IsotpMode(Mode):
         if cmd == b"sendpdu":
             if len(args) != 1:
                 raise CommandError("malformed sendpdu")
-            self.channel.send(parse_pdu(args[0]))
+            try:
+                self.channel.send(parse_pdu(args[0]))
+            except CapError as exc:
+                return Action(reply=exc.reply, refused=True)
             return Action(poll=True)
         return None
 
@@ -183,11 +208,11 @@ class IsotpMode(Mode):
     def run(self, c: Client, now: float, wire: Wire) -> None:
         """Run the stack: its frames onto the bus, the PDUs it received to the client."""
         assert self.channel is not None
-        frames, pdus = self.channel.process()
+        frames, pdus = self.channel.process(wire.room(c))
         for f in frames:
             wire.emit(c, f, now)
         for data, ts in pdus:
             wire.push(c, format_pdu(data, ts))
 
 
-__all__ = ["IsotpChannel", "IsotpMode"]
+__all__ = ["QUEUE_FULL", "IsotpChannel", "IsotpMode"]

@@ -1,4 +1,9 @@
-"""The broker's bounds: per-client output queues, CAN bus emulation (bit rate, arbitration), accept back-off.
+"""The broker's bounds: per-client caps, output queues, CAN bus emulation (bit rate, arbitration), accept back-off.
+
+* The per-client caps on what a client's mode holds (``BCM_MAX_JOBS``,
+  ``ISOTP_MAX_WAITING_PDUS``): a command beyond one is refused with
+  :class:`CapError`'s ``< error ... >`` line and the session goes on. With them
+  and the memory budget, :func:`rss_bound_bytes` is the broker's stated RSS bound.
 
 * :class:`OutQueue` -- one client's pending output as a bytearray plus the
   length of every line in it, so the oldest whole lines can be dropped (never
@@ -11,6 +16,9 @@
   the bus is free the lowest id among the senders' queue heads wins (CAN
   arbitration); equal ids go in the order the frames reached the head of their
   sender's queue. A sender whose queue is full is not read (TCP back-pressure).
+  A mode's timers fill it only to one frame short (so they never stop the
+  broker reading, and seeing, a client that hung up): a BCM frame beyond is
+  dropped (the kernel's BCM on a full device queue), ISO-TP's frames wait.
 * :class:`AcceptBackoff` -- after ``accept()`` fails (EMFILE, ENFILE, ENOBUFS,
   ENOMEM) the listener is ignored for a doubling delay, logged once per episode.
 """
@@ -29,6 +37,26 @@ TX_QUEUE_FRAMES = 16  #: per sender, bus emulation only: frames waiting for the 
 BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 BACKOFF_MIN_S = 0.05
 BACKOFF_MAX_S = 1.0
+BCM_MAX_JOBS = 256  #: per client, transmit and receive jobs together; one more: ``< error too many bcm jobs >``
+#: per client, PDUs waiting behind the one being sent; one more: ``< error isotp transmit queue full >``
+ISOTP_MAX_WAITING_PDUS = 4
+#: one client's own state at the caps, measured (tests/test_bus_broker_memory.py) with margin: its input buffer,
+#: its BCM jobs and timers or its ISO-TP channel with a full queue and a PDU's frames waiting for the bus
+CLIENT_STATE_MAX_BYTES = 512 << 10
+QUEUE_RSS_PER_BUDGET_BYTE = 3  #: RSS per byte of the memory budget, allocator overhead included (measured)
+
+
+class CapError(Exception):
+    """A command refused at a per-client cap; the client gets ``reply`` (an ``< error ... >`` line) and stays."""
+
+    def __init__(self, reply: bytes) -> None:
+        super().__init__(reply.decode("ascii"))
+        self.reply = reply
+
+
+def rss_bound_bytes(baseline_bytes: int, memory_budget_bytes: int, max_connections: int) -> int:
+    """The broker's RSS bound: its idle RSS, the queues under the budget, every client's own state at the caps."""
+    return baseline_bytes + QUEUE_RSS_PER_BUDGET_BYTE * memory_budget_bytes + max_connections * CLIENT_STATE_MAX_BYTES
 
 
 class OutQueue:
@@ -103,6 +131,7 @@ class BusEmulator:
         self._order = itertools.count()
         self.busy_until = 0.0
         self.on_wire: tuple[Hashable, Frame] | None = None
+        self.peak_queue_len = 0  #: the longest any sender's transmit queue has been
 
     def queue_len(self, sender: Hashable) -> int:
         q = self.queues.get(sender)
@@ -111,9 +140,15 @@ class BusEmulator:
     def full(self, sender: Hashable) -> bool:
         return self.queue_len(sender) >= TX_QUEUE_FRAMES
 
+    def room(self, sender: Hashable) -> int:
+        """Frames the sender may still queue."""
+        return max(0, TX_QUEUE_FRAMES - self.queue_len(sender))
+
     def submit(self, sender: Hashable, frame: Frame, now: float) -> None:
         q = self.queues.setdefault(sender, deque())
         q.append(frame)
+        if len(q) > self.peak_queue_len:
+            self.peak_queue_len = len(q)
         if len(q) == 1:
             self._push_head(sender, frame)
         if self.on_wire is None:
@@ -189,11 +224,17 @@ class AcceptBackoff:
 __all__ = [
     "BACKOFF_MAX_S",
     "BACKOFF_MIN_S",
+    "BCM_MAX_JOBS",
     "BITRATES",
+    "CLIENT_STATE_MAX_BYTES",
+    "ISOTP_MAX_WAITING_PDUS",
     "LINE_OVERHEAD_BYTES",
+    "QUEUE_RSS_PER_BUDGET_BYTE",
     "TX_QUEUE_FRAMES",
     "AcceptBackoff",
     "BusEmulator",
+    "CapError",
     "OutQueue",
     "frame_bits",
+    "rss_bound_bytes",
 ]
