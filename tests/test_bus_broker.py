@@ -102,6 +102,8 @@ def test_counters_report_the_same_keys_in_the_same_order() -> None:
         "accept_errors": 0,
         "error_frames": 0,
         "peak_queued_bytes": 0,
+        "cap_refusals": 0,
+        "tx_dropped": 0,
     }
     assert list(counters.as_dict()) == [
         "connections",
@@ -118,6 +120,8 @@ def test_counters_report_the_same_keys_in_the_same_order() -> None:
         "accept_errors",
         "error_frames",
         "peak_queued_bytes",
+        "cap_refusals",
+        "tx_dropped",
     ]
 
 

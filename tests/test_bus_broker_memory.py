@@ -156,12 +156,12 @@ def test_bcm_cyclic_frames_go_through_the_transmit_limit() -> None:
         bcm = bcm_client(broker)
         jobs = b"".join(b"< add 0 1 %03X 8 1 2 3 4 5 6 7 8 >" % (0x100 + i) for i in range(32))  # every 1 us
         assert drive(bcm.sock, jobs) == b"< echo >"
-        wait_until(lambda: broker.stats["tx_dropped"] > 10_000, 60, "BCM frames beyond the transmit limit")
-        bus = broker._channels.by_name["can0"].bus
-        assert bus is not None and bus.peak_queue_len <= TX_QUEUE_FRAMES
-        stamps = [float(rx.line(timeout=10).split()[3]) for _ in range(200)]
+        stamps = [float(rx.line(timeout=10).split()[3]) for _ in range(200)]  # meanwhile the jobs ran on
         spacing = frame_bits(Frame(0x100, False, bytes(8))) / bitrate
         assert stamps[-1] - stamps[0] >= 0.99 * spacing * (len(stamps) - 1)  # never faster than the bus
+        bus = broker._channels.by_name["can0"].bus
+        assert bus is not None and bus.queue_len(client_of(broker, bcm)) < TX_QUEUE_FRAMES
+        assert bus.peak_queue_len < TX_QUEUE_FRAMES and broker.stats["tx_dropped"] > 0
         bcm.close()
         wait_until(lambda: broker.client_count == 1, 10, "the BCM client dropped")
         assert not bus.queues  # its waiting frames went with it
@@ -189,7 +189,13 @@ def test_a_client_that_leaves_leaves_nothing_behind() -> None:
         drive(tester.sock, b"< sendpdu %s >" % PDU_HEX * (ISOTP_MAX_WAITING_PDUS + 1))
         names = [Raw(broker).opened(b"name%d" % i) for i in range(50)]  # distinct channel names
         modes = [weakref.ref(client_of(broker, x).mode) for x in (bcm, tester)]
-        wait_until(lambda: broker.stats["tx_dropped"] > 0, 30, "the BCM jobs filling their transmit queue")
+
+        def filling() -> bool:  # holds nothing once it returns (the frame on the wire names its sender)
+            bus = broker._channels.by_name["jobs"].bus
+            assert bus is not None
+            return bus.queue_len(client_of(broker, bcm)) > 1
+
+        wait_until(filling, 30, "the BCM jobs filling their transmit queue")
         for x in (bcm, tester, *names):
             x.close()
         wait_until(lambda: broker.client_count == 0, 10, "every client dropped")
