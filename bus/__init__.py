@@ -8,6 +8,7 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 * ``spec`` -- :func:`~bus.spec.open_bus` from a bus spec string
 * ``socketcand_client`` -- python-can's socketcand client, raising when the server closes
 * ``broker`` -- the socketcand-protocol broker (``rover bus serve``): the server, loop and lifecycle
+* ``broker_session`` -- one client's session: reading, framing, dispatch, how it ends (one client's fault is its own)
 * ``broker_core`` -- the broker's defaults, counters, client, channel and what a mode is
 * ``broker_modes`` -- the mode table; one command to the client's mode
 * ``broker_nobus`` -- NO_BUS mode: the handshake up to ``< open CH >`` (upstream's ``state_nobus.c``)

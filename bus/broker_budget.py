@@ -8,7 +8,9 @@ written), and stalls it: frames for it are dropped and counted, at no cost,
 until its socket is writable again, then it gets fresh frames. A client whose
 unread replies exceed ``REPLY_BACKLOG_BYTES`` is not read until its queue is
 empty (what a blocking ``send`` does to upstream's per-client process), nor is
-a sender whose emulated bus queue is full.
+a sender whose emulated bus queue is full. A write to one client that raises
+(beyond the socket errors that drop it) goes to ``fault``: that client ends,
+the others are written.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ class Outbox:
         clients: dict[socket.socket, Client],
         counters: BrokerCounters,
         drop: Callable[[Client, str], None],
+        fault: Callable[[Client, Exception], None],
         *,
         max_queue_bytes: int,
         memory_budget_bytes: int,
@@ -43,6 +46,7 @@ class Outbox:
         self.clients = clients
         self.counters = counters
         self.drop = drop
+        self.fault = fault
         self.max_queue_bytes = max_queue_bytes
         self.memory_budget_bytes = memory_budget_bytes
         self.sel: selectors.BaseSelector | None = None  #: set when the broker binds
@@ -90,7 +94,7 @@ class Outbox:
         now = time.monotonic()
         for x in list(self.dirty):  # first hand what the kernel will take to the clients that read
             if x.raw_at <= now and x is not c:
-                self.flush_one(x)
+                self._flush_guarded(x)  # a reset x is dropped here, maybe in the middle of a delivery
         target = self.memory_budget_bytes * 7 // 8
         while self.queued > target:  # the slowest: queued lines and no write for the longest time
             waiting = [x for x in self.clients.values() if len(x.out.lens) > 1]
@@ -166,7 +170,13 @@ class Outbox:
                 continue  # rawmode grace: keep queued
             c.raw_at = 0.0
             self.dirty.discard(c)
+            self._flush_guarded(c)
+
+    def _flush_guarded(self, c: Client) -> None:
+        try:
             self.flush_one(c)
+        except Exception as exc:  # that client's trouble alone
+            self.fault(c, exc)
 
     def flush_one(self, c: Client) -> None:
         if c.sock not in self.clients:

@@ -4,7 +4,11 @@ A frame a client sends goes through the channel's bus emulation if there is one
 (:class:`~bus.broker_limits.BusEmulator`: bit rate and arbitration), else at
 once, to every other client of the channel (never back to the sender): a
 stalled client's copy is dropped and counted at the cost of a counter, every
-other client's mode takes it (:meth:`bus.broker_core.Mode.on_frame`). Each
+other client's mode takes it (:meth:`bus.broker_core.Mode.on_frame`). The
+delivery goes round a snapshot of the channel's clients and skips those gone
+meanwhile (a write the budget's shedding makes may find a reset client and drop
+it); a recipient whose mode raises is handed to ``fault`` (the broker ends that
+client alone) and the frame goes on to the others. Each
 channel counts its frames and data bytes (control mode's statistics; a virtual
 bus counts each frame as sent and received). :class:`Channels` is the
 :class:`~bus.broker_core.Wire` the modes act through.
@@ -13,6 +17,7 @@ bus counts each frame as sent and received). :class:`Channels` is the
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from bus.broker_budget import Outbox
 from bus.broker_core import BrokerCounters, Channel, Client, Delivery
@@ -23,10 +28,17 @@ from bus.broker_protocol import Frame
 class Channels:
     """Every channel by name; a channel exists once a client opens it or a frame is injected on it."""
 
-    def __init__(self, outbox: Outbox, counters: BrokerCounters, bitrate: int | None) -> None:
+    def __init__(
+        self,
+        outbox: Outbox,
+        counters: BrokerCounters,
+        bitrate: int | None,
+        fault: Callable[[Client, Exception], None],
+    ) -> None:
         self.outbox = outbox
         self.counters = counters
         self.bitrate = bitrate
+        self.fault = fault  #: the broker's way to end a client whose handling raised
         self.by_name: dict[str, Channel] = {}
 
     def get(self, name: str) -> Channel:
@@ -81,14 +93,18 @@ class Channels:
         d = Delivery(frame, timestamp)
         now = time.monotonic()
         stalled = 0
-        for c in ch.clients:
-            if c is sender:
+        members = ch.clients
+        for c in tuple(members):  # a snapshot: a client may leave (be dropped) while the frame goes round
+            if c is sender or c not in members:
                 continue
             if c.stalled:  # the cheap path: hundreds of clients that do not read cost a counter each
                 c.dropped += 1
                 stalled += 1
             else:
-                c.mode.on_frame(c, d, now, self)
+                try:
+                    c.mode.on_frame(c, d, now, self)
+                except Exception as exc:  # that client's trouble: it ends, the frame goes on to the others
+                    self.fault(c, exc)
         if stalled:
             self.counters.dropped += stalled
             self.counters.frames_out += stalled
@@ -96,13 +112,13 @@ class Channels:
     def complete(self, now: float) -> None:
         """Deliver the frames whose emulated transmission has ended; their senders may be read again."""
         wall = time.time()
-        for ch in self.by_name.values():
+        for ch in list(self.by_name.values()):
             if ch.bus is None:
                 continue
             for sender, frame, end in ch.bus.complete(now):
                 client = sender if isinstance(sender, Client) else None
                 self.deliver(client, ch, frame, wall - (now - end))
-                if client is not None:
+                if client is not None and client.sock in self.outbox.clients:  # it may be gone by now
                     self.outbox.recheck.add(client)
 
     def next_events(self) -> list[float]:

@@ -46,6 +46,7 @@ class BrokerCounters:
     frames_out: int = 0  #: frame lines for clients, queued or dropped
     dropped: int = 0  #: lines dropped (shed backlogs, frames for stalled clients)
     protocol_errors: int = 0  #: commands too long (the client is disconnected)
+    client_faults: int = 0  #: unexpected errors in one client's handling (that client is closed, no other)
     bad_commands: int = 0  #: malformed commands, every kind (the client stays)
     fd_frame: int = 0  #: of which CAN FD sends
     remote_frame: int = 0  #: of which remote frames

@@ -16,7 +16,9 @@ Flags honoured: LISTEN_MODE (0x001), EXTEND_ADDR (0x002), TX_PADDING (0x004),
 RX_EXT_ADDR (0x200); FORCE_TXSTMIN (0x080) forces our STmin on transmission.
 The other flags (RX padding checks, half duplex, FORCE_RXSTMIN) are accepted and
 ignored. A wrong parameter set (a flag that needs an argument without it) is
-logged and the command ignored, as upstream ("try it once more").
+logged and the command ignored, as upstream ("try it once more"); a set
+can-isotp refuses (TX_ID == RX_ID in normal addressing) is answered
+``< error isotpconf: REASON >``, and the client may try again.
 """
 
 from __future__ import annotations
@@ -82,12 +84,17 @@ class IsotpChannel:
         if tx_ext != rx_ext:
             raise CommandError("isotpconf: tx and rx ids must both be standard or both extended")
         self.tx_id, self.rx_id, self.extended = tx_id, rx_id, tx_ext
-        if flags & CAN_ISOTP_EXTEND_ADDR:
-            mode = isotp.AddressingMode.Extended_29bits if tx_ext else isotp.AddressingMode.Extended_11bits
-            address = isotp.Address(mode, txid=tx_id, rxid=rx_id, target_address=ext_addr, source_address=rx_ext_addr)
-        else:
-            mode = isotp.AddressingMode.Normal_29bits if tx_ext else isotp.AddressingMode.Normal_11bits
-            address = isotp.Address(mode, txid=tx_id, rxid=rx_id)
+        try:  # can-isotp's own checks (e.g. tx == rx) refuse the command, told to the client
+            if flags & CAN_ISOTP_EXTEND_ADDR:
+                mode = isotp.AddressingMode.Extended_29bits if tx_ext else isotp.AddressingMode.Extended_11bits
+                address = isotp.Address(
+                    mode, txid=tx_id, rxid=rx_id, target_address=ext_addr, source_address=rx_ext_addr
+                )
+            else:
+                mode = isotp.AddressingMode.Normal_29bits if tx_ext else isotp.AddressingMode.Normal_11bits
+                address = isotp.Address(mode, txid=tx_id, rxid=rx_id)
+        except ValueError as exc:
+            raise CommandError(f"isotpconf: {exc}", answer=True) from None
         params = {
             "stmin": stmin,
             "blocksize": bs,
@@ -105,9 +112,12 @@ class IsotpChannel:
         self._tx: list[Frame] = []
         self.errors = 0
         self.due: float | None = None  #: when :meth:`process` must run again (None: only on new input)
-        self.stack = isotp.TransportLayerLogic(
-            self._rxfn, self._txfn, address, error_handler=self._error, params=params
-        )
+        try:
+            self.stack = isotp.TransportLayerLogic(
+                self._rxfn, self._txfn, address, error_handler=self._error, params=params
+            )
+        except ValueError as exc:
+            raise CommandError(f"isotpconf: {exc}", answer=True) from None
 
     def _rxfn(self, timeout: float = 0.0) -> isotp.CanMessage | None:  # never blocks: the loop fed it
         return self._rx.pop(0) if self._rx else None

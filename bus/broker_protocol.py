@@ -30,16 +30,21 @@ ISOTP_MAX_PDU = 4095  #: upstream ISOTPLEN
 #: upstream MAXLEN: the longest command (a 4095-byte ``sendpdu``) plus room
 MAX_COMMAND_BYTES = 2 * ISOTP_MAX_PDU + 100
 MAX_CHANNEL_NAME = 16
+MAX_ERROR_TEXT = 200  #: characters of a message in an ``< error ... >`` reply
 _HEX_RE = re.compile(rb"[0-9A-Fa-f]+")
 _DEC_RE = re.compile(rb"[0-9]+")
 
 
 class CommandError(BadInputError, ValueError):
-    """A command that does not parse; ``kind`` says how it is counted (``bad_command``, ``fd_frame``, ...)."""
+    """A command that does not parse; ``kind`` says how it is counted (``bad_command``, ``fd_frame``, ...).
 
-    def __init__(self, message: str, kind: str = "bad_command") -> None:
+    ``answer``: the client is told, ``< error MESSAGE >`` (:func:`format_error_reply`); else only logged, as upstream.
+    """
+
+    def __init__(self, message: str, kind: str = "bad_command", *, answer: bool = False) -> None:
         super().__init__(message)
         self.kind = kind
+        self.answer = answer
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +138,12 @@ def format_error(error_class: int, timestamp: float) -> bytes:
     return f"< error {error_class & EFF_MASK:03X} {_stamp(timestamp)} >".encode("ascii")
 
 
+def format_error_reply(message: str) -> bytes:
+    """``< error MESSAGE >`` for a client: printable ASCII, no ``<`` or ``>``, at most ``MAX_ERROR_TEXT`` characters."""
+    text = "".join(ch if " " <= ch <= "~" and ch not in "<>" else "?" for ch in " ".join(message.split()))
+    return f"< error {text[:MAX_ERROR_TEXT]} >".encode("ascii")
+
+
 def format_pdu(data: bytes, timestamp: float) -> bytes:
     return f"< pdu {_stamp(timestamp)} {data.hex().upper()} >".encode("ascii")
 
@@ -166,6 +177,7 @@ __all__ = [
     "MAX_CHANNEL_NAME",
     "MAX_COMMAND_BYTES",
     "MAX_DLC",
+    "MAX_ERROR_TEXT",
     "SFF_MASK",
     "CommandError",
     "Frame",
@@ -173,6 +185,7 @@ __all__ = [
     "dec_int",
     "format_bcm_frame",
     "format_error",
+    "format_error_reply",
     "format_frame",
     "format_pdu",
     "format_stat",
