@@ -4,6 +4,7 @@ Modules:
 
 * ``spec`` -- the interface constants both sides agree on, the Q-format table
 * ``errors`` -- the project's one error family (:class:`~firmware_model.errors.RoverError`) and its exit codes
+* ``atomic_file`` -- the one atomic file write (temp O_EXCL | O_NOFOLLOW, fsync, os.replace) every package uses
 * ``fixedpoint`` -- C-like integer helpers: explicit wrap, saturation and rounding
 * ``sigmoid`` -- the logistic sigmoid as a lookup table with linear interpolation (paper eq. 1)
 * ``perceptron`` -- the controller: ground threshold, input scaling, the scalar and batch forward pass

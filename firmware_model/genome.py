@@ -195,9 +195,14 @@ def from_json_obj(obj: dict[str, Any]) -> np.ndarray:
     return g
 
 
+def to_json_text(genes: np.ndarray) -> str:
+    """Float genes -> the text of a JSON genome file."""
+    return json.dumps(to_json_obj(genes), indent=2) + "\n"
+
+
 def save_file(path: str | Path, genes: np.ndarray) -> None:
-    """Write a JSON genome file."""
-    Path(path).write_text(json.dumps(to_json_obj(genes), indent=2) + "\n")
+    """Write a JSON genome file (in place: a user's ``--out``; run directories write theirs atomically)."""
+    Path(path).write_text(to_json_text(genes))
 
 
 def _one_line(exc: BaseException) -> str:

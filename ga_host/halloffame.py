@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from firmware_model.genome import quantize, to_json_obj
+from firmware_model.atomic_file import atomic_write_text
+from firmware_model.genome import quantize, to_json_text
 from ga_host.evaluators import Evaluator
 from ga_host.ga import GAParams
-from ga_host.rundir import RunDir, RunDirError, atomic_write_text
+from ga_host.rundir import RunDir, RunDirError
 from plant.terrain import ARENA_SEED
 
 HOF_FILE = "hall_of_fame.json"
@@ -70,7 +71,7 @@ class HallOfFame:
                 "generation_fitness": float(generation_fitness),
                 "genome": str(run.path / HOF_GENOME),
             }
-            atomic_write_text(run.path / HOF_GENOME, json.dumps(to_json_obj(genes), indent=2) + "\n")
+            atomic_write_text(run.path / HOF_GENOME, to_json_text(genes))
         self.history = [h for h in self.history if h["generation"] < generation]
         self.history.append(
             {

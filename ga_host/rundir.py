@@ -36,8 +36,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from firmware_model.atomic_file import atomic_write_text
 from firmware_model.errors import BadInputError
-from firmware_model.genome import GENE_MAX_Q14, GENE_MIN_Q14, dequantize, load_file, save_file, to_json_obj
+from firmware_model.genome import GENE_MAX_Q14, GENE_MIN_Q14, dequantize, load_file, to_json_text
 from firmware_model.spec import N_GENES
 from ga_host.ga import GAParams
 
@@ -66,16 +67,6 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[dist] = "unknown"
     return out
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file, fsync and ``os.replace`` (never a torn file)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def format_row(row: Row) -> list[str]:
@@ -183,10 +174,12 @@ class RunDir:
     # --- per generation ------------------------------------------------------
     def write_best_genome(self, generation: int, genes: npt.NDArray[np.float64]) -> None:
         self.genomes_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(self.best_genome_path(generation), json.dumps(to_json_obj(genes), indent=2) + "\n")
+        atomic_write_text(self.best_genome_path(generation), to_json_text(genes))
 
     def append_row(self, row: Row) -> None:
-        with open(self.csv_path, "a", newline="") as fh:
+        """One row at the end of generations.csv (in place, never through a symlink planted at its name)."""
+        fd = os.open(self.csv_path, os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW | os.O_CLOEXEC)
+        with open(fd, "a", newline="") as fh:
             csv.writer(fh, lineterminator="\n").writerow(format_row(row))
 
     def write_rows(self, rows: list[Row]) -> None:
@@ -208,7 +201,7 @@ class RunDir:
         d = self.last_population_dir
         d.mkdir(parents=True, exist_ok=True)
         for i, g in enumerate(population):
-            save_file(d / f"ind_{i:03d}.json", g)
+            atomic_write_text(d / f"ind_{i:03d}.json", to_json_text(g))
         ranks = np.empty(len(order), dtype=int)
         ranks[order] = np.arange(len(order))
         lines = ["index,fitness,rank"] + [

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model import genome
+from firmware_model.atomic_file import atomic_write_text
 from firmware_model.control import ControlStep
 from firmware_model.ecu import Ecu, Flash
 from firmware_model.errors import BadInputError
@@ -78,14 +79,9 @@ def write_flash(path: Path, image: bytes | None, attempts: int, delay_left_s: fl
         "image": None if image is None else image.hex(),
         "security": {"failed_attempts": attempts, "delay_left_s": delay_left_s, "saved_at_unix": time.time()},
     }
-    tmp = path.with_name(f".{path.name}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "w") as fh:
-            fh.write(json.dumps(obj) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        atomic_write_text(path, json.dumps(obj) + "\n")
     except OSError as exc:
         raise FlashFileError(f"flash file {path}: cannot write: {exc.strerror or exc}") from exc
 
