@@ -195,7 +195,7 @@ def runs_curves(dirs: list[str]) -> CurvesResult:
     if all(h is not None and len(h.history) >= n for h in hofs):
         arr = np.array([[row["hof_fitness"] for row in h.history[:n]] for h in hofs if h is not None])
         hof_curve = MeanStd(arr.mean(axis=0).tolist(), arr.std(axis=0).tolist())
-        hall_of_fame = {d: h.best for (d, _), h in zip(runs, hofs, strict=True) if h is not None}
+        hall_of_fame = {d: h.best_in(d) for (d, _), h in zip(runs, hofs, strict=True) if h is not None}
     agg = CurvesAggregate(list(range(n)), **{k: _band(stacked[k]) for k in CURVE_KEYS}, hall_of_fame=hof_curve)
     per_run = {d: RunCurve(**{k: [row[k] for row in rows] for k in CURVE_KEYS}) for d, rows in runs}
     return CurvesResult([d for d, _ in runs], n, agg, per_run, hall_of_fame)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from firmware_model.atomic_file import remove_stale_temps
 from firmware_model.genome import quantize
 from firmware_model.spec import N_GENES
 from ga_host.evaluators import Evaluator
@@ -91,9 +92,15 @@ def evolve(
     from plant.evaluate import TrialSpec  # the plant's heavy modules: where trials run
 
     progress = progress or NullProgress()
-    if resume:
+    rebuild: list[np.ndarray] = []  #: stored bests a run from before the hall of fame rebuilds it from
+    if resume:  # everything read and validated before anything is written
         start, pop, rng_ga, rng_trials, rows = _restore(run, params)
+        hof = HallOfFame.resume(run, params, start)
+        if hof.best is None and start > 0:
+            rebuild = [run.load_best_genome(g0) for g0 in range(start)]
         resumed_from: int | None = start
+        for d in (run.path, run.genomes_dir, run.last_population_dir):  # a killed run's temporary files
+            remove_stale_temps(d)
         changed = run.record_resume(params, evaluator_name, start)  # may extend generations
         if changed:
             print(
@@ -106,10 +113,9 @@ def evolve(
         run.create(params, evaluator_name)
         rng_ga, rng_trials = make_generators(params.seed)
         pop, start, rows, resumed_from = initial_population(rng_ga, params.population), 0, [], None
-    hof = HallOfFame.resume(run, params, start) if resume else HallOfFame.new(params)
-    if hof.best is None and start > 0:  # a run from before the hall of fame: rebuild it from the stored bests
-        for g0 in range(start):
-            hof.consider(run, g0, run.load_best_genome(g0), rows[g0]["best"], evaluator)
+        hof = HallOfFame.new(params)
+    for g0, genes in enumerate(rebuild):
+        hof.consider(run, g0, genes, rows[g0]["best"], evaluator)
     t_run = time.perf_counter()
     progress.start(params.generations, min(start, params.generations))
     try:
@@ -169,5 +175,5 @@ def evolve(
         best_genome=str(run.best_genome_path(int(last["generation"]))),
         seconds=elapsed,
         seconds_per_generation=elapsed / ran if ran else 0.0,
-        hall_of_fame=hof.best,
+        hall_of_fame=hof.best_in(run.path),
     )

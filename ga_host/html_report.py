@@ -28,12 +28,14 @@ def best_genome(run_dir: str) -> tuple[np.ndarray, str]:
     """(Q14 genes, what they are) of a run: its hall of fame, else its last generation's best."""
     run = RunDir(run_dir)
     hof = HallOfFame.read(run_dir)
-    if hof is not None and hof.best is not None and Path(hof.best["genome"]).is_file():
+    genome_file = HallOfFame.genome_path(run_dir)  #: the run's own, whatever cwd evolve ran in
+    if hof is not None and hof.best is not None and genome_file.is_file():
         b = hof.best
         what = (
             f"hall of fame of {run_dir}: generation {b['generation']}, validation fitness {b['validation_fitness']:.3f}"
+            f" ({genome_file})"
         )
-        return quantize(load_file(b["genome"])), what
+        return quantize(load_file(genome_file)), what
     gen = run.last_generation()
     return quantize(run.load_best_genome(gen)), f"best of generation {gen} of {run_dir}"
 

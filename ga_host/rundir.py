@@ -242,21 +242,34 @@ class RunDir:
         p = self.checkpoint_path
         if not p.exists() and not p.is_symlink():
             return None
-        try:
-            if not p.is_file():
-                raise RunDirError(f"{p} is not a regular file")
-            if p.stat().st_size > MAX_CHECKPOINT_BYTES:
-                raise RunDirError(f"{p} is over {MAX_CHECKPOINT_BYTES} bytes: not a checkpoint")
-            obj = json.loads(p.read_bytes().decode("utf-8"))
-        except OSError as exc:
-            raise RunDirError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-        except (ValueError, RecursionError) as exc:  # JSON, UTF-8, integer digits, nesting
-            raise RunDirError(f"{p} is corrupt: {' '.join(str(exc).split())[:160]}") from exc
-        return parse_checkpoint(obj, str(p))
+        return parse_checkpoint(read_json_file(p, MAX_CHECKPOINT_BYTES, "a checkpoint"), str(p))
 
 
-def _int(v: object) -> bool:
+def read_json_file(p: Path, max_bytes: int, what: str) -> object:
+    """The JSON value in run-directory file ``p`` (a regular file of at most ``max_bytes``), or RunDirError
+    (one line naming the file) when it cannot be read or is not JSON; the caller validates the value."""
+    try:
+        if not p.is_file():
+            raise RunDirError(f"{p} is not a regular file")
+        if p.stat().st_size > max_bytes:
+            raise RunDirError(f"{p} is over {max_bytes} bytes: not {what}")
+        return json.loads(p.read_bytes().decode("utf-8"))
+    except RunDirError:
+        raise
+    except OSError as exc:
+        raise RunDirError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    except (ValueError, RecursionError) as exc:  # JSON, UTF-8, integer digits, nesting
+        raise RunDirError(f"{p} is corrupt: {' '.join(str(exc).split())[:160]}") from exc
+
+
+def is_int(v: object) -> bool:
+    """An int that is not a bool (JSON integers)."""
     return isinstance(v, int) and not isinstance(v, bool)
+
+
+def is_finite_number(v: object) -> bool:
+    """A finite int or float that is not a bool (JSON numbers)."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _check_rng_state(state: object, what: str) -> None:
@@ -275,14 +288,14 @@ def _check_rows(rows: object, next_generation: int, where: str) -> list[Row]:
     for i, row in enumerate(rows):
         if not isinstance(row, dict):
             raise RunDirError(f"{where}: row {i} is not an object")
-        if row.get("generation") != i or not _int(row.get("generation")):
+        if row.get("generation") != i or not is_int(row.get("generation")):
             raise RunDirError(f"{where}: row {i} has generation {row.get('generation')!r}, expected {i}")
         for k in CSV_COLUMNS[1:]:
             v = row.get(k)
-            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+            if not is_finite_number(v):
                 raise RunDirError(f"{where}: row {i}: {k} = {v!r} is not a finite number")
         for k in ROW_INT_FIELDS:
-            if k in row and (not _int(row[k]) or row[k] < 0):
+            if k in row and (not is_int(row[k]) or row[k] < 0):
                 raise RunDirError(f"{where}: row {i}: {k} = {row[k]!r} is not an integer >= 0")
     return rows
 
@@ -308,13 +321,13 @@ def parse_checkpoint(obj: object, where: str) -> Checkpoint:
     except (TypeError, ValueError) as exc:
         raise RunDirError(f"{where}: bad params ({exc})") from exc
     nxt = obj["next_generation"]
-    if not _int(nxt) or not 1 <= nxt <= ga.generations:
+    if not is_int(nxt) or not 1 <= nxt <= ga.generations:
         raise RunDirError(f"{where}: next_generation {nxt!r} outside 1..{ga.generations}")
     pop = obj["population_q14"]
     if (
         not isinstance(pop, list)
         or len(pop) != ga.population
-        or not all(isinstance(r, list) and len(r) == N_GENES and all(_int(x) for x in r) for r in pop)
+        or not all(isinstance(r, list) and len(r) == N_GENES and all(is_int(x) for x in r) for r in pop)
     ):
         raise RunDirError(f"{where}: population_q14 is not {ga.population} rows of {N_GENES} integer genes")
     arr = np.array(pop, dtype=object).astype(np.int64) if pop else np.zeros((0, N_GENES), np.int64)

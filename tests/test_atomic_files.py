@@ -157,3 +157,20 @@ def test_the_writers_have_one_helper() -> None:
             if src.name not in own_temp and ('.tmp"' in text or "os.replace(" in text):
                 offenders.append(str(src.relative_to(root)))
     assert offenders == []
+
+
+def test_resume_removes_what_a_killed_writer_left(tmp_path: Path) -> None:
+    """A SIGKILL between creating a temporary file and renaming it leaves ``.NAME.<random>.tmp``; the resumed
+    run removes those (a planted symlink of such a name: the link only) and nothing else."""
+    out = tmp_path / "run"
+    evolve(RunDir(out), P, InProcessEvaluator())
+    victim = _victim(tmp_path)
+    stale = [out / ".checkpoint.json.0123456789abcdef.tmp", out / "genomes" / ".best_gen_001.json.fedcba9876543210.tmp"]
+    for f in stale:
+        f.write_text("half written")
+    _plant(out / ".config.json.00112233445566ff.tmp", victim)
+    keep = out / "notes.tmp"
+    keep.write_text("the user's")
+    evolve(RunDir(out), GAParams(**{**P.to_dict(), "generations": 3}), InProcessEvaluator(), resume=True)
+    assert not any(f.exists() for f in stale) and not (out / ".config.json.00112233445566ff.tmp").is_symlink()
+    assert victim.read_text() == VICTIM_TEXT and keep.read_text() == "the user's"

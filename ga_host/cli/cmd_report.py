@@ -26,6 +26,7 @@ def register(reg: Registry) -> None:
 
 def _report(args: argparse.Namespace) -> int:
     from firmware_model.genome import GenomeError
+    from ga_host.halloffame import HallOfFame
     from ga_host.html_report import build_report
     from ga_host.progress import WorkProgress
     from ga_host.rundir import RunDir, RunDirError
@@ -36,6 +37,7 @@ def _report(args: argparse.Namespace) -> int:
     for d in args.dirs:
         try:
             RunDir(d).read_config()
+            HallOfFame.read(d)  # validated before any work: a damaged one is one line, exit 2
         except RunDirError as exc:
             raise UserError(str(exc)) from exc
     bar = WorkProgress("rover report", 5, "steps", quiet=args.quiet)
