@@ -53,6 +53,7 @@ from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
+from hil.flash_file import FlashFileError, check_flash_path
 from hil.isolation import own_channel, refuse_busy_channel, resolve_spec
 from hil.plant_node import PlantNode
 from hil.plant_outcome import LoopSummary, PlantOptions, PlantOutcome
@@ -166,7 +167,11 @@ class HilBench:
             resources.callback(self._stop_recorder)
         if self.firmware_process:
             # this bench's own flash
-            flash_dir = Path(resources.enter_context(tempfile.TemporaryDirectory(prefix="rover-bench-flash-")))
+            try:
+                flash_dir = Path(resources.enter_context(tempfile.TemporaryDirectory(prefix="rover-bench-flash-")))
+            except OSError as exc:
+                raise FlashFileError(f"the bench's flash directory: cannot create it: {exc.strerror or exc}") from exc
+            check_flash_path(flash_dir / "flash.json")  # one line, exit 2, before the firmware starts
             job = {"bus": self.spec, "impl": self.firmware_impl, "flash": str(flash_dir / "flash.json")}
             self._firmware_out = open(flash_dir / "firmware.out", "w+")  # noqa: SIM115 - closed by the stack
             resources.callback(self._close_firmware_out)

@@ -12,11 +12,18 @@ Format (JSON, written atomically after every request that changed it, at most
      "security": {"failed_attempts": N, "delay_left_s": S, "saved_at_unix": T}}
 
 The delay left is counted down by wall-clock time while the process is not running.
+
+The path is checked at start (:func:`check_flash_path`: a directory where the file goes, a path under a file,
+an unwritable directory are one line, exit 2). A write that fails later is a fault, never silence: the request
+that needed it gets NRC 0x72 (generalProgrammingFailure) and a log line, and the server answers on
+(:meth:`PersistentUdsServer.handle`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -24,15 +31,18 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model import genome
-from firmware_model.atomic_file import atomic_write_text
+from firmware_model.atomic_file import atomic_write_text, create_temp
 from firmware_model.control import ControlStep
-from firmware_model.ecu import Ecu, Flash
+from firmware_model.ecu import Ecu, EcuRam, Flash
 from firmware_model.errors import BadInputError
-from firmware_model.uds_server import UdsServer
+from firmware_model.uds_server import NEGATIVE_RESPONSE, UdsServer
 
 FLASH_FORMAT = "rover-flash"
 FLASH_VERSION = 1
 MAX_FLASH_FILE_BYTES = 4096
+FLASH_WRITE_NRC = 0x72  #: generalProgrammingFailure: the answer to a request whose flash write failed
+
+log = logging.getLogger(__name__)
 
 
 class FlashFileError(BadInputError):
@@ -86,6 +96,21 @@ def write_flash(path: Path, image: bytes | None, attempts: int, delay_left_s: fl
         raise FlashFileError(f"flash file {path}: cannot write: {exc.strerror or exc}") from exc
 
 
+def check_flash_path(path: Path) -> None:
+    """FlashFileError (one line) unless a flash file can be written at ``path``: its directory exists or can be
+    made, nothing but a file is at the path, and a temporary file can be created beside it (the start check of
+    ``rover firmware run --flash`` and of the bench)."""
+    try:
+        if path.is_dir():
+            raise FlashFileError(f"flash file {path}: is a directory")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = create_temp(path)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise FlashFileError(f"flash file {path}: cannot write: {exc.strerror or exc}") from exc
+
+
 class PersistentUdsServer(UdsServer):
     """The UDS server of an ECU whose flash is a file: after each request that changed the active image or the
     SecurityAccess counter / delay, the file is rewritten (before the response goes out)."""
@@ -93,6 +118,7 @@ class PersistentUdsServer(UdsServer):
     def __init__(self, ecu: Ecu, path: Path, now: float, **options: Any) -> None:
         super().__init__(ecu, now=now, **options)
         self.path = path
+        self.flash_write_failures = 0  #: requests answered NRC 0x72 because the file could not be written
         self._saved = self._state(now)
 
     def restore_security(self, attempts: int, delay_left_s: float, now: float) -> None:
@@ -105,12 +131,48 @@ class PersistentUdsServer(UdsServer):
         return self.ecu.flash.active_image, attempts, left > 0
 
     def handle(self, request: bytes, now: float) -> bytes | None:
+        """One request; when it changed what the flash keeps and the file cannot be written, the answer is NRC
+        0x72 generalProgrammingFailure and a log line: an activation is undone (the active genome stays the one
+        in the file), a security counter change stays in RAM (the stricter side). The server answers on."""
+        before, ram_before = self._state(now), dataclasses.replace(self.ecu.ram)
         response = super().handle(request, now)
         state = self._state(now)
-        if state != self._saved:
+        if state == self._saved:
+            return response
+        try:
             write_flash(self.path, state[0], state[1], self.security.persistent(now)[1])
-            self._saved = state
+        except FlashFileError as exc:
+            if state == before or not request:  # only time passed (a delay ran out): nothing to refuse
+                log.error("%s; the expired security delay is kept in RAM only", exc)
+                self.flash_write_failures += 1
+                self._saved = state
+                return response
+            undone = state[0] != before[0]
+            if undone:
+                self._undo_activation(before[0], ram_before)
+            self.flash_write_failures += 1
+            self.counters.negative += 1
+            self.counters.nrcs[FLASH_WRITE_NRC] = self.counters.nrcs.get(FLASH_WRITE_NRC, 0) + 1
+            log.error(
+                "%s; UDS request 0x%02X answered with NRC 0x%02X (generalProgrammingFailure), %s",
+                exc,
+                request[0],
+                FLASH_WRITE_NRC,
+                "the genome activation undone" if undone else "the change kept in RAM only",
+            )
+            self._saved = self._state(now)  # unrelated requests are not refused for it; the next change retries
+            return bytes((NEGATIVE_RESPONSE, request[0], FLASH_WRITE_NRC))
+        self._saved = state
         return response
+
+    def _undo_activation(self, image: bytes | None, ram: EcuRam) -> None:
+        """Back to the active genome (and ECU RAM) from before an activation whose flash write failed."""
+        ram.staged = bytearray()  # the download was used up
+        self.ecu.flash.active_image = image
+        self.ecu.ram = ram
+        if ram.genome_q14:
+            self.ecu.control.activate(ram.genome_q14)
+        self.counters.activations -= 1
 
 
 def ecu_with_flash(
@@ -119,6 +181,7 @@ def ecu_with_flash(
     """An ECU (with ``control``, the model's control step by default) booted from the flash file at ``path``
     and its persisting UDS server."""
     image, attempts, left = read_flash(path)
+    check_flash_path(path)
     ecu = Ecu(Flash(active_image=image), control=control)
     server = PersistentUdsServer(ecu, path, now, seed_source=seed_source)
     server.restore_security(attempts, left, now)
@@ -126,8 +189,10 @@ def ecu_with_flash(
 
 
 __all__ = [
+    "FLASH_WRITE_NRC",
     "FlashFileError",
     "PersistentUdsServer",
+    "check_flash_path",
     "default_flash_path",
     "ecu_with_flash",
     "read_flash",
