@@ -237,11 +237,12 @@ class HilBench:
                     return st.state
         raise HilError(f"no ECU heartbeat on {self.spec or 'the configured bus'} within {timeout_s:g} s")
 
-    def safe_stop_answers(self) -> int | None:
-        """Sensor sets the ECU answered with neutral words in SAFE_STOP since it started (its node's count), None
-        when it cannot be told. A firmware process tells it only in its outcome line: it is stopped first."""
+    def node_stats(self) -> dict[str, int] | None:
+        """The ECU node's counts since it started (``EcuNode.stats``: sets answered in SAFE_STOP, frames with its
+        ids from another node, ...), None when they cannot be told. A firmware process tells them only in its
+        outcome line: it is stopped first (a bench whose firmware process was stopped cannot run again)."""
         if self.node is not None:
-            return self.node.stats["safe_stop_answers"]
+            return dict(self.node.stats)
         if self.firmware is None or self._firmware_out is None:
             return None
         stop_process(self.firmware)
@@ -250,7 +251,7 @@ class HilBench:
             stats = read_outcome(self._firmware_out.read(), self.firmware.returncode).get("stats")
         except RoverError:
             return None
-        return int(stats["safe_stop_answers"]) if isinstance(stats, dict) and "safe_stop_answers" in stats else None
+        return {str(k): int(v) for k, v in stats.items()} if isinstance(stats, dict) else None
 
     # --- UDS ---------------------------------------------------------------------------------
     def upload(self, image: bytes, *, reset_first: bool = False) -> UploadSummary:
@@ -367,15 +368,18 @@ def run_on_bench(
     plant_options: PlantOptions | None = None,
     start_cycle: int = 0,
     progress: TrialProgress | None = None,
+    *,
+    reset_first: bool = False,
 ) -> BenchOutcome:
     """:func:`run_bench` on a started ``bench``; a firmware process is stopped at the end (its outcome line
-    says how many sets it answered in SAFE_STOP)."""
+    says how many sets it answered in SAFE_STOP and which frames of its ids it heard). ``reset_first``: an
+    ECUReset before the upload (a bench that has run a genome: its ECU may still be RUNNING)."""
     image = genome.pack(np.asarray(genome_q14, dtype=np.int16))
     in_process = bench.virtual if plant_process is None else not plant_process
     bench.next_cycle = start_cycle
-    upload = bench.upload(image)
+    upload = bench.upload(image, reset_first=reset_first)
     before = bench.read_ecu()["history"]  # the bench sends no reset or session change from here on
-    answered_before = bench.safe_stop_answers() if bench.node is not None else 0
+    stats_before = bench.node_stats() if bench.node is not None else {}  # a firmware process: counted from start
     if in_process:
         run = bench.run_plant(spec, plant_options, progress)
         result, loop = run.result, run.summary()
@@ -383,11 +387,22 @@ def run_on_bench(
         result, loop = bench.run_plant_process(spec, plant_options, progress)
     bench.check_alive()
     ecu = bench.read_ecu()
-    answered = bench.safe_stop_answers()
+    stats = bench.node_stats()
     foreign = {k: ecu["history"][k] - before[k] for k in before}
-    in_safe_stop = None if answered is None or answered_before is None else answered - answered_before
+
+    def during_run(name: str) -> int | None:
+        if stats is None or stats_before is None or name not in stats:
+            return None
+        return stats[name] - stats_before.get(name, 0)
+
     return BenchOutcome(
-        result=result, loop=loop, upload=upload, ecu=ecu, foreign_uds=foreign, safe_stop_answers=in_safe_stop
+        result=result,
+        loop=loop,
+        upload=upload,
+        ecu=ecu,
+        foreign_uds=foreign,
+        safe_stop_answers=during_run("safe_stop_answers"),
+        ecu_foreign_frames=during_run("foreign_frames"),
     )
 
 

@@ -22,6 +22,9 @@ One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus
   exactly where the live ECU's wall-clock watchdog decided, which :mod:`hil.replay` follows. Sets answered
   with neutral words in SAFE_STOP are counted (``stats["safe_stop_answers"]``): non-zero after a run means
   the watchdog tripped before the plant's last set (the bench reports the run disturbed).
+* frames with the ECU's own ids (:data:`hil.isolation.ECU_FRAME_IDS`: MOTOR_CMD, ECU_STATUS, ECU_FAULTS,
+  DIAG_RESP) are sent by no other node: one heard is counted (``stats["foreign_frames"]``: forged ECU frames
+  or a second ECU) and never used; the bench reports a run during which it grew disturbed.
 * one lock guards the Ecu: the notifier, the timer and the UDS threads all take it.
 * the control loop's E2E state (sensor receiver, MOTOR_CMD alive counter) counts as ECU RAM:
   an ECUReset or a genome activation starts it afresh, so a new plant process after a new
@@ -59,6 +62,7 @@ from firmware_model.ecu import Ecu, EcuState
 from firmware_model.errors import LoopLostError
 from firmware_model.spec import CYCLE_PERIOD_S
 from firmware_model.uds_server import UdsServer
+from hil.isolation import ECU_FRAME_IDS
 
 log = logging.getLogger(__name__)
 
@@ -142,6 +146,7 @@ class EcuNode:
             "send_errors": 0,
             "safe_stop_answers": 0,  #: sensor sets answered with neutral motor words while in SAFE_STOP
             "trip_announcements": 0,  #: ECU_STATUS frames sent at a watchdog trip (besides the cyclic ones)
+            "foreign_frames": 0,  #: frames with this ECU's own ids (MOTOR_CMD, heartbeat, DIAG_RESP) from another node
         }
         #: set when the bus failed: the notifier's receive raised or a send failed (``bus_error``); python-can's
         #: socketcand client does not raise on a closed connection, a heartbeat send finds it within ~0.2 s
@@ -235,6 +240,8 @@ class EcuNode:
             elif aid in self._diag_ids and self._relay is not None and not msg.is_extended_id:
                 for listener in self._relay.listeners:
                     listener(msg)
+            elif aid in ECU_FRAME_IDS and not msg.is_extended_id:
+                self.stats["foreign_frames"] += 1  # only this ECU sends these: another node forges them
             else:
                 self.stats["ignored"] += 1
         except Exception:  # a malformed frame must never stop the ECU

@@ -1,5 +1,5 @@
-"""Bench isolation: which bus a bench uses (:func:`resolve_spec`), a channel of the bench's own, and no start
-on a channel where another ECU already talks.
+"""Bench isolation: which bus a bench uses (:func:`resolve_spec`), a channel of the bench's own, a fresh one for
+a retry (:func:`fresh_channel`), and no start on a channel where another ECU already talks.
 
 Two ECUs on one channel would both answer on 0x7E8 and both send MOTOR_CMD, and the upload would
 fail with another bench's NRC. So a ``socketcand://HOST:PORT`` spec without a channel gets
@@ -18,6 +18,7 @@ from collections.abc import Mapping
 import can
 
 from bus import dbc
+from bus.broker_protocol import MAX_CHANNEL_NAME
 from firmware_model.errors import BadInputError
 
 BUSY_LISTEN_S = 0.35  #: > 3 heartbeat periods: an ECU on the channel shows itself within this
@@ -56,6 +57,25 @@ def own_channel(spec: str | None) -> str | None:
     return urllib.parse.urlunsplit(url._replace(path=f"/hil{os.getpid()}"))
 
 
+def fresh_channel(spec: str | None, attempt: int) -> str | None:
+    """The channel of a bench's ``attempt``-th retry (0: ``spec`` itself), where a disturbed run is run again:
+    ``virtual:CH`` -> ``virtual:CH-rN``, ``socketcand://HOST:PORT/CH`` -> ``.../CH-rN`` (cut to the socketcand
+    channel length: :data:`bus.broker_protocol.MAX_CHANNEL_NAME`). A spec whose channel is not ours to
+    choose (a kernel interface, a real adapter, python-can's configuration) is given back as it is."""
+    if attempt == 0 or spec is None:
+        return spec
+    suffix = f"-r{attempt}"
+    if spec == "virtual" or spec.startswith("virtual:"):
+        channel = spec.partition(":")[2] or "virtual"
+        return f"virtual:{channel}{suffix}"
+    if spec.startswith("socketcand:"):
+        url = urllib.parse.urlsplit(spec)
+        channel = url.path.strip("/") or f"hil{os.getpid()}"
+        path = "/" + channel[: MAX_CHANNEL_NAME - len(suffix)] + suffix
+        return urllib.parse.urlunsplit(url._replace(path=path))
+    return spec
+
+
 def refuse_busy_channel(bus: can.BusABC, spec: str | None, listen_s: float = BUSY_LISTEN_S) -> None:
     """Listen on ``bus`` for ``listen_s``; ChannelBusyError at the first frame only an ECU sends."""
     deadline = time.monotonic() + listen_s
@@ -72,6 +92,7 @@ __all__ = [
     "BUSY_LISTEN_S",
     "ECU_FRAME_IDS",
     "ChannelBusyError",
+    "fresh_channel",
     "own_channel",
     "refuse_busy_channel",
     "resolve_spec",

@@ -41,6 +41,11 @@ node does not wait for those, and a command that still comes for one is counted 
 ``commands_for_faulted_cycles`` (the ECU used a frame it must have refused: always 0 for a
 correct ECU). So a faulted run is as deterministic as a clean one: the ECU never waits out
 its watchdog on the bench's wall clock because of a set the plant knows is lost.
+
+Frames the plant does not expect are counted, never used: heartbeats its E2E check refuses
+(``heartbeat_e2e_errors``: a forged ECU_STATUS that took the next alive counter makes the genuine one
+"repeated") and sensor frames, which only this node sends (``foreign_frames``: another node forging sets).
+Either makes the run not clean (:data:`hil.plant_outcome.DISTURBING_PLANT_FAULTS`).
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ from typing import Any
 import can
 import numpy as np
 
-from bus.dbc import STATUS_FRAMES, codec
+from bus.dbc import SENSOR_FRAMES, STATUS_FRAMES, codec
 from bus.e2e import E2EReceiver, E2ESender
 from bus.messages import EcuStatus, MotorCommandReceiver, SensorAssembler, decode_status, encode_sensor_frames
 from bus.socketcand_client import frame_sender
@@ -130,6 +135,7 @@ class PlantNode:
         self._status_rx = E2EReceiver()
         self._motor_id = codec("MOTOR_CMD").frame_id
         self._status_ids = frozenset(codec(n).frame_id for n in STATUS_FRAMES)
+        self._sensor_ids = frozenset(codec(n).frame_id for n in SENSOR_FRAMES)  #: this node's own frames
         self._faulted: set[int] = set()  #: recent cycles whose set the ECU cannot assemble
         self._mirror = SensorAssembler()
         self._send_frames = frame_sender(bus)
@@ -174,7 +180,8 @@ class PlantNode:
             return cmd
         if aid in self._status_ids:
             st = decode_status(msg, self._status_rx)
-            if st is None:
+            if st is None:  # a repeated counter: a forged heartbeat went first and the genuine one is dropped
+                self.faults.heartbeat_e2e_errors += 1
                 return None
             self._last_alive = now
             if isinstance(st, EcuStatus):
@@ -186,6 +193,8 @@ class PlantNode:
                     self.safe_stop_seen = True
             else:
                 self.ecu_faults = st._asdict()
+        elif aid in self._sensor_ids and not msg.is_extended_id:
+            self.faults.foreign_frames += 1  # only this plant sends sensor frames: another node forges them
         return None
 
     def wait_for_ecu(self) -> int:

@@ -27,9 +27,28 @@ class PlantFaults:
     commands_for_faulted_cycles: int = 0  #: answers to sets the ECU must have refused (must be 0)
     command_e2e_errors: int = 0  #: MOTOR_CMD frames refused by the plant's E2E check
     cycle_jumps: int = 0  #: heartbeats whose last cycle is ahead of every cycle the plant sent (a forged set)
+    #: ECU_STATUS / ECU_FAULTS frames refused by the plant's E2E check: repeated (a forged heartbeat took the
+    #: genuine one's alive counter), out of sequence, corrupt or malformed
+    heartbeat_e2e_errors: int = 0
+    foreign_frames: int = 0  #: frames with the plant's own ids (sensor frames) that another node sent
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
+
+
+#: the :class:`PlantFaults` counters that make a run not clean (a clean run leaves them at 0): injected faults,
+#: answers the plant could not use, and frames it did not expect -- the one list :attr:`PlantOutcome.clean` and
+#: :meth:`hil.bench_outcome.BenchOutcome.disturbances` judge by
+DISTURBING_PLANT_FAULTS = (
+    "frames_dropped",
+    "frames_corrupted",
+    "missed_commands",
+    "stale_commands",
+    "command_e2e_errors",
+    "cycle_jumps",
+    "heartbeat_e2e_errors",
+    "foreign_frames",
+)
 
 
 class LatencySummary(TypedDict):
@@ -100,17 +119,10 @@ class PlantOutcome:
 
     @property
     def clean(self) -> bool:
-        """Every cycle got its own command from a running ECU, nothing injected: the trials are the fast path's."""
-        f = self.faults
-        return not (
-            f.frames_dropped
-            or f.frames_corrupted
-            or f.missed_commands
-            or f.stale_commands
-            or f.command_e2e_errors
-            or f.cycle_jumps
-            or self.safe_stop_seen
-        )
+        """Every cycle got its own command from a running ECU, nothing injected, nothing unexpected heard: the
+        trials are the fast path's."""
+        f = self.faults.as_dict()
+        return not (self.safe_stop_seen or any(f[name] for name in DISTURBING_PLANT_FAULTS))
 
 
-__all__ = ["LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantOutcome"]
+__all__ = ["DISTURBING_PLANT_FAULTS", "LatencySummary", "LoopSummary", "PlantFaults", "PlantOptions", "PlantOutcome"]
