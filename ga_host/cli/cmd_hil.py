@@ -3,8 +3,8 @@
 ``rover hil GENOME --bus SPEC ...`` prints the JSON of ``rover eval`` plus ``faults``, ``ecu_state``,
 ``hil`` (loop figures), ``upload``, ``clean`` and ``disturbances``. A run that was not clean (watchdog
 trip / SAFE_STOP, E2E errors, forged or repeated frames on either side, missed or stale commands, a cycle
-jump, an ECUReset or session change the bench did not make) prints its JSON and then exits 1 with one line saying why, unless
-``--allow-faults``.
+jump, an ECUReset or session change the bench did not make) prints its JSON and then exits 1 with one line
+saying why, unless ``--allow-faults``.
 """
 
 from __future__ import annotations
