@@ -90,6 +90,11 @@ def test_faulted_trace_stats_and_replay(faulted):
     rep = replay_trace(trace, G)  # the fresh ECU refuses the same frames and trips at the same cycle
     assert rep.mismatches == [] and rep.ecu_state == "SAFE_STOP"
     assert rep.ecu_faults["e2e_crc"] == run.ecu["faults"]["e2e_crc"]
+    # ... and says the run was disturbed, as the bench did: the corrupted frames, by message
+    wrong_crc = sum(rep.e2e[n]["wrong_crc"] for n in dbc.SENSOR_FRAMES)
+    assert wrong_crc == run.loop["faults"]["frames_corrupted"] and not rep.clean
+    assert any(" E2E wrong_crc " in d for d in rep.disturbances)
+    assert any("answered in SAFE_STOP" in d for d in rep.disturbances)
 
 
 def test_faulted_runs_are_deterministic(faulted):

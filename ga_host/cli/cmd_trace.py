@@ -1,9 +1,10 @@
 """``rover trace decode|stats|replay``: a bus trace's decoded frames; its rates, gaps, E2E errors and latencies;
 a fresh ECU re-run on its sensor frames.
 
-``rover trace replay FILE [--genome G]`` checks every recorded MOTOR_CMD (:mod:`hil.replay`); the genome is
-the trace's own UDS download (:mod:`hil.trace_genome`) unless ``--genome`` overrides it; exit 1 on the first
-mismatch.
+``rover trace replay FILE [--genome G] [--allow-faults]`` checks every recorded MOTOR_CMD (:mod:`hil.replay`); the
+genome is the last UDS download the trace's ECU accepted (:mod:`hil.trace_genome`) unless ``--genome`` overrides
+it; exit 1 on the first mismatch (the line says why), and exit 1 on a disturbed run (E2E and cycle-counter
+findings, as ``rover hil`` judges) unless ``--allow-faults``.
 """
 
 from __future__ import annotations
@@ -139,6 +140,12 @@ def _replay(args: argparse.Namespace) -> int:
         assert found is not None
         genes = found.genes_q14
         source = f"the trace's download (CRC32 {found.image_crc:08X})"
+        if found.refused:
+            print(
+                f"rover trace replay: note: a later download was refused ({found.refused[-1]}); replaying the "
+                "accepted one",
+                file=sys.stderr,
+            )
         if not found.consistent:
             announced = "no ECU_STATUS" if found.announced_crc is None else f"ECU_STATUS {found.announced_crc:08X}"
             print(
@@ -155,10 +162,15 @@ def _replay(args: argparse.Namespace) -> int:
         m = rep.mismatches[0]
         raise CheckFailedError(
             f"trace replay: first mismatch at cycle {m['cycle']}: expected {m['expected']}, "
-            f"got {m['got']} ({len(rep.mismatches)} mismatches)"
+            f"got {m['got']}: {m['why']} ({len(rep.mismatches)} mismatches)"
         )
     if rep.commands_checked == 0:
         raise CheckFailedError("trace replay: no MOTOR_CMD frames to check")
+    if rep.disturbances and not args.allow_faults:
+        raise CheckFailedError(
+            f"trace replay: the recorded run was disturbed: {'; '.join(rep.disturbances)} "
+            "(--allow-faults accepts a disturbed run)"
+        )
     return 0
 
 
@@ -177,7 +189,14 @@ def register(reg: Registry) -> None:
     p.add_argument(
         "--genome",
         metavar="G",
-        help="replay this genome instead of the one the trace downloaded (JSON file, image or run directory)",
+        help="replay this genome instead of the last download the ECU accepted in the trace (JSON file, image or run "
+        "directory)",
+    )
+    p.add_argument(
+        "--allow-faults",
+        action="store_true",
+        help="exit 0 on a disturbed run whose commands all match (E2E failures, lost or repeated frames, "
+        "cycle-counter gaps, SAFE_STOP; for fault-injection runs); without it a disturbed run exits 1",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p = reg.command(
