@@ -9,6 +9,7 @@ Modules:
 * ``bench_outcome`` -- a bench run's outcome and its disturbances
 * ``isolation`` -- which bus a bench uses, a channel of its own, a busy channel refused
 * ``flash_file`` -- the ECU's flash across restarts
+* ``flash_lock`` -- one ECU per flash file: the lock a firmware process holds
 * ``child`` -- the entry point of the bench's child processes
 * ``processes`` -- spawning and stopping them
 * ``replay`` -- a fresh ECU on a recorded trace (its watchdog trips where the live ECU announced it did)

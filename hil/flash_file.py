@@ -3,7 +3,8 @@
 An MCU's non-volatile memory holds the active genome image and, with it, the SecurityAccess
 attempt counter and delay (so neither an ECUReset nor a power cycle buys a tester fresh key
 attempts). ``rover firmware run --flash FILE`` keeps them in ``FILE`` (default
-:func:`default_flash_path`, per user); the bench gives its firmware a file of its own.
+:func:`default_flash_path`: per user and per bus spec, so ECUs on two buses never share one); the bench gives
+its firmware a file of its own. Whoever runs an ECU on a file holds its lock (:mod:`hil.flash_lock`).
 
 Format (JSON, written atomically after every request that changed it, at most
 ``MAX_FLASH_FILE_BYTES``)::
@@ -16,8 +17,10 @@ The delay left is counted down by wall-clock time while the process is not runni
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,16 +35,23 @@ from firmware_model.uds_server import UdsServer
 FLASH_FORMAT = "rover-flash"
 FLASH_VERSION = 1
 MAX_FLASH_FILE_BYTES = 4096
+FLASH_NAME_SPEC_CHARS = 64  #: how much of a bus spec a default flash file's name shows
 
 
 class FlashFileError(BadInputError):
     """A flash file that cannot be read or written (one line)."""
 
 
-def default_flash_path() -> Path:
-    """``$XDG_STATE_HOME/rover-hil/flash.json`` (``~/.local/state/...`` without it): one per user."""
-    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
-    return Path(base) / "rover-hil" / "flash.json"
+def default_flash_path(bus_spec: str | None = None) -> Path:
+    """``$XDG_STATE_HOME/rover-hil/flash.json`` (``~/.local/state/...`` without it) for the default bus (no
+    spec), ``flash-SPEC-HASH.json`` for a bus spec: its characters outside ``[A-Za-z0-9.-]`` as ``_`` (at most
+    :data:`FLASH_NAME_SPEC_CHARS`) and 8 hex digits of its SHA-256, so two specs never share a file."""
+    base = Path(os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")) / "rover-hil"
+    spec = (bus_spec or "").strip()
+    if not spec:
+        return base / "flash.json"
+    readable = re.sub(r"[^A-Za-z0-9.-]+", "_", spec)[:FLASH_NAME_SPEC_CHARS]
+    return base / f"flash-{readable}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}.json"
 
 
 def read_flash(path: Path) -> tuple[bytes | None, int, float]:

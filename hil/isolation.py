@@ -21,6 +21,7 @@ from bus import dbc
 from firmware_model.errors import BadInputError
 
 BUSY_LISTEN_S = 0.35  #: > 3 heartbeat periods: an ECU on the channel shows itself within this
+BUSY_DRAIN_FRAMES = 1000  #: frames already received that are still read once the listening window is over
 #: the frames only an ECU sends (MOTOR_CMD, ECU_STATUS, ECU_FAULTS, DIAG_RESP)
 ECU_FRAME_IDS = frozenset(dbc.frame_id(n) for n in ("MOTOR_CMD", *dbc.STATUS_FRAMES)) | {dbc.diag_ids()[1]}
 
@@ -57,10 +58,18 @@ def own_channel(spec: str | None) -> str | None:
 
 
 def refuse_busy_channel(bus: can.BusABC, spec: str | None, listen_s: float = BUSY_LISTEN_S) -> None:
-    """Listen on ``bus`` for ``listen_s``; ChannelBusyError at the first frame only an ECU sends."""
+    """Listen on ``bus`` for ``listen_s``; ChannelBusyError at the first frame only an ECU sends. Past the
+    deadline the frames already received are read too (up to ``BUSY_DRAIN_FRAMES``): a listener descheduled
+    for the whole window on a loaded box still sees what arrived in it."""
     deadline = time.monotonic() + listen_s
-    while (left := deadline - time.monotonic()) > 0:
-        msg = bus.recv(left)
+    drained = 0
+    while drained < BUSY_DRAIN_FRAMES:
+        left = deadline - time.monotonic()
+        msg = bus.recv(max(left, 0.0))
+        if left <= 0:
+            if msg is None:
+                return
+            drained += 1
         if msg is not None and msg.arbitration_id in ECU_FRAME_IDS and not msg.is_extended_id:
             raise ChannelBusyError(
                 f"another ECU is sending on {spec or 'the bus'} (0x{msg.arbitration_id:X}): use a channel of "
@@ -69,6 +78,7 @@ def refuse_busy_channel(bus: can.BusABC, spec: str | None, listen_s: float = BUS
 
 
 __all__ = [
+    "BUSY_DRAIN_FRAMES",
     "BUSY_LISTEN_S",
     "ECU_FRAME_IDS",
     "ChannelBusyError",

@@ -4,7 +4,9 @@
 * ``export-c`` -- the C firmware's generated header; ``export`` -- a drop-in export for an MCU project;
 * ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
 * ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM, or
-  exits 3 with one line when its bus fails (e.g. the broker went away).
+  exits 3 with one line when its bus fails (e.g. the broker went away). It refuses to start (one line, exit 2)
+  on a channel where another ECU already sends (:func:`hil.isolation.refuse_busy_channel`, as ``rover hil``
+  does) and on a flash file another ECU holds (:mod:`hil.flash_lock`); the default flash is per bus spec.
 """
 
 from __future__ import annotations
@@ -157,6 +159,8 @@ def _firmware_run(args: argparse.Namespace) -> int:
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
     from hil.flash_file import default_flash_path, ecu_with_flash
+    from hil.flash_lock import lock_flash
+    from hil.isolation import refuse_busy_channel
     from hil.processes import terminate_as_interrupt
 
     terminate_as_interrupt()
@@ -166,9 +170,15 @@ def _firmware_run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(f"--seed-source: {exc}") from exc
     control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
-    flash = Path(args.flash) if args.flash else default_flash_path()
+    flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
+    flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
     ecu, server = ecu_with_flash(flash, time.monotonic(), seeds, control=control)
     bus = open_node_bus(args.bus)
+    try:
+        refuse_busy_channel(bus, args.bus)  # ChannelBusyError (2): two ECUs would both answer on 0x7E8
+    except BaseException:
+        bus.shutdown()
+        raise
     node = EcuNode(bus, ecu, server=server)
     try:
         node.start()
@@ -184,6 +194,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
     finally:
         node.stop()
         bus.shutdown()
+        flash_lock.release()
         print(
             f"rover firmware: stopped in {node.ecu.state.name}; {node.stats}; faults {node.ecu.faults.as_dict()}",
             file=sys.stderr,
@@ -231,8 +242,9 @@ def register(reg: Registry) -> None:
     p.add_argument(
         "--flash",
         metavar="FILE",
-        help="the ECU's flash (active genome, SecurityAccess attempts and delay), kept across restarts "
-        "(default $XDG_STATE_HOME/rover-hil/flash.json, i.e. ~/.local/state/rover-hil/flash.json)",
+        help="the ECU's flash (active genome, SecurityAccess attempts and delay), kept across restarts, one ECU "
+        "at a time (default per bus spec: $XDG_STATE_HOME/rover-hil/flash-SPEC-HASH.json, without --bus "
+        "flash.json; $XDG_STATE_HOME is ~/.local/state without it)",
     )
     p.add_argument(
         "--seed-source",
