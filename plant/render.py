@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,10 @@ from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARE_M, GRID_SQUARES
 from plant import TERMINATION_NAMES
 from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
 from plant.world import BatchPlant, TrialResults
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.figure import Figure
 
 
 def trajectory(
@@ -29,15 +34,35 @@ def trajectory(
     return np.array(poses), plant.results()
 
 
-def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: str | Path, title: str = "") -> None:
-    """Draw the arena and one trajectory to a PNG file."""
-    import matplotlib
+def _legend_handles() -> list[Artist]:
+    """The legend's entries (one per kind of thing on the map); the legend sits beside the arena, never over it."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return [
+        Line2D([], [], color="magenta", lw=1.2, label="trajectory"),
+        Line2D([], [], marker="o", color="white", markeredgecolor="black", ls="", label="start"),
+        Line2D([], [], marker="X", color="magenta", markeredgecolor="black", ls="", label="end"),
+        Patch(facecolor="yellow", alpha=0.25, label="visited square"),
+        Patch(fill=False, hatch="//", edgecolor="0.3", label="obstacle square"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="red", label="rock"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="black", label="hole"),
+        Line2D([], [], color="0.15", lw=3, label="wall"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="darkorange", label="cobble field"),
+        Line2D([], [], marker="o", ls="", mfc="none", color="purple", label="boulder field"),
+    ]
+
+
+def arena_figure(terrain: Terrain, poses: np.ndarray, result: TrialResults, title: str = "") -> Figure:
+    """The map as a matplotlib figure: the arena axes first (``fig.axes[0]``), the colour bar right of it and
+    the legend right of the colour bar, both outside the arena (constrained layout keeps them apart)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Rectangle
 
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
+    fig = Figure(figsize=(10.4, 8), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)  # no pyplot: nothing global, nothing to close
+    ax = fig.add_subplot()
     extent = (ORIGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M) * 2
     shade = np.clip(terrain.heights, -0.6, 1.6)
     img = ax.imshow(
@@ -82,22 +107,6 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
     ax.plot(poses[:, 0], poses[:, 1], color="magenta", linewidth=1.2)
     ax.plot(*poses[0, :2], marker="o", color="white", markeredgecolor="black")
     ax.plot(*poses[-1, :2], marker="X", color="magenta", markeredgecolor="black", markersize=9)
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
-    handles = [
-        Line2D([], [], color="magenta", lw=1.2, label="trajectory"),
-        Line2D([], [], marker="o", color="white", markeredgecolor="black", ls="", label="start"),
-        Line2D([], [], marker="X", color="magenta", markeredgecolor="black", ls="", label="end"),
-        Patch(facecolor="yellow", alpha=0.25, label="visited square"),
-        Patch(fill=False, hatch="//", edgecolor="0.3", label="obstacle square"),
-        Line2D([], [], marker="o", ls="", mfc="none", color="red", label="rock"),
-        Line2D([], [], marker="o", ls="", mfc="none", color="black", label="hole"),
-        Line2D([], [], color="0.15", lw=3, label="wall"),
-        Line2D([], [], marker="o", ls="", mfc="none", color="darkorange", label="cobble field"),
-        Line2D([], [], marker="o", ls="", mfc="none", color="purple", label="boulder field"),
-    ]
-    ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.85)
     ax.set_xlim(-1.5, ARENA_SIZE_M + 1.5)
     ax.set_ylim(-1.5, ARENA_SIZE_M + 1.5)
     ax.set_xlabel("x (m)")
@@ -108,6 +117,10 @@ def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: s
         or f"{terrain.name}: fitness {result.fitness[0]:.3f}, "
         f"exploration {100 * result.exploration[0]:.1f} %, {cause} after {result.cycles_run[0]} cycles"
     )
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
+    fig.legend(handles=_legend_handles(), loc="outside right upper", fontsize=8, title="map")
+    return fig
+
+
+def render_png(terrain: Terrain, poses: np.ndarray, result: TrialResults, out: str | Path, title: str = "") -> None:
+    """Draw the arena and one trajectory to a PNG file (:func:`arena_figure`)."""
+    arena_figure(terrain, poses, result, title).savefig(out)

@@ -1,6 +1,6 @@
-"""Pictures: ``rover render`` (legend, height colour bar), ``rover animate`` (.gif; .mp4 only with ffmpeg) and
-``rover report`` (one self-contained HTML page), the page opened in headless Chromium: a screenshot that is
-not blank and a page that logged nothing. Small runs, few cycles."""
+"""Pictures: ``rover render`` (legend and height colour bar, both outside the arena), ``rover animate``
+(.gif; .mp4 only with ffmpeg) and ``rover report`` (one self-contained HTML page), the page opened in headless
+Chromium: a screenshot that is not blank and a page that logged nothing. Small runs, few cycles."""
 
 from __future__ import annotations
 
@@ -8,11 +8,15 @@ import re
 import shutil
 import subprocess
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 from ga_host.cli.main import main
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -32,34 +36,44 @@ def _pixels(png: Path) -> np.ndarray:
     return np.asarray(Image.open(png).convert("RGB"), dtype=np.float64)
 
 
-def test_render_has_a_legend_and_a_colour_bar(run_dir: Path, tmp_path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def _saved_map(run_dir: Path, png: Path, cycles: int = 20) -> Figure:
+    """The README's render command's figure, saved to ``png`` (which draws it: the layout is the saved one)."""
     from ga_host.cli.common import load_genome
     from plant.arena import load_terrain
-    from plant.render import render_png, trajectory
+    from plant.render import arena_figure, trajectory
 
     terr = load_terrain("original")
-    poses, res = trajectory(load_genome(str(run_dir)), terr, 0, 0, 20)
-    seen: dict[str, object] = {}
-    real_savefig = plt.Figure.savefig
+    poses, res = trajectory(load_genome(str(run_dir)), terr, 0, 0, cycles)
+    fig = arena_figure(terr, poses, res)
+    fig.savefig(png)
+    return fig
 
-    def spy(fig: plt.Figure, *a: object, **k: object) -> None:  # look at the figure as it is saved
-        seen["axes"] = [ax.get_ylabel() for ax in fig.axes]
-        seen["legend"] = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-        real_savefig(fig, *a, **k)
 
-    plt.Figure.savefig = spy  # type: ignore[method-assign]
-    try:
-        render_png(terr, poses, res, tmp_path / "map.png")
-    finally:
-        plt.Figure.savefig = real_savefig  # type: ignore[method-assign]
-    assert any("height" in y for y in seen["axes"])  # the colour bar's axis
-    assert {"trajectory", "visited square", "rock", "hole"} <= set(seen["legend"])
+def test_render_has_a_legend_and_a_colour_bar(run_dir: Path, tmp_path: Path) -> None:
+    fig = _saved_map(run_dir, tmp_path / "map.png")
+    assert any("height" in ax.get_ylabel() for ax in fig.axes[1:])  # the colour bar's axis
+    assert {"trajectory", "visited square", "rock", "hole"} <= {t.get_text() for t in fig.legends[0].get_texts()}
     assert _pixels(tmp_path / "map.png").std() > 10
+
+
+def test_render_legend_and_colour_bar_are_outside_the_arena(run_dir: Path, tmp_path: Path) -> None:
+    png = tmp_path / "map.png"
+    fig = _saved_map(run_dir, png)
+    renderer = fig.canvas.get_renderer()
+    arena, colour_bar = fig.axes[0], fig.axes[1]
+    assert colour_bar.get_ylabel().startswith("terrain height")
+    legends = fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert len(legends) == 1
+    assert _pixels(png).shape[:2] == (renderer.height, renderer.width)  # the boxes are in the saved image's pixels
+    arena_box = arena.get_window_extent(renderer)  # the map itself
+    arena_tight = arena.get_tightbbox(renderer)  # with its ticks, labels and title
+    legend_box = legends[0].get_window_extent(renderer)
+    bar_box = colour_bar.get_tightbbox(renderer)  # the bar with its ticks and label
+    assert not legend_box.overlaps(arena_tight), (legend_box, arena_tight)
+    assert not bar_box.overlaps(arena_box), (bar_box, arena_box)
+    assert not legend_box.overlaps(colour_bar.get_window_extent(renderer))
+    for box in (legend_box, bar_box):  # and both are in the picture, not cut off
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= renderer.width and box.y1 <= renderer.height
 
 
 def test_fig4_has_integer_generation_ticks(run_dir: Path, tmp_path: Path) -> None:
