@@ -20,6 +20,7 @@ Modules:
 * ``behaviour_record`` -- the per-cycle recorder of ``behaviour``: what every rover of a batch did
 * ``plots`` -- the paper's figures with matplotlib (PNG): Fig. 4 curves, Fig. 5 bars, Fig. 6 swap, the sweep
 * ``animation`` -- one trial animated: the footprint over the arena, ground rays by activation, visited squares
+* ``animation_frames`` -- the animation's frames: the arena drawn once, the moving parts and the state line per frame
 * ``html_report`` -- ``rover report``: one self-contained HTML page of one or several runs
 * ``report`` -- ``docs/results.md`` from the run directories and the analyses' JSON, beside the paper
 * ``cli`` -- (subpackage) the ``rover`` command; nothing outside it imports it

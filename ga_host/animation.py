@@ -1,16 +1,20 @@
 """Animations of one trial: the rover's footprint moving over the arena, its 12 ground rays coloured by
-activation (the thresholded ground input the firmware sees), the visited squares filling in.
+activation (the thresholded ground input the firmware sees), the visited squares filling in, the cycle
+counter and the trial's state (running, or ended and why; speed; steering) in every frame.
 
-The trial runs through the same code as every evaluation (``BatchPlant`` N = 1 + the batch firmware);
-frames are drawn with matplotlib and written by its Pillow writer (.gif) or ffmpeg (.mp4, only where an
-``ffmpeg`` binary exists).
+The trial runs through the same code as every evaluation (``BatchPlant`` N = 1 + the batch firmware) and is
+recorded every ``every`` cycles plus its final state (:func:`record_trial`); the frames are drawn by
+:mod:`ga_host.animation_frames` (the arena once, the moving parts per frame) and written as a .gif by
+Pillow with one palette for all frames, or as an .mp4 by ``ffmpeg`` (only where that binary exists).
+The same inputs give the same bytes.
 """
 
 from __future__ import annotations
 
 import shutil
+import subprocess
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,99 +24,153 @@ from firmware_model.perceptron import (
     threshold_counts_batch,
     weights_with_bias_q14,
 )
-from firmware_model.spec import ARENA_SIZE_M, GRID_SQUARES
-from plant.rover import GROUND_AZIMUTH_DEG, GROUND_DOWN_DEG, MAST_HEIGHT_M, MAST_X_M, N_GROUND_RAYS
-from plant.terrain import CELL_M, N_NODES, ORIGIN_M, Terrain
+from ga_host.animation_frames import DEFAULT_DPI, DEFAULT_FPS, DEFAULT_SIZE_PX, FramePainter, TrialRecording
+from plant import TERMINATION_NAMES
+from plant.rover import N_GROUND_RAYS
+from plant.terrain import Terrain
 from plant.world import BatchPlant
 
-if TYPE_CHECKING:
-    from matplotlib.artist import Artist
-
 ANIMATION_SUFFIXES = (".gif", ".mp4")
-ROVER_LENGTH_M, ROVER_WIDTH_M = 2.9, 2.7
-RAY_REACH_M = MAST_HEIGHT_M / np.tan(np.radians(GROUND_DOWN_DEG))  #: flat-ground footprint of a ray
+END_HOLD_S = 2.0  #: the last frame (the trial's end) stays this long
+GIF_COLOURS = 255  #: one palette for every frame (Pillow's median cut over a few sample frames)
 
 
 class AnimationError(ValueError):
-    """An animation that cannot be written as asked (suffix, missing ffmpeg)."""
+    """An animation that cannot be written as asked (suffix, missing ffmpeg, a size too small for its text)."""
 
 
 def record_trial(
-    genome_q14: np.ndarray, terrain: Terrain, seed: int, trial: int, cycles: int, every: int
-) -> dict[str, np.ndarray]:
-    """Run one trial; every ``every`` cycles keep the pose, the ground inputs (active: the firmware's input
-    is 1 -- a hole or a count at the threshold) and the visited squares."""
+    genome_q14: np.ndarray,
+    terrain: Terrain,
+    seed: int,
+    trial: int,
+    cycles: int,
+    every: int,
+    progress: Callable[[int], None] | None = None,
+) -> TrialRecording:
+    """Run one trial; at every ``every``-th cycle and once after the last keep the cycle, pose, ground inputs
+    (active: the firmware's input is 1 -- a hole or a count at the threshold), visited squares, forward speed,
+    steering and whether it has ended. ``progress(n)`` hears of every ``n`` cycles run."""
     g = np.asarray(genome_q14, dtype=np.int16).reshape(1, -1)
     prepared = (weights_with_bias_q14(g), threshold_counts_batch(g))
     plant = BatchPlant(terrain, seed, np.array([trial]), cycles)
-    poses, active, visited = [], [], []
-    for c in range(cycles):
-        if plant.done[0]:
-            break
+    rows: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, float, float]] = []
+    active = np.zeros(N_GROUND_RAYS, dtype=bool)
+
+    def keep(c: int) -> None:
+        rows.append((c, plant.pose[0].copy(), active, plant.visited[0].copy(), plant.forward[0], plant.delta[0]))
+
+    report_every = max(1, cycles // 100)
+    c = 0
+    while c < cycles and not plant.done[0]:
         sensed = plant.sense()
+        active = inputs_q12_batch(sensed, prepared[1])[0, :N_GROUND_RAYS] > 0  # the firmware's own
         if c % every == 0:
-            poses.append(plant.pose[0].copy())
-            active.append(inputs_q12_batch(sensed, prepared[1])[0, :N_GROUND_RAYS] > 0)  # the firmware's own
-            visited.append(plant.visited[0].copy())
+            keep(c)
         plant.step(controller_step_batch(sensed, g, prepared))
-    return {"pose": np.array(poses), "active": np.array(active), "visited": np.array(visited)}
+        c += 1
+        if progress is not None and c % report_every == 0:
+            progress(report_every)
+    if progress is not None and c % report_every:
+        progress(c % report_every)
+    keep(c)  # the end: the pose after the last cycle (a crash, a hole, a tip-over or the time-out)
+    n = len(rows)
+    ended = np.zeros(n, dtype=bool)
+    ended[-1] = True
+    return TrialRecording(
+        cycle=np.array([r[0] for r in rows]),
+        pose=np.array([r[1] for r in rows]),
+        active=np.array([r[2] for r in rows]),
+        visited=np.array([r[3] for r in rows]),
+        speed=np.array([r[4] for r in rows]),
+        steer=np.array([r[5] for r in rows]),
+        ended=ended,
+        cause=TERMINATION_NAMES[int(plant.termination[0])],
+        cycles=int(cycles),
+    )
 
 
-def write_animation(
-    terrain: Terrain, rec: dict[str, np.ndarray], out: str | Path, title: str = "", fps: int = 10
-) -> int:
-    """Draw the recorded frames to ``out`` (.gif, or .mp4 with ffmpeg); returns the number of frames."""
-    out = Path(out)
-    suffix = out.suffix.lower()
+def check_animation_out(out: str | Path) -> str:
+    """The suffix of ``out`` if this box can write it (.gif; .mp4 with ffmpeg), else :class:`AnimationError`."""
+    suffix = Path(out).suffix.lower()
     if suffix not in ANIMATION_SUFFIXES:
         raise AnimationError(f"{out}: use .gif (or .mp4 where ffmpeg is installed)")
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise AnimationError(f"{out}: .mp4 needs ffmpeg, which is not installed here; use .gif")
-    import matplotlib
+    return suffix
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import animation
-    from matplotlib.patches import Polygon
 
-    fig, ax = plt.subplots(figsize=(4.5, 4.5), dpi=64)
-    extent = (ORIGIN_M, ORIGIN_M + (N_NODES - 1) * CELL_M) * 2
-    shade = np.clip(terrain.heights, -0.6, 1.6)[::4, ::4]  # 0.4 m cells: smooth enough for a GIF palette
-    ax.imshow(shade, origin="lower", extent=extent, cmap="gist_earth", vmin=-0.6, vmax=1.6)
-    ax.set_xlim(-1.5, ARENA_SIZE_M + 1.5)
-    ax.set_ylim(-1.5, ARENA_SIZE_M + 1.5)
-    ax.set_title(title or terrain.name, fontsize=9)
-    squares = np.zeros((GRID_SQUARES, GRID_SQUARES))
-    cover = ax.imshow(
-        squares.T, origin="lower", extent=(0, ARENA_SIZE_M, 0, ARENA_SIZE_M), cmap="autumn_r", vmin=0, vmax=1, alpha=0.0
-    )
-    body = Polygon(np.zeros((4, 2)), closed=True, facecolor="white", edgecolor="black", lw=1)
-    ax.add_patch(body)
-    (path,) = ax.plot([], [], color="magenta", lw=1)
-    n_rays = len(GROUND_AZIMUTH_DEG)
-    rays = ax.scatter(np.zeros(n_rays), np.zeros(n_rays), s=22, c="k", edgecolors="black", linewidths=0.5, zorder=5)
-    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [ROVER_LENGTH_M / 2, ROVER_WIDTH_M / 2]
-    az = np.radians(GROUND_AZIMUTH_DEG)
-    pose, active, visited = rec["pose"], rec["active"], rec["visited"]
-
-    def draw(i: int) -> tuple[Artist, ...]:
-        x, y, h = pose[i]
-        rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
-        body.set_xy(corners @ rot.T + [x, y])
-        mast = np.array([x, y]) + rot @ [MAST_X_M, 0.0]
-        pts = mast + RAY_REACH_M * np.stack([np.cos(h + az), np.sin(h + az)], axis=1)
-        rays.set_offsets(pts)
-        rays.set_color(["yellow" if a else "black" for a in active[i]])
-        path.set_data(pose[: i + 1, 0], pose[: i + 1, 1])
-        v = visited[i].reshape(GRID_SQUARES, GRID_SQUARES).astype(float)
-        cover.set_data(v.T)
-        cover.set_alpha(np.where(v.T > 0, 0.35, 0.0))
-        return body, rays, path, cover
-
-    anim = animation.FuncAnimation(fig, draw, frames=len(pose), blit=False)
-    writer = animation.PillowWriter(fps=fps) if suffix == ".gif" else animation.FFMpegWriter(fps=fps)
+def write_animation(
+    terrain: Terrain,
+    rec: TrialRecording,
+    out: str | Path,
+    title: str = "",
+    fps: int = DEFAULT_FPS,
+    size: int = DEFAULT_SIZE_PX,
+    dpi: float = DEFAULT_DPI,
+    progress: Callable[[int], None] | None = None,
+) -> int:
+    """Draw the recorded frames to ``out`` (.gif, or .mp4 with ffmpeg), ``size`` x ``size`` pixels with text
+    at ``dpi``; ``progress(1)`` after every frame drawn. Returns the number of frames."""
+    suffix = check_animation_out(out)
     try:
-        anim.save(str(out), writer=writer)
-    finally:
-        plt.close(fig)
-    return len(pose)
+        painter = FramePainter(terrain, rec, title, size, dpi)
+    except ValueError as exc:
+        raise AnimationError(str(exc)) from exc
+    hold = max(1, round(END_HOLD_S * fps))
+
+    def frames() -> Iterator[np.ndarray]:  # drawn as the writer takes them: one frame in memory at a time
+        for i in range(len(rec)):
+            yield painter.frame(i)
+            if progress is not None:
+                progress(1)
+
+    if suffix == ".gif":
+        palette_from = [painter.frame(i) for i in sorted({0, len(rec) // 2, len(rec) - 1})]
+        _write_gif(frames(), palette_from, len(rec), Path(out), fps, hold)
+    else:
+        _write_mp4(frames(), Path(out), fps, hold)
+    return len(rec)
+
+
+def _write_gif(
+    frames: Iterator[np.ndarray], palette_from: list[np.ndarray], n: int, out: Path, fps: int, hold: int
+) -> None:
+    """One palette (median cut over ``palette_from``) for all ``n`` frames: no flicker, no per-frame colour
+    search; Pillow stores each frame as its change from the one before."""
+    from PIL import Image
+
+    palette = Image.fromarray(np.concatenate(palette_from, axis=0)).quantize(
+        colors=GIF_COLOURS, method=Image.Quantize.MEDIANCUT
+    )
+    images = (Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames)
+    step_ms = round(1000 / fps)
+    durations = [step_ms] * (n - 1) + [step_ms * hold]
+    first = next(images)
+    first.save(out, save_all=True, append_images=images, duration=durations, loop=0, optimize=False)
+
+
+def _write_mp4(frames: Iterator[np.ndarray], out: Path, fps: int, hold: int) -> None:
+    """Raw RGB frames piped to ffmpeg (H.264, yuv420p; odd sizes padded by a pixel); the last one held."""
+    first = next(frames)
+    h, w = first.shape[:2]
+    ffmpeg = shutil.which("ffmpeg") or "ffmpeg"
+    cmd = [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}"]
+    cmd += ["-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p"]
+    cmd += ["-vcodec", "libx264", "-an", str(out)]
+    with subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+        assert proc.stdin is not None and proc.stderr is not None
+        try:
+            last = first
+            proc.stdin.write(first.tobytes())
+            for f in frames:
+                proc.stdin.write(f.tobytes())
+                last = f
+            for _ in range(hold - 1):
+                proc.stdin.write(last.tobytes())
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass  # ffmpeg stopped early: its own message follows
+        err = proc.stderr.read().decode(errors="replace").strip()
+        if proc.wait() != 0:
+            raise OSError(f"ffmpeg failed: {err.splitlines()[-1] if err else f'exit {proc.returncode}'}")

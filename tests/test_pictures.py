@@ -107,7 +107,7 @@ def test_animate_writes_a_gif_and_refuses_mp4_without_ffmpeg(run_dir: Path, tmp_
     gif = tmp_path / "trial.gif"
     assert main(["animate", str(run_dir), "--cycles", "40", "--every", "10", "--out", str(gif)]) == 0
     im = Image.open(gif)
-    assert im.n_frames == 4
+    assert im.n_frames == 5  # cycles 0, 10, 20, 30 and the end after cycle 40
     frames = []
     for i in range(im.n_frames):
         im.seek(i)
