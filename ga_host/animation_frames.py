@@ -2,9 +2,10 @@
 
 The arena (terrain shading, axes, title) is drawn once and kept as a raster; each frame restores that
 raster and draws only the moving parts on it (matplotlib blitting: ``copy_from_bbox`` / ``restore_region``
-/ ``draw_artist`` on an Agg canvas): the visited squares, the path, the rover's footprint and heading, its
-12 ground rays coloured by the firmware's ground input, and the state line (cycle counter, running or
-ended and why, speed, steering). No pyplot: nothing global, nothing left open.
+/ ``draw_artist`` on an Agg canvas): the path, the rover's footprint and heading, its 12 ground rays
+coloured by the firmware's ground input (the visited squares join the raster when they change); the state
+line (cycle counter, running or ended and why, speed, steering) is stamped from cached glyph rasters. No
+pyplot: nothing global, nothing left open.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ MARGIN_M = 1.5  #: the view beyond the arena's edges
 FONT_PT = 9.0  #: text size (points: a larger --dpi gives larger text in the same pixels)
 MIN_ARENA_SHARE = 0.4  #: the arena must keep this share of the frame's width and height after the text
 RAY_ACTIVE, RAY_QUIET = "#ff2020", "white"  #: ground input 1 (a hole, or a count at the threshold) / 0
-ENDED_COLOUR, RUNNING_COLOUR = "#c00000", "black"
+ENDED_RGB, RUNNING_RGB = (192, 0, 0), (0, 0, 0)  #: the state line's colour
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,59 @@ def arena_box(size: int, dpi: float) -> tuple[float, float, float, float]:
             "text; use a larger --size or a smaller --dpi"
         )
     return left / size, bottom / size, width, height
+
+
+class GlyphStamp:
+    """Monospaced text stamped from cached glyph rasters (each character drawn by matplotlib once), for the state
+    line that changes every frame: matplotlib would lay out and rasterise its 50 glyphs anew each time."""
+
+    FAMILY = "DejaVu Sans Mono"  #: shipped with matplotlib
+
+    def __init__(self, dpi: float, points: float) -> None:
+        self.dpi, self.points = dpi, points
+        font_px = points * dpi / 72.0
+        self.advance = 0.602 * font_px  #: DejaVu Sans Mono's advance width: 1233/2048 em
+        self.cell_w, self.cell_h = int(np.ceil(self.advance + 2)), int(np.ceil(1.35 * font_px))
+        self._cache: dict[tuple[str, bool], np.ndarray] = {}
+
+    def _glyph(self, ch: str, bold: bool) -> np.ndarray:
+        """The character's coverage (cell_h, cell_w) in 0..1, drawn by matplotlib on its own small canvas."""
+        key = (ch, bold)
+        if key not in self._cache:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            fig = Figure(figsize=(self.cell_w / self.dpi, self.cell_h / self.dpi), dpi=self.dpi, facecolor="white")
+            canvas = FigureCanvasAgg(fig)
+            fig.text(
+                0.0,
+                0.27,
+                ch,
+                family=self.FAMILY,
+                fontsize=self.points,
+                weight="bold" if bold else "normal",
+                va="baseline",
+            )
+            canvas.draw()
+            grey = np.asarray(canvas.buffer_rgba())[: self.cell_h, : self.cell_w, 0].astype(np.float32)
+            self._cache[key] = 1.0 - grey / 255.0
+        return self._cache[key]
+
+    def stamp(self, rgb: np.ndarray, text: str, top: int, colour: tuple[int, int, int], bold: bool) -> None:
+        """Blend ``text`` into the (H, W, 3) uint8 image ``rgb``, centred, its cells' top at row ``top``."""
+        width = rgb.shape[1]
+        x0 = (width - len(text) * self.advance) / 2
+        ink = np.array(colour, dtype=np.float32)
+        for k, ch in enumerate(text):
+            if ch == " ":
+                continue
+            x = round(x0 + k * self.advance)
+            cover = self._glyph(ch, bold)[: max(0, rgb.shape[0] - top), : max(0, width - x)]
+            if x < 0 or not cover.size:
+                continue
+            region = rgb[top : top + cover.shape[0], x : x + cover.shape[1]]
+            a = cover[..., None]
+            region[:] = (region * (1.0 - a) + ink * a + 0.5).astype(np.uint8)
 
 
 class FramePainter:
@@ -124,11 +178,13 @@ class FramePainter:
         self.body.set_animated(True)
         self.body.set_zorder(7)
         ax.add_patch(self.body)
-        self.state = fig.text(
-            0.5, 1 - 2.1 * font_px / self.size, "", ha="center", va="top", fontsize=FONT_PT, animated=True
-        )
+        self._stamp = GlyphStamp(dpi, FONT_PT)
+        self._state_top = round(1.85 * font_px)  #: the state line's row, under the title
+        self.state_text = ""  #: the state line of the frame drawn last
         self.canvas.draw()  # everything static, once
-        self.background = self.canvas.copy_from_bbox(fig.bbox)
+        self._arena = self.canvas.copy_from_bbox(fig.bbox)  #: the arena raster
+        self._squares: bytes | None = None  #: the visited squares painted on ``self._background``
+        self._background = self._arena
         half_l, half_w = BODY_LENGTH_M / 2, BODY_WIDTH_M / 2  # the footprint, its nose marking the heading
         nose = [half_l + 0.6, 0.0]
         corners = [[half_l, half_w], nose, [half_l, -half_w], [-half_l, -half_w], [-half_l, half_w]]
@@ -137,7 +193,8 @@ class FramePainter:
         self._yellow = np.array([1.0, 1.0, 0.0, 0.35])
 
     def draw(self, i: int) -> None:
-        """Put frame ``i`` on the canvas: the arena raster, then the moving parts."""
+        """Put frame ``i``'s picture on the canvas: the arena raster with the visited squares (redrawn only when
+        they change), then the moving parts; its state line in ``state_text`` (:meth:`frame` stamps it)."""
         rec = self.rec
         x, y, h = rec.pose[i]
         rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
@@ -150,17 +207,22 @@ class FramePainter:
         self.ray_tips.set_offsets(tips)
         self.ray_tips.set_facecolor(colours)
         self.path.set_data(rec.pose[: i + 1, 0], rec.pose[: i + 1, 1])
-        seen = rec.visited[i].reshape(GRID_SQUARES, GRID_SQUARES).T  # squares (ix, iy) -> image rows y, columns x
-        self.cover.set_data(np.where(seen[..., None], self._yellow, 0.0))
-        self.state.set_text(state_line(rec, i))
-        self.state.set_color(ENDED_COLOUR if rec.ended[i] else RUNNING_COLOUR)
-        self.state.set_fontweight("bold" if rec.ended[i] else "normal")
-        self.canvas.restore_region(self.background)
-        for artist in (self.cover, self.path, self.rays, self.ray_tips, self.body):
+        self.state_text = state_line(rec, i)
+        squares = rec.visited[i].tobytes()
+        if squares != self._squares:  # a square more visited (a few dozen times a trial): a new background
+            seen = rec.visited[i].reshape(GRID_SQUARES, GRID_SQUARES).T  # squares (ix, iy) -> rows y, columns x
+            self.cover.set_data(np.where(seen[..., None], self._yellow, 0.0))
+            self.canvas.restore_region(self._arena)
+            self.ax.draw_artist(self.cover)
+            self._background, self._squares = self.canvas.copy_from_bbox(self.fig.bbox), squares
+        self.canvas.restore_region(self._background)
+        for artist in (self.path, self.rays, self.ray_tips, self.body):
             self.ax.draw_artist(artist)
-        self.fig.draw_artist(self.state)
 
     def frame(self, i: int) -> np.ndarray:
-        """Frame ``i`` as a (size, size, 3) uint8 RGB array."""
+        """Frame ``i`` as a (size, size, 3) uint8 RGB array, the state line stamped above the arena."""
         self.draw(i)
-        return np.asarray(self.canvas.buffer_rgba())[: self.size, : self.size, :3].copy()
+        rgb = np.asarray(self.canvas.buffer_rgba())[: self.size, : self.size, :3].copy()
+        ended = bool(self.rec.ended[i])
+        self._stamp.stamp(rgb, self.state_text, self._state_top, ENDED_RGB if ended else RUNNING_RGB, bold=ended)
+        return rgb

@@ -68,7 +68,7 @@ def test_the_frames_show_the_cycle_counter_and_the_trials_state() -> None:
     texts = []
     for i in range(len(rec)):
         painter.draw(i)
-        texts.append(painter.state.get_text())
+        texts.append(painter.state_text)
     assert texts[1].startswith("cycle 10/40  running  ") and "m/s" in texts[1] and "steer" in texts[1]
     assert texts[-1].startswith(f"cycle {int(res.cycles_run[0])}/40  ENDED: {rec.cause}")
     assert f"{float(rec.speed[1]):+.2f} m/s" in texts[1] and f"steer {float(rec.steer[1]):+.1f} deg" in texts[1]
