@@ -119,7 +119,7 @@ class WorkProgress:
         self.done = 0
         self._quiet = quiet
         self._t0 = time.perf_counter()
-        self._next_line = self.total // 10
+        self._next_line = -(-self.total // 10)  #: the first tenth, rounded up: ceil(total / 10)
         self._bar = None
         if not quiet and self._stream.isatty():
             from tqdm import tqdm
@@ -135,9 +135,8 @@ class WorkProgress:
             return
         if self.done >= self._next_line:  # each tenth once; the last line when the work is complete
             self._line()
-            self._next_line = (
-                (self.done * 10 // self.total + 1) * self.total // 10 if self.done < self.total else 1 << 62
-            )
+            tenths = self.done * 10 // self.total  # the next line at the next tenth, ceil((tenths + 1) * total / 10)
+            self._next_line = -(-(tenths + 1) * self.total // 10) if self.done < self.total else 1 << 62
 
     def _line(self) -> None:
         pct = 100 * self.done // self.total

@@ -20,6 +20,11 @@ def test_work_progress_lines_are_tenths_and_end_at_100() -> None:
     p.close()  # idempotent
     lines = s.getvalue().splitlines()
     assert [ln.split()[1] for ln in lines] == [str(k) for k in range(10, 101, 10)]
+    odd = io.StringIO()  # a total that is no multiple of 10, one unit at a time: each tenth once (not 9 % then 10 %)
+    p = WorkProgress("frames", 141, "frames", stream=odd)
+    for _ in range(141):
+        p.add(1)
+    assert [ln.split()[1] for ln in odd.getvalue().splitlines()] == [str(k) for k in range(10, 101, 10)]
     q = io.StringIO()
     p = WorkProgress("job", 10, "units", quiet=True, stream=q)
     p.add(10)
