@@ -3,7 +3,8 @@
 The digests were generated once from the plant as calibrated in issue 21 (a model change on
 purpose: docs/calibration.md) and hard-coded here, so a change that alters a single bit of a fitness,
 a final pose, a termination, a sensor word or the live rovers' float state fails. The 10-run
-evolution in ``docs/runs`` (issue 21's reproduction) ran on this plant. Regenerate (only for an intended physics change) with
+evolution in ``docs/runs`` (issue 21's reproduction) ran on this plant. Regenerate (only for an
+intended physics change) with
 ``.venv/bin/python tests/test_plant_golden.py``. The digests pin this project's environment
 (numpy 2.4.6; one table per machine class, :func:`cpu_class`: numpy's sin/cos/tan/arctan2 differ in the last bit
 between AVX-512 and other x86-64 CPUs, which moves every digest at once).
