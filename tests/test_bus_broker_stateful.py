@@ -18,7 +18,7 @@ import struct
 
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 from support import Raw
 
 from bus.broker import Broker
@@ -69,36 +69,61 @@ def frame_args(draw: st.DrawFn) -> list[bytes]:
     return [draw(st.sampled_from(GOOD_IDS)), b"%d" % dlc, *data]
 
 
+def command(*tokens: bytes) -> bytes:
+    return b"< " + b" ".join(tokens) + b" >"
+
+
 @st.composite
-def mode_command(draw: st.DrawFn) -> bytes:
-    """One command of some mode, mostly well-formed (the interesting ones reach the modes' depths)."""
-    kind = draw(st.sampled_from(("send", "senderror", "add", "update", "rx", "delete", "statistics", "isotp", "pdu")))
-    if kind == "send":
-        args = [b"send", *draw(frame_args())]
-    elif kind == "senderror":
-        args = [b"senderror", draw(st.sampled_from((b"1", b"4", b"1FFFFFFF", b"FFFFFFFF")))]
-    elif kind == "add":
-        args = [b"add", draw(st.sampled_from((b"0", b"1"))), draw(USEC), *draw(frame_args())]
-    elif kind == "update":
-        args = [b"update", *draw(frame_args())]
-    elif kind == "rx":
-        word = draw(st.sampled_from((b"subscribe", b"filter")))
-        tail = [draw(IDS)] if word == b"subscribe" else draw(frame_args())
-        args = [word, b"0", draw(USEC), *tail]
-    elif kind == "delete":
-        args = [draw(st.sampled_from((b"delete", b"unsubscribe"))), draw(IDS)]
-    elif kind == "statistics":
-        args = [b"statistics", draw(st.sampled_from((b"0", b"10", b"100", b"1000")))]
-    elif kind == "isotp":
-        ids = st.sampled_from((b"7E0", b"7E8", b"7AB", b"12345678"))
-        flags = st.sampled_from((b"0", b"4", b"2", b"200", b"80", b"1", b"8", b"FFF", b"204"))
-        stmin = st.sampled_from((b"0", b"7F", b"F1", b"FF", b"80"))
-        extra = draw(st.lists(HEX_BYTE, max_size=6))
-        args = [b"isotpconf", draw(ids), draw(ids), draw(flags), draw(NUMBER), draw(stmin), *extra]
-    else:
-        data = draw(st.binary(max_size=draw(st.sampled_from((7, 40, 200)))))
-        args = [b"sendpdu", data.hex().upper().encode() + draw(st.sampled_from((b"", b"", b"0", b"ZZ")))]
-    return b"< " + b" ".join(args) + b" >"
+def raw_command(draw: st.DrawFn) -> bytes:
+    """RAW (and BCM) mode: ``send``, ``senderror``."""
+    if draw(st.booleans()):
+        return command(b"send", *draw(frame_args()))
+    return command(b"senderror", draw(st.sampled_from((b"1", b"4", b"1FFFFFFF", b"FFFFFFFF"))))
+
+
+@st.composite
+def bcm_command(draw: st.DrawFn) -> bytes:
+    """BCM mode: cyclic jobs, updates, subscriptions, content filters, deletions."""
+    kind = draw(st.sampled_from((b"add", b"update", b"subscribe", b"filter", b"delete", b"unsubscribe")))
+    if kind == b"add":
+        return command(kind, draw(st.sampled_from((b"0", b"1"))), draw(USEC), *draw(frame_args()))
+    if kind == b"update":
+        return command(kind, *draw(frame_args()))
+    if kind == b"subscribe":
+        return command(kind, b"0", draw(USEC), draw(IDS))
+    if kind == b"filter":
+        return command(kind, b"0", draw(USEC), *draw(frame_args()))
+    return command(kind, draw(IDS))
+
+
+#: isotpconf flags and how many parameters each needs (upstream's rule), and a few that do not fit
+ISOTP_FLAGS = ((b"0", 5), (b"1", 5), (b"80", 5), (b"4", 7), (b"8", 8), (b"2", 9), (b"200", 10), (b"FFF", 10))
+
+
+@st.composite
+def isotp_conf(draw: st.DrawFn) -> bytes:
+    """ISO-TP mode's ``isotpconf``: mostly a parameter set upstream takes (TX == RX among them), some that are not."""
+    ids = st.sampled_from((b"7E0", b"7AB"))  #: TX == RX half the time
+    flags, need = draw(st.sampled_from(ISOTP_FLAGS))
+    count = need - 5 + draw(st.sampled_from((0, 0, 0, -1, 1)))
+    bs = draw(st.sampled_from((b"0", b"1", b"8", b"15", b"16", b"1000")))
+    stmin = draw(st.sampled_from((b"0", b"7F", b"F1", b"FF", b"80")))
+    return command(
+        b"isotpconf",
+        draw(ids),
+        draw(ids),
+        flags,
+        bs,
+        stmin,
+        *draw(st.lists(HEX_BYTE, min_size=max(0, count), max_size=max(0, count))),
+    )
+
+
+@st.composite
+def isotp_pdu(draw: st.DrawFn) -> bytes:
+    """ISO-TP mode's ``sendpdu``: single and multi-frame PDUs, and broken hex."""
+    data = draw(st.binary(max_size=draw(st.sampled_from((7, 40, 200)))))
+    return command(b"sendpdu", data.hex().upper().encode() + draw(st.sampled_from((b"", b"", b"0", b"ZZ"))))
 
 
 class BrokerUnderAttack(RuleBasedStateMachine):
@@ -111,11 +136,13 @@ class BrokerUnderAttack(RuleBasedStateMachine):
         self.tx = Raw(self.broker).opened()  # BCM: it sends, and receives nothing it did not subscribe to
         self.witnesses = 0
         self.attacker: socket.socket | None = None
+        self.mode: bytes | None = None  #: the mode its last connection was opened in
 
     # --- the attacker's socket -------------------------------------------------------------
     def _send(self, data: bytes) -> None:
-        if self.attacker is None:
-            return
+        if self.attacker is None:  # the broker closed it, or the attacker did: it comes back, as it was opened
+            self.reconnect(self.mode)
+        assert self.attacker is not None
         try:
             self.attacker.sendall(data)
         except OSError:  # the broker closed it (a refusal, a too-long command): legitimate
@@ -148,60 +175,84 @@ class BrokerUnderAttack(RuleBasedStateMachine):
     def reconnect(self, mode: bytes | None) -> None:
         """A new attacker connection (the old one closed), opened on can0 in ``mode`` (None: just connected)."""
         self._forget()
+        self.mode = mode
         self.attacker = socket.create_connection(self.broker.address, timeout=5)
         self.attacker.setblocking(False)
         if mode is not None:
             self._send(b"< open can0 >< " + mode + b" >")
 
     # --- what it sends ---------------------------------------------------------------------
-    @precondition(lambda self: self.attacker is not None)
-    @rule(command=mode_command())
-    def well_formed(self, command: bytes) -> None:
-        self._send(command)
+    @rule(line=raw_command())
+    def raw(self, line: bytes) -> None:
+        self._send(line)
 
-    @precondition(lambda self: self.attacker is not None)
+    @rule(line=bcm_command())
+    def bcm(self, line: bytes) -> None:
+        self._send(line)
+
+    @rule(interval=st.sampled_from((b"0", b"10", b"100", b"1000", b"x")))
+    def control(self, interval: bytes) -> None:
+        self._send(command(b"statistics", interval))
+
+    @rule(line=isotp_conf())
+    def isotp_configure(self, line: bytes) -> None:
+        self._send(line)
+
+    @rule(line=isotp_pdu())
+    def isotp_send(self, line: bytes) -> None:
+        self._send(line)
+
+    @rule(conf=isotp_conf(), pdus=st.lists(isotp_pdu(), max_size=3))
+    def isotp_session(self, conf: bytes, pdus: list[bytes]) -> None:
+        """A fresh ISO-TP client: configured at once, then PDUs (the other rules reach ISO-TP mode less often)."""
+        self.reconnect(b"isotpmode")
+        for line in (conf, *pdus):
+            self._send(line)
+
+    @rule(lines=st.lists(bcm_command(), min_size=1, max_size=4))
+    def bcm_session(self, lines: list[bytes]) -> None:
+        """A fresh BCM client with a few jobs."""
+        self.reconnect(b"bcmmode")
+        for line in lines:
+            self._send(line)
+
     @rule(word=WORDS, args=st.lists(TOKEN, max_size=12))
     def any_tokens(self, word: bytes, args: list[bytes]) -> None:
-        self._send(b"< " + b" ".join([word, *args]) + b" >")
+        self._send(command(word, *args))
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(mode=st.sampled_from(MODES))
     def switch_mode(self, mode: bytes) -> None:
         self._send(b"< " + mode + b" >")
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(name=st.sampled_from((b"can0", b"can1", b"x" * 17, b"", b"can0 B 500000", b"can0 C")))
     def open_bus(self, name: bytes) -> None:
         self._send(b"< open " + name + b" >" if not name.startswith(b"can0 ") else b"< " + name + b" >")
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(data=st.binary(max_size=300))
     def garbage(self, data: bytes) -> None:
         self._send(data)
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(size=st.sampled_from((MAX_COMMAND_BYTES - 20, MAX_COMMAND_BYTES + 50)), word=WORDS)
     def oversized_token(self, size: int, word: bytes) -> None:
         self._send(b"< " + word + b" " + b"1" * size + b" >")
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(prefix=st.sampled_from((b"< send 123", b"< isotpconf 7E0", b"<", b"< sendpdu 0102")))
     def partial(self, prefix: bytes) -> None:
         self._send(prefix)
 
-    @precondition(lambda self: self.attacker is not None)
     @rule(how=st.sampled_from((socket.SHUT_WR, socket.SHUT_RD, socket.SHUT_RDWR)))
     def half_close(self, how: int) -> None:
-        assert self.attacker is not None
+        if self.attacker is None:
+            return
         with contextlib.suppress(OSError):
             self.attacker.shutdown(how)
         if how != socket.SHUT_RD:
             self._forget()
 
-    @precondition(lambda self: self.attacker is not None)
     @rule()
     def reset(self) -> None:
-        assert self.attacker is not None
+        if self.attacker is None:
+            return
         self.attacker.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
         self._forget()
 
@@ -227,8 +278,8 @@ class BrokerUnderAttack(RuleBasedStateMachine):
 
 
 BrokerUnderAttack.TestCase.settings = settings(
-    max_examples=30,
-    stateful_step_count=25,
+    max_examples=40,
+    stateful_step_count=30,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
