@@ -3,7 +3,8 @@
 Modules:
 
 * ``spec`` -- the interface constants both sides agree on, the Q-format table
-* ``errors`` -- the project's one error family (:class:`~firmware_model.errors.RoverError`) and its exit codes
+* ``errors`` -- the one error family (:class:`~firmware_model.errors.RoverError`), its exit codes, the signal policy
+* ``scratch`` -- temporary directories owned by a live process, swept by the next start once it has died
 * ``fixedpoint`` -- C-like integer helpers: explicit wrap, saturation and rounding
 * ``sigmoid`` -- the logistic sigmoid as a lookup table with linear interpolation (paper eq. 1)
 * ``perceptron`` -- the controller: ground threshold, input scaling, the scalar and batch forward pass

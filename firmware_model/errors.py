@@ -11,8 +11,15 @@ code   family                      meaning
 1      :class:`CheckFailedError`   a check failed: replay mismatch, upload refused, a disturbed run
 2      :class:`BadInputError`      usage or bad input (files, numbers, bus specs, run directories)
 3      :class:`LoopLostError`      the loop could not go on: ECU or plant lost, the bus failed
-130    (KeyboardInterrupt)         interrupted (Ctrl-C, SIGTERM)
+130    (KeyboardInterrupt)         interrupted (SIGINT / Ctrl-C or SIGTERM, every command)
 =====  ==========================  =============================================================
+
+The signal policy lives here too, so the ``rover`` command and the bench's child processes share it:
+:func:`stop_on_signals` turns the first SIGINT or SIGTERM into :class:`Interrupted` (a
+``KeyboardInterrupt``), so every ``finally`` runs -- children stopped, temporary directories removed,
+partial outputs never left half-written -- and the caller exits :data:`EXIT_INTERRUPTED`. A second signal
+while the command is stopping does not cut the stop short (SIGKILL does; what a SIGKILL leaves behind,
+the next start cleans: :mod:`firmware_model.scratch`).
 
 Concrete errors derive from one family (and, where callers have long caught a builtin, from
 that builtin too: :class:`firmware_model.genome.GenomeError` is also a ``ValueError``).
@@ -20,11 +27,19 @@ that builtin too: :class:`firmware_model.genome.GenomeError` is also a ``ValueEr
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from types import FrameType
+
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_LOOP_LOST = 3
 EXIT_INTERRUPTED = 130
+#: the signals that stop a command cleanly, each with exit code :data:`EXIT_INTERRUPTED`
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class RoverError(Exception):
@@ -51,14 +66,53 @@ class LoopLostError(RoverError):
     exit_code = EXIT_LOOP_LOST
 
 
+class Interrupted(KeyboardInterrupt):
+    """A stop signal arrived (:func:`stop_on_signals`); ``signame`` is ``SIGINT`` or ``SIGTERM``."""
+
+    def __init__(self, signum: int) -> None:
+        self.signame = signal.Signals(signum).name
+        super().__init__(self.signame)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """Inside the block the first SIGINT or SIGTERM raises :class:`Interrupted`; later ones are let pass (the
+    stop goes on); on leaving, the previous handlers are back. Outside the main thread (where Python
+    runs no signal handler) it does nothing.
+
+    SIGINT is set explicitly: a process started in the background by a non-interactive shell inherits
+    SIGINT *ignored*, and Python keeps it ignored, so a ``kill -INT`` would otherwise do nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stopping: list[int] = []
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        if not stopping:
+            stopping.append(signum)
+            raise Interrupted(signum)
+
+    saved = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    for s in STOP_SIGNALS:
+        signal.signal(s, on_signal)
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)  # None: not set from Python
+
+
 __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_CHECK_FAILED",
     "EXIT_INTERRUPTED",
     "EXIT_LOOP_LOST",
     "EXIT_OK",
+    "STOP_SIGNALS",
     "BadInputError",
     "CheckFailedError",
+    "Interrupted",
     "LoopLostError",
     "RoverError",
+    "stop_on_signals",
 ]

@@ -3,25 +3,28 @@
 The page holds Fig. 4 (fitness and threshold by generation, with the hall of fame), the run table, the
 best genome's trajectory on each of the three terrains and its animation on the first. The best genome
 is the hall of fame's of the first run (:mod:`ga_host.halloffame`), or its last generation's best for a
-run without one. No external resource is referenced: the file opens offline in any browser.
+run without one. No external resource is referenced: the file opens offline in any browser. The pictures
+are drawn in a scratch directory of this process (``$TMPDIR/rover-report-*``, :mod:`firmware_model.scratch`):
+removed when the page is built or the command is stopped, and by the next report after a SIGKILL.
 """
 
 from __future__ import annotations
 
 import base64
 import html
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from firmware_model.genome import load_file, quantize
+from firmware_model.scratch import scratch_dir
 from ga_host.halloffame import HallOfFame
 from ga_host.rundir import RunDir
 from plant import TERRAIN_NAMES
 
 Step = Callable[[str], None]  #: told the name of each step as it starts (progress)
+REPORT_SCRATCH = "report"  #: the purpose of a report's scratch directory
 
 
 def best_genome(run_dir: str) -> tuple[np.ndarray, str]:
@@ -67,8 +70,7 @@ def build_report(dirs: list[str], cycles: int, seed: int, step: Step) -> str:
     from plant.render import render_png, trajectory
 
     parts: list[str] = []
-    with tempfile.TemporaryDirectory(prefix="rover-report-") as tmp:
-        t = Path(tmp)
+    with scratch_dir(REPORT_SCRATCH) as t:
         step("Fig. 4")
         curves = runs_curves(dirs)
         plot_curves(curves, t / "fig4.png")

@@ -1,9 +1,9 @@
 """The HIL bench: firmware and plant talking over a real bus, started, fed, measured and stopped from here.
 
 :class:`HilBench` starts what a bus spec needs and stops everything it started on
-every exit path (normal end, error, Ctrl-C, SIGTERM -- the CLI turns SIGTERM into
-KeyboardInterrupt -- and, for child processes, the death of this process through
-``PR_SET_PDEATHSIG``):
+every exit path (normal end, error, Ctrl-C, SIGTERM -- the CLI turns both into KeyboardInterrupt -- and,
+for child processes, the death of this process through ``PR_SET_PDEATHSIG``; its scratch directory, after
+a SIGKILL, by the next bench's start: :mod:`firmware_model.scratch`):
 
 * ``socketcand://HOST:PORT/CH``: a broker if none listens there (it ends itself once it has had
   no client for a second, so it outlives this bench while another bench uses it and never takes
@@ -30,7 +30,6 @@ from __future__ import annotations
 import contextlib
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -49,6 +48,7 @@ from firmware_model import genome
 from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
+from firmware_model.scratch import scratch_dir
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
@@ -62,6 +62,8 @@ from plant.evaluate import EvalResult, TrialSpec
 
 BROKER_START_TIMEOUT_S = 10.0
 FIRMWARE_START_TIMEOUT_S = 20.0  #: interpreter start + imports on a loaded 2-core box
+#: the purpose of a bench's scratch directory (its firmware's flash file and output): ``$TMPDIR/rover-bench-flash-*``
+BENCH_SCRATCH = "bench-flash"
 
 
 class HilError(CheckFailedError):
@@ -166,7 +168,7 @@ class HilBench:
             resources.callback(self._stop_recorder)
         if self.firmware_process:
             # this bench's own flash
-            flash_dir = Path(resources.enter_context(tempfile.TemporaryDirectory(prefix="rover-bench-flash-")))
+            flash_dir = resources.enter_context(scratch_dir(BENCH_SCRATCH))
             job = {"bus": self.spec, "impl": self.firmware_impl, "flash": str(flash_dir / "flash.json")}
             self._firmware_out = open(flash_dir / "firmware.out", "w+")  # noqa: SIM115 - closed by the stack
             resources.callback(self._close_firmware_out)

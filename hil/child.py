@@ -8,8 +8,9 @@ stdout and the exit code of its error family (:mod:`firmware_model.errors`)::
     {"ok": false, "family": "LoopLostError", "exit_code": 3, "message": "ECU lost: ..."}
 
 :func:`child_command` builds the argv, :func:`read_outcome` turns the line back into the
-results or re-raises the same error family with the child's one-line message. SIGTERM is
-handled as Ctrl-C (``finally`` blocks run); a child dies with its parent (:func:`hil.processes.spawn`).
+results or re-raises the same error family with the child's one-line message. SIGINT and SIGTERM stop a
+child as they stop the ``rover`` command (:func:`firmware_model.errors.stop_on_signals`: ``finally`` blocks
+run); a child dies with its parent (:func:`hil.processes.spawn`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from firmware_model.errors import (
     CheckFailedError,
     LoopLostError,
     RoverError,
+    stop_on_signals,
 )
 
 #: the families a child may report, by name
@@ -169,10 +171,12 @@ JOBS: dict[str, Callable[[Mapping[str, Any]], JobResult]] = {"broker": _broker, 
 
 def main(argv: list[str] | None = None) -> int:
     """Run one job; prints the outcome line, returns the exit code."""
-    from hil.processes import terminate_as_interrupt
-
     argv = sys.argv[1:] if argv is None else argv
-    terminate_as_interrupt()
+    with stop_on_signals():  # the rover command's signal policy: SIGINT / SIGTERM run every finally
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     # a child's own log lines (a broker's "client ... disconnecting") are detail: errors only unless asked
     level = os.environ.get(CHILD_LOG_ENV, "ERROR").upper()
     logging.basicConfig(level=getattr(logging, level, logging.ERROR), stream=sys.stderr, format="%(name)s: %(message)s")

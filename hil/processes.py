@@ -15,25 +15,10 @@ import os
 import signal
 import socket
 import subprocess
-import threading
 from typing import Any
 
 CHILD_STOP_TIMEOUT_S = 3.0
 _PR_SET_PDEATHSIG = 1
-
-
-def terminate_as_interrupt() -> None:
-    """SIGTERM and SIGINT both raise KeyboardInterrupt: finally blocks run and every child is stopped.
-
-    SIGINT is set explicitly: a process started in the background by a non-interactive shell inherits
-    SIGINT *ignored*, and Python then keeps it ignored, so a ``kill -INT`` (or a test's) would do nothing."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handler)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec

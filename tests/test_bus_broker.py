@@ -320,7 +320,7 @@ def test_rover_bus_serve_as_a_subprocess() -> None:
             a.shutdown()
             b.shutdown()
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(10) == 0
+        assert proc.wait(10) == 130  # interrupted (README, "Exit codes")
     finally:
         if proc.poll() is None:
             proc.kill()

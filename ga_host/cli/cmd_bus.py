@@ -24,7 +24,6 @@ DEFAULT_MEMORY_BUDGET_MIB = DEFAULT_MEMORY_BUDGET_BYTES >> 20
 
 def _serve(args: argparse.Namespace) -> int:
     import logging
-    import signal
 
     from bus.broker import Broker
 
@@ -57,13 +56,11 @@ def _serve(args: argparse.Namespace) -> int:
         raise UserError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
-    signal.signal(signal.SIGTERM, lambda *_: broker.stop())
     print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
     try:
-        broker.serve_forever()
-    except KeyboardInterrupt:
-        broker.stop()
-    print(f"rover bus: stopped; {broker.stats}", file=sys.stderr)
+        broker.serve_forever()  # until SIGINT / SIGTERM: the CLI's KeyboardInterrupt (exit 130); its loop closes up
+    finally:
+        print(f"rover bus: stopped; {broker.stats}", file=sys.stderr)
     return 0
 
 

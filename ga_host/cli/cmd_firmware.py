@@ -3,8 +3,8 @@
 * ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
 * ``export-c`` -- the C firmware's generated header; ``export`` -- a drop-in export for an MCU project;
 * ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
-* ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM, or
-  exits 3 with one line when its bus fails (e.g. the broker went away).
+* ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM
+  (exit 130, the ECU and its bus closed), or exits 3 with one line when its bus fails (e.g. the broker went away).
 """
 
 from __future__ import annotations
@@ -157,9 +157,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
     from hil.flash_file import default_flash_path, ecu_with_flash
-    from hil.processes import terminate_as_interrupt
 
-    terminate_as_interrupt()
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
     try:
         seeds = parse_seed_source(args.seed_source)
@@ -179,9 +177,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
             flush=True,
         )
         run_until_failed(node)  # LoopLostError when the bus fails under it: one line, exit 3
-    except KeyboardInterrupt:
-        pass
-    finally:
+    finally:  # also on SIGINT / SIGTERM (the CLI's KeyboardInterrupt: exit 130)
         node.stop()
         bus.shutdown()
         print(

@@ -21,9 +21,7 @@ from ga_host.cli.registry import Registry, UserError, print_json
 def _hil(args: argparse.Namespace) -> int:
     from firmware_model.errors import CheckFailedError
     from hil.bench import run_bench
-    from hil.processes import terminate_as_interrupt
 
-    terminate_as_interrupt()
     quiet_uds_logs()
     spec = trial_spec(args)
     options = plant_options(args)

@@ -15,10 +15,8 @@ from ga_host.cli.registry import Registry, print_json
 
 def _plant_run(args: argparse.Namespace) -> int:
     from hil.plant_node import PlantNode
-    from hil.processes import terminate_as_interrupt
     from plant.evaluate import run_json
 
-    terminate_as_interrupt()
     spec = trial_spec(args)
     options = plant_options(args)
     bus = open_node_bus(args.bus)

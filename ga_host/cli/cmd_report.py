@@ -28,7 +28,7 @@ def _report(args: argparse.Namespace) -> int:
     from firmware_model.genome import GenomeError
     from ga_host.html_report import build_report
     from ga_host.progress import WorkProgress
-    from ga_host.rundir import RunDir, RunDirError
+    from ga_host.rundir import RunDir, RunDirError, atomic_write_text
 
     check_count("--cycles", args.cycles, 1, MAX_CYCLES)
     check_count("--seed", args.seed, 0, MAX_SEED)
@@ -53,8 +53,12 @@ def _report(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from exc
     finally:
         bar.close()
+    out = Path(args.out)
     try:
-        Path(args.out).write_text(page, encoding="utf-8")
+        if out.exists() and not out.is_file():  # /dev/stdout, a pipe: written as it is
+            out.write_text(page, encoding="utf-8")
+        else:  # stopped at any point: the old file or the whole new page (ASCII: non-ASCII as character refs)
+            atomic_write_text(out, page.encode("ascii", "xmlcharrefreplace").decode("ascii"))
     except OSError as exc:
         raise UserError(f"cannot write {args.out}: {exc.strerror or exc}") from exc
     print(f"wrote {args.out}: {len(page) // 1024} KiB, {', '.join(names)}", file=sys.stderr)

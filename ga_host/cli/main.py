@@ -10,7 +10,7 @@ import platform
 import sys
 from typing import NoReturn
 
-from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError
+from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError, stop_on_signals
 from ga_host import cli as cli_pkg
 from ga_host.cli.registry import Registry
 
@@ -56,7 +56,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run ``rover``; returns the process exit code."""
+    """Run ``rover``; returns the process exit code.
+
+    The one signal policy of every command (README, "Exit codes"): SIGINT and SIGTERM both stop the command
+    cleanly (:func:`firmware_model.errors.stop_on_signals`: its ``finally`` blocks stop children and remove
+    temporary directories), then one line on stderr and exit 130. Commands install no handlers of their own."""
+    with stop_on_signals():
+        try:
+            return _run(argv)
+        except KeyboardInterrupt as exc:  # SIGINT / SIGTERM (an Interrupted) or a KeyboardInterrupt of our own
+            print(f"rover: interrupted{f' ({exc})' if str(exc) else ''}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _run(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = getattr(args, "_handler", None)
@@ -68,9 +81,6 @@ def main(argv: list[str] | None = None) -> int:
     except RoverError as exc:  # every user-visible failure: one line, the family's exit code
         print(f"rover: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("rover: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
     except BrokenPipeError:  # stdout closed early (`rover ... | head`): stop quietly, as Unix tools do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141

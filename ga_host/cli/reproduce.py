@@ -7,7 +7,8 @@ A script over the ``rover`` commands (so it lives in ``ga_host/cli``: nothing ou
 
 Defaults are the paper's scale. Interrupted? Run the same command again: finished runs
 are kept, unfinished ones resume from their checkpoints (same result as unbroken), and
-the analyses are recomputed. ``scripts/reproduce.sh`` wraps this module.
+the analyses are recomputed. ``scripts/reproduce.sh`` wraps this module. SIGINT and SIGTERM stop it as
+they stop every ``rover`` command (the evolutions it started stopped, their checkpoints intact; exit 130).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from firmware_model.errors import EXIT_INTERRUPTED, stop_on_signals
 from ga_host.cli.main import main as rover
 from ga_host.evaluators import default_workers
 from ga_host.report import build_results_md, swap_choice
@@ -71,6 +73,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check(rc: int, what: str) -> None:
+    if rc == EXIT_INTERRUPTED:  # the in-process command was stopped by SIGINT / SIGTERM: so is this script
+        raise KeyboardInterrupt
     if rc != 0:
         raise SystemExit(f"reproduce: {what} failed (exit {rc})")
 
@@ -88,6 +92,21 @@ def _run_evolutions(jobs: list[tuple[Path, list[str]]], args: argparse.Namespace
         return
     pending = list(jobs)
     running: list[tuple[Path, subprocess.Popen[bytes], TextIO]] = []
+    try:
+        _run_parallel(pending, running, k, ev)
+    finally:  # an error or SIGINT / SIGTERM: the runs still going stop (they resume on the next invocation)
+        for _d, other, other_log in running:
+            other.terminate()
+            other.wait()
+            other_log.close()
+
+
+def _run_parallel(
+    pending: list[tuple[Path, list[str]]],
+    running: list[tuple[Path, subprocess.Popen[bytes], TextIO]],
+    k: int,
+    ev: list[str],
+) -> None:
     while pending or running:
         while pending and len(running) < k:
             d, argv_run = pending.pop(0)
@@ -104,15 +123,21 @@ def _run_evolutions(jobs: list[tuple[Path, list[str]]], args: argparse.Namespace
             if proc.poll() is not None:
                 run_log.close()
                 running.remove(item)
-                if proc.returncode != 0:
-                    for _d, other, _log in running:  # the others resume on the next invocation
-                        other.terminate()
-                        other.wait()
+                if proc.returncode != 0:  # the others are stopped by the caller; they resume on the next invocation
                     _check(proc.returncode, f"run {d} (see {run_log.name})")
                 print(f"reproduce: {d} done", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
+    with stop_on_signals():  # the rover command's signal policy
+        try:
+            return _main(argv)
+        except KeyboardInterrupt as exc:
+            print(f"reproduce: interrupted{f' ({exc})' if str(exc) else ''}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str] | None) -> int:
     args = _parser().parse_args(argv)
     command = "python -m ga_host.cli.reproduce " + shlex.join(sys.argv[1:] if argv is None else argv)
     runs_dir, docs = Path(args.runs_dir), Path(args.docs)
