@@ -366,7 +366,7 @@ def test_a_sigkilled_benchs_flash_dir_goes_at_the_next_bench_start(still: Path, 
 
 def test_reproduce_sigterm_stops_its_parallel_evolutions_with_their_checkpoints_intact(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
-    argv = ["--runs", "2", "--generations", "100", "--population", "5", "--trials", "1", "--cycles", "40"]
+    argv = ["--runs", "2", "--generations", "10000", "--population", "5", "--trials", "1", "--cycles", "40"]
     argv += ["--workers", "2", "--parallel-runs", "2", "--runs-dir", str(runs), "--docs", str(tmp_path / "docs")]
     env = {**os.environ, "TMPDIR": str(tmp_path)}
     proc = subprocess.Popen(
@@ -393,5 +393,5 @@ def test_reproduce_sigterm_stops_its_parallel_evolutions_with_their_checkpoints_
     assert err.rstrip().splitlines()[-1] == "reproduce: interrupted (SIGTERM)", err
     for cp in cps:
         checkpoint = RunDir(cp.parent).read_checkpoint()
-        assert checkpoint is not None and checkpoint.next_generation < 100
+        assert checkpoint is not None and checkpoint.next_generation < 10000  # stopped, not finished
         assert (runs / f"{cp.parent.name}.log").read_text().rstrip().endswith("rover: interrupted (SIGTERM)")
