@@ -9,8 +9,10 @@ import time
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from bus.spec import BusSpecError, open_bus, parse_socketcand_url, socketcan_supported
+from bus.spec import BusSpecError, open_bus, parse_socketcand_url, parse_spec, socketcan_supported, spec_from_parts
 
 SENT = (0x123, False, b"\x01\x02")  #: the frame _exchange sends: id, extended, data
 
@@ -180,3 +182,97 @@ def test_python_can_socketcand_internals_are_where_the_adapter_looks(broker):
         assert internals.raw_send == bus._tcp_send  # type: ignore[attr-defined]
     finally:
         bus.shutdown()
+
+
+# --- python-can's own form: INTERFACE[:CHANNEL]?KEY=VALUE and -i/-c/--bus-kwargs (issue 24) ---------------------
+
+
+def _exchange_within(a: can.BusABC, b: can.BusABC, timeout_s: float = 10.0) -> tuple[int, bool, bytes] | None:
+    """:func:`_exchange`, repeated until ``b`` gets the frame or ``timeout_s`` passes (a socketcand client's
+    subscription reaches the broker a moment after the bus opens)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if (got := _exchange(a, b)) is not None:
+            return got
+    return None
+
+
+def test_query_kwargs_reach_can_bus_cast_as_python_can_casts_them() -> None:
+    bus = open_bus("virtual:kwq?receive_own_messages=True")  # "True" -> True: the bus hears itself
+    try:
+        assert _exchange(bus, bus) == SENT
+    finally:
+        bus.shutdown()
+
+
+def test_python_can_socketcand_form_opens_our_broker(broker) -> None:
+    host, port = broker.address
+    spec = f"socketcand:pcform?host={host}&port={port}"
+    assert parse_spec(spec) == parse_spec(broker.url("pcform"))  # the same bus as the URL form
+    a, b = open_bus(spec), open_bus(broker.url("pcform"))
+    try:
+        assert _exchange_within(b, a) == SENT
+        assert _exchange_within(a, b) == SENT
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+def test_spec_from_parts_is_python_can_command_line_form(broker, monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    host, port = broker.address
+    spec = spec_from_parts("socketcand", "parts", [f"host={host}", f"port={port}"])
+    assert spec == broker.url("parts")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    assert spec_from_parts(None, "x", ["receive_own_messages=True"]) == "virtual:x?receive_own_messages=True"
+    monkeypatch.setenv("CAN_INTERFACE", "socketcand")  # no -i: python-can's configured interface
+    assert spec_from_parts(None, "y", [f"host={host}", f"port={port}"]) == broker.url("y")
+
+
+@pytest.mark.parametrize(
+    "spec, fragment",
+    [
+        ("virtual?receive_own_messages", "malformed bus keyword argument"),
+        ("virtual?1x=2", "malformed bus keyword argument"),
+        ("virtual?a=1&a=2", "given twice"),
+        ("socketcand:", "empty channel"),
+        ("socketcand:c?port=http", "malformed port"),
+        ("socketcand:c?port=70000", "not in 1..65535"),
+        ("socketcand://127.0.0.1:1/c?host=x", "belong in the URL"),
+    ],
+)
+def test_malformed_python_can_form(spec: str, fragment: str) -> None:
+    with pytest.raises(BusSpecError, match=fragment):
+        open_bus(spec)
+
+
+@pytest.mark.parametrize(
+    "interface, channel, kwargs, fragment",
+    [
+        ("nosuch", None, [], "unknown bus interface 'nosuch'"),
+        ("virtual", "", [], "empty bus channel"),
+        ("virtual", None, ["bitrate"], "expected KEY=VALUE"),
+    ],
+)
+def test_malformed_parts(interface: str, channel: str | None, kwargs: list[str], fragment: str) -> None:
+    with pytest.raises(BusSpecError, match=fragment):
+        spec_from_parts(interface, channel, kwargs)
+
+
+_names = st.from_regex(r"[a-z_][a-z0-9_]{0,8}", fullmatch=True)
+_values = st.text(st.characters(codec="ascii", categories=("L", "N", "P", "S")), max_size=8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    interface=st.sampled_from(["virtual", "pcan", "slcan", "socketcand"]),
+    channel=st.none() | st.from_regex(r"[A-Za-z0-9_]{1,12}", fullmatch=True),
+    kwargs=st.dictionaries(_names.filter(lambda k: k not in ("host", "port")), _values, max_size=3),
+)
+def test_every_config_survives_its_spec_string(interface: str, channel: str | None, kwargs: dict[str, str]) -> None:
+    """What ``-i/-c/--bus-kwargs`` fold into one string is what a bench's child processes parse back."""
+    spec = spec_from_parts(interface, channel, [f"{k}={v}" for k, v in kwargs.items()])
+    config = parse_spec(spec)
+    assert config.interface == interface and config.channel == channel
+    assert {k: v for k, v in config.kwargs if k not in ("host", "port")} == kwargs
+    assert parse_spec(config.to_spec()) == config

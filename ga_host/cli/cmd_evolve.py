@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from ga_host.cli.common import arena_seed_arg
+from ga_host.cli.common import arena_seed_arg, bus_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
@@ -56,7 +56,7 @@ def register(reg: Registry) -> None:
         help="fast (batched plant, default) or a plug-in evaluator (an entry point of the group rover_hil.evaluators, "
         "e.g. hil)",
     )
-    p.add_argument("--bus", metavar="SPEC", help="bus spec for an evaluator that runs over CAN")
+    bus_arg(p)  # for an evaluator that runs over CAN
     p.add_argument("--resume", action="store_true", help="continue DIR from its checkpoint")
     p.add_argument(
         "--force", action="store_true", help="start afresh: replace DIR if it is a run directory (never anything else)"

@@ -14,6 +14,7 @@ import logging
 import sys
 from pathlib import Path
 
+from ga_host.cli.common import bus_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 
@@ -66,10 +67,6 @@ def _upload(args: argparse.Namespace) -> int:
 def register(reg: Registry) -> None:
     p = reg.command(None, "upload", "download a genome (file or image) into a running ECU over UDS / ISO-TP", _upload)
     p.add_argument("genome", metavar="GENOME|IMG", help="JSON genome file or binary image (rover genome pack)")
-    p.add_argument(
-        "--bus",
-        help="bus spec: virtual[:CH], socketcan:IFACE, socketcand://HOST:PORT/CH, IFACE:CH "
-        "(default: python-can configuration, else virtual)",
-    )
+    bus_arg(p)
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for each ECU response (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object (the upload report) on stdout")

@@ -10,7 +10,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -173,10 +173,79 @@ def trace_input(path: str) -> str:
     return fh.name
 
 
+#: the help of ``--bus``: every spec form (bus/spec.py's table) and python-can's own flags
+BUS_HELP = (
+    "bus spec: virtual[:CH], socketcan:IFACE, socketcand://HOST:PORT/CH, INTERFACE[:CH][?KEY=VALUE&...] "
+    "(python-can's interface, channel, can.Bus keyword arguments); or python-can's own flags -i/-c/--bus-kwargs "
+    "(default: python-can configuration, else virtual)"
+)
+
+
+class _BusSpecAction(argparse.Action):
+    """``--bus SPEC``: kept as given (the one parser, ``bus.spec``, checks it when the bus opens), written in its
+    canonical form when it parses (``socketcand:CH?host=H&port=P`` -> ``socketcand://H:P/CH``)."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: str | None = None
+    ) -> None:
+        from bus.spec import BusSpecError, parse_spec
+
+        if getattr(namespace, "_bus_parts", None):
+            raise argparse.ArgumentError(self, "give either --bus SPEC or -i/-c/--bus-kwargs, not both")
+        try:
+            spec = parse_spec(values).to_spec()
+        except BusSpecError:
+            spec = values  # reported, one line, where the command opens the bus (before it creates anything)
+        namespace.bus = spec
+        namespace._bus_given = True
+
+
+class _BusPartAction(argparse.Action):
+    """``-i`` / ``-c`` / ``--bus-kwargs``: python-can's own form, folded into ``args.bus`` as one spec string
+    (``bus.spec.spec_from_parts``), so every process of a command gets the same bus."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: str | None = None
+    ) -> None:
+        from bus.spec import BusSpecError, spec_from_parts
+
+        if getattr(namespace, "_bus_given", False):
+            raise argparse.ArgumentError(self, "give either --bus SPEC or -i/-c/--bus-kwargs, not both")
+        parts = dict(getattr(namespace, "_bus_parts", None) or {})
+        parts[self.dest] = values
+        namespace._bus_parts = parts
+        try:
+            namespace.bus = spec_from_parts(
+                parts.get("bus_interface"), parts.get("bus_channel"), parts.get("bus_kwargs", ())
+            )
+        except BusSpecError as exc:
+            raise argparse.ArgumentError(self, str(exc)) from exc
+
+
 def bus_arg(p: argparse.ArgumentParser) -> None:
-    """--bus SPEC (python-can's configuration, else virtual, when absent)."""
+    """--bus SPEC, or python-can's ``-i INTERFACE -c CHANNEL --bus-kwargs KEY=VALUE ...``: ``args.bus`` is the
+    spec string either way (None when absent: python-can's configuration, else virtual)."""
+    p.add_argument("--bus", metavar="SPEC", action=_BusSpecAction, help=BUS_HELP)
     p.add_argument(
-        "--bus",
-        help="bus spec: virtual[:CH], socketcan:IFACE, socketcand://HOST:PORT/CH, IFACE:CH "
-        "(default: python-can configuration, else virtual)",
+        "-i",
+        "--interface",
+        dest="bus_interface",
+        metavar="INTERFACE",
+        action=_BusPartAction,
+        help="python-can interface (as can.logger's -i)",
+    )
+    p.add_argument(
+        "-c",
+        "--channel",
+        dest="bus_channel",
+        metavar="CHANNEL",
+        action=_BusPartAction,
+        help="python-can channel (as can.logger's -c; without -i: the configured interface, else virtual)",
+    )
+    p.add_argument(
+        "--bus-kwargs",
+        metavar="KEY=VALUE",
+        nargs="+",
+        action=_BusPartAction,
+        help="can.Bus keyword arguments, e.g. host=127.0.0.1 port=29536 for -i socketcand (as can.logger's)",
     )
