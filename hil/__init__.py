@@ -15,4 +15,5 @@ Modules:
 * ``replay`` -- a fresh ECU on a recorded trace (its watchdog trips where the live ECU announced it did)
 * ``trace_genome`` -- the genome a trace's UDS download carries
 * ``tester`` -- the host's UDS client: genome download
+* ``uds_requests`` -- the tester's everyday requests (read a DID, reset, session, scan), one answer each
 """

@@ -20,6 +20,7 @@ Modules:
 * ``cmd_render`` -- ``rover render``
 * ``cmd_report`` -- ``rover report``
 * ``cmd_trace`` -- ``rover trace decode|stats|replay``
+* ``cmd_uds`` -- ``rover uds read-did|reset|session|scan``
 * ``cmd_upload`` -- ``rover upload``
 * ``reproduce`` -- the paper's whole experiment as a script over the commands
 """
