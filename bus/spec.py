@@ -186,6 +186,17 @@ def parse_spec(spec: str) -> BusConfig:
     return BusConfig(interface, channel if sep else None, kwargs)
 
 
+def spec_interface(spec: str | None) -> str | None:
+    """The python-can interface ``spec`` names (``virtual`` for ``virtual:x?receive_own_messages=True``); None
+    for no spec or one that does not parse (opening it says why)."""
+    if spec is None:
+        return None
+    try:
+        return parse_spec(spec).interface
+    except BusSpecError:
+        return None
+
+
 def parse_socketcand_url(spec: str) -> tuple[str, int, str]:
     """A socketcand spec (either form) -> (host, port, channel); port and channel have defaults."""
     try:
@@ -332,4 +343,5 @@ __all__ = [
     "probe_socketcand",
     "socketcan_supported",
     "spec_from_parts",
+    "spec_interface",
 ]

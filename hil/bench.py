@@ -43,7 +43,7 @@ import numpy as np
 
 from bus.e2e import E2EReceiver
 from bus.messages import EcuStatus, decode_status
-from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketcand
+from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketcand, spec_interface
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
 from firmware_model.control import DEFAULT_IMPL, make_control_step
@@ -83,7 +83,7 @@ class HilBench:
     ) -> None:
         self.firmware_impl = firmware_impl  #: the ECU's control step: "python" or "c" (firmware_model.control)
         self.spec = own_channel(resolve_spec(bus_spec))  #: None: python-can's configuration (children read it)
-        self.virtual = self.spec is not None and (self.spec == "virtual" or self.spec.startswith("virtual:"))
+        self.virtual = spec_interface(self.spec) == "virtual"
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
         if self.virtual and self.firmware_process:
             raise HilError("a virtual bus lives inside one process: the firmware must run in threads here")
@@ -139,7 +139,7 @@ class HilBench:
         that failed half-way -- stops exactly what was started, in reverse: the ECU (node or process, its
         output file and flash directory), the recorder, every bus client still open, then the broker."""
         resources = self._resources
-        if self.spec is not None and self.spec.startswith("socketcand:"):
+        if self.spec is not None and spec_interface(self.spec) == "socketcand":
             host, port, _ = parse_socketcand_url(self.spec)
             if not is_loopback(host):  # someone else's server: a bad bus spec is exit 2, as for every command
                 try:

@@ -12,7 +12,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.spec import BusSpecError, open_bus, parse_socketcand_url, parse_spec, socketcan_supported, spec_from_parts
+from bus.spec import (
+    BusSpecError,
+    open_bus,
+    parse_socketcand_url,
+    parse_spec,
+    socketcan_supported,
+    spec_from_parts,
+    spec_interface,
+)
 
 SENT = (0x123, False, b"\x01\x02")  #: the frame _exchange sends: id, extended, data
 
@@ -276,3 +284,9 @@ def test_every_config_survives_its_spec_string(interface: str, channel: str | No
     assert config.interface == interface and config.channel == channel
     assert {k: v for k, v in config.kwargs if k not in ("host", "port")} == kwargs
     assert parse_spec(config.to_spec()) == config
+
+
+def test_spec_interface_reads_every_form() -> None:
+    assert spec_interface("virtual:x?receive_own_messages=True") == spec_interface("virtual") == "virtual"
+    assert spec_interface("socketcand:c?host=127.0.0.1") == spec_interface("socketcand://h:1/c") == "socketcand"
+    assert spec_interface(None) is None and spec_interface("nosuch:0") is None

@@ -150,7 +150,7 @@ def _print(args: argparse.Namespace, where: str, answers: list[UdsAnswer]) -> No
 
 def _uds(args: argparse.Namespace) -> int:
     if getattr(args, "uds_action", None) is None:
-        raise UserError("rover uds: name a request: read-did DID, reset [hard|soft], session N or scan")
+        raise UserError("uds: name a request: read-did DID, reset [hard|soft], session N or scan")
     answers = _run(args)
     if args.uds_action == "scan" or all(a.ok for a in answers):
         return EXIT_OK

@@ -28,9 +28,9 @@ def quiet_uds_logs() -> None:
 
 def open_node_bus(spec: str | None) -> can.BusABC:
     """The bus of a node of its own (``--bus``); a ``virtual`` spec gets a note on stderr (one process only)."""
-    from bus.spec import BROKER_HINT, open_bus
+    from bus.spec import BROKER_HINT, open_bus, spec_interface
 
-    if spec is not None and spec.strip().split(":")[0] == "virtual":
+    if spec_interface(spec) == "virtual":
         print(
             "rover: note: a virtual bus exists inside one process only; to reach this node from another "
             f"process {BROKER_HINT}",
