@@ -88,5 +88,5 @@ def test_rover_process_reaches_the_broker_by_python_can_form(broker, tmp_path, f
 def test_a_bench_knows_a_virtual_bus_by_its_interface_not_its_spelling() -> None:
     from hil.bench import HilBench
 
-    bench = HilBench("virtual:benchkw?receive_own_messages=False")  # not started: only what it decided
+    bench = HilBench("virtual?receive_own_messages=False")  # not started: only what it decided
     assert bench.virtual and not bench.firmware_process
