@@ -10,6 +10,7 @@ if any frame only an ECU sends is on the channel (:func:`refuse_busy_channel`).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 import urllib.parse
@@ -19,6 +20,7 @@ import can
 
 from bus import dbc
 from bus.broker_protocol import MAX_CHANNEL_NAME
+from bus.spec import parse_spec
 from firmware_model.errors import BadInputError
 
 BUSY_LISTEN_S = 0.35  #: > 3 heartbeat periods: an ECU on the channel shows itself within this
@@ -66,14 +68,13 @@ def fresh_channel(spec: str | None, attempt: int) -> str | None:
     if attempt == 0 or spec is None:
         return spec
     suffix = f"-r{attempt}"
-    if spec == "virtual" or spec.startswith("virtual:"):
-        channel = spec.partition(":")[2] or "virtual"
-        return f"virtual:{channel}{suffix}"
-    if spec.startswith("socketcand:"):
-        url = urllib.parse.urlsplit(spec)
-        channel = url.path.strip("/") or f"hil{os.getpid()}"
-        path = "/" + channel[: MAX_CHANNEL_NAME - len(suffix)] + suffix
-        return urllib.parse.urlunsplit(url._replace(path=path))
+    config = parse_spec(spec)  # every spec form (URL, python-can's INTERFACE:CH?KEY=VALUE) through one parser
+    if config.interface == "virtual":
+        channel = config.channel or "virtual"
+        return dataclasses.replace(config, channel=channel + suffix).to_spec()
+    if config.interface == "socketcand":
+        channel = config.channel or f"hil{os.getpid()}"
+        return dataclasses.replace(config, channel=channel[: MAX_CHANNEL_NAME - len(suffix)] + suffix).to_spec()
     return spec
 
 

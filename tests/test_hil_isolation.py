@@ -99,3 +99,24 @@ def test_bench_outlives_the_bench_whose_broker_it_uses(tmp_path: Path) -> None:
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
+
+
+def test_a_retrys_fresh_channel_keeps_every_spec_form_and_its_options() -> None:
+    """Retry channels are built through the one spec parser: python-can's query form keeps its options."""
+    from bus.spec import parse_spec
+    from hil.isolation import fresh_channel
+
+    assert fresh_channel("virtual:evo", 0) == "virtual:evo"
+    assert fresh_channel("virtual:evo", 1) == "virtual:evo-r1"
+    assert fresh_channel("virtual", 2) == "virtual:virtual-r2"
+    query = fresh_channel("virtual:evo?receive_own_messages=False", 1)
+    assert query is not None
+    assert parse_spec(query) == parse_spec("virtual:evo-r1?receive_own_messages=False")
+    url = fresh_channel("socketcand://127.0.0.1:29536/evo", 2)
+    assert url is not None and parse_spec(url).channel == "evo-r2"
+    long_name = fresh_channel("socketcand:abcdefghijklmnop?host=127.0.0.1&port=1", 1)
+    assert long_name is not None
+    config = parse_spec(long_name)
+    assert config.channel is not None and config.channel.endswith("-r1") and len(config.channel) <= 16
+    assert config.get("port") == "1"
+    assert fresh_channel("socketcan:can0", 1) == "socketcan:can0"
