@@ -250,7 +250,7 @@ def bench_broker(url: str, frames: int, pings: int, cycles: int) -> dict[str, fl
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--frames", type=int, default=50000)
     ap.add_argument("--pings", type=int, default=5000)

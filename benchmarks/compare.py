@@ -181,7 +181,7 @@ def measure(tree: Path, what: str, args: argparse.Namespace) -> dict[str, float]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--baseline", type=Path, required=True, help="checkout of the baseline commit (with .venv)")
     ap.add_argument("--new", type=Path, default=ROOT, help="checkout to compare (default: this one)")
     ap.add_argument("--repeats", type=int, default=3)

@@ -40,7 +40,7 @@ def one_run(n: int, cycles: int, terrain: str, seed: int) -> tuple[float, int, i
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--cycles", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--terrain", default="original")

@@ -72,7 +72,7 @@ def time_generations(workers: int, args: argparse.Namespace) -> tuple[list[float
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--population", type=int, default=100)
     p.add_argument("--trials", type=int, default=10)

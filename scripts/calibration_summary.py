@@ -75,7 +75,7 @@ def arm_summary(arm_dir: Path) -> dict[str, object] | None:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     p.add_argument("study", type=Path)
     p.add_argument("--robustness", type=Path, help="validation: DIR/<arm>.json from rover analyze robustness --json")
     args = p.parse_args()

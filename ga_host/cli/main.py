@@ -8,7 +8,7 @@ import os
 import pkgutil
 import platform
 import sys
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError, stop_on_signals
 from ga_host import cli as cli_pkg
@@ -33,7 +33,12 @@ def version_text() -> str:
 
 
 class RoverArgumentParser(argparse.ArgumentParser):
-    """argparse with the project's error convention: a usage error is one line on stderr, exit 2."""
+    """argparse with the project's conventions: a usage error is one line on stderr, exit 2; no prefix matching
+    of long flags (``--trial`` is not ``--trials``), on every subcommand's parser too (they share this class)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")

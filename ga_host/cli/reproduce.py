@@ -29,7 +29,9 @@ from ga_host.rundir import RunDir
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m ga_host.cli.reproduce", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m ga_host.cli.reproduce", description=__doc__.splitlines()[0], allow_abbrev=False
+    )
     p.add_argument("--runs", type=int, default=10, help="evolutionary runs (seeds first-seed..)")
     p.add_argument("--first-seed", type=int, default=1)
     p.add_argument("--generations", type=int, default=100)
