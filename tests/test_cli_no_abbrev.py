@@ -22,7 +22,7 @@ def _all_parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParse
 
 
 def test_every_parser_refuses_abbreviations() -> None:
-    parsers = _all_parsers(build_parser()) + [reproduce_parser()]
+    parsers = [*_all_parsers(build_parser()), reproduce_parser()]
     assert len(parsers) > 30  # every command and group, not only the top level
     assert [p.prog for p in parsers if p.allow_abbrev] == []
 
