@@ -14,11 +14,19 @@ Starts ``rover bus serve`` (own process, ``--bitrate`` bus emulation unless 0) a
 * handshake stallers (connect, never ``open``; reconnect when closed) and a connection churner;
 * a healthy pair: one raw client sends a numbered 0x180 frame every 10 ms, the other receives every
   one (gaps are counted) and measures its latency (send to receive, same clock);
+* the roles of ``benchmarks/soak_roles.py`` (issue 23): RST churn through every mode, BCM floods (distinct ids
+  beyond the per-client cap, one id re-added, 1 us cyclic jobs under ``--bitrate``), ISO-TP floods of 4 KiB
+  PDUs, malformed commands in every mode;
 * ``rover hil`` over the same channel in a loop, each result checked equal to ``rover eval``'s.
 
 Every ``--sample`` seconds one line: broker RSS (VmRSS), the healthy client's latency (p50 / p99 / max
-over the window) and frames lost, hil runs ok / differing / failed. At the end: RSS after every hostile
-client left, lines dropped per client role (from the broker's disconnect log), the broker's final stats.
+over the window) and frames lost, hil runs ok / flagged / differing / failed. At the end: RSS after every
+hostile client left, lines dropped per client role (from the broker's disconnect log), the refusals and
+events per new role, the broker's final stats, and the verdicts (exit 1 if one fails): the broker alive
+(running, and a fresh client answered), its peak RSS (VmHWM) within the stated bound
+(``bus.broker_limits.rss_bound_bytes``: the idle broker's RSS at start as the baseline, the default memory
+budget and max connections), every HIL run equal to ``rover eval`` or flagged (``rover hil`` exit 1 on a
+disturbed run; exit 0 and different is a failure), no healthy frame lost.
 """
 
 from __future__ import annotations
@@ -44,6 +52,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.soak_roles import (  # noqa: E402
+    Roles,
+    cpu_s,
+    fresh_client_answers,
+    hil_once,
+    judge,
+    print_roles,
+    serve_flags,
+    vm_mib,
+)
 from bus.trace_stats import percentile  # noqa: E402
 from firmware_model import genome  # noqa: E402
 
@@ -56,18 +74,6 @@ JUNK = b"< send 1 9 >< send 125 C 1 2 >< send 2 4  >< send 12g 1 0 >< send 7F0 8
 HIL_ARGS = ["--terrain", "rough", "--trials", "2", "--cycles", "300", "--seed", "5", "--json"]
 
 
-def cpu_s(pid: int) -> float:
-    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def rss_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
 class Soak:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
@@ -78,14 +84,15 @@ class Soak:
         self.sent_at: dict[int, float] = {}
         self.healthy_rx = 0
         self.healthy_lost = 0
-        self.hil = {"ok": 0, "differ": 0, "failed": 0}
+        self.hil = {"ok": 0, "flagged": 0, "lost": 0, "differ": 0, "failed": 0}
         self.hil_errors: list[str] = []
         self.broker_log: list[str] = []
         self.hostile: list[socket.socket] = []
+        self.new_roles = Roles(self, args.bitrate)
 
     # --- broker ----------------------------------------------------------------------
     def start_broker(self) -> None:
-        cmd = [*ROVER, "bus", "serve", "--port", "0"]
+        cmd = [*ROVER, "bus", "serve", "--port", "0", *serve_flags()]
         if self.args.bitrate:
             cmd += ["--bitrate", str(self.args.bitrate)]
         self.broker = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, cwd=ROOT)
@@ -226,21 +233,10 @@ class Soak:
         self.stop.wait(warmup)
         url = f"socketcand://{self.addr[0]}:{self.addr[1]}/{CHANNEL}"
         while not self.stop.is_set():
-            p = subprocess.run(
-                [*ROVER, "hil", gfile, "--bus", url, *HIL_ARGS], capture_output=True, text=True, cwd=ROOT, timeout=600
-            )
-            if p.returncode != 0:
-                self.hil["failed"] += 1
-                self.hil_errors.append(p.stderr.strip().splitlines()[-1] if p.stderr.strip() else f"rc {p.returncode}")
-                continue
-            got = json.loads(p.stdout)
-            same = {k: got[k] for k in expected} == expected
-            self.hil["ok" if same else "differ"] += 1
-            if not same:
-                keys = [k for k in expected if got[k] != expected[k]]
-                self.hil_errors.append(
-                    f"differs in {keys}; ecu_state {got.get('ecu_state')}, faults {got.get('faults')}"
-                )
+            kind, note = hil_once([*ROVER, "hil", gfile, "--bus", url, *HIL_ARGS], ROOT, expected)
+            self.hil[kind] += 1
+            if note:
+                self.hil_errors.append(note)
 
     # --- the run -------------------------------------------------------------------------
     def run(self) -> dict:
@@ -252,7 +248,7 @@ class Soak:
         expected = json.loads(ev.stdout)
         self.start_broker()
         pid = self.broker.pid
-        rss0 = rss_mib(pid)
+        rss0 = vm_mib(pid)
         print(
             f"broker pid {pid} on {self.addr[0]}:{self.addr[1]}, bitrate {a.bitrate or 'none'}, "
             f"{a.sleepers} sleepers; RSS at start {rss0:.1f} MiB; load {os.getloadavg()}",
@@ -271,6 +267,7 @@ class Soak:
             threading.Thread(target=self._healthy_tx),
             threading.Thread(target=self._healthy_rx),
             threading.Thread(target=self._hil_loop, args=(gfile, expected, a.warmup)),
+            *self.new_roles.threads(),
         ]
         for t in threads:
             t.daemon = True
@@ -280,7 +277,7 @@ class Soak:
         cpu0 = cpu_s(pid)
         print(
             f"{'t_s':>6} {'rss_mib':>8} {'cpu_%':>6} {'lat_p50_ms':>10} {'lat_p99_ms':>10} {'lat_max_ms':>10} "
-            f"{'healthy_rx':>10} {'lost':>5} {'hil ok/differ/failed':>20}",
+            f"{'healthy_rx':>10} {'lost':>5}  hil ok/flagged/lost/differ/failed",
             flush=True,
         )
         while (el := time.monotonic() - t0) < a.duration:
@@ -294,7 +291,7 @@ class Soak:
             cpu_pct, cpu0, t_prev = 100 * (cpu1 - cpu0) / (t_now - t_prev), cpu1, t_now
             row = {
                 "t_s": round(t_now - t0, 1),
-                "rss_mib": round(rss_mib(pid), 1),
+                "rss_mib": round(vm_mib(pid), 1),
                 "cpu_pct": round(cpu_pct),
                 "lat_p50_ms": round(float(q[0]), 2),
                 "lat_p99_ms": round(float(q[1]), 2),
@@ -308,7 +305,8 @@ class Soak:
             print(
                 f"{row['t_s']:>6} {row['rss_mib']:>8} {row['cpu_pct']:>6} {row['lat_p50_ms']:>10} "
                 f"{row['lat_p99_ms']:>10} "
-                f"{row['lat_max_ms']!s:>10} {rx:>10} {lost:>5} {h['ok']:>8}/{h['differ']}/{h['failed']:<8}",
+                f"{row['lat_max_ms']!s:>10} {rx:>10} {lost:>5} {h['ok']:>5}/"
+                + "/".join(str(h[k]) for k in list(h)[1:]),
                 flush=True,
             )
         self.stop.set()
@@ -317,14 +315,14 @@ class Soak:
         for t in threads:
             t.join(timeout=620)
         time.sleep(5)  # let the broker settle after every client left (a measurement pause, not a sync)
-        rss_after = rss_mib(pid)
-        peak = max(s["rss_mib"] for s in samples) if samples else rss0
+        rss_after, peak = vm_mib(pid), vm_mib(pid, "VmHWM")
+        alive = self.broker.poll() is None and fresh_client_answers(self.addr, CHANNEL)
         self.broker.send_signal(signal.SIGTERM)
         self.broker.wait(20)
         time.sleep(0.5)
-        return self.report(rss0, peak, rss_after, samples)
+        return self.report(rss0, peak, rss_after, samples, alive)
 
-    def report(self, rss0: float, peak: float, rss_after: float, samples: list[dict]) -> dict:
+    def report(self, rss0: float, peak: float, rss_after: float, samples: list[dict], alive: bool) -> dict:
         drops: dict[str, list[int]] = defaultdict(list)
         bad: dict[str, int] = defaultdict(int)
         pat = re.compile(r"client 127\.0\.0\.1:(\d+) dropped \(([^)]*)\); (\d+) lines dropped for it, (\d+) malformed")
@@ -345,6 +343,7 @@ class Soak:
             for r, v in sorted(drops.items())
         }
         lat_all = [s["lat_p99_ms"] for s in samples]
+        verdicts, bound = judge(alive, rss0, peak, self.hil, self.healthy_lost)
         out = {
             "rss_start_mib": rss0,
             "rss_peak_mib": peak,
@@ -357,6 +356,10 @@ class Soak:
             "hil_errors": self.hil_errors[:5],
             "per_role": per_role,
             "broker_final": final,
+            "rss_bound_mib": bound,
+            "refusals": {r: dict(c) for r, c in sorted(self.new_roles.counts.items())},
+            "events": {r: dict(c) for r, c in sorted(self.new_roles.events.items())},
+            "verdicts": verdicts,
         }
         print(f"RSS start {rss0:.1f} MiB, peak {peak:.1f} MiB, after all clients left {rss_after:.1f} MiB")
         print(
@@ -364,14 +367,16 @@ class Soak:
             f"p50 median of windows {out['healthy_p50_ms_median_window']} ms, worst window p99 "
             f"{out['healthy_p99_ms_worst_window']} ms"
         )
-        print(f"rover hil: {self.hil} (each compared with rover eval) {self.hil_errors[:3]}")
+        print(f"rover hil: {self.hil} (each compared with rover eval) {sorted(set(self.hil_errors))[:3]}")
         print("lines dropped per client role (broker's disconnect log):")
         for r, d in per_role.items():
             print(
                 f"  {r:<14} clients {d['clients_logged']:>5}  dropped total {d['lines_dropped_total']:>10}  "
                 f"max/client {d['lines_dropped_max']:>9}  malformed {d['malformed_commands']:>9}"
             )
+        print_roles(self.new_roles)
         print(final)
+        print("\n".join(f"{'PASS' if ok else 'FAIL'}  {v}" for v, ok in verdicts.items()))
         return out
 
 
@@ -396,8 +401,7 @@ def main() -> int:
     out = Soak(a).run()
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
-    bad = out["healthy_lost"] or out["hil"]["differ"] or out["hil"]["failed"] or not out["hil"]["ok"]
-    return 1 if bad else 0
+    return 0 if all(out["verdicts"].values()) else 1
 
 
 if __name__ == "__main__":
