@@ -381,7 +381,7 @@ class Soak:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], allow_abbrev=False)
     ap.add_argument("--duration", type=float, default=600.0, help="seconds (default 600)")
     ap.add_argument("--sleepers", type=int, default=200, help="raw clients that never read (default 200)")
     ap.add_argument("--bitrate", type=int, default=500_000, help="broker bus emulation, 0 = none (default 500000)")
