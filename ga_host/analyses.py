@@ -10,7 +10,7 @@ of its last generation, the paper's "best controller from the last generation of
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -176,16 +176,53 @@ def _band(arr: npt.NDArray[np.float64]) -> Band:
     return Band(arr.mean(axis=0).tolist(), arr.std(axis=0).tolist(), arr.min(axis=0).tolist(), arr.max(axis=0).tolist())
 
 
-def runs_curves(dirs: list[str]) -> CurvesResult:
-    """Fig. 4 data: per-run rows of generations.csv, and the mean/min/max/std over runs by generation."""
-    runs = []
+#: the run parameters that make runs alike enough to average (the seed is what is meant to differ)
+ALIKE_PARAMS = (
+    "population",
+    "offspring",
+    "mutation_rate",
+    "mutation_size",
+    "trials",
+    "cycles",
+    "terrain",
+    "arena_seed",
+)
+
+
+def run_differences(dirs: list[str], rows: list[int], params: list[dict[str, Any]]) -> list[str]:
+    """What makes these runs unlike (one phrase each; empty: alike): a parameter of :data:`ALIKE_PARAMS` that
+    differs, or a different number of generations done (averaging would cut every run to the shortest)."""
+    found = []
+    for key in ALIKE_PARAMS:
+        values = [p.get(key) for p in params]
+        if len(set(map(repr, values))) > 1:
+            found.append(f"{key} differs: " + ", ".join(f"{d} {v}" for d, v in zip(dirs, values, strict=True)))
+    if len(set(rows)) > 1:
+        found.append(
+            f"generations done differ ({', '.join(f'{d} {n}' for d, n in zip(dirs, rows, strict=True))}): "
+            f"averaged over the first {min(rows)}"
+        )
+    return found
+
+
+def runs_curves(dirs: list[str], allow_mixed: bool = False) -> CurvesResult:
+    """Fig. 4 data: per-run rows of generations.csv, and the mean/min/max/std over runs by generation.
+
+    Unlike runs (:func:`run_differences`) are a ValueError naming the difference unless ``allow_mixed``; then
+    they are averaged over the generations all have and the result's ``mixed`` says what was cut or mixed."""
+    runs, params = [], []
     for d in dirs:
         run = RunDir(d)
-        run.read_config()
+        params.append(run.read_config()["params"])
         rows = run.read_rows()
         if not rows:
             raise ValueError(f"{d}: generations.csv has no rows yet")
         runs.append((str(d), rows))
+    mixed = run_differences([d for d, _ in runs], [len(r) for _, r in runs], params)
+    if mixed and not allow_mixed:
+        raise ValueError(
+            f"runs unlike, not averaged: {mixed[0]}" + (f" (and {len(mixed) - 1} more)" if mixed[1:] else "")
+        )
     n = min(len(r) for _, r in runs)
     stacked = {k: np.array([[row[k] for row in rows[:n]] for _, rows in runs]) for k in CURVE_KEYS}
     from ga_host.halloffame import HallOfFame
@@ -198,7 +235,7 @@ def runs_curves(dirs: list[str]) -> CurvesResult:
         hall_of_fame = {d: h.best_in(d) for (d, _), h in zip(runs, hofs, strict=True) if h is not None}
     agg = CurvesAggregate(list(range(n)), **{k: _band(stacked[k]) for k in CURVE_KEYS}, hall_of_fame=hof_curve)
     per_run = {d: RunCurve(**{k: [row[k] for row in rows] for k in CURVE_KEYS}) for d, rows in runs}
-    return CurvesResult([d for d, _ in runs], n, agg, per_run, hall_of_fame)
+    return CurvesResult([d for d, _ in runs], n, agg, per_run, hall_of_fame, mixed)
 
 
 def curves_table(res: CurvesResult) -> tuple[str, str]:

@@ -10,7 +10,7 @@ object back (what :mod:`ga_host.report` does with the files). Nothing here compu
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
 
 #: a JSON object as ``json`` reads and writes it
@@ -137,9 +137,11 @@ class CurvesResult:
     aggregate: CurvesAggregate
     per_run: dict[str, RunCurve]
     hall_of_fame: dict[str, dict[str, Any] | None] | None
+    #: what ``--allow-mixed`` let through (``ga_host.analyses.run_differences``); empty for alike runs
+    mixed: list[str] = field(default_factory=list)
 
     def to_json(self) -> Json:
-        return {
+        obj: Json = {
             "analysis": self.ANALYSIS,
             "runs": self.runs,
             "generations": self.generations,
@@ -147,6 +149,9 @@ class CurvesResult:
             "per_run": {d: c.to_json() for d, c in self.per_run.items()},
             "hall_of_fame": self.hall_of_fame,
         }
+        if self.mixed:  # alike runs keep their JSON as it was
+            obj["mixed"] = list(self.mixed)
+        return obj
 
     @classmethod
     def from_json(cls, obj: Json) -> CurvesResult:
@@ -155,7 +160,7 @@ class CurvesResult:
         bands = {k: Band(a[k]["mean"], a[k]["std"], a[k]["min"], a[k]["max"]) for k in CURVE_KEYS}
         agg = CurvesAggregate(list(a["generation"]), **bands, hall_of_fame=None if hof is None else MeanStd(**hof))
         per_run = {d: RunCurve(**c) for d, c in obj["per_run"].items()}
-        return cls(list(obj["runs"]), obj["generations"], agg, per_run, obj["hall_of_fame"])
+        return cls(list(obj["runs"]), obj["generations"], agg, per_run, obj["hall_of_fame"], list(obj.get("mixed", [])))
 
 
 # --- Fig. 6: threshold swap -------------------------------------------------------------------------------

@@ -21,9 +21,17 @@ def register(reg: Registry) -> None:
     )
     p.add_argument("--title", help="figure title")
     p.add_argument("--json", action="store_true", help="print the averaged curves as one JSON object")
+    p.add_argument(
+        "--allow-mixed",
+        action="store_true",
+        help="average runs that differ in population, offspring, mutation, trials, cycles, terrain, arena or "
+        "generations done (refused by default); says on stderr what was mixed and cut to the shortest run",
+    )
 
 
 def run_plot(args: argparse.Namespace) -> int:
+    import sys
+
     from ga_host.analyses import curves_table, runs_curves
     from ga_host.cli.common import check_out_file
     from ga_host.plots import plot_curves
@@ -31,8 +39,11 @@ def run_plot(args: argparse.Namespace) -> int:
 
     check_out_file(args.out)
     try:
-        res = runs_curves(args.dirs)
+        res = runs_curves(args.dirs, allow_mixed=args.allow_mixed)
     except (RunDirError, ValueError) as exc:
-        raise UserError(str(exc)) from exc
+        hint = " (--allow-mixed averages them anyway)" if str(exc).startswith("runs unlike") else ""
+        raise UserError(f"{exc}{hint}") from exc
+    for what in res.mixed:
+        print(f"rover plot: --allow-mixed: {what}", file=sys.stderr)
     md, csv = curves_table(res)
     return finish_analysis(args, res, md, csv, lambda out: plot_curves(res, out, args.title))
