@@ -13,14 +13,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-import urllib.parse
 from collections.abc import Mapping
 
 import can
 
 from bus import dbc
 from bus.broker_protocol import MAX_CHANNEL_NAME
-from bus.spec import parse_spec
+from bus.spec import parse_spec, spec_interface
 from firmware_model.errors import BadInputError
 
 BUSY_LISTEN_S = 0.35  #: > 3 heartbeat periods: an ECU on the channel shows itself within this
@@ -50,14 +49,16 @@ def resolve_spec(spec: str | None) -> str | None:
     return None
 
 
+def _own_channel_name() -> str:
+    return f"hil{os.getpid()}"
+
+
 def own_channel(spec: str | None) -> str | None:
-    """A ``socketcand://HOST:PORT`` spec without a channel -> the same with this process's own channel."""
-    if spec is None or not spec.startswith("socketcand:"):
+    """A socketcand spec without a channel (any form) -> the same with this process's own channel, ``hil<pid>``."""
+    if spec is None or spec_interface(spec) != "socketcand":
         return spec
-    url = urllib.parse.urlsplit(spec)
-    if url.path.strip("/"):
-        return spec
-    return urllib.parse.urlunsplit(url._replace(path=f"/hil{os.getpid()}"))
+    config = parse_spec(spec)
+    return spec if config.channel else dataclasses.replace(config, channel=_own_channel_name()).to_spec()
 
 
 def fresh_channel(spec: str | None, attempt: int) -> str | None:
@@ -73,7 +74,7 @@ def fresh_channel(spec: str | None, attempt: int) -> str | None:
         channel = config.channel or "virtual"
         return dataclasses.replace(config, channel=channel + suffix).to_spec()
     if config.interface == "socketcand":
-        channel = config.channel or f"hil{os.getpid()}"
+        channel = config.channel or _own_channel_name()
         return dataclasses.replace(config, channel=channel[: MAX_CHANNEL_NAME - len(suffix)] + suffix).to_spec()
     return spec
 

@@ -120,3 +120,19 @@ def test_a_retrys_fresh_channel_keeps_every_spec_form_and_its_options() -> None:
     assert config.channel is not None and config.channel.endswith("-r1") and len(config.channel) <= 16
     assert config.get("port") == "1"
     assert fresh_channel("socketcan:can0", 1) == "socketcan:can0"
+
+
+def test_own_channel_in_every_socketcand_form() -> None:
+    """A bench's own channel is added through the one spec parser, whichever form the socketcand spec has."""
+    import os
+
+    from bus.spec import parse_spec
+    from hil.isolation import own_channel
+
+    mine = f"hil{os.getpid()}"
+    url = own_channel("socketcand://127.0.0.1:29536")
+    assert url is not None and parse_spec(url).channel == mine
+    query = own_channel("socketcand?host=127.0.0.1&port=1")
+    assert query is not None and parse_spec(query).channel == mine and parse_spec(query).get("port") == "1"
+    assert own_channel("socketcand://127.0.0.1:29536/x") == "socketcand://127.0.0.1:29536/x"
+    assert own_channel("virtual:x") == "virtual:x"
