@@ -72,10 +72,11 @@ class _RemainingAscii(udsoncan.DidCodec):
         raise udsoncan.DidCodec.ReadAllRemainingData
 
 
-class _Raw(udsoncan.DidCodec):
-    """A fixed-length DID returned as bytes."""
+class RawDid(udsoncan.DidCodec):
+    """A DID returned as bytes: ``length`` of them, or None for the rest of the response (the last DID of a
+    request; ``rover uds read-did`` reads any DID this way)."""
 
-    def __init__(self, length: int) -> None:
+    def __init__(self, length: int | None) -> None:
         self.length = length
 
     def encode(self, *values: Any) -> bytes:
@@ -85,6 +86,8 @@ class _Raw(udsoncan.DidCodec):
         return bytes(payload)
 
     def __len__(self) -> int:
+        if self.length is None:
+            raise udsoncan.DidCodec.ReadAllRemainingData
         return self.length
 
 
@@ -92,7 +95,7 @@ def _codec(did: DataIdentifier) -> udsoncan.DidCodec | str:
     """udsoncan's codec of a DID of the ECU's table: its struct format, else ASCII or raw bytes."""
     if did.fmt is not None:
         return did.fmt
-    return _RemainingAscii() if did.length is None else _Raw(did.length)
+    return _RemainingAscii() if did.length is None else RawDid(did.length)
 
 
 #: the codec of every DID the ECU serves (firmware_model.uds_dids: the one DID table)

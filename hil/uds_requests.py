@@ -15,12 +15,12 @@ answer``.
 
 from __future__ import annotations
 
+import struct
 import time
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import udsoncan
 from udsoncan.BaseService import BaseService
 from udsoncan.client import Client
 from udsoncan.exceptions import (
@@ -44,6 +44,7 @@ from firmware_model.spec import (
 )
 from firmware_model.uds_dids import DIDS, DIDS_BY_ID
 from firmware_model.uds_server import NEGATIVE_RESPONSE, POSITIVE_OFFSET, SERVICES, SID_READ_DID, VERIFY_RESULTS
+from hil.tester import RawDid
 
 POSITIVE, NEGATIVE, NO_ANSWER, INVALID = "positive", "negative", "no answer", "invalid"
 NRC_RESPONSE_PENDING = 0x78
@@ -54,19 +55,6 @@ PROBE_VERDICTS = {
 }
 RESET_TYPES = {"hard": ECUReset.ResetType.hardReset, "soft": ECUReset.ResetType.softReset}
 _SERVICE_NAMES = {service.sid: service.name for service in SERVICES}
-
-
-class _RemainingRaw(udsoncan.DidCodec):
-    """A DID of the ECU's table or not: the rest of the response as bytes (one DID per request)."""
-
-    def encode(self, *values: Any) -> bytes:
-        return bytes(values[0])
-
-    def decode(self, payload: bytes) -> bytes:
-        return bytes(payload)
-
-    def __len__(self) -> int:
-        raise udsoncan.DidCodec.ReadAllRemainingData
 
 
 @dataclass
@@ -110,14 +98,16 @@ def did_request_name(did: int) -> str:
 
 
 def did_value(did: int, payload: bytes) -> tuple[Any, str]:
-    """A DID's bytes -> (JSON value, text), read as :mod:`firmware_model.uds_dids` lays it out."""
-    n = payload[0] if len(payload) == 1 else None
+    """A DID's bytes -> (JSON value, text): unpacked by the DID table's own layout (:mod:`firmware_model.uds_dids`),
+    then named; bytes the table does not lay out (or of another length) are shown as hex."""
+    entry = DIDS_BY_ID.get(did)
+    fields = struct.unpack(entry.fmt, payload) if entry and entry.fmt and len(payload) == entry.length else None
+    n = fields[0] if fields is not None and len(fields) == 1 else None
     if did == DID_SOFTWARE_VERSION:
         text = payload.decode("ascii", errors="replace")
         return text, text
-    if did == DID_ACTIVE_CRC and len(payload) == 4:
-        crc = int.from_bytes(payload, "big")
-        return f"{crc:08X}", f"{crc:08X}" if crc else "none (no active genome)"
+    if did == DID_ACTIVE_CRC and n is not None:
+        return f"{n:08X}", f"{n:08X}" if n else "none (no active genome)"
     if did == DID_ECU_STATE and n is not None:
         return n, f"{n} {EcuState.name_of(n)}"
     if did == DID_ACTIVE_SESSION and n is not None:
@@ -131,8 +121,8 @@ def did_value(did: int, payload: bytes) -> tuple[Any, str]:
             pass
         else:
             return counters, " ".join(f"{k}={v}" for k, v in counters.items())
-    if did == DID_UDS_HISTORY and len(payload) == 4:
-        resets, changes = int.from_bytes(payload[:2], "big"), int.from_bytes(payload[2:], "big")
+    if did == DID_UDS_HISTORY and fields is not None:
+        resets, changes = fields
         return {"resets": resets, "session_changes": changes}, f"{resets} ECUResets, {changes} session changes"
     return payload.hex(), payload.hex(" ").upper() or "(no data)"
 
@@ -154,7 +144,7 @@ def _ask(request: str, sid: int, call: Any) -> tuple[UdsAnswer, Any]:
 
 def read_did(client: Client, did: int) -> UdsAnswer:
     """ReadDataByIdentifier of one DID (of the table or not: the ECU decides)."""
-    client.set_config("data_identifiers", {did: _RemainingRaw()})
+    client.set_config("data_identifiers", {did: RawDid(None)})
     answer, response = _ask(did_request_name(did), SID_READ_DID, lambda: client.read_data_by_identifier([did]))
     answer.did = did
     if response is not None:
