@@ -200,7 +200,8 @@ class Broker:
                 for key, events in sel.select(self._timeout(time.monotonic())):
                     obj = key.fileobj
                     if obj is listener:
-                        self._listener.accept(lambda: len(self._clients), self._sessions.add)
+                        sessions = self._sessions
+                        self._listener.accept(lambda: len(self._clients), sessions.add, sessions.reap_hung_up)
                         if not self._listener.listening:
                             self._next_housekeeping = min(self._next_housekeeping, self._listener.backoff.resume_at)
                     elif obj is self._wake_r:

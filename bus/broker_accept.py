@@ -2,7 +2,8 @@
 
 * :class:`Listener` -- accepts up to 64 connections per wake-up; over
   ``max_connections`` a connection is told ``< error too many connections >``
-  and closed at once. accept() errors (EMFILE, ENFILE, ENOBUFS, ENOMEM) take the
+  and closed at once (after the slots of peers that already hung up are freed).
+  accept() errors (EMFILE, ENFILE, ENOBUFS, ENOMEM) take the
   listener off the selector for a doubling pause
   (:class:`~bus.broker_limits.AcceptBackoff`), logged once per episode.
 * :class:`Beacon` -- opt-in: upstream's ``<CANBeacon ...>`` to ``127.0.0.1:port``
@@ -76,9 +77,18 @@ class Listener:
         bound: tuple[str, int] = ls.getsockname()[:2]
         return bound
 
-    def accept(self, clients: Callable[[], int], add: Callable[[socket.socket, str], None]) -> None:
-        """Accept what is waiting: ``add(sock, peer)`` each, unless ``clients()`` is at the limit."""
+    def accept(
+        self,
+        clients: Callable[[], int],
+        add: Callable[[socket.socket, str], None],
+        reap: Callable[[], int] = lambda: 0,
+    ) -> None:
+        """Accept what is waiting: ``add(sock, peer)`` each, unless ``clients()`` is at the limit.
+
+        At the limit ``reap()`` (once per wake-up) first frees the slots of peers that already hung up.
+        """
         assert self.sock is not None and self.sel is not None
+        reaped = False
         for _ in range(_ACCEPT_BATCH):
             try:
                 sock, addr = self.sock.accept()
@@ -97,6 +107,9 @@ class Listener:
             if self.backoff.delay:
                 log.info("accepting connections again after %d accept() errors", self.backoff.errors)
                 self.backoff.succeeded()
+            if clients() >= self.max_connections and not reaped:
+                reaped = True
+                reap()
             if clients() >= self.max_connections:
                 self._refuse(sock)
                 continue

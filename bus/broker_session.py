@@ -128,6 +128,28 @@ class Sessions:
         except Exception as exc:  # that client's trouble alone
             self.fault(client, exc)
 
+    def reap_hung_up(self) -> int:
+        """Drop the clients whose peer has already closed and sent nothing unread; returns how many.
+
+        Called when the broker is full: a client that connected, read ``< hi >`` and closed (the
+        bus opener's probe, a port scanner) holds its slot until the loop reads its EOF, and the
+        connection that follows it a moment later must not be refused for it.
+        """
+        gone = []
+        for c in list(self.clients.values()):
+            try:
+                head = c.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:  # reset by the peer
+                gone.append(c)
+                continue
+            if not head:
+                gone.append(c)
+        for c in gone:
+            self.drop(c, "disconnected")
+        return len(gone)
+
     def read(self, c: Client) -> None:
         try:
             chunk = c.sock.recv(_RECV_BYTES)

@@ -26,9 +26,11 @@ one string. Malformed specs, unknown interfaces, an unreachable broker or a kern
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 import socket
+import time
 import urllib.parse
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -260,8 +262,25 @@ def probe_socketcand(host: str, port: int, timeout: float = PROBE_TIMEOUT_S) -> 
             raise BusSpecError(
                 f"{host}:{port} is not a socketcand server (no '< hi >' greeting within {timeout:g} s)"
             ) from exc
+        if hello == b"< hi >":
+            _hang_up(s, timeout)
     if hello != b"< hi >":
         raise BusSpecError(f"{host}:{port} is not a socketcand server (greeting {hello[:32]!r})")
+
+
+def _hang_up(s: socket.socket, timeout: float) -> None:
+    """End the probe and wait (at most ``timeout``) until the server has closed its side too.
+
+    The probe holds one of the server's connection slots until the server has read its EOF; a
+    broker one slot short of full would otherwise refuse the real connection that follows.
+    """
+    with contextlib.suppress(OSError):
+        s.shutdown(socket.SHUT_WR)
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            s.settimeout(left)
+            if not s.recv(4096):
+                return
 
 
 def _bus(interface: str, channel: str | None, **kwargs: Any) -> can.BusABC:

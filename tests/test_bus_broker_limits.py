@@ -11,6 +11,7 @@ import contextlib
 import os
 import re
 import resource
+import select
 import selectors
 import signal
 import socket
@@ -23,8 +24,10 @@ from support import Raw, rover_bus_serve
 
 from bus.broker import Broker
 from bus.broker_budget import REPLY_BACKLOG_BYTES
+from bus.broker_core import BrokerCounters
 from bus.broker_limits import LINE_OVERHEAD_BYTES, TX_QUEUE_FRAMES, BusEmulator, OutQueue, frame_bits
 from bus.broker_protocol import MAX_COMMAND_BYTES, Frame
+from bus.broker_session import Sessions
 from bus.spec import BusSpecError, open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -164,6 +167,43 @@ def test_max_connections_refused_cleanly_then_room_again() -> None:
         finally:
             bus.shutdown()
         assert broker.stats["refused"] == 2
+
+
+def test_open_bus_into_the_last_free_slot_every_time() -> None:
+    """open_bus probes (connect, ``< hi >``, hang up) then connects: the probe must have given its slot
+    back by then, or a broker one short of full refuses the real connection."""
+    with Broker(port=0, max_connections=2) as broker:
+        keeper = Raw(broker).raw_mode()
+        for _ in range(20):
+            bus = open_bus(broker.url())
+            bus.shutdown()
+            assert wait_for(lambda: broker.client_count == 1)
+        keeper.cmd(b"< echo >", b"< echo >")
+        assert broker.stats["refused"] == 0
+
+
+def test_reap_frees_peers_that_hung_up_and_keeps_the_rest() -> None:
+    sessions = Sessions(
+        BrokerCounters(), max_queue_bytes=1 << 16, memory_budget_bytes=1 << 20, bitrate=None, client_sndbuf_bytes=4096
+    )
+    sessions.out.sel = selectors.DefaultSelector()  # as the broker's loop sets it
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        peers, ends = [], []
+        for _ in range(3):
+            peers.append(socket.create_connection(server.getsockname()))
+            end, _ = server.accept()
+            ends.append(end)
+            sessions.add(end, "peer")
+        peers[0].close()  # hung up
+        peers[1].sendall(b"< echo >")  # unread data: still a live client
+        assert wait_for(lambda: select.select([ends[0]], [], [], 0)[0] != [])
+        assert wait_for(lambda: select.select([ends[1]], [], [], 0)[0] != [])
+        assert sessions.reap_hung_up() == 1
+        assert set(sessions.clients) == {ends[1], ends[2]}
+        assert sessions.reap_hung_up() == 0
+        for sock in peers[1:] + ends:
+            sock.close()
+    sessions.out.sel.close()
 
 
 def _cpu_seconds(pid: int) -> float:
