@@ -12,21 +12,13 @@ Modules:
 * ``batch_kernel`` -- the compiled (numba) batch controller: inputs, perceptron and LUT sigmoid in one loop
 * ``genome`` -- the one quantization of host floats, the binary image UDS downloads, the JSON genome file
 * ``ecu`` -- the ECU core: state machine, watchdog, cycle-counter checks, genome slots, fault counters
-* ``control`` -- the ECU's control step behind one interface: this model or the host-built C firmware
+* ``control`` -- the ECU's control step behind one interface, and this model's implementation of it
 * ``footprint`` -- the firmware's memory and compute footprint (flash, RAM, operations per step)
 * ``opcount`` -- operation counting for the footprint: the scalar firmware counts what it executes
 * ``uds_server`` -- the ECU's UDS (ISO 14229-1) server: request bytes in, response bytes out
 * ``uds_security`` -- SecurityAccess 0x27 level 1: seed -> key, the seed source, the attempt counter
 * ``uds_dids`` -- the data identifiers of 0x22: the one table the ECU serves and ``hil.tester`` decodes
-* ``c_header`` -- the generated C header ``c/rfw_spec.h``: every constant and the sigmoid LUT
-* ``c_build`` -- building the C firmware: the host shared library, the Cortex-M4 objects and QEMU image
-* ``c_impl`` -- the C firmware on the host: the ctypes binding of the library ``c_build`` compiles
-* ``c_vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)
-* ``c_emulate`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
-* ``c_footprint`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one
-* ``c_export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
 
-The firmware in C lives in ``c/`` (sources and the ``mps2_an386/`` target); the ``c_*`` modules above
-generate its header, build, bind, test, emulate, measure and export it. The package is pure: it imports no
-other package of the project.
+The package is pure: it imports no other package of the project. It is the reference the
+compiled firmware (the ``firmware`` package: C sources, generators, builds, QEMU) is proven equal to.
 """

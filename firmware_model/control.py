@@ -1,25 +1,21 @@
-"""The ECU's control step behind one small interface: the Python model or the host-built C firmware.
+"""The ECU's control step behind one small interface, and the reference implementation of it.
 
-The ECU state machine (:class:`firmware_model.ecu.Ecu`) is the same for both;
-only the per-cycle control step changes. :class:`ControlStep` is what it
-calls: :meth:`~ControlStep.activate` when a genome becomes active (the C
-firmware prepares its ``rfw_genome_t`` then) and :meth:`~ControlStep.step`
-once per sensor set. :func:`make_control_step` selects one by name
-(``IMPLS``: ``"python"``, the default, or ``"c"``).
+The ECU state machine (:class:`firmware_model.ecu.Ecu`) is the same whatever
+computes the per-cycle control step. :class:`ControlStep` is what it calls:
+:meth:`~ControlStep.activate` when a genome becomes active (the C firmware
+prepares its ``rfw_genome_t`` then) and :meth:`~ControlStep.step` once per
+sensor set. :class:`PythonControlStep` is this package's model; the C one is
+``firmware.host.CControlStep``, and ``hil.firmware_impl`` chooses between them.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
-from firmware_model.errors import BadInputError
 from firmware_model.spec import THRESHOLD_GENE
 
-if TYPE_CHECKING:  # the CLI imports IMPLS for its choices: no numpy at its start-up
+if TYPE_CHECKING:  # no numpy at the import of this module (the CLI imports it at start-up)
     from firmware_model.perceptron import SensorWords
-
-IMPLS = ("python", "c")
-DEFAULT_IMPL = "python"
 
 
 class ControlStep(Protocol):
@@ -50,14 +46,3 @@ class PythonControlStep:
 
     def step(self, words: SensorWords) -> tuple[int, int]:
         return self._model.controller_step(words, self._genome, self._thr)
-
-
-def make_control_step(impl: str = DEFAULT_IMPL) -> ControlStep:
-    """The control step named ``impl``; "c" builds (once, cached) and loads the C firmware library."""
-    if impl == "python":
-        return PythonControlStep()
-    if impl == "c":
-        from firmware_model.c_impl import CControlStep
-
-        return CControlStep()
-    raise BadInputError(f"unknown control-step implementation {impl!r} (choose from {', '.join(IMPLS)})")

@@ -3,6 +3,7 @@
 Modules:
 
 * ``ecu_node`` -- the firmware model behind its CAN face
+* ``firmware_impl`` -- which firmware the ECU runs (``python``, ``c``): the one factory of its control step
 * ``plant_node`` -- N = 1 of the same plant, closed through the ECU (:meth:`PlantNode.drive`)
 * ``plant_outcome`` -- what the plant node reports: fault counters, loop figures, its options
 * ``bench`` -- starts broker, firmware and plant, uploads the genome, stops it all (:func:`run_bench`)

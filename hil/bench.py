@@ -45,7 +45,6 @@ from bus.messages import EcuStatus, decode_status
 from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketcand, spec_interface
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
-from firmware_model.control import DEFAULT_IMPL, make_control_step
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
 from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
 from firmware_model.scratch import scratch_dir
@@ -53,6 +52,7 @@ from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
+from hil.firmware_impl import DEFAULT_IMPL, make_control_step
 from hil.flash_file import FlashFileError, check_flash_path
 from hil.isolation import own_channel, refuse_busy_channel, resolve_spec
 from hil.plant_node import PlantNode
@@ -83,7 +83,7 @@ class HilBench:
         start_timeout_s: float = FIRMWARE_START_TIMEOUT_S,
         firmware_impl: str = DEFAULT_IMPL,
     ) -> None:
-        self.firmware_impl = firmware_impl  #: the ECU's control step: "python" or "c" (firmware_model.control)
+        self.firmware_impl = firmware_impl  #: the ECU's control step: "python" or "c" (hil.firmware_impl)
         self.spec = own_channel(resolve_spec(bus_spec))  #: None: python-can's configuration (children read it)
         self.virtual = spec_interface(self.spec) == "virtual"
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process

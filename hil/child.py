@@ -120,10 +120,10 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
     from pathlib import Path
 
     from bus.spec import open_bus
-    from firmware_model.control import DEFAULT_IMPL, make_control_step
     from firmware_model.ecu import Ecu
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
+    from hil.firmware_impl import DEFAULT_IMPL, make_control_step
     from hil.flash_file import ecu_with_flash
 
     control = make_control_step(str(args.get("impl", DEFAULT_IMPL)))  # CBuildError: a BadInputError

@@ -10,14 +10,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("firmware_model", "plant", "bus", "hil", "ga_host")
+PACKAGES = ("firmware_model", "firmware", "plant", "bus", "hil", "ga_host")
 #: which project packages each package may import (itself always)
 ALLOWED = {
     "firmware_model": set(),
     "plant": {"firmware_model"},
     "bus": {"firmware_model"},
-    "hil": {"firmware_model", "plant", "bus"},
-    "ga_host": {"firmware_model", "plant", "bus", "hil"},
+    "firmware": {"firmware_model", "bus"},
+    "hil": {"firmware_model", "firmware", "plant", "bus"},
+    "ga_host": {"firmware_model", "firmware", "plant", "bus", "hil"},
 }
 
 

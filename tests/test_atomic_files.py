@@ -149,7 +149,7 @@ def _umask() -> int:
 def test_the_writers_have_one_helper() -> None:
     """No other module of the project creates a ``.NAME.tmp`` file of its own."""
     root = Path(__file__).resolve().parents[1]
-    own_temp = ("atomic_file.py", "c_build.py")  #: the helper; the compiler's output (mkstemp beside it)
+    own_temp = ("atomic_file.py", "build.py")  #: the helper; the compiler's output (mkstemp beside it)
     offenders = []
     for pkg in ("firmware_model", "plant", "bus", "hil", "ga_host"):
         for src in (root / pkg).rglob("*.py"):

@@ -1,4 +1,4 @@
-"""The C firmware (firmware_model/c/) on the host: generated header, bit-exactness, edge cases, image check.
+"""The C firmware (firmware/c/) on the host: generated header, bit-exactness, edge cases, image check.
 
 The library is compiled with the system C compiler into a temporary directory
 (never the source tree); without a compiler these tests skip saying so.
@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 import support
 
-from firmware_model import c_header, c_vectors, genome, perceptron, sigmoid, spec
-from firmware_model.c_build import CBuildError, build_host_library, host_compiler
+from firmware import header, vectors
+from firmware.build import CBuildError, build_host_library, host_compiler
+from firmware_model import genome, perceptron, sigmoid, spec
 from firmware_model.errors import BadInputError
 from firmware_model.uds_server import _VERIFY_CODE, VERIFY_RESULTS
 
@@ -23,19 +24,19 @@ pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compi
 
 @pytest.fixture(scope="module")
 def cfw(tmp_path_factory):
-    from firmware_model.c_impl import CFirmware
+    from firmware.host import CFirmware
 
     return CFirmware(build_host_library(tmp_path_factory.mktemp("cbuild")))
 
 
 def test_generated_header_is_current():
-    assert c_header.HEADER_PATH.read_text() == c_header.render_header(), (
-        "firmware_model/c/rfw_spec.h is stale: run `rover firmware export-c`"
+    assert header.HEADER_PATH.read_text() == header.render_header(), (
+        "firmware/c/rfw_spec.h is stale: run `rover firmware export-c`"
     )
 
 
 def test_header_carries_the_model_lut_and_constants():
-    text = c_header.render_header()
+    text = header.render_header()
     lut = text[text.index("RFW_SIGMOID_LUT_Q15_INIT") :]
     values = [int(v.strip().rstrip("u")) for v in lut[lut.index("{") + 1 : lut.index("}")].replace("\\", "").split(",")]
     assert tuple(values) == sigmoid.SIGMOID_LUT_Q15
@@ -45,7 +46,7 @@ def test_header_carries_the_model_lut_and_constants():
 
 def test_build_fails_with_the_compiler_message(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "false")  # a "compiler" that fails
-    monkeypatch.setattr("firmware_model.c_build._compiler_id", lambda cc: "false-cc")
+    monkeypatch.setattr("firmware.build._compiler_id", lambda cc: "false-cc")
     with pytest.raises(CBuildError, match="false failed"):
         build_host_library(tmp_path)
     assert not list(tmp_path.iterdir())  # no half-written library left behind
@@ -75,11 +76,11 @@ def test_million_vectors_bit_exact_with_batch_model(cfw):
 
 def test_c_and_python_vector_streams_agree(cfw):
     w_c, g_c = cfw.vectors(seed=5, first=123_456, count=20_000)
-    w_p, g_p = c_vectors.vectors(seed=5, first=123_456, count=20_000)
+    w_p, g_p = vectors.vectors(seed=5, first=123_456, count=20_000)
     assert np.array_equal(g_c, g_p)
     for a, b in zip(w_c, w_p, strict=True):
         assert np.array_equal(a, b)
-    assert cfw.vectors_digest(5, 123_456, 20_000) == c_vectors.digest(perceptron.controller_step_batch(w_p, g_p))
+    assert cfw.vectors_digest(5, 123_456, 20_000) == vectors.digest(perceptron.controller_step_batch(w_p, g_p))
     # the stream reaches every region it is meant to
     assert (g_p == 16384).any() and (g_p == -16384).any() and (g_p[:, spec.THRESHOLD_GENE] == 0).any()
     thr = perceptron.threshold_counts_batch(g_p).reshape(-1, 1)
@@ -270,9 +271,10 @@ def test_slots_activate_only_verified_images(cfw):
 
 
 def test_ecu_with_the_c_control_step_answers_as_the_python_one(cfw):
-    from firmware_model.c_impl import CControlStep
-    from firmware_model.control import PythonControlStep, make_control_step
+    from firmware.host import CControlStep
+    from firmware_model.control import PythonControlStep
     from firmware_model.ecu import Ecu, EcuState, Flash
+    from hil.firmware_impl import make_control_step
 
     rng = np.random.default_rng(8)
     image = genome.pack(genome.quantize(genome.random_genes(rng)))
@@ -305,7 +307,7 @@ _UBSAN_RUN = """
 import sys
 import numpy as np
 from firmware_model import genome, spec
-from firmware_model.c_impl import CFirmware
+from firmware.host import CFirmware
 fw = CFirmware(__import__("pathlib").Path(sys.argv[1]))
 words, genomes = fw.vectors(11, 0, 200_000)
 fw.controller_step_batch(words, genomes)
@@ -329,7 +331,7 @@ def test_no_undefined_behaviour_under_ubsan(tmp_path):
     import subprocess
     import sys
 
-    from firmware_model.c_build import UBSAN_FLAGS
+    from firmware.build import UBSAN_FLAGS
 
     try:
         lib = build_host_library(tmp_path, UBSAN_FLAGS)

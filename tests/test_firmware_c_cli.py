@@ -9,9 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from firmware_model import c_header, genome, perceptron, spec
-from firmware_model.c_build import arm_toolchain_missing, host_compiler
-from firmware_model.c_emulate import qemu_missing
+from firmware import header
+from firmware.build import arm_toolchain_missing, host_compiler
+from firmware.qemu import qemu_missing
+from firmware_model import genome, perceptron, spec
 
 
 @pytest.fixture(autouse=True)
@@ -27,7 +28,7 @@ def test_export_c_writes_and_checks_the_header(tmp_path):
     assert _rover("firmware", "export-c", "--check").returncode == 0
     r = _rover("firmware", "export-c", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "rfw_spec.h").read_text() == c_header.render_header()
+    assert (tmp_path / "rfw_spec.h").read_text() == header.render_header()
     (tmp_path / "rfw_spec.h").write_text("/* old */\n")
     r = _rover("firmware", "export-c", "--check", "--out", str(tmp_path / "rfw_spec.h"))
     assert r.returncode == 1 and "stale" in r.stderr

@@ -11,12 +11,13 @@ import subprocess
 
 import pytest
 
-from firmware_model import c_build, c_emulate, c_vectors, perceptron
-from firmware_model.c_header import C_DIR
+from firmware import build, qemu, vectors
+from firmware.header import C_DIR
+from firmware_model import perceptron
 from firmware_model.sigmoid import LUT_SIZE
 
-ARM_MISSING = c_build.arm_toolchain_missing()
-QEMU_MISSING = c_emulate.qemu_missing()
+ARM_MISSING = build.arm_toolchain_missing()
+QEMU_MISSING = qemu.qemu_missing()
 needs_arm = pytest.mark.skipif(ARM_MISSING is not None, reason=ARM_MISSING or "")
 needs_qemu = pytest.mark.skipif(QEMU_MISSING is not None, reason=QEMU_MISSING or "")
 
@@ -28,25 +29,23 @@ def _cache_in_tmp(tmp_path_factory, monkeypatch):
 
 def test_firmware_sources_use_no_libc_beyond_stdint_and_string():
     allowed = {"<stdint.h>", "<string.h>", "<stddef.h>", '"rfw.h"', '"rfw_spec.h"'}
-    for src in (*c_build.FIRMWARE_SOURCES, *c_build.FIRMWARE_HEADERS):
+    for src in (*build.FIRMWARE_SOURCES, *build.FIRMWARE_HEADERS):
         includes = set(re.findall(r"#include\s+(\S+)", (C_DIR / src).read_text()))
         assert includes <= allowed, f"{src} includes {includes - allowed}"
 
 
 @needs_arm
 def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
-    objs = c_build.build_arm_objects()
-    size = c_build.arm_size(objs)
+    objs = build.build_arm_objects()
+    size = build.arm_size(objs)
     assert size["data"] == 0 and size["bss"] == 0  # every object is the caller's: reentrant
     assert size["text"] > LUT_SIZE * 2  # code + the sigmoid table in flash
-    run = subprocess.run([c_build.ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
+    run = subprocess.run([build.ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
     undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip() and not ln.endswith(":")}
-    run = subprocess.run(
-        [c_build.ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True, check=True
-    )
+    run = subprocess.run([build.ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True, check=True)
     undefined -= {ln.split()[-1] for ln in run.stdout.splitlines() if len(ln.split()) == 3}  # each other's
     assert undefined <= {"memcpy", "memset"}, undefined  # no soft-float (__aeabi_f*/d*), no malloc, no printf
-    os_ = c_build.arm_size(c_build.build_arm_objects("-Os"))
+    os_ = build.arm_size(build.build_arm_objects("-Os"))
     assert os_["text"] <= size["text"]
 
 
@@ -54,19 +53,19 @@ def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
 @pytest.mark.parametrize(("opt", "count"), [("-O2", 100_000), ("-Os", 20_000), ("-O0", 5_000)])
 def test_emulated_mcu_digest_equals_the_python_model(opt, count):
     seed = 0xC0FFEE
-    got = c_emulate.run_digest(seed, count, opt=opt)
-    words, genomes = c_vectors.vectors(seed, 0, count)
+    got = qemu.run_digest(seed, count, opt=opt)
+    words, genomes = vectors.vectors(seed, 0, count)
     assert got == {
         "seed": seed,
         "count": count,
         "verify": 0,
-        "crc": c_vectors.digest(perceptron.controller_step_batch(words, genomes)),
+        "crc": vectors.digest(perceptron.controller_step_batch(words, genomes)),
     }
 
 
 @needs_qemu
 def test_instructions_per_control_step_are_counted():
-    counted = c_emulate.instruction_counts(count=50)
+    counted = qemu.instruction_counts(count=50)
     step, activate = counted["rfw_control_step"], counted["rfw_slots_activate"]
     assert step["calls"] == 50 and activate["calls"] == 1
     # at least one instruction per multiply-accumulate (2 x 21), and the step has no loop of unknown length
@@ -75,16 +74,16 @@ def test_instructions_per_control_step_are_counted():
 
 
 def test_emulation_reports_what_is_missing(monkeypatch):
-    monkeypatch.setattr(c_emulate.shutil, "which", lambda name: None)
-    assert "qemu-system-arm not on PATH" in (c_emulate.qemu_missing() or "")
-    with pytest.raises(c_build.CBuildError, match="not on PATH"):
-        c_emulate.run_digest(1, 1)
+    monkeypatch.setattr(qemu.shutil, "which", lambda name: None)
+    assert "qemu-system-arm not on PATH" in (qemu.qemu_missing() or "")
+    with pytest.raises(build.CBuildError, match="not on PATH"):
+        qemu.run_digest(1, 1)
 
 
 def test_footprint_says_why_when_the_toolchain_is_missing(monkeypatch):
-    from firmware_model import c_footprint
+    from firmware import compiled_size
 
-    monkeypatch.setattr(c_footprint, "arm_toolchain_missing", lambda: "arm-none-eabi-gcc not on PATH (Debian: ...)")
-    out = c_footprint.compiled_footprint()
+    monkeypatch.setattr(compiled_size, "arm_toolchain_missing", lambda: "arm-none-eabi-gcc not on PATH (Debian: ...)")
+    out = compiled_size.compiled_footprint()
     assert out["compiled"] is None and "not on PATH" in str(out["missing"])
     assert out["counted"] == {"flash": 714, "ram": 291}

@@ -1,7 +1,7 @@
 """The HIL loop with the C control step: ``rover hil --firmware-impl c`` == ``rover eval``, bit for bit.
 
 Same frames, same UDS download, same ECU state machine; only the control step is the
-host-built C firmware (firmware_model/c/) instead of the Python model. Over ``virtual``
+host-built C firmware (firmware/c/) instead of the Python model. Over ``virtual``
 (ECU in threads) and over the broker (firmware and plant as separate processes).
 """
 
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware.build import host_compiler
 from firmware_model import genome
-from firmware_model.c_build import host_compiler
 from hil.bench import HilBench, HilError, run_bench
 from plant.evaluate import TrialSpec, evaluate
 

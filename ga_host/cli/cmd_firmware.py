@@ -18,16 +18,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from firmware_model.control import DEFAULT_IMPL, IMPLS
 from ga_host.cli.common import bus_arg
 from ga_host.cli.loop_common import open_node_bus
 from ga_host.cli.registry import Registry, UserError, print_json
+from hil.firmware_impl import DEFAULT_IMPL, IMPLS
 
 GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
 
 def _info(args: argparse.Namespace) -> int:
-    from firmware_model import c_footprint, footprint, sigmoid, spec
+    from firmware import compiled_size
+    from firmware_model import footprint, sigmoid, spec
 
     info: dict[str, Any] = {  # a JSON document
         "flash_bytes": footprint.flash_bytes(),
@@ -42,7 +43,7 @@ def _info(args: argparse.Namespace) -> int:
             "ground_count": f"uint{spec.ADC_BITS}",
         },
         "software_version": spec.SOFTWARE_VERSION,
-        "c_firmware": c_footprint.compiled_footprint(),
+        "c_firmware": compiled_size.compiled_footprint(),
     }
     if args.json:
         print_json(info)
@@ -74,10 +75,10 @@ def _print_c_footprint(c: dict[str, Any]) -> None:
 
 
 def _export_c(args: argparse.Namespace) -> int:
-    from firmware_model import c_header
+    from firmware import header
 
-    path = Path(args.out) if args.out else c_header.HEADER_PATH
-    text = c_header.render_header()
+    path = Path(args.out) if args.out else header.HEADER_PATH
+    text = header.render_header()
     if args.check:
         current = path.read_text() if path.is_file() else None
         if current != text:
@@ -86,7 +87,7 @@ def _export_c(args: argparse.Namespace) -> int:
         print(f"{path} is current", file=sys.stderr)
         return 0
     if path.is_dir():
-        path = path / c_header.HEADER_NAME
+        path = path / header.HEADER_NAME
     try:
         path.write_text(text)
     except OSError as exc:
@@ -96,7 +97,8 @@ def _export_c(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from firmware_model import c_export, genome
+    from firmware import export
+    from firmware_model import genome
 
     try:
         genes_q14 = genome.load_any_q14(args.genome)
@@ -106,7 +108,7 @@ def _export(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} exists and is not a directory")
     try:
-        written = c_export.export_project(genes_q14, out)
+        written = export.export_project(genes_q14, out)
     except OSError as exc:
         raise UserError(f"cannot write into {out}: {exc.strerror}") from exc
     print(f"wrote {len(written)} files into {out} (see {out / 'README.md'})", file=sys.stderr)
@@ -114,19 +116,20 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from firmware_model import c_emulate, c_vectors, perceptron
+    from firmware import qemu, vectors
+    from firmware_model import perceptron
 
     if args.count < 1 or args.count >= 1 << 26:
         raise UserError("--count must be in 1 .. 2**26 - 1")
-    missing = c_emulate.qemu_missing()
+    missing = qemu.qemu_missing()
     if missing:
         raise UserError(f"cannot emulate: {missing}")
     seed = args.seed & 0xFFFFFFFF
     # EmulationError (a CheckFailedError, exit 1): QEMU failed, timed out or printed no digest
-    mcu = c_emulate.run_digest(seed, args.count)
-    insns = c_emulate.instruction_counts(min(args.count, 200), seed)
-    words, genomes = c_vectors.vectors(seed, 0, args.count)
-    model = c_vectors.digest(perceptron.controller_step_batch(words, genomes))
+    mcu = qemu.run_digest(seed, args.count)
+    insns = qemu.instruction_counts(min(args.count, 200), seed)
+    words, genomes = vectors.vectors(seed, 0, args.count)
+    model = vectors.digest(perceptron.controller_step_batch(words, genomes))
     out = {
         "seed": seed,
         "count": args.count,
@@ -135,13 +138,13 @@ def _emulate(args: argparse.Namespace) -> int:
         "equal": mcu["crc"] == model,
         "image_verify": mcu["verify"],
         "instructions": insns,
-        "machine": c_emulate.MACHINE,
+        "machine": qemu.MACHINE,
     }
     if args.json:
         print_json(out)
     else:
         print(
-            f"{c_emulate.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
+            f"{qemu.MACHINE}: {args.count} vectors of seed {seed}: MCU digest {out['mcu_crc']}, "
             f"model digest {out['model_crc']}: {'equal' if out['equal'] else 'DIFFERENT'}"
         )
         verdict = "activated" if mcu["verify"] == 0 else "refused"
@@ -156,9 +159,9 @@ def _emulate(args: argparse.Namespace) -> int:
 def _firmware_run(args: argparse.Namespace) -> int:
     import time
 
-    from firmware_model.control import make_control_step
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
+    from hil.firmware_impl import make_control_step
     from hil.flash_file import default_flash_path, ecu_with_flash
     from hil.flash_lock import lock_flash
     from hil.isolation import refuse_busy_channel
@@ -207,7 +210,7 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
     )
-    p.add_argument("--out", help="file or directory (default: the committed firmware_model/c/rfw_spec.h)")
+    p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_spec.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export

@@ -12,10 +12,10 @@ from __future__ import annotations
 import argparse
 import os
 
-from firmware_model.control import DEFAULT_IMPL, IMPLS
 from ga_host.cli.common import bus_arg, check_out_file, load_genome, trial_spec
 from ga_host.cli.loop_common import add_plant_args, plant_options, print_result, quiet_uds_logs
 from ga_host.cli.registry import Registry, UserError, print_json
+from hil.firmware_impl import DEFAULT_IMPL, IMPLS
 
 
 def _hil(args: argparse.Namespace) -> int:
@@ -37,7 +37,7 @@ def _hil(args: argparse.Namespace) -> int:
         check_out_file(args.trace, "--trace")
     genes = load_genome(args.genome, "rover hil")
     if args.firmware_impl != "python":
-        from firmware_model.control import make_control_step
+        from hil.firmware_impl import make_control_step
 
         make_control_step(args.firmware_impl)  # build (or find) the C firmware here: CBuildError (2), one line
     # BusSpecError (2), HilError (1: upload refused, a process failed), LoopLostError (3): one line each

@@ -1,10 +1,10 @@
-"""The C firmware on the host: ctypes binding of the library ``c_build.build_host_library`` compiles.
+"""The C firmware on the host: ctypes binding of the library ``build.build_host_library`` compiles.
 
 :class:`CFirmware` exposes the C control step in the two forms the Python
 model has -- :meth:`CFirmware.controller_step` (one rover, the ECU's per-cycle
 call) and :meth:`CFirmware.controller_step_batch` (N rovers, looped in C) --
 plus the sigmoid, the image check (DID 0xF1A3 reason codes), the genome slots
-and the test-vector stream of ``c_vectors``. Arrays cross as contiguous numpy
+and the test-vector stream of ``vectors``. Arrays cross as contiguous numpy
 buffers of the C types; nothing is converted through floats.
 """
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.c_build import build_host_library
+from firmware.build import build_host_library
 from firmware_model.genome import IMAGE_SIZE
 from firmware_model.perceptron import SensorWords, SensorWordsBatch
 from firmware_model.spec import N_GENES, N_GROUND, N_INPUTS, N_LATERAL, N_OUTPUTS
@@ -212,7 +212,7 @@ class CFirmware:
 
     # --- test vectors ---------------------------------------------------------------
     def vectors(self, seed: int, first: int, count: int) -> tuple[SensorWordsBatch, np.ndarray]:
-        """The C side of :func:`firmware_model.c_vectors.vectors`."""
+        """The C side of :func:`firmware.vectors.vectors`."""
         ground = np.empty((count, N_GROUND), dtype="<u2")
         lateral = np.empty((count, N_LATERAL), dtype="u1")
         speed, wheel = np.empty(count, dtype="<u2"), np.empty(count, dtype="<u2")

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from firmware.build import ARM_CPU_FLAGS, FIRMWARE_HEADERS, FIRMWARE_SOURCES, WARNINGS
+from firmware.header import C_DIR, render_header
 from firmware_model import genome
-from firmware_model.c_build import ARM_CPU_FLAGS, FIRMWARE_HEADERS, FIRMWARE_SOURCES, WARNINGS
-from firmware_model.c_header import C_DIR, render_header
 from firmware_model.spec import SOFTWARE_VERSION
 
 IMAGE_SOURCE, IMAGE_HEADER, EXAMPLE = "rfw_genome_image.c", "rfw_genome_image.h", "example_main.c"

@@ -1,6 +1,6 @@
 """The C firmware on an emulated Cortex-M4: QEMU's ``mps2-an386`` running the test-vector image.
 
-:func:`run_digest` boots the image of :func:`c_build.build_qemu_image` with
+:func:`run_digest` boots the image of :func:`build.build_qemu_image` with
 ``qemu-system-arm -M mps2-an386 -nographic -semihosting`` and reads the
 ``rfw-digest`` line it prints over semihosting. :func:`instruction_counts`
 counts the Thumb instructions the control step executes: QEMU translates one
@@ -19,7 +19,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from firmware_model.c_build import CBuildError, arm_toolchain_missing, build_qemu_image
+from firmware.build import CBuildError, arm_toolchain_missing, build_qemu_image
 from firmware_model.errors import CheckFailedError
 
 QEMU = "qemu-system-arm"

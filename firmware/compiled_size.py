@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import ctypes
 
+from firmware.build import CBuildError, arm_size, arm_toolchain_missing, build_arm_objects
 from firmware_model import footprint
-from firmware_model.c_build import CBuildError, arm_size, arm_toolchain_missing, build_arm_objects
 
 DIFFERENCES = (
     "text = machine code + the 514-byte sigmoid table (.rodata); the counted flash has no code",
@@ -26,7 +26,7 @@ DIFFERENCES = (
 
 def slots_bytes() -> int:
     """sizeof(rfw_slots_t) as the C layout gives it (the two slots plus the prepared RAM genome)."""
-    from firmware_model.c_impl import SlotsC  # ctypes layout only: no library is loaded
+    from firmware.host import SlotsC  # ctypes layout only: no library is loaded
 
     return ctypes.sizeof(SlotsC)
 

@@ -1,5 +1,5 @@
 /* rfw_vectors.h -- deterministic test vectors (counter-based hash) and their digest.
- * The same definition in Python: firmware_model/c_vectors.py. Not part of the flight firmware. */
+ * The same definition in Python: firmware/vectors.py. Not part of the flight firmware. */
 #ifndef RFW_VECTORS_H
 #define RFW_VECTORS_H
 

@@ -1,5 +1,5 @@
 /* vectors_main.c -- the emulated-MCU test image: runs the control step on RFW_VEC_COUNT test vectors
- * of seed RFW_VEC_SEED (firmware_model/c_vectors.py defines the same stream) and prints their digest:
+ * of seed RFW_VEC_SEED (firmware/vectors.py defines the same stream) and prints their digest:
  *   rfw-digest seed=XXXXXXXX count=XXXXXXXX crc=XXXXXXXX verify=XXXXXXXX
  * over semihosting, then exits 0. verify is the result of staging and activating vector 0's genome as
  * an image (packed here as firmware_model/genome.py packs it): 0 when the slots accept it. */

@@ -1,6 +1,6 @@
 """Building the C firmware: the host shared library (ctypes) and the Cortex-M4 objects and QEMU image.
 
-Sources live in ``firmware_model/c/``; nothing is ever built into the source
+Sources live in ``firmware/c/``; nothing is ever built into the source
 tree. Builds go to a cache directory (``$ROVER_HIL_CACHE``, else
 ``$XDG_CACHE_HOME/rover-hil``, else ``~/.cache/rover-hil``) under a name keyed
 by a hash of the sources, flags and compiler, written atomically (temp file +
@@ -21,7 +21,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from firmware_model.c_header import C_DIR
+from firmware.header import C_DIR
 from firmware_model.errors import BadInputError
 
 #: the flight firmware: what a user's MCU project compiles (``rover firmware export``)

@@ -1,0 +1,16 @@
+"""The firmware as compiled: the C99 ECU for a Cortex-M4, its generators, host and target builds, QEMU.
+
+Modules:
+
+* ``header`` -- the generated C header ``c/rfw_spec.h``: every constant and the sigmoid LUT, from the model
+* ``build`` -- building the C firmware: the host shared library, the Cortex-M4 objects and QEMU image
+* ``host`` -- the C firmware on the host: the ctypes binding of the library ``build`` compiles
+* ``vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)
+* ``qemu`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
+* ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one
+* ``export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
+
+The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` board). The package imports
+``firmware_model`` (the reference it is proven equal to, and what its header is generated from) and ``bus``
+(the DBC its frames come from), nothing above them; ``hil`` chooses which implementation an ECU runs.
+"""
