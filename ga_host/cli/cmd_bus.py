@@ -56,8 +56,9 @@ def _serve(args: argparse.Namespace) -> int:
         raise UserError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
-    print(f"rover bus: serving {broker.url('CHANNEL')} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
-    try:
+    try:  # a signal right after the "serving" line still gets the "stopped" line
+        url = broker.url("CHANNEL")
+        print(f"rover bus: serving {url} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
         broker.serve_forever()  # until SIGINT / SIGTERM: the CLI's KeyboardInterrupt (exit 130); its loop closes up
     finally:
         print(f"rover bus: stopped; {broker.stats}", file=sys.stderr)
