@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import select
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Iterable
@@ -137,10 +138,20 @@ class ChunkedEvaluator(Evaluator):
         return [merge_results(parts[start : start + len(idx)], idx, n) for n, idx, start in plan]
 
 
+#: the longest AF_UNIX socket path (sun_path is 108 bytes with its NUL), and what multiprocessing's forkserver
+#: adds to the temporary directory for its socket (``pymp-XXXXXXXX/listener-XXXXXXXX``)
+UNIX_PATH_MAX = 107
+FORKSERVER_SOCKET_SUFFIX = len("/pymp-12345678/listener-12345678")
+
+
 def _pool_context(start_method: str | None = None) -> multiprocessing.context.BaseContext:
-    """``start_method``, or forkserver where available (no inherited threads/locks from the parent), else spawn."""
+    """``start_method``, or forkserver where available (no inherited threads/locks from the parent), else spawn.
+
+    Spawn also where the forkserver's socket would not fit an AF_UNIX path (a long ``$TMPDIR``).
+    """
     if start_method is None:
-        start_method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        fits = len(tempfile.gettempdir()) + FORKSERVER_SOCKET_SUFFIX <= UNIX_PATH_MAX
+        start_method = "forkserver" if fits and "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
     return multiprocessing.get_context(start_method)
 
 

@@ -187,3 +187,18 @@ def test_hil_evaluator_plug_in_gives_the_fast_path_run(tmp_path: Path):
     with make_evaluator("hil", bus="virtual:ga-test") as ev:  # the plug-in, found through its entry point
         evolve(RunDir(tmp_path / "hil"), params, ev, evaluator_name="hil")
     _same_run(tmp_path / "fast", tmp_path / "hil")
+
+
+def test_evolve_with_workers_under_a_long_tmpdir(tmp_path: Path):
+    """multiprocessing's forkserver puts its AF_UNIX socket under $TMPDIR (at most 107 bytes): a long
+    $TMPDIR made ``evolve --workers 2`` fail ("AF_UNIX path too long"); the pool then spawns instead."""
+    tmp = tmp_path / ("t" * 40) / ("m" * 40)
+    tmp.mkdir(parents=True)
+    assert len(str(tmp)) > 80
+    argv = ["evolve", "--out", str(tmp_path / "run"), "--generations", "1", "--population", "4", "--offspring", "4",
+            "--trials", "1", "--cycles", "20", "--workers", "2", "--progress", "none"]  # fmt: skip
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-m", "ga_host.cli.main", *argv], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=240)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "AF_UNIX" not in run.stderr
