@@ -3,8 +3,10 @@
 Modules:
 
 * ``header`` -- the generated C header ``c/rfw_spec.h``: every constant and the sigmoid LUT, from the model
+* ``dbc_header`` -- the generated C header ``c/rfw_frames.h``: CAN ids, lengths, E2E Data IDs, pack/unpack from the DBC
 * ``build`` -- building the C firmware: the host shared library, the Cortex-M4 objects and QEMU image
 * ``host`` -- the C firmware on the host: the ctypes binding of the library ``build`` compiles
+* ``host_ecu`` -- the C ECU core (``c/rfw_ecu.c``) on the host: ctypes binding, event sequences run in C
 * ``vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)
 * ``qemu`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
 * ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one

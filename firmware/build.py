@@ -25,11 +25,13 @@ from firmware.header import C_DIR
 from firmware_model.errors import BadInputError
 
 #: the flight firmware: what a user's MCU project compiles (``rover firmware export``)
-FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c")
-FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h")
+FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c", "rfw_ecu.c")
+FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h", "rfw_ecu.h", "rfw_frames.h")
+#: preprocessor switches of the flight firmware (``-DRFW_ECU_WITH_UDS`` once the UDS server's sources are listed)
+FIRMWARE_DEFINES: tuple[str, ...] = ()
 #: test vectors (host tests and the emulated-MCU image) and the host batch entry points
 VECTOR_SOURCES = ("rfw_vectors.c",)
-HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c")
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c", "rfw_host_ecu.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
@@ -117,7 +119,7 @@ def build_host_library(out_dir: Path | None = None, extra_flags: tuple[str, ...]
     cc = host_compiler()
     if cc is None:
         raise CBuildError("no C compiler (set $CC or install gcc) for the host build of the C firmware")
-    flags = (*HOST_CFLAGS, *extra_flags)
+    flags = (*HOST_CFLAGS, *FIRMWARE_DEFINES, *extra_flags)
     out = (out_dir or cache_dir()) / f"librfw-{_key(flags, _compiler_id(cc), files=_all_c_files())}.so"
     if out.exists():
         return out
@@ -133,12 +135,12 @@ def _require_arm() -> None:
 def build_arm_objects(opt: str = "-O2", out_dir: Path | None = None) -> list[Path]:
     """The flight firmware's Cortex-M4 object files (``FIRMWARE_SOURCES``) at optimisation ``opt``."""
     _require_arm()
-    key = _key(ARM_CFLAGS, opt, _compiler_id(ARM_GCC), files=_all_c_files())
+    key = _key(ARM_CFLAGS, FIRMWARE_DEFINES, opt, _compiler_id(ARM_GCC), files=_all_c_files())
     objs = []
     for src in FIRMWARE_SOURCES:
         out = (out_dir or cache_dir()) / f"arm-{key}" / src.replace(".c", ".o")
         if not out.exists():
-            _compile([ARM_GCC, *ARM_CFLAGS, opt, "-c", str(C_DIR / src)], out)
+            _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, "-c", str(C_DIR / src)], out)
         objs.append(out)
     return objs
 
@@ -153,7 +155,7 @@ def build_qemu_image(seed: int, count: int, opt: str = "-O2", out_dir: Path | No
         return out
     srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *VECTOR_SOURCES)]
     srcs += [str(TARGET_DIR / s) for s in TARGET_SOURCES]
-    return _compile([ARM_GCC, *ARM_CFLAGS, opt, *defines, *ARM_LDFLAGS, *srcs], out)
+    return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 
 
 def arm_size(paths: list[Path]) -> dict[str, int]:

@@ -1,8 +1,8 @@
 """``rover firmware export``: the C firmware and one genome as a drop-in for a user's MCU project.
 
-The directory gets the flight sources (``rfw_control.c``, ``rfw_image.c``),
-their headers (``rfw.h``, the generated ``rfw_spec.h``), the genome's verified
-image as ``const uint8_t rfw_genome_image[98]`` (``rfw_genome_image.c/.h``),
+The directory gets the flight sources (``rfw_control.c``, ``rfw_image.c``, the ECU core ``rfw_ecu.c``),
+their headers (``rfw.h``, the generated ``rfw_spec.h``, ``rfw_ecu.h``, the generated ``rfw_frames.h``),
+the genome's verified image as ``const uint8_t rfw_genome_image[98]`` (``rfw_genome_image.c/.h``),
 an example ``main`` and a README saying how to build and use them.
 """
 
@@ -55,12 +55,14 @@ sigmoid LUT), `rfw_image.c` (image check: length, magic, version, gene count, CR
 ranges; the two genome slots), `rfw.h` (API), `rfw_spec.h` (every constant and the LUT,
 generated from the Python model), `rfw_genome_image.c/.h` (this genome's image as
 `const uint8_t rfw_genome_image[]`), `example_main.c` (usage; uses `printf`, not part of the
-firmware). The firmware needs only `<stdint.h>` and `<string.h>`: no floating point, no heap,
-no globals (you own the `rfw_slots_t`).
+firmware), `rfw_ecu.c` / `rfw_ecu.h` (the whole ECU core on CAN: state machine, watchdog, E2E,
+motor command and heartbeat; frames from `rfw_frames.h`, generated from the CAN matrix). The
+firmware needs only `<stdint.h>` and `<string.h>`: no floating point, no heap,
+no globals (you own the `rfw_slots_t`, or the `rfw_ecu_t`).
 
 Build for a Cortex-M4 (add your startup file, linker script and `main`):
 
-    arm-none-eabi-gcc {flags} -O2 -c rfw_control.c rfw_image.c rfw_genome_image.c
+    arm-none-eabi-gcc {flags} -O2 -c rfw_control.c rfw_image.c rfw_ecu.c rfw_genome_image.c
 
 Try it on a PC:
 

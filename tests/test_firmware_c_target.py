@@ -28,7 +28,7 @@ def _cache_in_tmp(tmp_path_factory, monkeypatch):
 
 
 def test_firmware_sources_use_no_libc_beyond_stdint_and_string():
-    allowed = {"<stdint.h>", "<string.h>", "<stddef.h>", '"rfw.h"', '"rfw_spec.h"'}
+    allowed = {"<stdint.h>", "<string.h>", "<stddef.h>", '"rfw.h"', '"rfw_spec.h"', '"rfw_ecu.h"', '"rfw_frames.h"'}
     for src in (*build.FIRMWARE_SOURCES, *build.FIRMWARE_HEADERS):
         includes = set(re.findall(r"#include\s+(\S+)", (C_DIR / src).read_text()))
         assert includes <= allowed, f"{src} includes {includes - allowed}"
@@ -47,6 +47,22 @@ def test_cortex_m4_objects_have_no_globals_no_float_no_heap():
     assert undefined <= {"memcpy", "memset"}, undefined  # no soft-float (__aeabi_f*/d*), no malloc, no printf
     os_ = build.arm_size(build.build_arm_objects("-Os"))
     assert os_["text"] <= size["text"]
+
+
+@needs_arm
+@pytest.mark.parametrize("opt", ["-Os", "-O2"])
+def test_cortex_m4_ecu_core_builds_with_no_globals_and_only_memcpy_memset(opt):
+    objs = build.build_arm_objects(opt)
+    ecu = next(o for o in objs if o.name == "rfw_ecu.o")  # built with -Werror: warning-free
+    size = build.arm_size([ecu])
+    assert size["data"] == 0 and size["bss"] == 0, size  # the whole ECU state is the caller's rfw_ecu_t
+    run = subprocess.run([build.ARM_NM, "-u", str(ecu)], capture_output=True, text=True, check=True)
+    undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip()}
+    # the control step and image check of the other objects, memcpy/memset: no soft-float, no 64-bit helpers
+    assert undefined <= {"memcpy", "memset", "rfw_control_step", "rfw_genome_prepare", "rfw_image_check"}, undefined
+    defined = build.arm_symbols(ecu)
+    for api in ("rfw_ecu_init", "rfw_ecu_on_frame", "rfw_ecu_on_timer", "rfw_ecu_activate_staged", "rfw_e2e_crc"):
+        assert api in defined
 
 
 @needs_qemu

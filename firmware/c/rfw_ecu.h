@@ -97,10 +97,11 @@ typedef struct {
     uint8_t last;     /* last valid alive counter */
 } rfw_e2e_rx_t;
 
-/* One part of a pending sensor set (bus/messages.py SensorAssembler). */
+/* One part of a pending sensor set (bus/messages.py SensorAssembler): the frame's bytes 2..7 (bytes 0 and 1
+ * hold CRC, alive counter and the slot's own cycle nibble) and its arrival number. */
 typedef struct {
-    uint32_t seq;        /* arrival number of the frame (0 = empty) */
-    uint16_t values[7];  /* the frame's signal words after CRC and counter (nibble/cycle first) */
+    uint32_t seq;       /* arrival number of the frame (set_seq when it was accepted) */
+    uint8_t payload[6]; /* bytes 2..7 */
 } rfw_set_part_t;
 
 /* Counters of what the node did (hil/ecu_node.py EcuNode.stats; 32 bit, wrapping). */
@@ -132,7 +133,8 @@ typedef struct rfw_ecu {
     rfw_e2e_rx_t sensor_rx[4]; /* SENS_GROUND_A, _B, _C, SENS_BODY */
     uint8_t motor_tx;          /* next MOTOR_CMD alive counter */
     uint32_t set_seq;          /* sensor frames accepted so far (assembly window) */
-    rfw_set_part_t pending[16][4];
+    rfw_set_part_t pending[16][4]; /* per cycle nibble: A, B, C, BODY */
+    uint8_t pending_mask[16];      /* bit i: pending[n][i] holds a frame */
     /* --- node state (survives rfw_ecu_reset, as EcuNode's does) --- */
     uint8_t status_tx[2]; /* next ECU_STATUS / ECU_FAULTS alive counters */
     uint8_t timer_started;

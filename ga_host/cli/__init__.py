@@ -12,7 +12,7 @@ Modules:
 * ``cmd_bus`` -- ``rover bus serve|dbc``
 * ``cmd_eval`` -- ``rover eval``
 * ``cmd_evolve`` -- ``rover evolve``
-* ``cmd_firmware`` -- ``rover firmware info|export-c|export|emulate|run``
+* ``cmd_firmware`` -- ``rover firmware info|export-c|export-frames|export|emulate|run``
 * ``cmd_genome`` -- ``rover genome random|pack``
 * ``cmd_hil`` -- ``rover hil``
 * ``cmd_plant`` -- ``rover plant run``

@@ -1,7 +1,8 @@
-"""``rover firmware info|export-c|export|emulate|run``: the ECU firmware, from its footprint to a process on a bus.
+"""``rover firmware info|export-c|export-frames|export|emulate|run``: the ECU firmware, footprint to bus process.
 
 * ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
-* ``export-c`` -- the C firmware's generated header; ``export`` -- a drop-in export for an MCU project;
+* ``export-c`` / ``export-frames`` -- the C firmware's generated headers (``rfw_spec.h`` from the model,
+  ``rfw_frames.h`` from the DBC); ``export`` -- a drop-in export for an MCU project;
 * ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
 * ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM
   (exit 130, the ECU and its bus closed), or exits 3 with one line when its bus fails (e.g. the broker went
@@ -74,26 +75,36 @@ def _print_c_footprint(c: dict[str, Any]) -> None:
         print(f"  - {line}")
 
 
-def _export_c(args: argparse.Namespace) -> int:
-    from firmware import header
-
-    path = Path(args.out) if args.out else header.HEADER_PATH
-    text = header.render_header()
+def _write_generated(args: argparse.Namespace, command: str, default: Path, text: str) -> int:
+    """Write (or ``--check``) one generated header: ``default`` unless ``--out`` names a file or directory."""
+    path = Path(args.out) if args.out else default
     if args.check:
         current = path.read_text() if path.is_file() else None
         if current != text:
-            print(f"rover: {path} is stale: run `rover firmware export-c`", file=sys.stderr)
+            print(f"rover: {path} is stale: run `rover firmware {command}`", file=sys.stderr)
             return 1
         print(f"{path} is current", file=sys.stderr)
         return 0
     if path.is_dir():
-        path = path / header.HEADER_NAME
+        path = path / default.name
     try:
         path.write_text(text)
     except OSError as exc:
         raise UserError(f"cannot write {path}: {exc.strerror}") from exc
     print(f"wrote {path}", file=sys.stderr)
     return 0
+
+
+def _export_c(args: argparse.Namespace) -> int:
+    from firmware import header
+
+    return _write_generated(args, "export-c", header.HEADER_PATH, header.render_header())
+
+
+def _export_frames(args: argparse.Namespace) -> int:
+    from firmware import dbc_header
+
+    return _write_generated(args, "export-frames", dbc_header.FRAMES_HEADER_PATH, dbc_header.render_frames_header())
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -211,6 +222,14 @@ def register(reg: Registry) -> None:
         "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
     )
     p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_spec.h)")
+    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
+    p = reg.command(
+        "firmware",
+        "export-frames",
+        "write the generated C header rfw_frames.h (CAN ids, lengths, E2E Data IDs, pack/unpack from bus/rover.dbc)",
+        _export_frames,
+    )
+    p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_frames.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
