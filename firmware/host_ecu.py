@@ -49,6 +49,7 @@ class EventKind(IntEnum):
     CLEAR = 4  #: clear the staging buffer
     ACTIVATE = 5  #: verify and activate the staged image (result: the DID 0xF1A3 code)
     INIT = 6  #: a fresh ECU: flash image ``arg`` of the run's images (``NO_IMAGE``: erased), configuration ``can_id``
+    SNAPSHOT = 7  #: :meth:`CEcu.snapshot` into row ``arg`` of the run's snapshots
 
 
 NO_IMAGE = 0xFFFFFFFF
@@ -105,6 +106,7 @@ class RunResult:
     last_cycle: np.ndarray
     faults: np.ndarray  #: (n, 7) uint8, DID 0xF1A2 order
     frames: list[SentFrame]
+    snapshots: list[dict[str, int | bytes]]  #: what the SNAPSHOT events saw, by row
 
 
 _SIGNATURES: dict[str, tuple[object, list[object]]] = {
@@ -115,7 +117,7 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
         ctypes.c_size_t,
         [
             *(ctypes.c_void_p, ctypes.c_size_t, _u8p, _u32p, _u8p, _u8p, _u32p, _u32p, _u8p),
-            *(ctypes.POINTER(EcuConfig), _i32p, _u8p, _i32p, _u8p, ctypes.c_size_t, _u32p, _u32p, _u8p, _u8p),
+            *(ctypes.POINTER(EcuConfig), _u32p, _i32p, _u8p, _i32p, _u8p, ctypes.c_size_t, _u32p, _u32p, _u8p, _u8p),
         ],
     ),
     "rfw_ecu_config_default": (None, [ctypes.POINTER(EcuConfig)]),
@@ -134,6 +136,15 @@ def _bind(fw: CFirmware) -> ctypes.CDLL:
 
 def _p(a: np.ndarray, ptr: type) -> object:
     return a.ctypes.data_as(ptr)
+
+
+def _snapshot_dict(w: list[int]) -> dict[str, int | bytes]:
+    names = ("state", "last_cycle", "idle_cycles", "has_image", "crc", "staged_len", "flash_dirty")
+    snap: dict[str, int | bytes] = dict(zip(names, w[:7], strict=True))
+    snap["last_cycle"] = w[1] - (1 << 32) if w[1] & 0x80000000 else w[1]
+    snap["faults"] = bytes(w[7 : 7 + N_FAULTS])
+    snap.update(zip(_STATS, w[7 + N_FAULTS : 7 + N_FAULTS + len(_STATS)], strict=True))
+    return snap
 
 
 def default_config(firmware: CFirmware | None = None) -> EcuConfig:
@@ -159,13 +170,7 @@ class CEcu:
         """state, last_cycle, idle_cycles, has_image, crc, staged_len, flash_dirty, faults (bytes), the stats."""
         out = np.zeros(_SNAPSHOT_WORDS, dtype=np.uint32)
         self.lib.rfw_host_ecu_snapshot(self._mem, _p(out, _u32p))
-        w = [int(x) for x in out]
-        names = ("state", "last_cycle", "idle_cycles", "has_image", "crc", "staged_len", "flash_dirty")
-        snap: dict[str, int | bytes] = dict(zip(names, w[:7], strict=True))
-        snap["last_cycle"] = int(np.int32(np.uint32(w[1])))
-        snap["faults"] = bytes(w[7 : 7 + N_FAULTS])
-        snap.update(zip(_STATS, w[7 + N_FAULTS : 7 + N_FAULTS + len(_STATS)], strict=True))
-        return snap
+        return _snapshot_dict(out.tolist())
 
     def run(self, events: Events, images: Sequence[bytes] = (), configs: Sequence[EcuConfig] = ()) -> RunResult:
         """Run ``events`` in one C loop (``images`` and ``configs``: what ``INIT`` events boot with)."""
@@ -174,6 +179,8 @@ class CEcu:
             raise ValueError(f"flash images are {IMAGE_SIZE} bytes")
         pool = np.frombuffer(b"".join(images) or b"\0", dtype=np.uint8).copy()
         cfgs = (EcuConfig * max(len(configs), 1))(*configs)
+        rows = 1 + max((a for k, a in zip(events.kind, events.arg, strict=True) if k == EventKind.SNAPSHOT), default=-1)
+        snaps = np.zeros((max(rows, 1), _SNAPSHOT_WORDS), dtype=np.uint32)
         kind = np.array(events.kind, dtype=np.uint8)
         ids = np.array(events.can_id, dtype=np.uint32)
         lens = np.array([len(d) for d in events.data], dtype=np.uint8)
@@ -192,14 +199,15 @@ class CEcu:
         sent = int(
             self.lib.rfw_host_ecu_run(
                 self._mem, n, _p(kind, _u8p), _p(ids, _u32p), _p(lens, _u8p), _p(data, _u8p), _p(arg, _u32p),
-                _p(now, _u32p), _p(pool, _u8p), cfgs, _p(result, _i32p), _p(state, _u8p), _p(last, _i32p),
-                _p(faults, _u8p), cap, _p(ev, _u32p), _p(oid, _u32p), _p(olen, _u8p), _p(odata, _u8p),
+                _p(now, _u32p), _p(pool, _u8p), cfgs, _p(snaps, _u32p), _p(result, _i32p), _p(state, _u8p),
+                _p(last, _i32p), _p(faults, _u8p), cap, _p(ev, _u32p), _p(oid, _u32p), _p(olen, _u8p), _p(odata, _u8p),
             )
         )  # fmt: skip
         if sent > cap:
             raise RuntimeError(f"the ECU sent {sent} frames for {n} events, more than {cap}")
         frames = [SentFrame(int(ev[k]), int(oid[k]), bytes(odata[k, : olen[k]])) for k in range(sent)]
-        return RunResult(result[:n], state[:n], last[:n], faults[:n], frames)
+        snapshots = [_snapshot_dict(row) for row in snaps[:rows].tolist()]
+        return RunResult(result[:n], state[:n], last[:n], faults[:n], frames, snapshots)
 
     # --- one call each ---------------------------------------------------------------
     def _one(self, kind: EventKind, now_us: int, can_id: int = 0, data: bytes = b"", arg: int = 0) -> RunResult:

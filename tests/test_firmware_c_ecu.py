@@ -133,6 +133,7 @@ class Sequence:
             self.watchdog = rng.randrange(1, 6)
         self.sender = E2ESender()
         self.cycle = rng.randrange(65536)
+        self.held: list[list] = []  #: [frames to go, id, data]: frames delivered late, after other sets' frames
 
     def add(self, kind: int, can_id: int = 0, data: bytes = b"", arg: int = 0) -> None:
         self.events.append((kind, can_id, bytes(data), arg, self.t))
@@ -144,8 +145,8 @@ class Sequence:
         rng = self.rng
         r = rng.random()
         step = 1 if r < 0.8 else 0 if r < 0.85 else rng.randrange(2, 8) if r < 0.93 else -rng.randrange(1, 40)
-        if rng.random() < 0.01:
-            step = rng.randrange(65536)
+        if rng.random() < 0.02:  # far jumps, half the counter range either way (stale or ahead)
+            step = rng.choice((32767, 32768, 32769, 65535, rng.randrange(65536)))
         self.cycle = (self.cycle + step) % 65536
         frames = encode_sensor_frames(self.cycle, _words(rng), self.sender)
         if rng.random() < 0.05:
@@ -162,12 +163,25 @@ class Sequence:
             elif x < 0.065:
                 can_id |= rng.choice((EFF, RTR, ERR))
             elif x < 0.07:
-                data[1] |= 0x0F  # invalid alive counter
-            self.add(FRAME, can_id, bytes(data))
+                data[1] |= 0x0F  # invalid alive counter (15), with a good CRC half the time
+                if rng.random() < 0.5:
+                    data = self.sender.protect(dbc.SENSOR_FRAMES[SENSOR_IDS.index(can_id)], bytes(data))
+            if rng.random() < 0.03:  # late: after 1..40 more sensor frames (around the assembly window)
+                self.held.append([rng.randrange(1, 41), can_id, bytes(data)])
+            else:
+                self._send_sensor(can_id, bytes(data))
             if rng.random() < 0.03:
-                self.add(FRAME, can_id, bytes(data))  # repeated
+                self._send_sensor(can_id, bytes(data))  # repeated
             self.advance(rng.choice((0, rng.randrange(3000))))
         self.advance(max(0, self.periods[0] + rng.randrange(-self.periods[0] // 4, self.periods[0] // 4 + 1)))
+
+    def _send_sensor(self, can_id: int, data: bytes) -> None:
+        self.add(FRAME, can_id, data)
+        for h in self.held:
+            h[0] -= 1
+        for h in [h for h in self.held if h[0] <= 0]:
+            self.held.remove(h)
+            self.add(FRAME, h[1], h[2])
 
     def download(self) -> None:
         rng = self.rng
@@ -263,7 +277,8 @@ def run_python(seq: Sequence, buses) -> tuple[list, list, dict]:
 
 
 def run_c(seqs: list[Sequence], cecu_cls) -> tuple[list, list, dict]:
-    """All ``seqs`` in one C loop (an INIT event before each): per sequence its events, frames and counters."""
+    """All ``seqs`` in one C loop (an INIT event before each, a SNAPSHOT after each): per event its outcome,
+    the frames, where each sequence starts and each sequence's node counters."""
     from firmware.host_ecu import NO_IMAGE, EcuConfig, EventKind, Events
 
     ecu = cecu_cls(None)
@@ -278,15 +293,16 @@ def run_c(seqs: list[Sequence], cecu_cls) -> tuple[list, list, dict]:
         ev.add(EventKind.INIT, seq.t, len(configs) - 1, b"", image)
         for kind, can_id, data, arg, t in seq.events:
             ev.add(kind, t, can_id, data, arg)
+        ev.add(EventKind.SNAPSHOT, seq.t, 0, b"", len(starts) - 1)
     out = ecu.run(ev, images, configs)
-    assert ecu.snapshot()["out_overflows"] == 0
     results = out.result.view(np.uint32).tolist()
     kinds = ev.kind
     state, last, faults = out.state.tolist(), out.last_cycle.tolist(), [bytes(f) for f in out.faults]
     per_event = [
         (results[e] if kinds[e] == TIMER else int(out.result[e]), state[e], last[e], faults[e]) for e in range(len(ev))
     ]
-    return per_event, out.frames, starts
+    assert all(snap["out_overflows"] == 0 for snap in out.snapshots)
+    return per_event, out.frames, starts, [{k: snap[k] for k in NODE_STATS} for snap in out.snapshots]
 
 
 def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
@@ -294,7 +310,7 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
     for seed in seeds:
         rng = random.Random(seed)
         seqs.append(Sequence(rng).build(rng.choice(SEQUENCE_STEPS) or rng.randrange(10, 40)))
-    c_events, c_frames, starts = run_c(seqs, cecu_cls)
+    c_events, c_frames, starts, c_stats = run_c(seqs, cecu_cls)
     by_seq: list[list] = [[] for _ in seqs]
     k = 0
     for f in c_frames:
@@ -308,6 +324,7 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
         for e, (p, c) in enumerate(zip(py_events, mine, strict=True)):
             assert p == c, f"seed {seed}: event {e} {seq.events[e][:3]}: python {p} != C {c}"
         assert py_frames == by_seq[k], f"seed {seed}: frames differ"
+        assert py_stats == c_stats[k], f"seed {seed}: node counters differ"
         totals["events"] += len(seq.events)
         totals["frames"] += len(py_frames)
         totals["trips"] += py_stats["trip_announcements"]

@@ -5,7 +5,7 @@
 #include "rfw_ecu.h"
 
 /* event kinds of rfw_host_ecu_run */
-enum { EV_FRAME = 0, EV_TIMER = 1, EV_RESET = 2, EV_STAGE = 3, EV_CLEAR = 4, EV_ACTIVATE = 5, EV_INIT = 6 };
+enum { EV_FRAME = 0, EV_TIMER = 1, EV_RESET = 2, EV_STAGE = 3, EV_CLEAR = 4, EV_ACTIVATE = 5, EV_INIT = 6, EV_SNAPSHOT = 7 };
 #define NO_IMAGE 0xFFFFFFFFu
 
 #define SNAPSHOT_WORDS 24u
@@ -15,9 +15,9 @@ void rfw_host_ecu_init(rfw_ecu_t *ecu, const uint8_t *image, size_t image_len, c
 void rfw_host_ecu_snapshot(const rfw_ecu_t *ecu, uint32_t out[SNAPSHOT_WORDS]);
 size_t rfw_host_ecu_run(rfw_ecu_t *ecu, size_t n, const uint8_t *kind, const uint32_t *id, const uint8_t *len,
                         const uint8_t *data, const uint32_t *arg, const uint32_t *now, const uint8_t *images,
-                        const rfw_ecu_config_t *cfgs, int32_t *result, uint8_t *state, int32_t *last_cycle,
-                        uint8_t *faults, size_t max_out, uint32_t *out_event, uint32_t *out_id, uint8_t *out_len,
-                        uint8_t *out_data);
+                        const rfw_ecu_config_t *cfgs, uint32_t *snapshots, int32_t *result, uint8_t *state,
+                        int32_t *last_cycle, uint8_t *faults, size_t max_out, uint32_t *out_event, uint32_t *out_id,
+                        uint8_t *out_len, uint8_t *out_data);
 
 size_t rfw_host_ecu_size(void)
 {
@@ -67,9 +67,12 @@ void rfw_host_ecu_snapshot(const rfw_ecu_t *ecu, uint32_t out[SNAPSHOT_WORDS])
 }
 
 static int32_t run_one(rfw_ecu_t *ecu, uint8_t kind, uint32_t id, uint8_t len, const uint8_t *data, uint32_t arg,
-                       uint32_t now, const uint8_t *images, const rfw_ecu_config_t *cfgs)
+                       uint32_t now, const uint8_t *images, const rfw_ecu_config_t *cfgs, uint32_t *snapshots)
 {
     switch (kind) {
+    case EV_SNAPSHOT: /* rfw_host_ecu_snapshot into row `arg` of snapshots */
+        rfw_host_ecu_snapshot(ecu, &snapshots[(size_t)arg * SNAPSHOT_WORDS]);
+        return 0;
     case EV_INIT: /* a fresh ECU: flash image `arg` of images (NO_IMAGE: erased), configuration `id` of cfgs */
         rfw_host_ecu_init(ecu, arg == NO_IMAGE ? NULL : &images[(size_t)arg * RFW_IMAGE_SIZE],
                           arg == NO_IMAGE ? 0u : RFW_IMAGE_SIZE, &cfgs[id]);
@@ -94,19 +97,20 @@ static int32_t run_one(rfw_ecu_t *ecu, uint8_t kind, uint32_t id, uint8_t len, c
     }
 }
 
-/* Run n events (images: the flash images EV_INIT boots from, cfgs: its configurations); per event its result
+/* Run n events (images: the flash images EV_INIT boots from, cfgs: its configurations; snapshots: the rows
+ * EV_SNAPSHOT writes); per event its result
  * (timer: next due time; stage: 0/-1; activate: verify code), the state, last cycle and fault counters after it; the frames sent (event index, id, len, 8 data bytes), at most
  * max_out of them. Returns the number of frames sent (more than max_out: the rest were not stored). */
 size_t rfw_host_ecu_run(rfw_ecu_t *ecu, size_t n, const uint8_t *kind, const uint32_t *id, const uint8_t *len,
                         const uint8_t *data, const uint32_t *arg, const uint32_t *now, const uint8_t *images,
-                        const rfw_ecu_config_t *cfgs, int32_t *result, uint8_t *state, int32_t *last_cycle,
-                        uint8_t *faults, size_t max_out, uint32_t *out_event, uint32_t *out_id, uint8_t *out_len,
-                        uint8_t *out_data)
+                        const rfw_ecu_config_t *cfgs, uint32_t *snapshots, int32_t *result, uint8_t *state,
+                        int32_t *last_cycle, uint8_t *faults, size_t max_out, uint32_t *out_event, uint32_t *out_id,
+                        uint8_t *out_len, uint8_t *out_data)
 {
     size_t e, sent = 0u;
     rfw_frame_t f;
     for (e = 0u; e < n; e++) {
-        result[e] = run_one(ecu, kind[e], id[e], len[e], &data[8u * e], arg[e], now[e], images, cfgs);
+        result[e] = run_one(ecu, kind[e], id[e], len[e], &data[8u * e], arg[e], now[e], images, cfgs, snapshots);
         while (rfw_ecu_take_frame(ecu, &f)) {
             if (sent < max_out) {
                 out_event[sent] = (uint32_t)e;
