@@ -3,7 +3,7 @@
 :mod:`firmware_model.footprint` counts what the firmware must store (the
 sigmoid table, two genome slots, two constants in flash; the ECU's variables and
 the control step's working set in RAM). The compiled flight firmware
-(``rfw_control.c`` + ``rfw_image.c`` for ``-mcpu=cortex-m4 -mthumb``) shows
+(``rfw_control.c`` + ``rfw_image.c`` + the ECU core ``rfw_ecu.c`` for ``-mcpu=cortex-m4 -mthumb``) shows
 where each item really lands; :data:`DIFFERENCES` says why the two differ.
 """
 
@@ -20,7 +20,8 @@ DIFFERENCES = (
     "slots + the RAM genome) and places it (flash sector / RAM) in its own project",
     "the counted 4 bytes of constants (Q12 one, neutral word) are instruction immediates in text",
     "the control step's working set (20 int32 inputs, accumulators, motor words) is on the stack, not in bss",
-    "the ECU state machine, watchdog and fault counters (counted RAM) stay in the Python ECU: not in this build",
+    "the ECU core (rfw_ecu.c: state machine, watchdog, fault counters, E2E, the DBC frames) is code in text; "
+    "its variables are the caller's rfw_ecu_t (1468 B on Cortex-M4, with the sensor-set assembly and out-queue)",
 )
 
 

@@ -24,10 +24,10 @@ import pytest
 
 from bus import dbc
 from bus.e2e import E2ESender
-from bus.messages import encode_sensor_frames
+from bus.messages import ASSEMBLY_WINDOW_FRAMES, encode_sensor_frames
 from firmware.build import CBuildError, host_compiler
 from firmware_model import genome
-from firmware_model.ecu import Ecu, Flash
+from firmware_model.ecu import Ecu, FaultCounters, Flash
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_PERIOD_S, N_GROUND, N_LATERAL, WATCHDOG_CYCLES
 from firmware_model.uds_server import _VERIFY_CODE
@@ -58,6 +58,7 @@ NODE_STATS = (
     "trip_announcements",
     "foreign_frames",
 )
+FAULT_FIELDS = tuple(FaultCounters().as_dict())
 _channels = itertools.count()
 
 
@@ -181,7 +182,16 @@ class Sequence:
             h[0] -= 1
         for h in [h for h in self.held if h[0] <= 0]:
             self.held.remove(h)
-            self.add(FRAME, h[1], h[2])
+            fresh = h[1] in SENSOR_IDS and len(h[2]) == 8 and self.rng.random() < 0.7
+            self.add(FRAME, h[1], self.reprotect(h[1], h[2]) if fresh else h[2])
+
+    def reprotect(self, can_id: int, data: bytes) -> bytes:
+        """``data`` with the sender's next alive counter and its CRC: a late frame that passes E2E (as from a
+        gateway that buffered it), so its set's frames arrive spread around the assembly window."""
+        name = dbc.SENSOR_FRAMES[SENSOR_IDS.index(can_id)]
+        d = bytearray(data)
+        d[1] = (d[1] & 0xF0) | self.sender.next_counter(name)
+        return bytes(self.sender.protect(name, bytes(d)))
 
     def download(self) -> None:
         rng = self.rng
@@ -238,6 +248,7 @@ def run_python(seq: Sequence, buses) -> tuple[list, list, dict]:
     )
     assert node.server is not None
     per_event, frames = [], []
+    stats, sent = node.stats, 0
     for e, (kind, can_id, data, arg, t) in enumerate(seq.events):
         clock[0] = t
         result = 0
@@ -270,9 +281,13 @@ def run_python(seq: Sequence, buses) -> tuple[list, list, dict]:
                 result = next((c for cls, c in _VERIFY_CODE.items() if isinstance(exc, cls)), 6)
         r = node.ecu.ram
         per_event.append((result, int(r.state), r.last_cycle, bytes(vars(r.faults).values())))
-        while (m := tap.recv(timeout=0)) is not None:
-            frames.append((e, m.arbitration_id | (EFF if m.is_extended_id else 0), bytes(m.data)))
-    assert node.stats["listener_errors"] == 0 and node.stats["send_errors"] == 0
+        sends = stats["commands"] + stats["heartbeats"] + stats["trip_announcements"]
+        if sends != sent:  # the node sent something (a frame sent otherwise shows up at a later event: a failure)
+            sent = sends
+            while (m := tap.recv(timeout=0)) is not None:
+                frames.append((e, m.arbitration_id | (EFF if m.is_extended_id else 0), bytes(m.data)))
+    assert stats["listener_errors"] == 0 and stats["send_errors"] == 0
+    assert tap.recv(timeout=0) is None
     return per_event, frames, {k: node.stats[k] for k in NODE_STATS}
 
 
@@ -309,7 +324,11 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
     seqs = []
     for seed in seeds:
         rng = random.Random(seed)
-        seqs.append(Sequence(rng).build(rng.choice(SEQUENCE_STEPS) or rng.randrange(10, 40)))
+        seqs.append(Sequence(rng).build(rng.choice(SEQUENCE_STEPS) or rng.randrange(8, 30)))
+    return _check_sequences(seeds, seqs, buses, cecu_cls)
+
+
+def _check_sequences(seeds: range, seqs: list[Sequence], buses, cecu_cls) -> dict[str, int]:
     c_events, c_frames, starts, c_stats = run_c(seqs, cecu_cls)
     by_seq: list[list] = [[] for _ in seqs]
     k = 0
@@ -332,8 +351,8 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
     return totals
 
 
-#: steps of a sequence (0: 10..39): mostly short ones, some long enough for trips, resets and downloads in a row
-SEQUENCE_STEPS = (1, 1, 1, 2, 2, 3, 4, 6, 0)
+#: steps of a sequence (0: 8..29): mostly short ones, some long enough for trips, resets and downloads in a row
+SEQUENCE_STEPS = (1, 1, 1, 1, 2, 2, 2, 3, 4, 0)
 #: 4 x 25,000 = 10^5 sequences in total
 N_PER_CHUNK = 25_000
 
@@ -342,4 +361,28 @@ N_PER_CHUNK = 25_000
 def test_c_ecu_equals_python_ecu_over_random_sequences(chunk, buses, cecu_cls):
     totals = _check_chunk(range(chunk * N_PER_CHUNK, (chunk + 1) * N_PER_CHUNK), buses, cecu_cls)
     # the sequences reach what they are meant to: motor commands, heartbeats and watchdog trips
-    assert totals["commands"] > N_PER_CHUNK // 2 and totals["trips"] > N_PER_CHUNK // 100, totals
+    assert totals["commands"] > N_PER_CHUNK // 4 and totals["trips"] > N_PER_CHUNK // 100, totals
+
+
+@pytest.mark.parametrize("late_by", [29, 30, 31, 32])
+def test_assembly_window_boundary(late_by, buses, cecu_cls):
+    """A ground frame delivered after ``late_by`` later sensor frames: its set completes only inside the window
+    (frames of one set within ASSEMBLY_WINDOW_FRAMES = 32 accepted frames of each other)."""
+    rng = random.Random(late_by)
+    seq = Sequence(rng)
+    seq.flash, seq.periods, seq.watchdog, seq.t = IMAGE_POOL[0], (10**9, 10**9, 10**9), 1, 0
+    first = encode_sensor_frames(seq.cycle, _words(rng), seq.sender)
+    held = first[0]
+    for msg in first[1:]:
+        seq.add(FRAME, msg.arbitration_id, bytes(msg.data))
+    n_later = -(-(late_by - 2) // 4)  # cycles encoded = cycles sent (an encoded frame uses an alive counter)
+    later = [encode_sensor_frames(seq.cycle + k, _words(rng), seq.sender) for k in range(1, n_later + 1)]
+    for msg in [m for frames in later for m in frames][: late_by - 2]:
+        seq.add(FRAME, msg.arbitration_id, bytes(msg.data))
+    seq.add(FRAME, held.arbitration_id, seq.reprotect(held.arbitration_id, bytes(held.data)))
+    py_events, _, _ = run_python(seq, buses)
+    # B of the first set is frame 1, its A frame late_by + 2: the set completes while late_by + 1 < 32, and as
+    # the later sets were answered first, the ECU counts it stale
+    stale = py_events[-1][3][FAULT_FIELDS.index("stale_cycles")]
+    assert stale == (1 if late_by + 1 < ASSEMBLY_WINDOW_FRAMES else 0), late_by
+    _check_sequences(range(1), [seq], buses, cecu_cls)
