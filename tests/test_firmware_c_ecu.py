@@ -125,7 +125,9 @@ class Sequence:
         self.events: list[tuple[int, int, bytes, int, int]] = []
         r = rng.random()
         self.flash = _image(rng) if r < 0.45 else None if r < 0.8 else _corrupt(rng, _image(rng))
-        self.t = rng.choice((0, rng.randrange(10 * US), MASK32 - rng.randrange(2 * US)))
+        self.t = rng.choice(
+            (0, rng.randrange(10 * US), (1 << 31) - rng.randrange(2 * US), MASK32 - rng.randrange(2 * US))
+        )
         if rng.random() < 0.75:
             self.periods = (round(CYCLE_PERIOD_S * US), round(STATUS_PERIOD_S * US), round(FAULTS_PERIOD_S * US))
             self.watchdog = WATCHDOG_CYCLES
@@ -386,3 +388,41 @@ def test_assembly_window_boundary(late_by, buses, cecu_cls):
     stale = py_events[-1][3][FAULT_FIELDS.index("stale_cycles")]
     assert stale == (1 if late_by + 1 < ASSEMBLY_WINDOW_FRAMES else 0), late_by
     _check_sequences(range(1), [seq], buses, cecu_cls)
+
+
+_UBSAN_RUN = """
+import sys
+from pathlib import Path
+import can
+sys.path.insert(0, sys.argv[2])
+import test_firmware_c_ecu as t
+from firmware.host import CFirmware
+from firmware.host_ecu import CEcu
+fw = CFirmware(Path(sys.argv[1]))
+buses = [can.Bus(interface="virtual", channel="ubsan", receive_own_messages=False),
+         can.Bus(interface="virtual", channel="ubsan")]
+print(t._check_chunk(range(10**6, 10**6 + 2000), buses, lambda *a, **k: CEcu(*a, firmware=fw, **k)))
+for b in buses:
+    b.shutdown()
+print("clean")
+"""
+
+
+def test_c_ecu_has_no_undefined_behaviour_under_ubsan(tmp_path):
+    """2,000 more sequences against the C ECU built with -fsanitize=undefined (overflow, shifts, bounds abort)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from firmware.build import UBSAN_FLAGS, build_host_library
+
+    try:
+        lib = build_host_library(tmp_path, UBSAN_FLAGS)
+    except CBuildError as exc:
+        pytest.skip(f"no UBSan runtime for the host compiler: {exc}")
+    here = str(Path(__file__).resolve().parent)
+    run = subprocess.run(
+        [sys.executable, "-c", _UBSAN_RUN, str(lib), here], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert run.returncode == 0 and run.stdout.strip().endswith("clean"), run.stderr[-2000:]
+    assert "runtime error" not in run.stderr
