@@ -426,3 +426,34 @@ def test_c_ecu_has_no_undefined_behaviour_under_ubsan(tmp_path):
     )
     assert run.returncode == 0 and run.stdout.strip().endswith("clean"), run.stderr[-2000:]
     assert "runtime error" not in run.stderr
+
+
+def test_flash_image_boot_and_dirty_flag(cecu_cls):
+    """What the board persists: a valid image boots READY untouched; an invalid one is erased (flash_dirty, so the
+    board writes the erased flash back); an activation writes the new image (flash_dirty, its CRC reported)."""
+    good, other = IMAGE_POOL[1], IMAGE_POOL[2]
+    ecu = cecu_cls(good)
+    snap = ecu.snapshot()
+    assert (snap["state"], snap["has_image"], snap["flash_dirty"], snap["crc"]) == (2, 1, 0, genome.image_crc(good))
+    bad = cecu_cls(_corrupt(random.Random(3), good)[:98].ljust(98, b"\0"))
+    snap = bad.snapshot()
+    assert (snap["state"], snap["has_image"], snap["flash_dirty"], snap["crc"]) == (1, 0, 1, 0)
+    assert ecu.stage(other[:50]) == 0 and ecu.stage(other[60:], 60) == -1  # past the written data
+    assert ecu.stage(other[50:], 50) == 0 and ecu.activate_staged() == 0
+    snap = ecu.snapshot()
+    assert (snap["state"], snap["flash_dirty"], snap["crc"], snap["staged_len"]) == (2, 1, genome.image_crc(other), 0)
+    assert ecu.stage(other[:90]) == 0 and ecu.activate_staged() == 1  # length: refused, the active slot kept
+    assert ecu.snapshot()["crc"] == genome.image_crc(other)
+    assert ecu.snapshot()["faults"][FAULT_FIELDS.index("verify_failures")] == 1
+
+
+def test_e2e_crc_is_the_autosar_profile1_crc(cecu_cls):
+    """rfw_e2e_crc against the autosar-e2e package (Profile 1, Data ID mode BOTH) on random payloads and ids."""
+    from e2e import p01
+
+    ecu = cecu_cls(None)
+    rng = random.Random(7)
+    for _ in range(3000):
+        data, data_id = bytearray(rng.getrandbits(8) for _ in range(8)), rng.getrandbits(16)
+        p01.e2e_p01_protect(data, data_id, data_id_mode=p01.E2E_P01_DATAID_BOTH, increment_counter=False)
+        assert ecu.e2e_crc(bytes(data), data_id) == data[0]
