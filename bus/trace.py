@@ -133,6 +133,7 @@ class _BoundedLines:
         self._fh = open(path, encoding="utf-8", newline="")  # noqa: SIM115 - closed by close()
         self._candump = candump
         self.number = 0  #: lines read so far
+        self.last = ""  #: the line read last (what a reader failed on)
         self.cut: str | None = None  #: the held-back last line's description
         self.incomplete_last = False  #: the line being parsed is the file's last and has no newline
 
@@ -145,6 +146,7 @@ class _BoundedLines:
             if not line:
                 return
             self.number += 1
+            self.last = line
             if len(line) > MAX_TRACE_LINE_CHARS:
                 raise TraceError(
                     f"trace {self.path}: line {self.number} is longer than {MAX_TRACE_LINE_CHARS} characters"
@@ -193,13 +195,36 @@ def read_trace(path: str | Path, on_cut: Callable[[str], None] = _warn_cut) -> I
                 if lines.incomplete_last:
                     lines.cut = f"line {lines.number}"
                     break
-                raise TraceError(f"trace {p}: line {lines.number} is not a {suffix} frame: {exc}") from exc
+                raise TraceError(f"trace {p}: line {lines.number} {_not_a_frame(suffix, lines.last)}") from exc
             frames += 1
             yield msg
     finally:
         reader.stop()
     if lines.cut is not None:
         on_cut(f"trace {p}: the last {lines.cut} is cut short: skipped, the {frames} frames before it kept")
+
+
+#: what a frame line of each text format looks like, for the one line that says a line is not one
+FRAME_LINE_FORMS = {
+    ".log": "a candump -L line '(TIME) CHANNEL ID#DATA'",
+    ".asc": "a Vector ASC frame line",
+}
+
+
+def _not_a_frame(suffix: str, line: str) -> str:
+    """``is not ...: 'the line'``: the format's frame form and the offending line (shortened), never the reader's
+    own exception (python-can's ``too many values to unpack``); a candump screen line (``candump`` without
+    ``-L``, ``log2long``'s output) is named as such."""
+    text = line.strip()
+    shown = repr(text if len(text) <= 60 else text[:57] + "...")
+    why = f"is not {FRAME_LINE_FORMS.get(suffix, 'a ' + suffix + ' frame')}: {shown}"
+    if suffix == ".log" and _CANDUMP_SCREEN_LINE.match(text):
+        why += " (candump's screen format, as log2long writes it; record with candump -L)"
+    return why
+
+
+#: ``can0  123   [2]  11 22``: candump's default output, and what can-utils' log2long turns a log into
+_CANDUMP_SCREEN_LINE = re.compile(r"^(\(\S+\)\s+)?\S+\s+[0-9A-Fa-f]+\s+\[\d+\]")
 
 
 def _read_blf(p: Path) -> Iterator[can.Message]:

@@ -249,6 +249,15 @@ def parse_json_bytes(data: bytes, path: str | Path) -> np.ndarray:
         return from_json_obj(obj)
     except RecursionError as exc:
         raise GenomeError(f"{path}: malformed genome file (nested too deep)") from exc
+    except GenomeError as exc:  # the object's own faults do not know the file
+        raise in_file(path, exc) from exc
+
+
+def in_file(path: str | Path, exc: GenomeError) -> GenomeError:
+    """``exc`` (a fault of a genome found without its file) as the same kind of error naming ``path`` first:
+    what a file reader raises, so that every error of :func:`load_file` / :func:`load_any_q14` names the
+    file once and its callers add nothing."""
+    return type(exc)(f"{path}: {exc}")
 
 
 def load_file(path: str | Path) -> np.ndarray:
@@ -258,7 +267,9 @@ def load_file(path: str | Path) -> np.ndarray:
 
 def load_any_q14(path: str | Path) -> np.ndarray:
     """A genome file (JSON) or image (binary) -> verified int16 Q14 genes (what the rover runs)."""
-    data = read_bounded(path)
-    if data[:4] == GENOME_MAGIC:
-        return unpack(data)
-    return quantize(parse_json_bytes(data, path))
+    data = read_bounded(path)  # its errors name the file, as parse_json_bytes's do
+    genes = None if data[:4] == GENOME_MAGIC else parse_json_bytes(data, path)
+    try:
+        return unpack(data) if genes is None else quantize(genes)
+    except GenomeError as exc:  # the image's or the genes' own faults do not know the file
+        raise in_file(path, exc) from exc

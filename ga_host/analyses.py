@@ -82,8 +82,8 @@ def load_controllers(paths: list[str]) -> list[tuple[str, npt.NDArray[np.float64
     for path in paths:
         try:
             out.append(load_controller(path))
-        except (GenomeError, RunDirError) as exc:
-            raise ValueError(f"{path}: {exc}") from exc
+        except (GenomeError, RunDirError) as exc:  # each names its file already
+            raise ValueError(str(exc)) from exc
     return out
 
 

@@ -18,6 +18,14 @@ from ga_host.cli.common import load_genome, trace_input
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
+EMPTY_TRACE = "empty trace (no frames)"  #: what `trace stats` and `trace replay` say of a trace without frames
+
+
+def _unreadable(file: str, exc: Exception) -> UserError:
+    """The one line of a trace that cannot be read: a TraceError names the file itself, other errors get it."""
+    from bus.trace import TraceError
+
+    return UserError(str(exc) if isinstance(exc, TraceError) else f"{file}: cannot read trace: {exc}")
 
 
 def _decode(args: argparse.Namespace) -> int:
@@ -54,7 +62,7 @@ def _decode(args: argparse.Namespace) -> int:
         sys.stderr.close()
         return 0
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
     if args.json:
         print_json({"file": args.file, "frames": frames})
     return 0
@@ -76,7 +84,9 @@ def _stats(args: argparse.Namespace) -> int:
         st = trace_stats(path)
         st["file"] = args.file
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
+    if not st["frames"]:  # as `trace replay`: nothing to measure is bad input, not a clean trace
+        raise UserError(f"{args.file}: {EMPTY_TRACE}")
     if args.json:
         print_json(st)
         return 0
@@ -118,9 +128,9 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         frames = list(read_trace(path))
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
     if not frames:
-        raise UserError(f"{args.file}: empty trace (no frames)")
+        raise UserError(f"{args.file}: {EMPTY_TRACE}")
     found = None
     try:
         found = trace_genome(frames, args.file)

@@ -122,8 +122,8 @@ def load_genome(path: str, command: str = "rover") -> np.ndarray:
         raise UserError(f"{path}: no such file (a genome file, image or run directory)")
     try:
         return load_any_q14(path)
-    except GenomeError as exc:
-        raise UserError(f"{path}: {exc}") from exc
+    except GenomeError as exc:  # it names the file already
+        raise UserError(str(exc)) from exc
     except UnicodeDecodeError as exc:  # until the genome reader says it itself
         raise UserError(f"{path}: not a genome file (neither a genome image nor UTF-8 JSON)") from exc
 
