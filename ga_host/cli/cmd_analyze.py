@@ -29,7 +29,6 @@ if TYPE_CHECKING:
 
 Result = TypeVar("Result", bound="AnalysisResult")
 
-GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6), the threshold landscape and their behaviour"
 
 
 def _evaluator_args(p: argparse.ArgumentParser) -> None:
@@ -67,9 +66,8 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "analyze",
         "robustness",
-        "Fig. 5: best controller(s) from random poses on original, rough and obstacles; mean fitness, exploration %%",
+        "Fig. 5: best controller(s) from random poses on original, rough and obstacles; mean fitness, exploration %",
         run_robustness,
-        group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="robustness")
     _controllers_arg(p)
@@ -96,7 +94,6 @@ def register(reg: Registry) -> None:
         "Fig. 6: best of generation G with its own threshold and with "
         "the best threshold of generation H, and the reverse",
         run_threshold_swap,
-        group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="threshold-swap")
     p.add_argument("dir", metavar="DIR", help="run directory")
@@ -119,7 +116,6 @@ def _register_behaviour(reg: Registry) -> None:
         "how and where the controllers' trials end, hazard sightings, turn bias, coverage over time, "
         "phantom-hole and false-rock rates, on the fast path's own trajectories",
         run_behaviour,
-        group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="behaviour")
     _controllers_arg(p)
@@ -174,7 +170,6 @@ def _register_sweep(reg: Registry) -> None:
         "threshold-sweep",
         "the threshold landscape: controllers' fitness with their threshold gene swept, weights fixed",
         run_threshold_sweep,
-        group_help=GROUP_HELP,
     )
     p.set_defaults(analysis="threshold-sweep")
     _controllers_arg(p)

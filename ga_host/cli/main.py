@@ -32,6 +32,15 @@ def version_text() -> str:
     return f"rover-hil {ver('rover-hil')} (python {platform.python_version()}; {deps})"
 
 
+class VersionAction(argparse.Action):
+    """``--version``: :func:`version_text` on stdout as one line, exit 0. argparse's own ``version`` action
+    re-wraps the text to the terminal's width, which broke the list of versions mid-entry."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> NoReturn:
+        print(version_text())
+        parser.exit(0)
+
+
 class RoverArgumentParser(argparse.ArgumentParser):
     """argparse with the project's conventions: a usage error is one line on stderr, exit 2; no prefix matching
     of long flags (``--trial`` is not ``--trials``), on every subcommand's parser too (they share this class)."""
@@ -52,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(fixed-point firmware, pymunk plant, CAN/UDS bus, GA host).",
     )
     parser.add_argument(
-        "--version", action="version", version=version_text(), help="the package's and its key dependencies' versions"
+        "--version", action=VersionAction, nargs=0, help="the package's and its key dependencies' versions"
     )
     reg = Registry(parser)
     for mod in sorted(m.name for m in pkgutil.iter_modules(cli_pkg.__path__) if m.name.startswith("cmd_")):

@@ -23,13 +23,20 @@ Handler = Callable[[argparse.Namespace], int | None]
 
 #: the one description of each command group
 GROUP_HELPS: dict[str, str] = {
-    "analyze": "the paper's analyses: robustness on three terrains (Fig. 5), threshold swap (Fig. 6)",
+    "analyze": "the paper's analyses: robustness on three terrains (Fig. 5), threshold swap (Fig. 6), "
+    "the threshold landscape (threshold-sweep), how controllers drive (behaviour)",
     "bus": "the CAN bus: socketcand broker, the packaged DBC",
     "firmware": "the ECU firmware model: footprint, and running it on a bus",
     "genome": "genome files (JSON) and firmware images (binary)",
     "plant": "the plant (world and rover) on a bus",
     "trace": "CAN traces: decode, statistics, replay against a fresh ECU",
 }
+
+
+def _literal(text: str) -> str:
+    """``text`` as an argparse ``help=`` shows it as written: argparse %-formats a help string (``%(default)s``),
+    not a description, so one plain text serves both and a ``%`` is never doubled in either."""
+    return text.replace("%", "%%")
 
 
 class UserError(BadInputError):
@@ -55,7 +62,7 @@ class Registry:
     def group(self, name: str, help: str) -> SubcommandAdder:
         """The subparsers of command group ``name`` (created on first use)."""
         if name not in self._groups:
-            p = self._sub.add_parser(name, help=help, description=help)
+            p = self._sub.add_parser(name, help=_literal(help), description=help)
             sub: SubcommandAdder = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND")
             p.set_defaults(_group_parser=p)
             self._groups[name] = sub
@@ -72,7 +79,7 @@ class Registry:
         """Add ``rover [GROUP] NAME``; returns its parser for the caller's arguments."""
         help_text = GROUP_HELPS.get(group or "", group_help or f"{group} commands")
         sub = self._sub if group is None else self.group(group, help_text)
-        p = sub.add_parser(name, help=help, description=help)
+        p = sub.add_parser(name, help=_literal(help), description=help)
         p.set_defaults(_handler=handler)
         return p
 
