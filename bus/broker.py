@@ -229,7 +229,7 @@ class Broker:
                 self._beacon.close()
             self._wake_r.close()
             self._wake_w.close()
-            log.info("socketcand broker stopped: %s", self.stats)
+            log.info("socketcand broker stopped")  # its counters: .stats (`rover bus serve` prints them once)
 
     def _timeout(self, now: float) -> float | None:
         deadlines = [self._next_housekeeping] if self._clients or not self._listener.listening else []

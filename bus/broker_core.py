@@ -15,6 +15,7 @@ the server :mod:`bus.broker`.
 
 from __future__ import annotations
 
+import ipaddress
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, ClassVar, Protocol
 
@@ -33,6 +34,25 @@ DEFAULT_HANDSHAKE_TIMEOUT_S = 10.0
 BEACON_PORT = 42000  #: upstream's discovery port
 CLIENT_SNDBUF_BYTES = 128 << 10  #: kernel send buffer per client (fixed, so the queues are the real bound)
 UNKNOWN = b"< error unknown command >"
+#: why an IPv6 address cannot be the broker's (its socket is AF_INET); callers name their own flag
+BROKER_IPV4_ONLY = "the socketcand broker listens on IPv4 only"
+
+
+def is_ipv6_address(host: str) -> bool:
+    """True for an IPv6 literal (``::1``, ``[::1]``): an address the broker cannot listen on."""
+    try:
+        return ipaddress.ip_address(host.strip("[]")).version == 6
+    except ValueError:
+        return False
+
+
+def serve_hint(host: str, port: int) -> str:
+    """How to start a broker a client of ``host:port`` reaches: the ``rover bus serve`` flags that give that
+    address (``--host`` only off the default host), or, for IPv6, the IPv4 address to use instead."""
+    if is_ipv6_address(host):
+        return f"{BROKER_IPV4_ONLY}: start one with 'rover bus serve --port {port}' and connect to 127.0.0.1:{port}"
+    where = "" if host == DEFAULT_HOST else f"--host {host} "
+    return f"start one with 'rover bus serve {where}--port {port}'"
 
 
 @dataclass(slots=True)

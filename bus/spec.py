@@ -39,7 +39,7 @@ from typing import Any
 import can
 
 from bus.broker_core import DEFAULT_CHANNEL as DEFAULT_SOCKETCAND_CHANNEL
-from bus.broker_core import DEFAULT_HOST
+from bus.broker_core import DEFAULT_HOST, serve_hint
 from bus.broker_protocol import DEFAULT_PORT as DEFAULT_SOCKETCAND_PORT
 from firmware_model.errors import BadInputError
 
@@ -223,6 +223,24 @@ def configured_interface() -> str:
     return str(interface or "virtual")
 
 
+def default_bus_text() -> str:
+    """What :func:`open_bus` opens without a spec, named as a spec (for messages: never just "default bus"):
+    python-can's configuration (``CAN_INTERFACE``/``CAN_CHANNEL``, ``~/.canrc``), else the virtual channel."""
+    try:
+        config = can.util.load_config()
+    except (can.CanInterfaceNotImplementedError, ValueError, TypeError):
+        config = None
+    if not config or not config.get("interface"):
+        return f"virtual:{DEFAULT_VIRTUAL_CHANNEL} (no --bus and no python-can configuration)"
+    interface, channel = str(config["interface"]), config.get("channel")
+    if interface == "socketcand":
+        host, port = config.get("host") or DEFAULT_HOST, config.get("port") or DEFAULT_SOCKETCAND_PORT
+        named = f"socketcand://{host}:{port}/{channel or DEFAULT_SOCKETCAND_CHANNEL}"
+    else:
+        named = f"{interface}:{channel}" if channel else interface
+    return f"{named} (python-can's configuration: CAN_INTERFACE / ~/.canrc)"
+
+
 def spec_from_parts(interface: str | None, channel: str | None, bus_kwargs: Iterable[str] = ()) -> str:
     """python-can's command-line form (``-i INTERFACE -c CHANNEL --bus-kwargs KEY=VALUE ...``) as one spec
     string; no interface: python-can's configured one, else ``virtual``. BusSpecError when malformed."""
@@ -251,8 +269,7 @@ def probe_socketcand(host: str, port: int, timeout: float = PROBE_TIMEOUT_S) -> 
         raise BusSpecError(f"socketcand broker {host}:{port} unreachable (cannot resolve host {host!r})") from exc
     except OSError as exc:
         raise BusSpecError(
-            f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); "
-            f"start one with 'rover bus serve --port {port}'"
+            f"socketcand broker {host}:{port} unreachable ({exc.strerror or exc}); {serve_hint(host, port)}"
         ) from exc
     with s:
         try:
@@ -355,6 +372,7 @@ __all__ = [
     "BusConfig",
     "BusSpecError",
     "configured_interface",
+    "default_bus_text",
     "open_bus",
     "parse_kwargs",
     "parse_socketcand_url",

@@ -29,6 +29,7 @@ it active; a failed verification leaves the active slot exactly as it was.
 
 from __future__ import annotations
 
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
@@ -59,6 +60,12 @@ class EcuState(IntEnum):
             return cls(value).name
         except ValueError:
             return f"state {value}"
+
+
+def counters_text(counts: Mapping[str, int], skip: Collection[str] = ()) -> str:
+    """The one text form of a set of counters in user output: ``name=N`` of those that are not zero (in the
+    given order, ``skip`` left out), or ``none`` -- never a Python dict."""
+    return " ".join(f"{k}={v}" for k, v in counts.items() if v and k not in skip) or "none"
 
 
 FAULT_COUNTER_MAX = 0xFF  #: fault counters saturate at 8 bits (as they go out on the bus and DID 0xF1A2)

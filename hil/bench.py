@@ -40,6 +40,7 @@ from typing import IO, Any
 import can
 import numpy as np
 
+from bus.broker_core import BROKER_IPV4_ONLY, is_ipv6_address
 from bus.e2e import E2EReceiver
 from bus.messages import EcuStatus, decode_status
 from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketcand, spec_interface
@@ -142,12 +143,16 @@ class HilBench:
         output file and flash directory), the recorder, every bus client still open, then the broker."""
         resources = self._resources
         if self.spec is not None and spec_interface(self.spec) == "socketcand":
-            host, port, _ = parse_socketcand_url(self.spec)
+            host, port, channel = parse_socketcand_url(self.spec)
             if not is_loopback(host):  # someone else's server: a bad bus spec is exit 2, as for every command
                 try:
                     probe_socketcand(host, port)
                 except BusSpecError as exc:
                     raise BusSpecError(f"{exc} (rover hil starts its own broker only on a loopback address)") from exc
+            elif is_ipv6_address(host):  # the bench would start its broker there: it cannot
+                raise BusSpecError(
+                    f"--bus {self.spec}: {BROKER_IPV4_ONLY}; use --bus socketcand://127.0.0.1:{port}/{channel}"
+                )
             elif not listening(host, port):
                 broker = spawn(
                     child_command("broker", {"host": host, "port": port}),

@@ -32,7 +32,7 @@ from bus.e2e import COUNTER_KEYS, E2EReceiver, E2EStatus
 from bus.messages import EcuFaults, EcuStatus, MotorCommandReceiver, SensorAssembler, decode_status
 from bus.trace import read_trace
 from firmware_model import genome as genome_image
-from firmware_model.ecu import Ecu, EcuState
+from firmware_model.ecu import Ecu, EcuState, counters_text
 from firmware_model.spec import CYCLE_COUNTER_MOD, CYCLE_PERIOD_S, MOTOR_SAFE
 from hil.ecu_node import CountingReceiver
 
@@ -91,7 +91,7 @@ class ReplayReport:
         line = (
             f"replay {verdict}: {self.commands_checked} motor commands checked, {self.matched} match, "
             f"{len(self.mismatches)} mismatch; {self.sensor_sets} sensor sets, {self.unanswered_sets} "
-            f"unanswered; fresh ECU ends {self.ecu_state}, faults {self.ecu_faults}"
+            f"unanswered; fresh ECU ends {self.ecu_state}, faults {counters_text(self.ecu_faults)}"
         )
         return line + (f"\ndisturbances: {'; '.join(self.disturbances)}" if self.disturbances else "")
 

@@ -30,7 +30,6 @@ if TYPE_CHECKING:
 Result = TypeVar("Result", bound="AnalysisResult")
 
 
-
 def _evaluator_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=1000, metavar="S", help="trial seed (default 1000)")
     p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")

@@ -26,6 +26,8 @@ def _serve(args: argparse.Namespace) -> int:
     import logging
 
     from bus.broker import Broker
+    from bus.broker_core import BROKER_IPV4_ONLY, is_ipv6_address
+    from firmware_model.ecu import counters_text
 
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
@@ -40,6 +42,8 @@ def _serve(args: argparse.Namespace) -> int:
         raise UserError("--memory-budget-mib and --max-connections must be at least 1, --handshake-timeout > 0")
     if args.bitrate is not None and args.bitrate not in BITRATES:
         raise UserError(f"--bitrate {args.bitrate}: one of {', '.join(map(str, BITRATES))}")
+    if is_ipv6_address(args.host):
+        raise UserError(f"--host {args.host}: {BROKER_IPV4_ONLY}; use --host 127.0.0.1 (loopback)")
     broker = Broker(
         args.host,
         args.port,
@@ -54,14 +58,14 @@ def _serve(args: argparse.Namespace) -> int:
         broker.bind()
     except OSError as exc:
         raise UserError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if args.host not in ("127.0.0.1", "localhost"):
         print(f"rover bus: warning: listening on {args.host}, not loopback only", file=sys.stderr)
     try:  # a signal right after the "serving" line still gets the "stopped" line
         url = broker.url("CHANNEL")
         print(f"rover bus: serving {url} (any channel name; Ctrl-C stops)", file=sys.stderr, flush=True)
         broker.serve_forever()  # until SIGINT / SIGTERM: the CLI's KeyboardInterrupt (exit 130); its loop closes up
     finally:
-        print(f"rover bus: stopped; {broker.stats}", file=sys.stderr)
+        print(f"rover bus: stopped; counters {counters_text(broker.stats)}", file=sys.stderr)
     return 0
 
 

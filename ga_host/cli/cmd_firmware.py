@@ -159,6 +159,8 @@ def _emulate(args: argparse.Namespace) -> int:
 def _firmware_run(args: argparse.Namespace) -> int:
     import time
 
+    from bus.spec import default_bus_text
+    from firmware_model.ecu import counters_text
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
     from hil.firmware_impl import make_control_step
@@ -185,7 +187,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
     try:
         node.start()
         print(
-            f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name}, "
+            f"rover firmware: ECU on {args.bus or default_bus_text()}, state {node.ecu.state.name}, "
             f"{args.impl} control step (Ctrl-C stops)",
             file=sys.stderr,
             flush=True,
@@ -196,7 +198,8 @@ def _firmware_run(args: argparse.Namespace) -> int:
         bus.shutdown()
         flash_lock.release()
         print(
-            f"rover firmware: stopped in {node.ecu.state.name}; {node.stats}; faults {node.ecu.faults.as_dict()}",
+            f"rover firmware: stopped in {node.ecu.state.name}; counters {counters_text(node.stats)}; "
+            f"faults {counters_text(node.ecu.faults.as_dict())}",
             file=sys.stderr,
         )
     return 0

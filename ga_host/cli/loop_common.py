@@ -83,9 +83,10 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
 
 
 def _nonzero(counters: dict[str, int] | None) -> str:
-    """``name=N`` of the counters that are not zero, or ``none``."""
-    items = [f"{k}={v}" for k, v in sorted((counters or {}).items()) if v and k != "frames_sent"]
-    return " ".join(items) or "none"
+    """``name=N`` of the counters that are not zero (but frames_sent), or ``none``."""
+    from firmware_model.ecu import counters_text
+
+    return counters_text(dict(sorted((counters or {}).items())), skip=("frames_sent",))
 
 
 def print_result(out: dict[str, Any], verbose: bool = False) -> None:
@@ -111,5 +112,5 @@ def print_result(out: dict[str, Any], verbose: bool = False) -> None:
             f"{1e3 * (p50 or 0):.3f} ms p99 {1e3 * (p99 or 0):.3f} ms"
         )
     if verbose:
-        print(f"plant counters: {plant}")
-        print(f"ECU counters:   {ecu}")
+        print("plant counters: " + " ".join(f"{k}={v}" for k, v in sorted(plant.items())))
+        print("ECU counters:   " + " ".join(f"{k}={v}" for k, v in sorted(ecu.items())))
