@@ -33,6 +33,13 @@ from ga_host.progress import NullProgress, Progress
 from ga_host.rundir import Checkpoint, RunDir, RunDirError, population_from_q14
 
 
+def mean_seconds_per_generation(rows: list[dict[str, float]]) -> float:
+    """The run's "s/generation", the one statistic ``rover evolve`` and ``rover report`` print: the mean of its
+    generations' ``seconds`` (generations.csv: evaluation and records of each generation, the first one's
+    warm-up included; over every generation of the run, resumed sessions too); 0 without rows."""
+    return float(sum(r["seconds"] for r in rows) / len(rows)) if rows else 0.0
+
+
 @dataclass
 class RunSummary:
     """What ``rover evolve --json`` reports."""
@@ -46,8 +53,8 @@ class RunSummary:
     best_threshold: float
     mean_threshold: float
     best_genome: str
-    seconds: float
-    seconds_per_generation: float
+    seconds: float  #: wall time of this invocation
+    seconds_per_generation: float  #: :func:`mean_seconds_per_generation` of the run
     hall_of_fame: dict[str, object] | None = None  #: best-ever by validation fitness (ga_host.halloffame)
 
     def to_dict(self) -> dict[str, object]:
@@ -174,6 +181,6 @@ def evolve(
         mean_threshold=last["mean_threshold"],
         best_genome=str(run.best_genome_path(int(last["generation"]))),
         seconds=elapsed,
-        seconds_per_generation=elapsed / ran if ran else 0.0,
+        seconds_per_generation=mean_seconds_per_generation(rows),
         hall_of_fame=hof.best_in(run.path),
     )

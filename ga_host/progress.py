@@ -1,14 +1,71 @@
 """Progress reporting of an evolution on stderr: a tqdm bar on a terminal, one line per generation in a log.
 
 Both show the generation, best and mean fitness, the best individual's threshold, the
-rate (seconds per generation) and the ETA. Nothing here goes to stdout.
+rate (seconds per generation) and the ETA, both from :class:`GenerationRate`. Nothing here goes to stdout.
+
+The first generation of a session carries the warm-up (worker processes started, arenas built, the
+numba kernels loaded -- compiled, on a fresh checkout): measured at 1.7 s against 0.3 s for the next ones
+(20 x 2 x 1000 on 2 workers) and 11 s against 0.2 s on a fresh checkout. An ETA from it alone was several
+times too high, so the rate leaves it out as soon as a later generation has been timed; after the first
+generation alone the ETA is shown as an upper bound (``eta <=N s``).
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import Protocol, TextIO
+
+Clock = Callable[[], float]  #: seconds, monotonic (``time.perf_counter``; a test passes its own)
+
+
+class GenerationRate:
+    """Seconds per generation and the ETA of the generations still to run, the warm-up left out.
+
+    :meth:`start` at the loop's start, :meth:`done` after each generation. The rate is the mean time of the
+    generations after the session's first (which carries the warm-up); with only the first one timed, its
+    time, and the ETA is an upper bound (:attr:`upper_bound`)."""
+
+    def __init__(self, clock: Clock = time.perf_counter) -> None:
+        self._clock = clock
+        self._t0 = self._t_first = self._now = 0.0
+        self._total = self._done = self._ran = 0
+
+    def start(self, total: int, initial: int) -> None:
+        self._total, self._done, self._ran = total, initial, 0
+        self._t0 = self._clock()
+
+    def done(self) -> None:
+        """One more generation finished (now)."""
+        now = self._clock()
+        self._done += 1
+        self._ran += 1
+        if self._ran == 1:
+            self._t_first = now
+        self._now = now
+
+    @property
+    def upper_bound(self) -> bool:
+        """True while the rate is the first generation's alone (warm-up included): the ETA is at most that."""
+        return self._ran < 2
+
+    @property
+    def seconds_per_generation(self) -> float:
+        if self._ran == 0:
+            return 0.0
+        if self._ran == 1:
+            return self._t_first - self._t0
+        return (self._now - self._t_first) / (self._ran - 1)
+
+    @property
+    def eta_s(self) -> float:
+        return self.seconds_per_generation * max(0, self._total - self._done)
+
+    def text(self) -> str:
+        """``0.23 s/gen eta 12 s`` (``eta <=45 s`` after the first generation alone)."""
+        bound = "<=" if self.upper_bound and self._done < self._total else ""
+        return f"{self.seconds_per_generation:.2f} s/gen eta {bound}{self.eta_s:.0f} s"
 
 
 class Progress(Protocol):
@@ -37,13 +94,18 @@ class NullProgress:
 class BarProgress:
     """tqdm bar over generations with best / mean / threshold in the postfix."""
 
-    def __init__(self, stream: TextIO | None = None) -> None:
+    #: tqdm's bar without its own rate and remaining time (they would count the warm-up): ours are in the postfix
+    BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]"
+
+    def __init__(self, stream: TextIO | None = None, clock: Clock = time.perf_counter) -> None:
         self._stream = stream or sys.stderr
         self._bar = None
+        self._rate = GenerationRate(clock)
 
     def start(self, total: int, initial: int) -> None:
         from tqdm import tqdm
 
+        self._rate.start(total, initial)
         self._bar = tqdm(
             total=total,
             initial=initial,
@@ -51,14 +113,15 @@ class BarProgress:
             unit="gen",
             desc="evolve",
             dynamic_ncols=True,
-            smoothing=0.3,
+            bar_format=self.BAR_FORMAT,
         )
 
     def update(self, row: dict[str, float]) -> None:
         assert self._bar is not None, "start() first"
+        self._rate.done()
         self._bar.set_postfix_str(
             f"gen {int(row['generation'])} best {row['best']:.4f} mean {row['mean']:.4f} "
-            f"thr {row['best_threshold']:.3f}",
+            f"thr {row['best_threshold']:.3f}; {self._rate.text()}",
             refresh=False,
         )
         self._bar.update(1)
@@ -71,25 +134,23 @@ class BarProgress:
 class LogProgress:
     """One plain line per generation (for logs and pipes, where a bar would be noise)."""
 
-    def __init__(self, stream: TextIO | None = None) -> None:
+    def __init__(self, stream: TextIO | None = None, clock: Clock = time.perf_counter) -> None:
         self._stream = stream or sys.stderr
         self._total = 0
         self._done = 0
-        self._t0 = 0.0
+        self._rate = GenerationRate(clock)
 
     def start(self, total: int, initial: int) -> None:
-        self._total, self._done, self._t0 = total, initial, time.perf_counter()
-        self._initial = initial
+        self._total, self._done = total, initial
+        self._rate.start(total, initial)
 
     def update(self, row: dict[str, float]) -> None:
         self._done += 1
-        elapsed = time.perf_counter() - self._t0
-        rate = elapsed / max(1, self._done - self._initial)
-        eta = rate * (self._total - self._done)
+        self._rate.done()
         print(
             f"evolve gen {int(row['generation'])} ({self._done}/{self._total}) best {row['best']:.4f} "
             f"mean {row['mean']:.4f} thr {row['best_threshold']:.3f} mean-thr {row['mean_threshold']:.3f} "
-            f"{rate:.2f} s/gen eta {eta:.0f} s",
+            f"{self._rate.text()}",
             file=self._stream,
             flush=True,
         )

@@ -37,13 +37,24 @@ def _verdict(ours: float, lo: float, hi: float, tol: float = 0.0) -> str:
     return "below" if ours < lo else "above"
 
 
+#: the generation whose best's threshold the paper reports (~0.3 by generation 50, Fig. 6)
+PAPER_THRESHOLD_GENERATION = 50
+
+
+def threshold_generation_label(gens: list[int]) -> str:
+    """The run table's column of the best's threshold at the paper's generation (or a shorter run's last):
+    named by the generation the cells hold, never a generation the runs did not reach."""
+    if len(set(gens)) == 1:
+        return f"best's threshold (gen {gens[0]})"
+    return f"best's threshold (gen {PAPER_THRESHOLD_GENERATION}, or a shorter run's last)"
+
+
 def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
-    """Per-run markdown table (seed, final best/mean, thresholds, best ever, seconds/generation) and its data."""
-    lines = [
-        "| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
-        "best's threshold (gen 50) | best ever | s / generation |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    """Per-run markdown table (seed, final best/mean, thresholds, best ever, mean seconds per generation -- the
+    statistic ``rover evolve`` prints, :func:`ga_host.evolution.mean_seconds_per_generation`) and its data."""
+    from ga_host.evolution import mean_seconds_per_generation
+
+    lines: list[str] = []
     data: dict[str, list[float]] = {
         "final_best": [],
         "final_mean": [],
@@ -57,8 +68,8 @@ def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
         p = run.params()
         rows = run.read_rows()
         last = rows[-1]
-        g50 = rows[min(50, len(rows) - 1)]
-        spg = float(np.median([r["seconds"] for r in rows]))
+        g50 = rows[min(PAPER_THRESHOLD_GENERATION, len(rows) - 1)]
+        spg = mean_seconds_per_generation(rows)
         data["final_best"].append(last["best"])
         data["final_mean"].append(last["mean"])
         data["final_threshold"].append(last["best_threshold"])
@@ -70,7 +81,12 @@ def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
             f"{last['best_threshold']:.3f} | {g50['best_threshold']:.3f} (gen {int(g50['generation'])}) | "
             f"{max(r['best'] for r in rows):.3f} | {spg:.2f} |"
         )
-    return "\n".join(lines) + "\n", data
+    head = [
+        "| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
+        f"{threshold_generation_label(data['gen50'])} | best ever | mean s / generation (as `rover evolve`) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    return "\n".join(head + lines) + "\n", data
 
 
 def previous_ours(results_md: str) -> dict[str, str]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from firmware_model.spec import N_GRID_SQUARES
 from ga_host.cli.common import add_trial_args, load_genome, quiet_arg, trial_spec
+from ga_host.cli.loop_common import print_trials
 from ga_host.cli.registry import Registry, UserError, print_json
 
 
@@ -24,10 +24,7 @@ def _eval(args: argparse.Namespace) -> int:
     if args.max_batch is not None and args.max_batch < 1:
         raise UserError(f"--max-batch must be >= 1, got {args.max_batch}")
     genes = load_genome(args.genome, "rover eval")
-    import numpy as np
-
     from ga_host.progress import WorkProgress
-    from plant.arena import load_terrain
     from plant.evaluate import DEFAULT_MAX_BATCH, evaluate, run_json
 
     if not args.quiet:
@@ -50,23 +47,9 @@ def _eval(args: argparse.Namespace) -> int:
         )
     finally:
         bar.close()
-    terr = load_terrain(args.terrain, spec.arena_seed)
     obj = run_json(res, spec, genome=args.genome, threshold_q14=int(genes[-1]))
-    causes = obj["causes"]
     if args.json:
         print_json(obj)
-        return 0
-    t = obj["terminations"]
-    print(f"fitness     {obj['fitness']:.4f}  (paper eq. 2, mean of {args.trials} trials)")
-    print(
-        f"exploration {100 * obj['exploration']:.1f} % (footprint; centre {100 * obj['exploration_centre']:.1f} %)"
-        f"  (eq. 3; {N_GRID_SQUARES - terr.n_obstacle_squares} free squares)"
-    )
-    print("terminated  " + ", ".join(f"{k} {v}" for k, v in t.items()))
-    for i in range(args.trials):
-        x, y, h = obj["final_poses"][i]
-        print(
-            f"  trial {i:3d}: fitness {obj['trials'][i]:.4f}  {causes[i]:8s} after {obj['cycles_run'][i]:5d} cycles"
-            f"  at ({x:5.1f}, {y:5.1f}) m, heading {np.degrees(h) % 360:5.1f} deg"
-        )
+    else:
+        print_trials(obj)  # the same lines as `rover hil` of the same trials
     return 0

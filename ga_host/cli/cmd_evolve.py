@@ -166,7 +166,7 @@ def run_evolve(args: argparse.Namespace) -> int:
     else:
         print(
             f"{summary.out}: {summary.generations} generations, best {summary.best:.4f} mean {summary.mean:.4f} "
-            f"threshold {summary.best_threshold:.3f}; {summary.seconds_per_generation:.2f} s/generation"
+            f"threshold {summary.best_threshold:.3f}; mean {summary.seconds_per_generation:.2f} s/generation"
         )
         h = summary.hall_of_fame
         if h is not None:

@@ -2,6 +2,8 @@
 
 A node's bus (with the note that a ``virtual`` bus stays inside one process), the plant's own flags and
 their checks, the UDS loggers kept quiet, and the text form of a run (fitness, trials, plant, ECU, loop).
+The trials' part of it, :func:`print_trials`, is ``rover eval``'s too: the same trials print the same
+lines, fields and decimals on the fast path and over the bus.
 """
 
 from __future__ import annotations
@@ -89,16 +91,33 @@ def _nonzero(counters: dict[str, int] | None) -> str:
     return counters_text(dict(sorted((counters or {}).items())), skip=("frames_sent",))
 
 
-def print_result(out: dict[str, Any], verbose: bool = False) -> None:
-    """The run on stdout: fitness, one line per trial, then one line per process (plant, ECU) and the loop;
-    ``verbose`` adds every counter of both."""
+def print_trials(run: dict[str, Any]) -> None:
+    """The trials of a run's JSON (``plant.evaluate.run_json``: ``rover eval``'s and ``rover hil``'s) on stdout:
+    fitness, exploration, how the trials ended, then one line per trial -- the one text form of them."""
+    import numpy as np
+
+    from firmware_model.spec import N_GRID_SQUARES
+    from plant.arena import load_terrain
+
+    free = N_GRID_SQUARES - load_terrain(run["terrain"], run["arena_seed"]).n_obstacle_squares
+    print(f"fitness     {run['fitness']:.4f}  (paper eq. 2, mean of {len(run['trials'])} trials)")
     print(
-        f"fitness {out['fitness']:.6f}  exploration {100 * out['exploration']:.2f} % "
-        f"(footprint; centre {100 * out['exploration_centre']:.2f} %)  "
-        "terminations " + ", ".join(f"{k} {v}" for k, v in out["terminations"].items())
+        f"exploration {100 * run['exploration']:.1f} % (footprint; centre {100 * run['exploration_centre']:.1f} %)"
+        f"  (eq. 3; {free} free squares)"
     )
-    for i, (f, t) in enumerate(zip(out["trials"], out["causes"], strict=True)):
-        print(f"  trial {i:>3}: fitness {f:.6f}  {t}")
+    print("terminated  " + ", ".join(f"{k} {v}" for k, v in run["terminations"].items()))
+    for i, (f, cause) in enumerate(zip(run["trials"], run["causes"], strict=True)):
+        x, y, h = run["final_poses"][i]
+        print(
+            f"  trial {i:3d}: fitness {f:.4f}  {cause:8s} after {run['cycles_run'][i]:5d} cycles"
+            f"  at ({x:5.1f}, {y:5.1f}) m, heading {np.degrees(h) % 360:5.1f} deg"
+        )
+
+
+def print_result(out: dict[str, Any], verbose: bool = False) -> None:
+    """The run on stdout: its trials (:func:`print_trials`), then one line per process (plant, ECU) and the
+    loop; ``verbose`` adds every counter of both."""
+    print_trials(out)
     h = out.get("hil") or {}
     lat = h.get("latency_s") or {}
     faults = out.get("faults", {})
