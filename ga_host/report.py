@@ -83,7 +83,8 @@ def run_table(dirs: list[str]) -> tuple[str, dict[str, list[float]]]:
         )
     head = [
         "| run | seed | generations | best (final gen) | mean (final gen) | best's threshold (final) | "
-        f"{threshold_generation_label(data['gen50'])} | best ever | mean s / generation (as `rover evolve`) |",
+        f"{threshold_generation_label([int(g) for g in data['gen50']])} | best ever | "
+        "mean s / generation (as `rover evolve`) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     return "\n".join(head + lines) + "\n", data
