@@ -3,11 +3,13 @@
 Both show the generation, best and mean fitness, the best individual's threshold, the
 rate (seconds per generation) and the ETA, both from :class:`GenerationRate`. Nothing here goes to stdout.
 
-The first generation of a session carries the warm-up (worker processes started, arenas built, the
-numba kernels loaded -- compiled, on a fresh checkout): measured at 1.7 s against 0.3 s for the next ones
-(20 x 2 x 1000 on 2 workers) and 11 s against 0.2 s on a fresh checkout. An ETA from it alone was several
-times too high, so the rate leaves it out as soon as a later generation has been timed; after the first
-generation alone the ETA is shown as an upper bound (``eta <=N s``).
+The first generation of a session carries the warm-up (the pool's worker processes started on the first
+submit, each importing the plant, building its arenas and loading the numba kernels -- compiling them, on a
+fresh checkout): measured at 1.7-4.1 s against 0.3-0.6 s for the next ones (20 x 2 x 1000 on 2 workers, load
+5-6 on two cores) and 11 s against 0.2 s on a fresh checkout (1 worker). The old rate, elapsed / generations,
+kept it in every ETA (2x too high still at the second line when the warm-up is three generations' time), so
+the rate leaves it out as soon as a later generation has been timed; after the first generation alone the
+ETA is shown as an upper bound (``eta <=N s``).
 """
 
 from __future__ import annotations
