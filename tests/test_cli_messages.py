@@ -80,6 +80,17 @@ def test_a_genome_error_names_its_file_once(
     assert line.count(Path(path).name) == 1, line
 
 
+@pytest.mark.parametrize("command", ["eval", "genome pack", "render"])
+def test_a_directory_that_is_no_run_is_named_once(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    d = tmp_path / "not_a_run"
+    d.mkdir()
+    assert main(GENOME_COMMANDS[command](str(d), tmp_path)) == 2
+    line = _err_line(capsys)
+    assert line.count(str(d)) == 1 and "not a run directory" in line, line  # was "D: a directory, ... (D is not ...)"
+
+
 def test_a_genome_error_keeps_its_kind_when_the_file_is_named(bad_genomes: dict[str, Path]) -> None:
     with pytest.raises(genome.ImageLengthError, match=re.escape(str(bad_genomes["short_image"]))):
         genome.load_any_q14(bad_genomes["short_image"])

@@ -112,7 +112,7 @@ def load_genome(path: str, command: str = "rover") -> np.ndarray:
             gen = run.last_generation()
             genes = quantize(run.load_best_genome(gen))
         except (RunDirError, GenomeError) as exc:
-            raise UserError(f"{path}: a directory, and not a usable run directory ({exc})") from exc
+            raise UserError(f"a directory as GENOME, but not a usable run directory: {exc}") from exc  # exc names it
         print(
             f"{command}: {path}: using the last best genome, generation {gen} ({run.best_genome_path(gen)})",
             file=sys.stderr,
