@@ -31,7 +31,7 @@ def _load_image(path: str) -> bytes:
     try:
         return genome.pack(genome.quantize(genome.load_file(p)))
     except genome.GenomeError as exc:
-        raise UserError(str(exc)) from exc  # it names the file already
+        raise UserError(f"not a genome file or image ({exc})") from exc  # exc names the file
 
 
 def _upload(args: argparse.Namespace) -> int:
