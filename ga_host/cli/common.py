@@ -112,7 +112,7 @@ def load_genome(path: str, command: str = "rover") -> np.ndarray:
             gen = run.last_generation()
             genes = quantize(run.load_best_genome(gen))
         except (RunDirError, GenomeError) as exc:
-            raise UserError(f"{path}: a directory, and not a usable run directory ({exc})") from exc
+            raise UserError(f"a directory as GENOME, but not a usable run directory: {exc}") from exc  # exc names it
         print(
             f"{command}: {path}: using the last best genome, generation {gen} ({run.best_genome_path(gen)})",
             file=sys.stderr,
@@ -122,8 +122,8 @@ def load_genome(path: str, command: str = "rover") -> np.ndarray:
         raise UserError(f"{path}: no such file (a genome file, image or run directory)")
     try:
         return load_any_q14(path)
-    except GenomeError as exc:
-        raise UserError(f"{path}: {exc}") from exc
+    except GenomeError as exc:  # it names the file already
+        raise UserError(str(exc)) from exc
     except UnicodeDecodeError as exc:  # until the genome reader says it itself
         raise UserError(f"{path}: not a genome file (neither a genome image nor UTF-8 JSON)") from exc
 
