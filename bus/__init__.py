@@ -22,6 +22,9 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 * ``broker_limits`` -- the bounds' data structures: output queue, bus emulation, accept back-off
 * ``broker_protocol`` -- the socketcand ASCII protocol as text: parsing, formats, the beacon
 * ``trace`` -- recording every frame of a bus (python-can's Logger) and decoding a trace with the DBC
+* ``trace_formats`` -- the trace formats recorded and read (every one python-can writes and reads back, .gz too)
+* ``trace_read`` -- reading a trace through python-can's readers: streamed, bounded, one line per problem
+* ``id_filter`` -- candump-style ``ID:MASK`` filters as python-can ``can_filters``, matched on traces
 * ``trace_stats`` -- statistics of a trace: rates and gaps, E2E errors, per-cycle latency, missing cycles
 * ``isotp_link`` -- ISO-TP links carrying UDS (the ECU's endpoint, the tester's stack)
 

@@ -1,70 +1,45 @@
 """Bus traces: recording every frame with python-can's Logger and decoding a trace with the DBC.
 
-Formats by file extension, as python-can writes and reads them: candump
-``.log`` (the default; ``cantools decode`` and ``can.player`` read it), Vector
-``.asc`` and ``.blf``. :func:`record` attaches a Logger to a bus (through a
+Formats by file extension, as python-can writes and reads them (:mod:`bus.trace_formats`: ``.log`` candump,
+the default, ``cantools decode`` and ``can.player`` read it; ``.asc``, ``.blf``, ``.csv``, ``.db``, ``.mf4``,
+``.trc``, and the text ones ``.gz``). :func:`record` attaches a Logger to a bus (through a
 ``can.Notifier``) or, with no bus, gives a recorder the caller feeds with
 :meth:`TraceRecorder.write` -- for a loop that reads the bus itself, since a
 Notifier would take its frames. A recorder on its own bus connection (a third
 broker client, or another ``virtual`` bus on the channel) sees every frame the
 others send. :func:`decode_trace` yields one :class:`TraceRecord` per frame:
 time, id, DBC message name, decoded signals, E2E status (checked in trace order
-with one receiver state per message).
-
-Reading is streamed and bounded (:func:`read_trace`): text traces line by line, each line at most
-``MAX_TRACE_LINE_CHARS`` characters; a last line cut short (a trace copied while it was being
-written, a full disk) is reported as a warning and skipped, every earlier frame kept; anything
-else unreadable (a bad line inside the trace, a garbage ``.blf``, non-UTF-8 text) is one
-:class:`TraceError` line naming the file and line.
+with one receiver state per message): the decoding and E2E checks are the project's own, on top of the frames
+python-can's readers give (:func:`bus.trace_read.read_trace`: streamed, bounded, one line per problem).
 """
 
 from __future__ import annotations
 
 import functools
-import logging
-import re
-import struct
 import time
-import zlib
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import can
 import cantools.database
+from can.typechecking import CanFilter
 
 from bus.dbc import load_db
 from bus.e2e import E2EReceiver, protected_data_id
-from firmware_model.errors import BadInputError
-
-log = logging.getLogger(__name__)
-
-DEFAULT_TRACE_SUFFIX = ".log"
-TRACE_SUFFIXES = (".log", ".asc", ".blf")
-MAX_TRACE_LINE_CHARS = 4096  #: a candump / ASC line is < 200 characters; longer ones are refused
-#: one complete candump line: (time) channel id#data [R|T], data an even number of hex digits or R[dlc]
-_CANDUMP_LINE = re.compile(
-    r"^\s*\(\d+(\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{3,8}#(#[0-9A-Fa-f])?(R\d*|([0-9A-Fa-f]{2})*)(\s+[RTrt])?\s*$"
-)
-
-
-class TraceError(BadInputError, ValueError):
-    """A trace file that cannot be read; the message is one line naming the file (and line)."""
-
-
-def _check_suffix(path: str | Path) -> Path:
-    p = Path(path)
-    if p.suffix.lower() not in TRACE_SUFFIXES:
-        raise ValueError(f"trace {p}: unsupported extension {p.suffix!r} (use .log, .asc or .blf)")
-    return p
+from bus.id_filter import filter_messages
+from bus.trace_formats import DEFAULT_TRACE_SUFFIX, TRACE_SUFFIXES, TraceError, base_format, trace_format
+from bus.trace_read import MAX_TRACE_LINE_CHARS, ProgressCallback, read_trace
 
 
 class TraceRecorder(can.Listener):
     """A python-can Logger writing one trace file; fed by a Notifier or by :meth:`write`."""
 
     def __init__(self, path: str | Path, source: can.BusABC | can.Notifier | None = None) -> None:
-        self.path = _check_suffix(path)
+        self.path = Path(path)
+        if base_format(trace_format(self.path)) == ".db" and self.path.is_file():
+            self.path.unlink()  # python-can's SqliteWriter appends to a table it finds; every other format replaces
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._logger = can.Logger(str(self.path))
         self._own_notifier: can.Notifier | None = None
@@ -124,97 +99,6 @@ def record(source: can.BusABC | can.Notifier | None, path: str | Path) -> TraceR
     return TraceRecorder(path, source)
 
 
-class _BoundedLines:
-    """A text file's lines for python-can's readers, each at most ``MAX_TRACE_LINE_CHARS``; an incomplete last
-    line (no newline at the end of the file) that is not a whole frame is held back and reported."""
-
-    def __init__(self, path: Path, candump: bool) -> None:
-        self.path = path
-        self._fh = open(path, encoding="utf-8", newline="")  # noqa: SIM115 - closed by close()
-        self._candump = candump
-        self.number = 0  #: lines read so far
-        self.cut: str | None = None  #: the held-back last line's description
-        self.incomplete_last = False  #: the line being parsed is the file's last and has no newline
-
-    def __iter__(self) -> Iterator[str]:
-        while True:
-            try:
-                line = self._fh.readline(MAX_TRACE_LINE_CHARS + 1)
-            except UnicodeDecodeError as exc:
-                raise TraceError(f"trace {self.path}: line {self.number + 1} is not UTF-8 text") from exc
-            if not line:
-                return
-            self.number += 1
-            if len(line) > MAX_TRACE_LINE_CHARS:
-                raise TraceError(
-                    f"trace {self.path}: line {self.number} is longer than {MAX_TRACE_LINE_CHARS} characters"
-                )
-            self.incomplete_last = not line.endswith("\n")
-            if self.incomplete_last and line.strip() and self._candump and not _CANDUMP_LINE.match(line):
-                self.cut = f"line {self.number} ({line.strip()[:40]!r})"
-                return
-            yield line
-
-    def close(self) -> None:
-        self._fh.close()
-
-
-def _warn_cut(message: str) -> None:
-    log.warning("%s", message)
-
-
-def read_trace(path: str | Path, on_cut: Callable[[str], None] = _warn_cut) -> Iterator[can.Message]:
-    """The frames of a trace file, in file order, streamed. A last line cut short is skipped and reported to
-    ``on_cut`` (default: a logged warning) with the earlier frames kept; any other unreadable content raises
-    :class:`TraceError` (one line)."""
-    p = _check_suffix(path)
-    if not p.exists():
-        raise FileNotFoundError(f"no such trace: {p}")
-    if not p.is_file():
-        raise TraceError(f"trace {p}: not a regular file")
-    suffix = p.suffix.lower()
-    if suffix == ".blf":
-        yield from _read_blf(p)
-        return
-    lines = _BoundedLines(p, candump=suffix == ".log")
-    reader: can.io.generic.MessageReader
-    reader = can.CanutilsLogReader(lines) if suffix == ".log" else can.ASCReader(lines)  # type: ignore[arg-type]
-    frames = 0
-    try:
-        it = iter(reader)
-        while True:
-            try:
-                msg = next(it)
-            except StopIteration:
-                break
-            except (ValueError, IndexError, KeyError) as exc:
-                if isinstance(exc, TraceError):
-                    raise
-                if lines.incomplete_last:
-                    lines.cut = f"line {lines.number}"
-                    break
-                raise TraceError(f"trace {p}: line {lines.number} is not a {suffix} frame: {exc}") from exc
-            frames += 1
-            yield msg
-    finally:
-        reader.stop()
-    if lines.cut is not None:
-        on_cut(f"trace {p}: the last {lines.cut} is cut short: skipped, the {frames} frames before it kept")
-
-
-def _read_blf(p: Path) -> Iterator[can.Message]:
-    try:
-        reader = can.BLFReader(str(p))
-    except (can.io.blf.BLFParseError, struct.error, zlib.error, ValueError, EOFError) as exc:
-        raise TraceError(f"trace {p}: not a BLF file ({exc})") from exc
-    try:
-        yield from reader
-    except (can.io.blf.BLFParseError, struct.error, zlib.error, ValueError, EOFError) as exc:
-        raise TraceError(f"trace {p}: damaged BLF data ({exc})") from exc
-    finally:
-        reader.stop()
-
-
 @dataclass(frozen=True)
 class TraceRecord:
     """One decoded frame of a trace."""
@@ -266,7 +150,7 @@ def frame_kind(msg: can.Message) -> str:
     return "fd" if msg.is_fd else "data"
 
 
-def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iterator[TraceRecord]:
+def decode_messages(messages: Iterable[can.Message]) -> Iterator[TraceRecord]:
     """Decode frames with the DBC and E2E-check the protected ones in order."""
     db = load_db()
     e2e = E2EReceiver()
@@ -301,9 +185,12 @@ def decode_messages(messages: Iterator[can.Message] | list[can.Message]) -> Iter
         yield TraceRecord(msg.timestamp, msg.arbitration_id, msg.is_extended_id, data, dbc_msg.name, signals, status)
 
 
-def decode_trace(path: str | Path) -> Iterator[TraceRecord]:
-    """Decoded records of every frame of the trace at ``path``."""
-    return decode_messages(read_trace(path))
+def decode_trace(
+    path: str | Path, filters: Sequence[CanFilter] = (), on_progress: ProgressCallback | None = None
+) -> Iterator[TraceRecord]:
+    """Decoded records of the frames of the trace at ``path`` that pass ``filters`` (:mod:`bus.id_filter`;
+    none: every frame). E2E is checked on the frames kept, in order."""
+    return decode_messages(filter_messages(read_trace(path, on_progress=on_progress), filters))
 
 
 __all__ = [

@@ -12,16 +12,19 @@ without a command; ``unsolicited_commands`` commands for no known set.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import can
+from can.typechecking import CanFilter
 
 from bus.dbc import MOTOR_FRAME, SENSOR_FRAMES, load_db
 from bus.e2e import COUNTER_KEYS, E2EReceiver
+from bus.id_filter import filter_messages
 from bus.messages import MotorCommandReceiver, SensorAssembler
-from bus.trace import FRAME_KINDS, frame_kind, read_trace
+from bus.trace import FRAME_KINDS, frame_kind
+from bus.trace_read import ProgressCallback, read_trace
 from firmware_model.spec import CYCLE_COUNTER_MOD
 
 
@@ -146,9 +149,12 @@ def message_stats(messages: Iterable[can.Message]) -> dict[str, Any]:
     }
 
 
-def trace_stats(path: str | Path) -> dict[str, Any]:
-    """:func:`message_stats` of the trace file at ``path`` (plus its name)."""
-    out = message_stats(read_trace(path))
+def trace_stats(
+    path: str | Path, filters: Sequence[CanFilter] = (), on_progress: ProgressCallback | None = None
+) -> dict[str, Any]:
+    """:func:`message_stats` of the frames of the trace file at ``path`` that pass ``filters``
+    (:mod:`bus.id_filter`; none: every frame), plus its name; ``on_progress`` as :func:`bus.trace_read.read_trace`."""
+    out = message_stats(filter_messages(read_trace(path, on_progress=on_progress), filters))
     out["file"] = str(path)
     return out
 

@@ -1,7 +1,8 @@
-"""Progress reporting of an evolution on stderr: a tqdm bar on a terminal, one line per generation in a log.
+"""Progress reporting on stderr: a tqdm bar on a terminal, plain lines in a log.
 
-Both show the generation, best and mean fitness, the best individual's threshold, the
-rate (seconds per generation) and the ETA. Nothing here goes to stdout.
+An evolution's shows the generation, best and mean fitness, the best individual's threshold, the
+rate (seconds per generation) and the ETA; :class:`WorkProgress` a piece of work of known size;
+:class:`CountProgress` a count without a total (frames recorded). Nothing here goes to stdout.
 """
 
 from __future__ import annotations
@@ -154,17 +155,56 @@ class WorkProgress:
 
 
 class PartsBar:
-    """The evaluator's ``progress(done, total)`` on a :class:`WorkProgress` (made on first call)."""
+    """A ``progress(done, total)`` callback (the evaluator's, a trace reader's) on a :class:`WorkProgress` (made
+    on first call)."""
 
-    def __init__(self, desc: str, quiet: bool) -> None:
-        self.desc, self.quiet = desc, quiet
+    def __init__(self, desc: str, quiet: bool, unit: str = "parts") -> None:
+        self.desc, self.quiet, self.unit = desc, quiet, unit
         self._bar: WorkProgress | None = None
 
     def __call__(self, done: int, total: int) -> None:
         if self._bar is None:
-            self._bar = WorkProgress(self.desc, total, "parts", quiet=self.quiet)
+            self._bar = WorkProgress(self.desc, total, self.unit, quiet=self.quiet)
         self._bar.add(done - self._bar.done)
 
     def close(self) -> None:
         if self._bar is not None:
             self._bar.close()
+
+
+COUNT_LINE_INTERVAL_S = 5.0  #: a :class:`CountProgress` in a log: one line at most this often
+
+
+class CountProgress:
+    """A count without a known total (frames recorded) on stderr: a tqdm counter on a terminal; otherwise a
+    line ``desc: N unit (T s)`` at most every ``COUNT_LINE_INTERVAL_S``; nothing when ``quiet``.
+    :meth:`set` takes the count so far."""
+
+    def __init__(self, desc: str, unit: str, *, quiet: bool = False, stream: TextIO | None = None) -> None:
+        self._stream = stream or sys.stderr
+        self.desc, self.unit, self.done = desc, unit, 0
+        self._quiet = quiet
+        self._t0 = self._last_line = time.perf_counter()
+        self._bar = None
+        if not quiet and self._stream.isatty():
+            from tqdm import tqdm
+
+            self._bar = tqdm(file=self._stream, unit=unit, desc=desc, dynamic_ncols=True)
+
+    def set(self, done: int) -> None:
+        step, self.done = int(done) - self.done, int(done)
+        if self._quiet:
+            return
+        if self._bar is not None:
+            self._bar.update(step)
+            return
+        now = time.perf_counter()
+        if now - self._last_line >= COUNT_LINE_INTERVAL_S:
+            self._last_line = now
+            print(f"{self.desc}: {self.done} {self.unit} ({now - self._t0:.0f} s)", file=self._stream, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        self._quiet = True

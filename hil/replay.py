@@ -19,7 +19,7 @@ alive counter, a command for a set the ECU discarded or never got, other motor w
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -153,8 +153,15 @@ class _Findings:
         return counters, out
 
 
+#: how often :func:`replay`'s ``progress`` hears of the frames done
+REPLAY_PROGRESS_FRAMES = 4096
+
+
 def replay(
-    messages: Iterable[can.Message], genome_q14: np.ndarray, cycle_period_s: float = CYCLE_PERIOD_S
+    messages: Iterable[can.Message],
+    genome_q14: np.ndarray,
+    cycle_period_s: float = CYCLE_PERIOD_S,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ReplayReport:
     """Feed recorded frames in order to a fresh ECU holding ``genome_q14``; check every recorded MOTOR_CMD.
 
@@ -163,7 +170,8 @@ def replay(
     for callers; the trace's timestamps are not used). Expected = what the fresh ECU answers for that
     cycle (``None`` when it would discard the set); got = the recorded command's (speed, steer) words. A
     recorded command that fails its E2E check (CRC, alive counter) is a mismatch too. The report's
-    ``disturbances`` are the module docstring's findings.
+    ``disturbances`` are the module docstring's findings. ``progress(done, total)`` hears of the frames
+    replayed every ``REPLAY_PROGRESS_FRAMES`` and at the end.
     """
     ecu = Ecu()
     ecu.stage(genome_image.pack(genome_q14))
@@ -200,6 +208,8 @@ def replay(
 
     for msg in frames:
         rep.frames += 1
+        if progress is not None and rep.frames % REPLAY_PROGRESS_FRAMES == 0:
+            progress(rep.frames, len(frames))
         aid = msg.arbitration_id
         if aid in status_ids:
             findings.status_frame(msg)
@@ -250,6 +260,8 @@ def replay(
                     }
                 )
             answered.add(cycle)
+    if progress is not None:
+        progress(len(frames), len(frames))
     rep.unanswered_sets = sum(1 for v in expected.values() if v is not None)
     rep.ecu_state = ecu.state.name
     rep.ecu_faults = ecu.faults.as_dict()

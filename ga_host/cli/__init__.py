@@ -19,7 +19,8 @@ Modules:
 * ``cmd_plot`` -- ``rover plot``
 * ``cmd_render`` -- ``rover render``
 * ``cmd_report`` -- ``rover report``
-* ``cmd_trace`` -- ``rover trace decode|stats|replay``
+* ``cmd_trace`` -- ``rover trace decode|stats|replay|record``
+* ``trace_record`` -- ``rover trace record``, and the options the trace commands share (``--filter``, progress)
 * ``cmd_uds`` -- ``rover uds read-did|reset|session|scan``
 * ``cmd_upload`` -- ``rover upload``
 * ``reproduce`` -- the paper's whole experiment as a script over the commands

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from bus.trace_formats import TRACE_FORMATS_HELP
 from ga_host.cli.common import bus_arg, check_out_file, load_genome, trial_spec
 from ga_host.cli.loop_common import add_plant_args, plant_options, print_result, quiet_uds_logs
 from ga_host.cli.registry import Registry, UserError, print_json
@@ -30,10 +31,9 @@ def _hil(args: argparse.Namespace) -> int:
             raise UserError("--paced and --realtime are two pacings: give one")
         options["paced"] = True
     if args.trace is not None:
-        from bus.trace import TRACE_SUFFIXES
+        from bus.trace_formats import trace_format
 
-        if not args.trace.lower().endswith(TRACE_SUFFIXES):
-            raise UserError(f"--trace {args.trace}: use one of {', '.join(TRACE_SUFFIXES)}")
+        trace_format(args.trace, "--trace")  # TraceError: one line, exit 2
         check_out_file(args.trace, "--trace")
     genes = load_genome(args.genome, "rover hil")
     if args.firmware_impl != "python":
@@ -88,7 +88,7 @@ def register(reg: Registry) -> None:
         help="start cycles at the cycle period as --realtime does, but wait for each command (a late one "
         "stretches its cycle, it is not missed)",
     )
-    p.add_argument("--trace", metavar="FILE", help="record every frame (.log candump, .asc, .blf)")
+    p.add_argument("--trace", metavar="FILE", help=f"record every frame ({TRACE_FORMATS_HELP})")
     p.add_argument(
         "--firmware-impl",
         choices=IMPLS,

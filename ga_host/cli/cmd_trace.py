@@ -1,5 +1,6 @@
-"""``rover trace decode|stats|replay``: a bus trace's decoded frames; its rates, gaps, E2E errors and latencies;
-a fresh ECU re-run on its sensor frames.
+"""``rover trace decode|stats|replay|record``: a bus trace's decoded frames; its rates, gaps, E2E errors and
+latencies; a fresh ECU re-run on its sensor frames; recording one (:mod:`ga_host.cli.trace_record`). Every
+format python-can writes and reads (:mod:`bus.trace_formats`); ``--filter ID:MASK`` on decode, stats, record.
 
 ``rover trace replay FILE [--genome G] [--allow-faults]`` checks every recorded MOTOR_CMD (:mod:`hil.replay`); the
 genome is the last UDS download the trace's ECU accepted (:mod:`hil.trace_genome`) unless ``--genome`` overrides
@@ -14,10 +15,11 @@ import sys
 
 import numpy as np
 
-from ga_host.cli.common import load_genome, trace_input
+from ga_host.cli.common import load_genome, quiet_arg, trace_input
 from ga_host.cli.registry import Registry, UserError, print_json
+from ga_host.cli.trace_record import filter_arg, parse_filter_args, register_record, trace_file_help, trace_progress
 
-GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
+GROUP_HELP = "bus traces in every python-can format: decode, statistics, replay, record"
 
 
 def _decode(args: argparse.Namespace) -> int:
@@ -29,10 +31,11 @@ def _decode(args: argparse.Namespace) -> int:
     unknown = sorted(wanted - set(known))
     if unknown:
         raise UserError(f"unknown message {unknown[0]!r} for --name; the DBC has {', '.join(known)}")
+    filters = parse_filter_args(args)
     path = trace_input(args.file)
     frames = []
     try:
-        for rec in decode_trace(path):
+        for rec in decode_trace(path, filters):
             if wanted and rec.name not in wanted:
                 continue
             if args.json:
@@ -71,9 +74,10 @@ def _fmt(v: object, unit: str = "", scale: float = 1.0) -> str:
 def _stats(args: argparse.Namespace) -> int:
     from bus.trace_stats import trace_stats
 
+    filters = parse_filter_args(args)
     path = trace_input(args.file)
     try:
-        st = trace_stats(path)
+        st = trace_stats(path, filters, trace_progress("rover trace stats", args.quiet))
         st["file"] = args.file
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
@@ -116,7 +120,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     path = trace_input(args.file)
     try:
-        frames = list(read_trace(path))
+        frames = list(read_trace(path, on_progress=trace_progress("rover trace replay: reading", args.quiet)))
     except (ValueError, OSError) as exc:
         raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
     if not frames:
@@ -152,7 +156,7 @@ def _replay(args: argparse.Namespace) -> int:
                 f"rover trace replay: warning: the ECU did not announce the downloaded genome ({announced})",
                 file=sys.stderr,
             )
-    rep = replay(frames, genes)
+    rep = replay(frames, genes, progress=trace_progress("rover trace replay", args.quiet, "frames"))
     if args.json:
         print_json({**rep.as_dict(), "genome": source})
     else:
@@ -185,7 +189,7 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
     p.add_argument(
         "--genome",
         metavar="G",
@@ -198,6 +202,7 @@ def register(reg: Registry) -> None:
         help="exit 0 on a disturbed run whose commands all match (E2E failures, lost or repeated frames, "
         "cycle-counter gaps, SAFE_STOP; for fault-injection runs); without it a disturbed run exits 1",
     )
+    quiet_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p = reg.command(
         "trace",
@@ -206,8 +211,9 @@ def register(reg: Registry) -> None:
         _decode,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
+    filter_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
     p = reg.command(
         "trace",
@@ -216,5 +222,8 @@ def register(reg: Registry) -> None:
         _stats,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
+    filter_arg(p)
+    quiet_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    register_record(reg, GROUP_HELP)

@@ -147,12 +147,12 @@ def quiet_arg(p: argparse.ArgumentParser) -> None:
 
 
 def check_trace_file(path: str) -> None:
-    """A trace file argument: a supported extension and an existing file."""
-    from bus.trace import TRACE_SUFFIXES
+    """A trace file argument: a format the project reads (``bus.trace_formats``, one line why not) and an
+    existing file."""
+    from bus.trace_formats import trace_format
 
     p = Path(path)
-    if p.suffix.lower() not in TRACE_SUFFIXES:
-        raise UserError(f"{path}: unsupported trace extension (use {', '.join(TRACE_SUFFIXES)})")
+    trace_format(p)  # TraceError: one line, exit 2
     if not p.is_file():
         raise UserError(f"{path}: no such trace file")
 

@@ -28,7 +28,7 @@ GROUP_HELPS: dict[str, str] = {
     "firmware": "the ECU firmware model: footprint, and running it on a bus",
     "genome": "genome files (JSON) and firmware images (binary)",
     "plant": "the plant (world and rover) on a bus",
-    "trace": "CAN traces: decode, statistics, replay against a fresh ECU",
+    "trace": "CAN traces in every python-can format: decode, statistics, replay against a fresh ECU, record",
 }
 
 
