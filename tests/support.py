@@ -4,23 +4,28 @@
   entry point and the dense sweeps check against).
 * UDS: the images and the explicit-clock tester :class:`UdsBench` of the server tests.
 * Broker: :class:`Raw`, a raw-socket socketcand client for the protocol tests.
+* Traces: :func:`record_in_process`, ``rover trace record`` on a ``virtual`` bus fed by a thread, stopped by SIGINT.
 * Plant: the single-call forms of the ground rays and lateral cones, and motor-word inverses,
   that only tests need (the plant itself works on (2, N) rows).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
+import signal
 import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from bus.broker import Broker
@@ -354,3 +359,48 @@ def rover_bus_serve(*args: str, **popen: Any) -> subprocess.Popen[str]:
         cwd=root,
         **popen,
     )
+
+
+# --- traces ----------------------------------------------------------------------------------
+RECORD_WAIT_S = 300.0  #: a bound, never a delay (a loaded 2-core box)
+_CHANNEL_NUMBERS = itertools.count()
+
+
+def record_in_process(path: Path, frames: list[can.Message], *extra: str) -> tuple[int, list[can.Message]]:
+    """``rover trace record --bus virtual:CH path`` in this process while a thread sends ``frames`` on CH; SIGINT
+    once the recorder has taken them all (its queue on the channel is empty: a Notifier hands on a frame it took
+    before its thread ends), never after a delay. ``main()`` runs in the main thread, so SIGINT is the project's
+    stop. Returns (exit code, frames sent)."""
+    from can.interfaces.virtual import channels as virtual_channels
+
+    from ga_host.cli.main import main
+
+    channel = f"trace-record-{os.getpid()}-{next(_CHANNEL_NUMBERS)}"
+    failure: list[str] = []
+
+    def send() -> None:
+        tx = can.Bus(interface="virtual", channel=channel)
+        try:
+            deadline = time.monotonic() + RECORD_WAIT_S
+            while len(virtual_channels.get(channel, ())) < 2:  # the recorder's bus has joined the channel
+                if time.monotonic() > deadline:
+                    failure.append("the recorder never opened its bus")
+                    return
+                time.sleep(0.01)
+            for m in frames:
+                tx.send(m)
+            while any(not q.empty() for q in virtual_channels.get(channel, ()) if q is not tx.queue):
+                if time.monotonic() > deadline:
+                    failure.append("the recorder never took the frames")
+                    return
+                time.sleep(0.01)
+            os.kill(os.getpid(), signal.SIGINT)
+        finally:
+            tx.shutdown()
+
+    sender = threading.Thread(target=send, daemon=True)
+    sender.start()
+    rc = main(["trace", "record", "--bus", f"virtual:{channel}", str(path), "--duration", str(RECORD_WAIT_S), *extra])
+    sender.join(RECORD_WAIT_S)
+    assert not failure, failure[0]
+    return rc, frames

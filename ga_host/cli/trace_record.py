@@ -21,6 +21,7 @@ from ga_host.cli.common import bus_arg, check_out_file, quiet_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
+    import can
     from can.typechecking import CanFilter
 
     from bus.trace import TraceRecorder
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
 
 MAX_DURATION_S = 7 * 24 * 3600.0  #: --duration's upper bound (a week)
 RECORD_POLL_S = 0.2  #: how often the recorder's count is looked at while recording
+NOTIFIER_TIMEOUT_S = 0.05  #: the reader thread's receive timeout (how soon it sees a stop)
 RECORD_DESC = "rover trace record"
 
 
@@ -67,6 +69,8 @@ def trace_progress(desc: str, quiet: bool, unit: str = "bytes") -> _ProgressUnti
 
 
 def _record(args: argparse.Namespace) -> int:
+    import can
+
     from bus.trace import record
     from bus.trace_formats import trace_format
     from firmware_model.errors import Interrupted
@@ -79,32 +83,45 @@ def _record(args: argparse.Namespace) -> int:
     if args.duration is not None and not 0 < args.duration <= MAX_DURATION_S:
         raise UserError(f"--duration {args.duration:g}: give seconds in (0, {MAX_DURATION_S:.0f}]")
     bus = open_node_bus(args.bus)  # BusSpecError: one line, exit 2
+    rec: TraceRecorder | None = None
+    notifier: can.Notifier | None = None
+    bar = CountProgress(RECORD_DESC, "frames", quiet=args.quiet)
     interrupted = False
-    try:
+    t0 = time.monotonic()
+    try:  # a signal at any point from here on still stops the reader thread and closes the file whole
         if filters:
             bus.set_filters(filters)
-        t0 = time.monotonic()
-        rec = record(bus, path)
-        bar = CountProgress(RECORD_DESC, "frames", quiet=args.quiet)
+        rec = record(None, path)  # the Logger (the file); fed by the Notifier below
         if not args.quiet:
             until = f"for {args.duration:g} s" if args.duration is not None else "until Ctrl-C"
             print(f"{RECORD_DESC}: recording {bus.channel_info} to {path} {until}", file=sys.stderr, flush=True)
-        try:
-            _wait(rec, bar, args.duration)
-        except Interrupted:
-            interrupted = True
-            raise
-        finally:
+        notifier = can.Notifier(bus, [rec], timeout=NOTIFIER_TIMEOUT_S)
+        _wait(rec, bar, args.duration)
+    except Interrupted:
+        interrupted = True
+        raise
+    finally:
+        if notifier is not None:
+            notifier.stop()  # joins its thread (a frame it took is written), then stops the recorder
+        bar.close()
+        if rec is not None:
             rec.stop()  # the Logger closes the file whole, interrupted or not
-            bar.close()
-            elapsed = time.monotonic() - t0
             if not args.quiet:
                 how = " (interrupted)" if interrupted else ""
-                print(f"{RECORD_DESC}: {rec.frames} frames in {elapsed:.1f} s to {path}{how}", file=sys.stderr)
-    finally:
+                print(
+                    f"{RECORD_DESC}: {rec.frames} frames in {time.monotonic() - t0:.1f} s to {path}{how}",
+                    file=sys.stderr,
+                )
         bus.shutdown()
     if args.json:
-        print_json({"file": str(path), "frames": rec.frames, "duration_s": elapsed, "filters": list(args.filter or ())})
+        print_json(
+            {
+                "file": str(path),
+                "frames": rec.frames,
+                "duration_s": time.monotonic() - t0,
+                "filters": list(args.filter or ()),
+            }
+        )
     return 0
 
 
