@@ -12,9 +12,12 @@ written, a ``.gz`` closed). Progress (frames recorded) on stderr unless ``-q``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from ga_host.cli.common import bus_arg, check_out_file, quiet_arg
@@ -91,11 +94,12 @@ def _record(args: argparse.Namespace) -> int:
     try:  # a signal at any point from here on still stops the reader thread and closes the file whole
         if filters:
             bus.set_filters(filters)
-        rec = record(None, path)  # the Logger (the file); fed by the Notifier below
+        with _stop_signals_held():  # both exist, or neither: a signal now is taken once they are held here
+            rec = record(None, path)  # the Logger (the file), fed by the Notifier's thread
+            notifier = can.Notifier(bus, [rec], timeout=NOTIFIER_TIMEOUT_S)
         if not args.quiet:
             until = f"for {args.duration:g} s" if args.duration is not None else "until Ctrl-C"
             print(f"{RECORD_DESC}: recording {bus.channel_info} to {path} {until}", file=sys.stderr, flush=True)
-        notifier = can.Notifier(bus, [rec], timeout=NOTIFIER_TIMEOUT_S)
         _wait(rec, bar, args.duration)
     except Interrupted:
         interrupted = True
@@ -123,6 +127,23 @@ def _record(args: argparse.Namespace) -> int:
             }
         )
     return 0
+
+
+@contextlib.contextmanager
+def _stop_signals_held() -> Iterator[None]:
+    """SIGINT / SIGTERM held (blocked, kept pending) inside the block, delivered when it ends: the recorder and
+    its reader thread are made whole or not at all (the thread, started here, keeps them blocked: the main
+    thread takes them). Outside the main thread, nothing to hold."""
+    from firmware_model.errors import STOP_SIGNALS
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, saved)
 
 
 def _wait(rec: TraceRecorder, bar: CountProgress, duration: float | None) -> None:
