@@ -185,7 +185,10 @@ def test_cli_bus_dbc_path(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_cli_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["trace", "decode", str(tmp_path / "missing.log")]) == 2
-    (tmp_path / "x.txt").write_text("hello")
-    assert main(["trace", "stats", str(tmp_path / "x.txt")]) == 2
+    (tmp_path / "x.xyz").write_text("hello")
+    assert main(["trace", "stats", str(tmp_path / "x.xyz")]) == 2
     err = capsys.readouterr().err
     assert "no such trace file" in err and "unsupported trace extension" in err
+    (tmp_path / "x.txt").write_text("hello")  # python-can writes .txt but reads no .txt: its own line
+    assert main(["trace", "stats", str(tmp_path / "x.txt")]) == 2
+    assert "cannot read it back" in capsys.readouterr().err

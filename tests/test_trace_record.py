@@ -7,12 +7,16 @@ it in this process (``support.record_in_process``). Never a delay as synchronisa
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
+import pty
 import queue
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import threading
 import time
 from pathlib import Path
@@ -215,25 +219,49 @@ def test_record_the_broker_until_sigint_leaves_a_whole_file(tmp_path: Path, brok
 
 
 # --- progress ------------------------------------------------------------------------------------
-def test_stats_shows_progress_unless_quiet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = write_trace(tmp_path / "long.log", traffic(cycles=2000))  # 10,001 frames: more than one report
-    assert main(["trace", "stats", str(path)]) == 0
-    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("rover trace stats ")]
-    assert len(lines) >= 2 and lines[-1].startswith("rover trace stats 100 % (") and "bytes)" in lines[-1]
-    assert main(["trace", "stats", str(path), "-q"]) == 0
-    assert capsys.readouterr().err == ""
+def on_a_terminal(*argv: str) -> tuple[int, str]:
+    """``rover ARGV`` as a process whose stderr is a terminal (a pty): (exit code, what the terminal got)."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # a bar needs columns
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ga_host.cli.main", *argv],
+        cwd=ROOT,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=slave,
+    )
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:  # EIO: the process has ended and closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    return proc.wait(WAIT_S), b"".join(chunks).decode(errors="replace")
 
 
-def test_replay_shows_progress_unless_quiet(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = write_trace(tmp_path / "long.log", traffic(cycles=2000))
+@pytest.mark.timeout(3 * WAIT_S)
+def test_stats_and_replay_show_progress_on_a_terminal_only(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_trace(tmp_path / "long.log", traffic(cycles=2000))  # 10,001 frames
+    rc, term = on_a_terminal("trace", "stats", str(path))
+    assert rc == 0 and "rover trace stats: 100%" in term and "bytes" in term, term
+    rc, term = on_a_terminal("trace", "stats", str(path), "-q")
+    assert rc == 0 and "%" not in term, term
     genome_file = tmp_path / "g.json"
     assert main(["genome", "random", "--seed", "1", "--out", str(genome_file)]) == 0
-    capsys.readouterr()
     # the recorded commands are not this genome's: a mismatch (exit 1), after the progress
+    rc, term = on_a_terminal("trace", "replay", str(path), "--genome", str(genome_file))
+    assert rc == EXIT_CHECK_FAILED and "rover trace replay: reading: 100%" in term, term
+    assert "rover trace replay: 100%" in term and "10000/10000" in term, term  # extended ids are not replayed
+    capsys.readouterr()
+    # not a terminal (a log, a pipe): stderr keeps its one line
     assert main(["trace", "replay", str(path), "--genome", str(genome_file)]) == EXIT_CHECK_FAILED
-    err = capsys.readouterr().err
-    assert (
-        "rover trace replay: reading 100 % (" in err and "rover trace replay 100 % (10000/10000 frames)" in err
-    )  # extended ids are not replayed
-    assert main(["trace", "replay", str(path), "--genome", str(genome_file), "-q"]) == EXIT_CHECK_FAILED
-    assert "%" not in capsys.readouterr().err
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert main(["trace", "stats", str(path)]) == 0
+    assert capsys.readouterr().err == ""

@@ -66,9 +66,10 @@ class _ProgressUntilDone:
 
 
 def trace_progress(desc: str, quiet: bool, unit: str = "bytes") -> _ProgressUntilDone:
-    """Progress of reading (bytes of the file) or replaying (frames) a trace on stderr: a bar on a terminal,
-    a line per tenth otherwise, nothing with ``-q`` (:class:`ga_host.progress.WorkProgress`)."""
-    return _ProgressUntilDone(desc, quiet, unit)
+    """Progress of reading (bytes of the file) or replaying (frames) a trace on stderr: a bar
+    (:class:`ga_host.progress.WorkProgress`) when stderr is a terminal; nothing with ``-q`` or in a log or pipe,
+    where a trace command's stderr stays its one line of error or warning."""
+    return _ProgressUntilDone(desc, quiet or not sys.stderr.isatty(), unit)
 
 
 def _record(args: argparse.Namespace) -> int:
