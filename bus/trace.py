@@ -32,6 +32,10 @@ from bus.id_filter import filter_messages
 from bus.trace_formats import DEFAULT_TRACE_SUFFIX, TRACE_SUFFIXES, TraceError, base_format, trace_format
 from bus.trace_read import MAX_TRACE_LINE_CHARS, ProgressCallback, read_trace
 
+#: how long stopping waits for a Notifier's reader thread to end (a bound: on a loaded box python-can's 5 s
+#: default can pass with the thread still reading, which then fails on the bus closed under it)
+NOTIFIER_STOP_S = 60.0
+
 
 class TraceRecorder(can.Listener):
     """A python-can Logger writing one trace file; fed by a Notifier or by :meth:`write`."""
@@ -79,7 +83,7 @@ class TraceRecorder(can.Listener):
         """Detach and close the file (everything written is flushed); idempotent."""
         own, self._own_notifier = self._own_notifier, None
         if own is not None:
-            own.stop()  # joins its thread, then calls this stop() again as its listener
+            own.stop(NOTIFIER_STOP_S)  # joins its thread, then calls this stop() again as its listener
         notifier, self._notifier = self._notifier, None
         if notifier is not None and not notifier.stopped:  # a stopping Notifier is iterating its listeners
             notifier.remove_listener(self)
@@ -197,6 +201,7 @@ __all__ = [
     "DEFAULT_TRACE_SUFFIX",
     "FRAME_KINDS",
     "MAX_TRACE_LINE_CHARS",
+    "NOTIFIER_STOP_S",
     "TRACE_SUFFIXES",
     "TraceError",
     "TraceRecord",

@@ -75,7 +75,7 @@ def trace_progress(desc: str, quiet: bool, unit: str = "bytes") -> _ProgressUnti
 def _record(args: argparse.Namespace) -> int:
     import can
 
-    from bus.trace import record
+    from bus.trace import NOTIFIER_STOP_S, record
     from bus.trace_formats import trace_format
     from firmware_model.errors import Interrupted
     from ga_host.cli.loop_common import open_node_bus
@@ -107,7 +107,7 @@ def _record(args: argparse.Namespace) -> int:
         raise
     finally:
         if notifier is not None:
-            notifier.stop()  # joins its thread (a frame it took is written), then stops the recorder
+            notifier.stop(NOTIFIER_STOP_S)  # joins its thread (a frame it took is written), stops the recorder
         bar.close()
         if rec is not None:
             rec.stop()  # the Logger closes the file whole, interrupted or not
