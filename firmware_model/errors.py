@@ -17,7 +17,8 @@ code   family                      meaning
 The signal policy lives here too, so the ``rover`` command and the bench's child processes share it:
 :func:`stop_on_signals` turns the first SIGINT or SIGTERM into :class:`Interrupted` (a
 ``KeyboardInterrupt``), so every ``finally`` runs -- children stopped, temporary directories removed,
-partial outputs never left half-written -- and the caller exits :data:`EXIT_INTERRUPTED`. A second signal
+partial outputs never left half-written -- and the caller exits :data:`EXIT_INTERRUPTED`; :func:`signals_held`
+holds a signal for the few steps that must be done together. A second signal
 while the command is stopping does not cut the stop short (SIGKILL does; what a SIGKILL leaves behind,
 the next start cleans: :mod:`firmware_model.scratch`).
 
@@ -90,6 +91,9 @@ def stop_on_signals() -> Iterator[None]:
     def on_signal(signum: int, frame: FrameType | None) -> None:
         if not stopping:
             stopping.append(signum)
+            if _HELD:  # inside signals_held(): raised where that block ends
+                _HELD[-1].append(signum)
+                return
             raise Interrupted(signum)
 
     saved = {s: signal.getsignal(s) for s in STOP_SIGNALS}
@@ -100,6 +104,28 @@ def stop_on_signals() -> Iterator[None]:
     finally:
         for s, handler in saved.items():
             signal.signal(s, signal.SIG_DFL if handler is None else handler)  # None: not set from Python
+
+
+#: the signals :func:`signals_held` is holding (main thread only), innermost block last
+_HELD: list[list[int]] = []
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Inside :func:`stop_on_signals`, a stop signal arriving in this block does not interrupt it: it is raised
+    (:class:`Interrupted`) where the block ends -- for steps that must happen together or not at all (a trace
+    file and the thread that writes it: either both exist for the ``finally`` to stop, or neither). If the block
+    raises, that exception goes on instead. Outside the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _HELD.append([])
+    try:
+        yield
+    finally:
+        pending = _HELD.pop()
+    if pending:
+        raise Interrupted(pending[0])
 
 
 __all__ = [
@@ -114,5 +140,6 @@ __all__ = [
     "Interrupted",
     "LoopLostError",
     "RoverError",
+    "signals_held",
     "stop_on_signals",
 ]

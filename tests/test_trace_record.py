@@ -31,7 +31,14 @@ from bus.id_filter import FilterError, matches, parse_filter
 from bus.messages import encode_motor_command, encode_sensor_frames
 from bus.spec import open_bus
 from bus.trace_formats import mf4_available
-from firmware_model.errors import EXIT_BAD_INPUT, EXIT_CHECK_FAILED, EXIT_INTERRUPTED
+from firmware_model.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_CHECK_FAILED,
+    EXIT_INTERRUPTED,
+    Interrupted,
+    signals_held,
+    stop_on_signals,
+)
 from firmware_model.perceptron import SensorWords
 from ga_host.cli.main import main
 
@@ -146,6 +153,19 @@ def test_record_refuses_bad_input_and_creates_nothing(
     assert main(argv) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert err.startswith("rover: error:") and "Traceback" not in err and not path.exists()
+
+
+def test_a_signal_during_the_recorders_start_is_raised_once_it_exists() -> None:
+    """``signals_held``: the Logger and its reader thread are made together, so a stop signal in between cannot
+    leave a thread reading a bus the ``finally`` does not know of (it is raised where the block ends)."""
+    reached: list[str] = []
+    with stop_on_signals(), pytest.raises(Interrupted):
+        with signals_held():
+            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)  # a second one: let pass, as the policy says
+            reached.append("the end of the block")
+        reached.append("after the block")
+    assert reached == ["the end of the block"]
 
 
 class _Recorder:

@@ -12,12 +12,9 @@ written, a ``.gz`` closed). Progress (frames recorded) on stderr unless ``-q``.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from ga_host.cli.common import bus_arg, check_out_file, quiet_arg
@@ -77,7 +74,7 @@ def _record(args: argparse.Namespace) -> int:
 
     from bus.trace import NOTIFIER_STOP_S, record
     from bus.trace_formats import trace_format
-    from firmware_model.errors import Interrupted
+    from firmware_model.errors import Interrupted, signals_held
     from ga_host.cli.loop_common import open_node_bus
     from ga_host.progress import CountProgress
 
@@ -95,7 +92,7 @@ def _record(args: argparse.Namespace) -> int:
     try:  # a signal at any point from here on still stops the reader thread and closes the file whole
         if filters:
             bus.set_filters(filters)
-        with _stop_signals_held():  # both exist, or neither: a signal now is taken once they are held here
+        with signals_held():  # both exist, or neither: a signal now is raised once they are held here
             rec = record(None, path)  # the Logger (the file), fed by the Notifier's thread
             notifier = can.Notifier(bus, [rec], timeout=NOTIFIER_TIMEOUT_S)
         if not args.quiet:
@@ -128,23 +125,6 @@ def _record(args: argparse.Namespace) -> int:
             }
         )
     return 0
-
-
-@contextlib.contextmanager
-def _stop_signals_held() -> Iterator[None]:
-    """SIGINT / SIGTERM held (blocked, kept pending) inside the block, delivered when it ends: the recorder and
-    its reader thread are made whole or not at all (the thread, started here, keeps them blocked: the main
-    thread takes them). Outside the main thread, nothing to hold."""
-    from firmware_model.errors import STOP_SIGNALS
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    saved = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, saved)
 
 
 def _wait(rec: TraceRecorder, bar: CountProgress, duration: float | None) -> None:
