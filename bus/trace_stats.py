@@ -12,7 +12,7 @@ without a command; ``unsolicited_commands`` commands for no known set.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -153,8 +153,18 @@ def trace_stats(
     path: str | Path, filters: Sequence[CanFilter] = (), on_progress: ProgressCallback | None = None
 ) -> dict[str, Any]:
     """:func:`message_stats` of the frames of the trace file at ``path`` that pass ``filters``
-    (:mod:`bus.id_filter`; none: every frame), plus its name; ``on_progress`` as :func:`bus.trace_read.read_trace`."""
-    out = message_stats(filter_messages(read_trace(path, on_progress=on_progress), filters))
+    (:mod:`bus.id_filter`; none: every frame), plus its name and ``frames_in_file`` (every frame, kept or not);
+    ``on_progress`` as :func:`bus.trace_read.read_trace`."""
+    read = 0
+
+    def counted() -> Iterator[can.Message]:
+        nonlocal read
+        for msg in read_trace(path, on_progress=on_progress):
+            read += 1
+            yield msg
+
+    out = message_stats(filter_messages(counted(), filters))
+    out["frames_in_file"] = read  #: every frame of the file; ``frames`` are those the filters kept
     out["file"] = str(path)
     return out
 

@@ -102,12 +102,8 @@ def test_decode_and_stats_take_filters_beside_name(tmp_path: Path, capsys: pytes
     assert decoded("--filter", "100:700", "--name", "MOTOR_CMD") == [0x110] * 3  # both: a frame passes each
     assert main(["trace", "stats", str(path), "--json", "-q", "--filter", "100:7FC"]) == 0
     st = json.loads(capsys.readouterr().out)
-    assert st["frames"] == 12 and sorted(st["messages"]) == [
-        "SENS_BODY",
-        "SENS_GROUND_A",
-        "SENS_GROUND_B",
-        "SENS_GROUND_C",
-    ]
+    assert st["frames"] == 12 and st["frames_in_file"] == 16
+    assert sorted(st["messages"]) == ["SENS_BODY", "SENS_GROUND_A", "SENS_GROUND_B", "SENS_GROUND_C"]
     assert st["cycles"]["sensor_sets"] == 3 and st["e2e"]["wrong_sequence"] == 0  # E2E sees each kept id whole
     assert main(["trace", "decode", str(path), "--filter", "123~7FF"]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
