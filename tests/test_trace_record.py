@@ -105,6 +105,8 @@ def test_decode_and_stats_take_filters_beside_name(tmp_path: Path, capsys: pytes
     assert st["frames"] == 12 and st["frames_in_file"] == 16
     assert sorted(st["messages"]) == ["SENS_BODY", "SENS_GROUND_A", "SENS_GROUND_B", "SENS_GROUND_C"]
     assert st["cycles"]["sensor_sets"] == 3 and st["e2e"]["wrong_sequence"] == 0  # E2E sees each kept id whole
+    assert main(["trace", "stats", str(path), "--json", "-q", "--filter", "7FF:7FF"]) == 0  # none kept: not "empty"
+    assert json.loads(capsys.readouterr().out)["frames"] == 0
     assert main(["trace", "decode", str(path), "--filter", "123~7FF"]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "python-can's filters have no inverse" in err and len(err.strip().splitlines()) == 1

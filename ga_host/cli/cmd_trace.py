@@ -89,7 +89,7 @@ def _stats(args: argparse.Namespace) -> int:
         st["file"] = args.file
     except (ValueError, OSError) as exc:
         raise _unreadable(args.file, exc) from exc
-    if not st["frames"]:  # as `trace replay`: nothing to measure is bad input, not a clean trace
+    if not st["frames_in_file"]:  # as `trace replay`: nothing to measure is bad input (a filter keeping none is not)
         raise UserError(f"{args.file}: {EMPTY_TRACE}")
     if args.json:
         print_json(st)
