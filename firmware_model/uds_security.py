@@ -17,7 +17,8 @@ ISO 14229-1 behaviour of the ECU side (:class:`SecurityAccess`):
 - requestSeed (0x01) while locked sends a fresh non-zero seed -- from :mod:`secrets` by
   default (:func:`secret_seed`), so seeds do not repeat across resets and restarts and a key
   sniffed once does not answer a later seed; :class:`XorShift32` is the reproducible source
-  for tests (``rover firmware run --seed-source xorshift:N``). While unlocked it sends the
+  for tests (``rover firmware run --seed-source xorshift:N``); :class:`DrbgSeedSource` is the
+  compiled firmware's source (``drbg:KEY[:COUNTER]``, see below). While unlocked it sends the
   all-zero seed.
 - sendKey (0x02) must answer the last seed sent (else requestSequenceError
   0x24); a seed is good for one key only.
@@ -30,6 +31,15 @@ ISO 14229-1 behaviour of the ECU side (:class:`SecurityAccess`):
   reset must not buy a tester fresh attempts); the unlocked state does not. They are
   part of the flash (:meth:`SecurityAccess.persistent` / :meth:`SecurityAccess.restore`):
   ``hil.flash_file`` keeps them with the active image across restarts of the firmware process.
+
+The compiled ECU (``firmware/c/rfw_security.c``) runs on a board without a TRNG, so its seeds come from
+a DRBG: a provisioned random 128-bit key in the flash image and a persistent 32-bit counter, seed number
+``c`` = the low 32 bits of SipHash-2-4(key, ``c`` as 4 bytes little-endian), counter incremented (and
+written back to flash) for every seed. SipHash-2-4 is a PRF (Aumasson & Bernstein, 2012) and a PRF
+in counter mode is a standard DRBG construction (as NIST SP 800-108's KDF in counter mode): without the
+key a seed cannot be told from random or predicted from earlier ones, and the flash counter means a
+restart never replays a seed. :class:`DrbgSeedSource` is the same generator, so the Python server and the
+C one hand out equal seeds. A real MCU would seed (or replace) it from its TRNG.
 """
 
 from __future__ import annotations
@@ -88,7 +98,8 @@ def secret_seed() -> int:
 
 
 def parse_seed_source(spec: str) -> Callable[[], int]:
-    """``secrets`` (the default) or ``xorshift[:STATE]`` (reproducible, for tests) -> a seed source;
+    """``secrets`` (the default), ``xorshift[:STATE]`` (reproducible, for tests) or
+    ``drbg:KEY[:COUNTER]`` (the compiled firmware's DRBG: KEY 32 hex digits) -> a seed source;
     ValueError for anything else."""
     if spec == "secrets":
         return secret_seed
@@ -98,7 +109,71 @@ def parse_seed_source(spec: str) -> Callable[[], int]:
             return XorShift32(int(state, 0)) if state else XorShift32()
         except ValueError:
             pass
-    raise ValueError(f"seed source {spec!r}: use 'secrets' or 'xorshift[:STATE]'")
+    if name == "drbg":
+        key, _, counter = state.partition(":")
+        try:
+            return DrbgSeedSource(bytes.fromhex(key), int(counter, 0) if counter else 0)
+        except ValueError:
+            pass
+    raise ValueError(f"seed source {spec!r}: use 'secrets', 'xorshift[:STATE]' or 'drbg:KEY[:COUNTER]'")
+
+
+MASK64 = (1 << 64) - 1
+DRBG_KEY_BYTES = 16  #: SipHash-2-4 key: provisioned into the flash image by the bench
+
+
+def _rotl64(x: int, n: int) -> int:
+    return ((x << n) | (x >> (64 - n))) & MASK64
+
+
+def siphash24(key: bytes, message: bytes) -> int:
+    """SipHash-2-4 of ``message`` under the 16-byte ``key`` (the reference algorithm; 64-bit result)."""
+    if len(key) != DRBG_KEY_BYTES:
+        raise ValueError(f"a SipHash key is {DRBG_KEY_BYTES} bytes, got {len(key)}")
+    k0, k1 = int.from_bytes(key[:8], "little"), int.from_bytes(key[8:], "little")
+    v = [k0 ^ 0x736F6D6570736575, k1 ^ 0x646F72616E646F6D, k0 ^ 0x6C7967656E657261, k1 ^ 0x7465646279746573]
+
+    def rounds(n: int) -> None:
+        for _ in range(n):
+            v[0] = (v[0] + v[1]) & MASK64
+            v[1] = _rotl64(v[1], 13) ^ v[0]
+            v[0] = _rotl64(v[0], 32)
+            v[2] = (v[2] + v[3]) & MASK64
+            v[3] = _rotl64(v[3], 16) ^ v[2]
+            v[0] = (v[0] + v[3]) & MASK64
+            v[3] = _rotl64(v[3], 21) ^ v[0]
+            v[2] = (v[2] + v[1]) & MASK64
+            v[1] = _rotl64(v[1], 17) ^ v[2]
+            v[2] = _rotl64(v[2], 32)
+
+    tail = len(message) % 8
+    blocks = [int.from_bytes(message[i : i + 8], "little") for i in range(0, len(message) - tail, 8)]
+    blocks.append(((len(message) & 0xFF) << 56) | int.from_bytes(message[len(message) - tail :], "little"))
+    for m in blocks:
+        v[3] ^= m
+        rounds(2)
+        v[0] ^= m
+    v[2] ^= 0xFF
+    rounds(4)
+    return v[0] ^ v[1] ^ v[2] ^ v[3]
+
+
+class DrbgSeedSource:
+    """The compiled firmware's seed source: seed number ``counter`` = low 32 bits of SipHash-2-4(key, counter
+    as 4 bytes little-endian); ``counter`` (persistent in the flash) counts the seeds handed out."""
+
+    def __init__(self, key: bytes, counter: int = 0) -> None:
+        if len(key) != DRBG_KEY_BYTES:
+            raise ValueError(f"a DRBG key is {DRBG_KEY_BYTES} bytes ({2 * DRBG_KEY_BYTES} hex digits), got {len(key)}")
+        if not 0 <= counter <= MASK32:
+            raise ValueError(f"a DRBG counter is 32-bit, got {counter}")
+        self.key = bytes(key)
+        self.counter = counter
+
+    def __call__(self) -> int:
+        seed = siphash24(self.key, self.counter.to_bytes(4, "little")) & MASK32
+        self.counter = (self.counter + 1) & MASK32
+        return seed
 
 
 class XorShift32:
