@@ -5,6 +5,8 @@ Modules:
 * ``header`` -- the generated C header ``c/rfw_spec.h``: every constant and the sigmoid LUT, from the model
 * ``build`` -- building the C firmware: the host shared library, the Cortex-M4 objects and QEMU image
 * ``host`` -- the C firmware on the host: the ctypes binding of the library ``build`` compiles
+* ``uds_header`` -- the generated C header ``c/rfw_uds_spec.h``: the UDS server's tables and numbers, from the model
+* ``host_uds`` -- the C UDS server and ISO-TP on the host: ctypes binding, request and frame level
 * ``vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)
 * ``qemu`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
 * ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one

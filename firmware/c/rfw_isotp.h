@@ -66,7 +66,7 @@ typedef struct {
 
 /* what rfw_isotp_on_frame asks of its caller (flags) */
 #define RFW_ISOTP_DELIVER 1u  /* rx[which] holds a complete message: `received` bytes, the first kept in buf */
-#define RFW_ISOTP_SEND_FC 2u  /* send `fc` (8 bytes) on RFW_UDS_RESP_ID */
+#define RFW_ISOTP_SEND_FC 2u  /* send `fc` (8 bytes) on RFW_ID_DIAG_RESP */
 
 void rfw_isotp_init(rfw_isotp_t *tp);
 /* One frame received on receiver `which`; returns RFW_ISOTP_* flags (fc filled when SEND_FC). */
