@@ -547,7 +547,14 @@ int rfw_uds_handle_functional(rfw_uds_t *uds, rfw_ecu_t *ecu, const uint8_t *req
 static void pump(rfw_uds_t *uds, rfw_ecu_t *ecu, uint32_t now_us)
 {
     uint8_t frame[RFW_ISOTP_FRAME_LEN];
-    while (rfw_ecu_out_room(ecu) > RFW_UDS_OUT_RESERVE && rfw_isotp_next_frame(&uds->tp, now_us, frame)) {
+    while (rfw_ecu_out_room(ecu) > RFW_UDS_OUT_RESERVE) {
+        if (uds->tp.tx.state == RFW_TX_IDLE && uds->queued_len != 0u) {
+            (void)rfw_isotp_send(&uds->tp, uds->queued, uds->queued_len, now_us);
+            uds->queued_len = 0u;
+        }
+        if (!rfw_isotp_next_frame(&uds->tp, now_us, frame)) {
+            break;
+        }
         (void)rfw_ecu_send(ecu, RFW_ID_DIAG_RESP, frame, RFW_ISOTP_FRAME_LEN);
     }
 }
@@ -568,8 +575,13 @@ void rfw_uds_on_frame(rfw_uds_t *uds, rfw_ecu_t *ecu, uint32_t id, const uint8_t
         int answer = which == RFW_ISOTP_PHYSICAL
                          ? rfw_uds_handle(uds, ecu, rx->buf, rx->received, now_us, resp, &n)
                          : rfw_uds_handle_functional(uds, ecu, rx->buf, rx->received, now_us, resp, &n);
-        if (answer && rfw_isotp_send(&uds->tp, resp, n, now_us) != 0) {
-            uds->counters.responses_dropped++;
+        if (answer && (uds->queued_len != 0u || rfw_isotp_send(&uds->tp, resp, n, now_us) != 0)) {
+            if (uds->queued_len == 0u) {
+                memcpy(uds->queued, resp, n);
+                uds->queued_len = (uint16_t)n;
+            } else {
+                uds->counters.responses_dropped++;
+            }
         }
     }
     pump(uds, ecu, now_us);
@@ -581,7 +593,7 @@ uint32_t rfw_uds_poll(rfw_uds_t *uds, rfw_ecu_t *ecu, uint32_t now_us)
     rfw_isotp_poll_rx(&uds->tp, now_us);
     rfw_uds_poll_server(uds, ecu, now_us);
     pump(uds, ecu, now_us);
-    due = rfw_isotp_due(&uds->tp, now_us);
+    due = uds->queued_len != 0u && uds->tp.tx.state == RFW_TX_IDLE ? 0u : rfw_isotp_due(&uds->tp, now_us);
     if (uds->session != RFW_UDS_DEFAULT_SESSION) {
         t = time_left(uds->last_request_us, uds->cfg.s3_us, now_us);
         due = t < due ? t : due;

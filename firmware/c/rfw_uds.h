@@ -10,7 +10,8 @@
  * On the bus (the ECU core's hooks, rfw_ecu.h): rfw_uds_on_frame takes DIAG_REQ / DIAG_FUNC_REQ frames,
  * rfw_uds_poll runs the timers (N_Cr, N_Bs, STmin, S3, transfer-abandon, SecurityAccess delay); frames go
  * out through rfw_ecu_send on DIAG_RESP. A response produced while the previous one is still being sent
- * is dropped and counted (can-isotp would queue it; a tester waits for each answer). Consecutive frames
+ * waits in a queue of one and follows it (as can-isotp's send queue does); one more while that one waits is
+ * dropped and counted (can-isotp's queue has no bound; a tester waits for each answer). Consecutive frames
  * leave RFW_UDS_OUT_RESERVE places of the ECU's out-queue free for its own frames; the rest follow at the
  * next poll (rfw_uds_poll then returns 0).
  *
@@ -42,7 +43,7 @@ typedef struct {
 /* UdsServer.counters (ServerCounters, without the per-NRC histogram), 32 bit wrapping */
 typedef struct {
     uint32_t requests, negative, s3_timeouts, downloads_abandoned, activations, resets, session_changes;
-    uint32_t responses_dropped; /* responses produced while the previous one was still being sent */
+    uint32_t responses_dropped; /* responses produced while one was being sent and another waited */
 } rfw_uds_counters_t;
 
 struct rfw_uds {
@@ -57,6 +58,8 @@ struct rfw_uds {
     rfw_uds_counters_t counters;
     rfw_security_t security;
     rfw_isotp_t tp;
+    uint16_t queued_len; /* a response waiting for the one in transmission (0: none) */
+    uint8_t queued[RFW_UDS_RESP_MAX];
 };
 
 void rfw_uds_config_default(rfw_uds_config_t *cfg);
