@@ -113,7 +113,7 @@ class PythonEcuStacks:
 
 def random_frames(rng: random.Random):
     """Frames a tester (or a fuzzer) might send: segmented requests, flow control, junk."""
-    kind = rng.choices(["sf", "segmented", "fc", "junk", "cf"], weights=[5, 3, 4, 2, 2])[0]
+    kind = rng.choices(["sf", "segmented", "fc", "junk", "cf", "short"], weights=[5, 3, 4, 2, 2, 2])[0]
     can_id = FUNC if rng.random() < 0.15 else REQ
     requests = ["22f195f1a0f186f1a2f1a4f1a3f1a1", "1003", "3e00", "3e80", "2701", "22f195", "1101", "31"]
     if kind == "sf":
@@ -134,6 +134,9 @@ def random_frames(rng: random.Random):
         fs = rng.choices([0, 1, 2, 5], weights=[20, 1, 1, 1])[0]
         stmin = rng.choice([0, 0, 0, 0x80, 0xFA])  # only STmin 0 here: can-isotp's own timers are real time
         return [(REQ, bytes([0x30 | fs, rng.choice([0, 0, 1, 2, 3]), stmin]) + PAD * 5)]
+    if kind == "short":  # unpadded single frames, some claiming a byte more than they hold
+        payload = bytes.fromhex(rng.choice(requests[1:5]))
+        return [(can_id, bytes([len(payload) + rng.choice([0, 1])]) + payload)]
     if kind == "cf":
         return [(can_id, bytes([0x20 | rng.randrange(16)]) + rng.randbytes(rng.randrange(0, 8)))]
     return [(can_id, rng.randbytes(rng.randrange(0, 9)))]
@@ -164,6 +167,10 @@ def test_single_frames_padded_and_a_functional_request_answered_on_the_response_
     assert diag(bench.on_frame(FUNC, frame("021003"), 2000)) == [frame("065003 00fa01f4")]
     assert diag(bench.on_frame(FUNC, frame("023e80"), 3000)) == []  # suppressed
     assert diag(bench.on_frame(REQ, frame("0100"), 4000)) == [frame("037f0011")]  # unknown service
+    assert diag(bench.on_frame(REQ, b"\x02\x3e\x00", 5000)) == [frame("027e00")]  # unpadded: fine
+    assert diag(bench.on_frame(REQ, b"\x02\x3e", 6000)) == []  # claims more than the frame holds: ignored
+    assert diag(bench.on_frame(REQ, b"\x00\x02\x3e\x00", 7000)) == [frame("027e00")]  # escaped SF length
+    assert diag(bench.on_frame(REQ, b"\x00\x03\x3e\x00", 8000)) == []
 
 
 def test_segmented_response_honours_block_size_and_stmin(lib):
@@ -185,6 +192,11 @@ def test_segmented_response_honours_block_size_and_stmin(lib):
 def test_flow_control_wait_overflow_and_n_bs(lib):
     bench = c_bench(lib)
     diag(bench.on_frame(REQ, frame("0322f195"), 0))
+    assert diag(bench.on_frame(REQ, frame("350000"), 100_000)) == []  # flow status 5: an invalid frame
+    assert diag(bench.on_frame(REQ, frame("300080"), 200_000)) == []  # STmin 0x80: an invalid frame
+    assert diag(bench.on_frame(REQ, frame("3000fa"), 200_000)) == []  # STmin 0xFA: an invalid frame
+    assert diag(bench.on_frame(REQ, b"\x30\x00", 300_000)) == []  # too short: an invalid frame
+    assert drain(bench, 400_000) == []  # still waiting for a valid flow control
     assert diag(bench.on_frame(REQ, frame("310000"), 500_000)) == []  # WAIT: ignored (wftmax 0), N_Bs runs on
     assert drain(bench, N_BS_US) == []
     assert bench.poll(N_BS_US)[0] == 1  # one more microsecond and N_Bs has expired

@@ -198,9 +198,15 @@ def test_download_every_did_reset_and_lockout_equal(lib):
     for _ in range(3):  # three wrong keys: 0x35, 0x35, 0x36
         pair.req("2701")
         pair.req("270200000000")
-    pair.req("2701", dt=pair.cfg.security_delay_us - 2 * 1000)  # still inside the delay: 0x37
-    pair.req("2701", dt=1000)  # exactly at its end: a seed
-    pair.req("270200000000")  # the one more attempt after the delay: 0x36 again
+    keep_alive = pair.cfg.s3_us - 1000
+    for _ in range(pair.cfg.security_delay_us // keep_alive):  # TesterPresent keeps the session through the delay
+        pair.req("3E00", dt=keep_alive)
+    assert pair.req("2701", dt=pair.cfg.security_delay_us % keep_alive - 1) == b"\x7f\x27\x37"  # 1 us before
+    assert pair.req("2701", dt=1)[:2] == b"\x67\x01"  # exactly at its end: a seed
+    assert pair.req("270200000000") == b"\x7f\x27\x36"  # the one more attempt after the delay: locked again
+    for _ in range(pair.cfg.security_delay_us // keep_alive + 1):
+        pair.req("3E00", dt=keep_alive)
+    pair.unlock()  # a right key clears the counter
     pair.req("3E00", dt=pair.cfg.s3_us)  # exactly S3 after the last request: still extended
     pair.req("22F186", dt=pair.cfg.s3_us + 1)  # S3 expired: default again
 
