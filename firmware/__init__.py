@@ -3,8 +3,10 @@
 Modules:
 
 * ``header`` -- the generated C header ``c/rfw_spec.h``: every constant and the sigmoid LUT, from the model
+* ``dbc_header`` -- the generated C header ``c/rfw_frames.h``: CAN ids, lengths, E2E Data IDs, pack/unpack from the DBC
 * ``build`` -- building the C firmware: the host shared library, the Cortex-M4 objects and QEMU image
 * ``host`` -- the C firmware on the host: the ctypes binding of the library ``build`` compiles
+* ``host_ecu`` -- the C ECU core (``c/rfw_ecu.c``) on the host: ctypes binding, event sequences run in C
 * ``uds_header`` -- the generated C header ``c/rfw_uds_spec.h``: the UDS server's tables and numbers, from the model
 * ``host_uds`` -- the C UDS server and ISO-TP on the host: ctypes binding, request and frame level
 * ``vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)

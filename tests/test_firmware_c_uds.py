@@ -1,28 +1,37 @@
 """The C UDS server (firmware/c/rfw_uds.c) against firmware_model.uds_server.UdsServer + firmware_model.ecu.Ecu.
 
 Same requests at the same times -> every answer and NRC equal, and the same server and ECU state after each:
-over the Python server's own hypothesis fuzz corpus (tests/test_uds_fuzz.py) and over random request sequences
-that walk sessions, SecurityAccess (right and wrong keys, the lock-out and its delay to the microsecond), the whole
-genome download (RequestDownload / TransferData / RequestTransferExit / RoutineControl, good and bad images), ECUReset,
-ReadDataByIdentifier of every DID, TesterPresent, functional requests, unknown services, S3 and the
-transfer-abandon timeout, with the rover running (sensor frames through the C ECU core, Ecu.step in Python).
-Time is microseconds on both sides (the Python server takes any unit), so boundaries compare exactly.
+over the Python server's own hypothesis fuzz corpus (tests/uds_corpus.py, as tests/test_uds_fuzz.py uses it)
+and over random request sequences that walk sessions, SecurityAccess (right and wrong keys, the lock-out and
+its delay to the microsecond), the whole genome download (RequestDownload / TransferData / RequestTransferExit
+/ RoutineControl, good and bad images), ECUReset, ReadDataByIdentifier of every DID, TesterPresent, functional
+requests, unknown services, S3 and the transfer-abandon timeout, with the rover running (sensor frames through
+the C ECU core, Ecu.step in Python). Time is microseconds on both sides (the Python server takes any unit), so
+boundaries compare exactly.
 """
 
 from __future__ import annotations
 
 import random
+import subprocess
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from support import GOOD, NEW
-from test_uds_fuzz import steps as fuzz_steps
+from uds_corpus import steps as fuzz_steps
 
 from bus.e2e import E2ESender
 from bus.messages import encode_sensor_frames
 from firmware import uds_header
-from firmware.build import build_host_library, host_compiler
+from firmware.build import (
+    ARM_NM,
+    arm_size,
+    arm_toolchain_missing,
+    build_arm_objects,
+    build_host_library,
+    host_compiler,
+)
 from firmware_model import genome
 from firmware_model.ecu import Ecu, Flash
 from firmware_model.perceptron import SensorWords
@@ -34,6 +43,7 @@ from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
 pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compiler (cc/gcc or $CC) on PATH")
 
 US = 1_000_000
+UDS_OBJECTS = ("rfw_uds.o", "rfw_isotp.o", "rfw_security.o")
 DRBG_KEY = bytes.fromhex("00112233445566778899aabbccddeeff")
 
 
@@ -145,8 +155,25 @@ class Pair:
 
 def test_generated_uds_header_is_current():
     assert uds_header.HEADER_PATH.read_text() == uds_header.render_header(), (
-        "firmware/c/rfw_uds_spec.h is stale: run `rover firmware export-c`"
+        "firmware/c/rfw_uds_spec.h is stale: run `rover firmware export-uds`"
     )
+
+
+@pytest.mark.skipif(arm_toolchain_missing() is not None, reason=str(arm_toolchain_missing()))
+@pytest.mark.parametrize("opt", ["-Os", "-O2"])
+def test_cortex_m4_uds_objects_build_warning_free_with_no_globals(opt, tmp_path):
+    objs = [o for o in build_arm_objects(opt, out_dir=tmp_path) if o.name in UDS_OBJECTS]  # -Werror: no warning
+    assert sorted(o.name for o in objs) == sorted(UDS_OBJECTS)
+    size = arm_size(objs)
+    assert size["data"] == 0 and size["bss"] == 0, size  # all state in the caller's rfw_uds_t
+    assert size["text"] < 8 * 1024, size
+    run = subprocess.run([ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
+    undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip() and not ln.endswith(":")}
+    run = subprocess.run([ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True, check=True)
+    undefined -= {ln.split()[-1] for ln in run.stdout.splitlines() if len(ln.split()) == 3}
+    ecu_api = {"rfw_ecu_state", "rfw_ecu_stage", "rfw_ecu_clear_staged", "rfw_ecu_activate_staged", "rfw_ecu_reset"}
+    ecu_api |= {"rfw_ecu_active_crc", "rfw_ecu_send", "rfw_ecu_out_room"}
+    assert undefined <= {"memcpy", "memset", *ecu_api}, undefined  # no soft-float, no 64-bit helpers, no heap
 
 
 def test_siphash_matches_the_reference_vectors(lib):

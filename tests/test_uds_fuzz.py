@@ -5,27 +5,12 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from support import GOOD, NEW, UdsBench
+from uds_corpus import ISO_NRCS, SUBFUNCTION_SIDS, steps
 
 from firmware_model import genome
 from firmware_model.ecu import Ecu, Flash
 from firmware_model.uds_security import XorShift32
 from firmware_model.uds_server import UdsServer
-
-SIDS = [0x10, 0x11, 0x22, 0x27, 0x31, 0x34, 0x36, 0x37, 0x3E]
-SUBFUNCTION_SIDS = {0x10, 0x11, 0x27, 0x31, 0x3E}
-ISO_NRCS = {0x11, 0x12, 0x13, 0x22, 0x24, 0x31, 0x33, 0x35, 0x36, 0x37, 0x70, 0x71, 0x72, 0x73, 0x7F}
-
-payloads = st.one_of(
-    st.binary(max_size=12),
-    st.builds(lambda sid, rest: bytes([sid]) + rest, st.sampled_from(SIDS), st.binary(max_size=40)),
-    st.builds(
-        lambda sid, sub, rest: bytes([sid, sub]) + rest,
-        st.sampled_from(SIDS),
-        st.sampled_from([0x00, 0x01, 0x02, 0x03, 0x81, 0x82, 0xFF]),
-        st.binary(max_size=6),
-    ),
-)
-steps = st.lists(st.tuples(payloads, st.sampled_from([0.0, 0.01, 0.5, 2.0, 6.0])), max_size=40)
 
 
 def check_response(request: bytes, response: bytes | None) -> None:
