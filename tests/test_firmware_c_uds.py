@@ -37,7 +37,7 @@ from firmware_model.ecu import Ecu, Flash
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import UDS_DOWNLOAD_ADDRESS
 from firmware_model.uds_dids import DIDS
-from firmware_model.uds_security import DrbgSeedSource, XorShift32, key_for_seed, siphash24
+from firmware_model.uds_security import DrbgSeedSource, XorShift32, key_for_seed, parse_seed_source, siphash24
 from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
 
 pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compiler (cc/gcc or $CC) on PATH")
@@ -209,6 +209,16 @@ def test_drbg_seeds_equal_and_the_counter_persists(lib):
     assert pair2.req("2701") not in seeds
 
 
+def test_drbg_seed_source_parses_and_refuses_bad_keys():
+    source = parse_seed_source(f"drbg:{DRBG_KEY.hex()}:5")
+    assert isinstance(source, DrbgSeedSource) and source.counter == 5
+    assert source() == siphash24(DRBG_KEY, (5).to_bytes(4, "little")) & 0xFFFFFFFF and source.counter == 6
+    for bad in ("drbg", "drbg:00", f"drbg:{DRBG_KEY.hex()}:x", f"drbg:{DRBG_KEY.hex()}:-1"):
+        with pytest.raises(ValueError):
+            parse_seed_source(bad)
+    assert isinstance(parse_seed_source("xorshift:3"), XorShift32) and callable(parse_seed_source("secrets"))
+
+
 def test_download_every_did_reset_and_lockout_equal(lib):
     pair = Pair(lib)
     for d in DIDS:
@@ -318,7 +328,7 @@ def test_random_request_sequences_equal(lib, seeds):
             pair.unlock()
         for _ in range(rng.randrange(20, 120)):
             roll = rng.random()
-            if roll < 0.08 and pair.py.ecu.flash.active_image is not None:  # (no-genome sets: ecu-core's test)
+            if roll < 0.08:
                 pair.step(rng.choice([1, 1, 1, 2, 5, 0]), _random_gap(rng, pair.cfg))
                 continue
             if roll < 0.12:

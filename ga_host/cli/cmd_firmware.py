@@ -284,6 +284,7 @@ def register(reg: Registry) -> None:
         "--seed-source",
         default="secrets",
         metavar="SRC",
-        help="SecurityAccess seeds: secrets (default, unpredictable) or xorshift[:STATE] (reproducible, tests)",
+        help="SecurityAccess seeds: secrets (default, unpredictable), xorshift[:STATE] (reproducible, tests) or "
+        "drbg:KEY[:COUNTER] (the compiled ECU's SipHash DRBG, KEY 32 hex digits; the counter is not persisted here)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
