@@ -99,6 +99,8 @@ def _constants() -> list[tuple[str, int, str]]:
         ("RFW_UDS_TRANSFER_TIMEOUT_US", round(spec.UDS_TRANSFER_TIMEOUT_S * US_PER_S), "download abandoned"),
         ("RFW_UDS_SECURITY_DELAY_US", round(spec.UDS_SECURITY_DELAY_S * US_PER_S), "lock-out"),
         ("RFW_UDS_SECURITY_MAX_ATTEMPTS", spec.UDS_SECURITY_MAX_ATTEMPTS, "wrong keys before NRC 0x36"),
+        ("RFW_UDS_REQUEST_SEED", spec.UDS_SECURITY_LEVEL, "SecurityAccess requestSeed of level 1"),
+        ("RFW_UDS_SEND_KEY", spec.UDS_SECURITY_LEVEL + 1, "SecurityAccess sendKey of level 1"),
         ("RFW_UDS_SEED_BYTES", uds_security.SEED_BYTES, ""),
         ("RFW_UDS_KEY_XOR", uds_security.KEY_XOR, "key = rotl32(seed ^ XOR, ROTATE) + ADD"),
         ("RFW_UDS_KEY_ROTATE", uds_security.KEY_ROTATE, ""),
@@ -150,7 +152,11 @@ def render_header() -> str:
             f"    {{{service.sid:#04x}u, {mask:#04x}u, {int(service.subfunction)}u, {int(service.functional)}u, "
             f"{handler}}}{sep} \\"
         )
-    lines += ["}", "", "/* DIDS, one row each: DID, value length (0: the rest), reader (defined in rfw_uds.c) */"]
+    silent = ", ".join(f"{code:#04x}u" for code in sorted(srv.FUNCTIONAL_SILENT_NRCS))
+    lines += ["}", "", "/* the NRCs never sent to a functional request (FUNCTIONAL_SILENT_NRCS, ISO 14229-1 7.5) */"]
+    lines += [f"#define RFW_UDS_N_FUNCTIONAL_SILENT {len(srv.FUNCTIONAL_SILENT_NRCS)}u"]
+    lines += [f"#define RFW_UDS_FUNCTIONAL_SILENT_INIT {{{silent}}}"]
+    lines += ["", "/* DIDS, one row each: DID, value length (0: the rest), reader (defined in rfw_uds.c) */"]
     lines.append("#define RFW_UDS_DIDS_INIT { \\")
     for i, d in enumerate(DIDS):
         sep = "," if i + 1 < len(DIDS) else ""

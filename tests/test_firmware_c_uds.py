@@ -219,12 +219,49 @@ def test_drbg_seed_source_parses_and_refuses_bad_keys():
     assert isinstance(parse_seed_source("xorshift:3"), XorShift32) and callable(parse_seed_source("secrets"))
 
 
+def test_attempts_and_lockout_survive_a_restart_from_the_flash(lib):
+    """The attempt counter and a running lock-out live in the flash bytes: a restart buys no fresh attempts
+    (as UdsServer restored from SecurityAccess.persistent), and a lock-out restarts whole (never shorter)."""
+    from firmware.host_uds import FLASH_ATTEMPTS, CUdsBench
+
+    pair = Pair(lib, seeds="drbg")
+    pair.req("1003")
+    for _ in range(2):
+        pair.req("2701")
+        assert pair.req("270200000000") == b"\x7f\x27\x35"
+    flash = pair.c.uds_flash()
+    assert flash[FLASH_ATTEMPTS] == 2
+    # power-on from that flash on both sides
+    py2 = Pair(lib, seeds="drbg")
+    py2.source.counter = pair.source.counter
+    py2.py.security.restore(*pair.py.security.persistent(float(pair.t)), now=0.0)
+    py2.c = CUdsBench(GOOD, config=pair.cfg, uds_flash=flash, lib=lib)
+    py2.req("1003")
+    py2.req("2701")
+    assert py2.req("270200000000") == b"\x7f\x27\x36"  # the third wrong key in a row, across the restart
+    locked = py2.c.uds_flash()
+    # the C ECU restarted from that flash serves the whole delay again
+    delay = pair.cfg.security_delay_us
+    c = CUdsBench(GOOD, config=pair.cfg, uds_flash=locked, now_us=0, lib=lib)
+    assert c.handle(b"\x10\x03", 1) is not None
+    assert c.handle(b"\x27\x01", 2) == b"\x7f\x27\x37"
+    assert c.handle(b"\x10\x03", delay - 2) is not None  # (S3 expired meanwhile)
+    assert c.handle(b"\x27\x01", delay - 1) == b"\x7f\x27\x37"
+    assert c.handle(b"\x27\x01", delay)[:2] == b"\x67\x01"  # exactly the delay after power-on
+    assert c.uds_flash()[FLASH_ATTEMPTS] == pair.cfg.max_attempts - 1  # one more attempt, written back
+
+
 def test_download_every_did_reset_and_lockout_equal(lib):
     pair = Pair(lib)
     for d in DIDS:
         pair.req(b"\x22" + d.did.to_bytes(2, "big"))
     pair.req(b"\x22" + b"".join(d.did.to_bytes(2, "big") for d in DIDS) + b"\xf1\x95")  # 8 DIDs
     pair.unlock()
+    pair.req(b"\x34\x00\x44" + UDS_DOWNLOAD_ADDRESS.to_bytes(4, "big") + len(NEW).to_bytes(4, "big"))
+    pair.req(b"\x36\x01" + NEW[:32])
+    assert pair.req(b"\x36\x01" + bytes(32)) == b"\x76\x01"  # a repeated block: acknowledged, not written
+    assert pair.req(b"\x36\x01" + bytes(40)) == b"\x76\x01"  # (its length is not even looked at)
+    assert pair.req(b"\x36\x03" + NEW[32:64]) == b"\x7f\x36\x73"
     assert pair.download(NEW) == b"\x71\x01\xff\x01"
     bad = bytearray(NEW)
     bad[20] ^= 1  # CRC mismatch
@@ -288,7 +325,10 @@ def _random_request(rng: random.Random, pair: Pair, last_seed: list[bytes]) -> b
         return bytes([0x34, dfi, alfid]) + addr.to_bytes(4, "big") + size.to_bytes(4, "big")
     if kind == "block":
         dl = pair.py.download
-        counter = dl.next_counter if dl is not None and rng.random() < 0.8 else rng.randrange(256)
+        roll = rng.random()
+        counter = rng.randrange(256)
+        if dl is not None and roll < 0.8:
+            counter = dl.next_counter if roll < 0.7 else dl.last_counter  # in sequence, or a repeated block
         image = NEW if rng.random() < 0.8 else bytes(rng.randrange(256) for _ in range(genome.IMAGE_SIZE))
         off = dl.received if dl is not None else 0
         n = rng.choice([MAX_BLOCK_LENGTH - 2, MAX_BLOCK_LENGTH - 2, 5, 0, MAX_BLOCK_LENGTH - 1])

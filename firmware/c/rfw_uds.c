@@ -208,13 +208,13 @@ static uint8_t uds_security_access(rfw_uds_t *u, rfw_ecu_t *ecu, const uint8_t *
 {
     uint8_t sub = req[1] & (uint8_t)~RFW_UDS_SUPPRESS_BIT;
     uint8_t nrc;
-    if (sub != 0x01u && sub != 0x02u) {
+    if (sub != RFW_UDS_REQUEST_SEED && sub != RFW_UDS_SEND_KEY) {
         return RFW_NRC_SUB_FUNCTION_NOT_SUPPORTED;
     }
     resp[0] = RFW_SID_SECURITY_ACCESS + RFW_UDS_POSITIVE_OFFSET;
     resp[1] = sub;
     *rlen = 2u;
-    if (sub == 0x01u) {
+    if (sub == RFW_UDS_REQUEST_SEED) {
         if (len != 2u) {
             return RFW_NRC_INCORRECT_MESSAGE_LENGTH_OR_INVALID_FORMAT;
         }
@@ -528,16 +528,13 @@ int rfw_uds_handle_functional(rfw_uds_t *uds, rfw_ecu_t *ecu, const uint8_t *req
         return 0;
     }
     if (resp[0] == RFW_UDS_NEGATIVE_RESPONSE) {
-        switch (resp[2]) { /* the NRCs never sent to a functional request (ISO 14229-1 7.5) */
-        case RFW_NRC_SERVICE_NOT_SUPPORTED:
-        case RFW_NRC_SUB_FUNCTION_NOT_SUPPORTED:
-        case RFW_NRC_REQUEST_OUT_OF_RANGE:
-        case 0x7Eu: /* subFunctionNotSupportedInActiveSession */
-        case RFW_NRC_SERVICE_NOT_SUPPORTED_IN_ACTIVE_SESSION:
-            *resp_len = 0u;
-            return 0;
-        default:
-            break;
+        static const uint8_t silent[RFW_UDS_N_FUNCTIONAL_SILENT] = RFW_UDS_FUNCTIONAL_SILENT_INIT;
+        size_t k;
+        for (k = 0u; k < RFW_UDS_N_FUNCTIONAL_SILENT; k++) {
+            if (resp[2] == silent[k]) {
+                *resp_len = 0u;
+                return 0;
+            }
         }
     }
     return 1;

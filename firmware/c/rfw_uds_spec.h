@@ -33,6 +33,8 @@
 #define RFW_UDS_TRANSFER_TIMEOUT_US 0x4c4b40u  /* download abandoned */
 #define RFW_UDS_SECURITY_DELAY_US 0x989680u  /* lock-out */
 #define RFW_UDS_SECURITY_MAX_ATTEMPTS 3u  /* wrong keys before NRC 0x36 */
+#define RFW_UDS_REQUEST_SEED 1u  /* SecurityAccess requestSeed of level 1 */
+#define RFW_UDS_SEND_KEY 2u  /* SecurityAccess sendKey of level 1 */
 #define RFW_UDS_SEED_BYTES 4u
 #define RFW_UDS_KEY_XOR 0x5ec0de01u  /* key = rotl32(seed ^ XOR, ROTATE) + ADD */
 #define RFW_UDS_KEY_ROTATE 7u
@@ -92,6 +94,10 @@
     {0x37u, 0x04u, 0u, 0u, uds_transfer_exit}, \
     {0x3eu, 0x0eu, 1u, 1u, uds_tester_present} \
 }
+
+/* the NRCs never sent to a functional request (FUNCTIONAL_SILENT_NRCS, ISO 14229-1 7.5) */
+#define RFW_UDS_N_FUNCTIONAL_SILENT 5u
+#define RFW_UDS_FUNCTIONAL_SILENT_INIT {0x11u, 0x12u, 0x31u, 0x7eu, 0x7fu}
 
 /* DIDS, one row each: DID, value length (0: the rest), reader (defined in rfw_uds.c) */
 #define RFW_UDS_DIDS_INIT { \
