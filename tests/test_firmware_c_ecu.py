@@ -24,10 +24,10 @@ import pytest
 
 from bus import dbc
 from bus.e2e import E2ESender
-from bus.messages import encode_sensor_frames
+from bus.messages import ASSEMBLY_WINDOW_FRAMES, encode_sensor_frames
 from firmware.build import CBuildError, host_compiler
 from firmware_model import genome
-from firmware_model.ecu import Ecu, Flash
+from firmware_model.ecu import Ecu, FaultCounters, Flash
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import CYCLE_PERIOD_S, N_GROUND, N_LATERAL, WATCHDOG_CYCLES
 from firmware_model.uds_server import _VERIFY_CODE
@@ -58,6 +58,7 @@ NODE_STATS = (
     "trip_announcements",
     "foreign_frames",
 )
+FAULT_FIELDS = tuple(FaultCounters().as_dict())
 _channels = itertools.count()
 
 
@@ -124,7 +125,9 @@ class Sequence:
         self.events: list[tuple[int, int, bytes, int, int]] = []
         r = rng.random()
         self.flash = _image(rng) if r < 0.45 else None if r < 0.8 else _corrupt(rng, _image(rng))
-        self.t = rng.choice((0, rng.randrange(10 * US), MASK32 - rng.randrange(2 * US)))
+        self.t = rng.choice(
+            (0, rng.randrange(10 * US), (1 << 31) - rng.randrange(2 * US), MASK32 - rng.randrange(2 * US))
+        )
         if rng.random() < 0.75:
             self.periods = (round(CYCLE_PERIOD_S * US), round(STATUS_PERIOD_S * US), round(FAULTS_PERIOD_S * US))
             self.watchdog = WATCHDOG_CYCLES
@@ -181,7 +184,16 @@ class Sequence:
             h[0] -= 1
         for h in [h for h in self.held if h[0] <= 0]:
             self.held.remove(h)
-            self.add(FRAME, h[1], h[2])
+            fresh = h[1] in SENSOR_IDS and len(h[2]) == 8 and self.rng.random() < 0.7
+            self.add(FRAME, h[1], self.reprotect(h[1], h[2]) if fresh else h[2])
+
+    def reprotect(self, can_id: int, data: bytes) -> bytes:
+        """``data`` with the sender's next alive counter and its CRC: a late frame that passes E2E (as from a
+        gateway that buffered it), so its set's frames arrive spread around the assembly window."""
+        name = dbc.SENSOR_FRAMES[SENSOR_IDS.index(can_id)]
+        d = bytearray(data)
+        d[1] = (d[1] & 0xF0) | self.sender.next_counter(name)
+        return bytes(self.sender.protect(name, bytes(d)))
 
     def download(self) -> None:
         rng = self.rng
@@ -238,6 +250,7 @@ def run_python(seq: Sequence, buses) -> tuple[list, list, dict]:
     )
     assert node.server is not None
     per_event, frames = [], []
+    stats, sent = node.stats, 0
     for e, (kind, can_id, data, arg, t) in enumerate(seq.events):
         clock[0] = t
         result = 0
@@ -270,9 +283,13 @@ def run_python(seq: Sequence, buses) -> tuple[list, list, dict]:
                 result = next((c for cls, c in _VERIFY_CODE.items() if isinstance(exc, cls)), 6)
         r = node.ecu.ram
         per_event.append((result, int(r.state), r.last_cycle, bytes(vars(r.faults).values())))
-        while (m := tap.recv(timeout=0)) is not None:
-            frames.append((e, m.arbitration_id | (EFF if m.is_extended_id else 0), bytes(m.data)))
-    assert node.stats["listener_errors"] == 0 and node.stats["send_errors"] == 0
+        sends = stats["commands"] + stats["heartbeats"] + stats["trip_announcements"]
+        if sends != sent:  # the node sent something (a frame sent otherwise shows up at a later event: a failure)
+            sent = sends
+            while (m := tap.recv(timeout=0)) is not None:
+                frames.append((e, m.arbitration_id | (EFF if m.is_extended_id else 0), bytes(m.data)))
+    assert stats["listener_errors"] == 0 and stats["send_errors"] == 0
+    assert tap.recv(timeout=0) is None
     return per_event, frames, {k: node.stats[k] for k in NODE_STATS}
 
 
@@ -309,7 +326,11 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
     seqs = []
     for seed in seeds:
         rng = random.Random(seed)
-        seqs.append(Sequence(rng).build(rng.choice(SEQUENCE_STEPS) or rng.randrange(10, 40)))
+        seqs.append(Sequence(rng).build(rng.choice(SEQUENCE_STEPS) or rng.randrange(8, 30)))
+    return _check_sequences(seeds, seqs, buses, cecu_cls)
+
+
+def _check_sequences(seeds: range, seqs: list[Sequence], buses, cecu_cls) -> dict[str, int]:
     c_events, c_frames, starts, c_stats = run_c(seqs, cecu_cls)
     by_seq: list[list] = [[] for _ in seqs]
     k = 0
@@ -332,8 +353,8 @@ def _check_chunk(seeds: range, buses, cecu_cls) -> dict[str, int]:
     return totals
 
 
-#: steps of a sequence (0: 10..39): mostly short ones, some long enough for trips, resets and downloads in a row
-SEQUENCE_STEPS = (1, 1, 1, 2, 2, 3, 4, 6, 0)
+#: steps of a sequence (0: 8..29): mostly short ones, some long enough for trips, resets and downloads in a row
+SEQUENCE_STEPS = (1, 1, 1, 1, 2, 2, 2, 3, 4, 0)
 #: 4 x 25,000 = 10^5 sequences in total
 N_PER_CHUNK = 25_000
 
@@ -342,4 +363,97 @@ N_PER_CHUNK = 25_000
 def test_c_ecu_equals_python_ecu_over_random_sequences(chunk, buses, cecu_cls):
     totals = _check_chunk(range(chunk * N_PER_CHUNK, (chunk + 1) * N_PER_CHUNK), buses, cecu_cls)
     # the sequences reach what they are meant to: motor commands, heartbeats and watchdog trips
-    assert totals["commands"] > N_PER_CHUNK // 2 and totals["trips"] > N_PER_CHUNK // 100, totals
+    assert totals["commands"] > N_PER_CHUNK // 4 and totals["trips"] > N_PER_CHUNK // 100, totals
+
+
+@pytest.mark.parametrize("late_by", [29, 30, 31, 32])
+def test_assembly_window_boundary(late_by, buses, cecu_cls):
+    """A ground frame delivered after ``late_by`` later sensor frames: its set completes only inside the window
+    (frames of one set within ASSEMBLY_WINDOW_FRAMES = 32 accepted frames of each other)."""
+    rng = random.Random(late_by)
+    seq = Sequence(rng)
+    seq.flash, seq.periods, seq.watchdog, seq.t = IMAGE_POOL[0], (10**9, 10**9, 10**9), 1, 0
+    first = encode_sensor_frames(seq.cycle, _words(rng), seq.sender)
+    held = first[0]
+    for msg in first[1:]:
+        seq.add(FRAME, msg.arbitration_id, bytes(msg.data))
+    n_later = -(-(late_by - 2) // 4)  # cycles encoded = cycles sent (an encoded frame uses an alive counter)
+    later = [encode_sensor_frames(seq.cycle + k, _words(rng), seq.sender) for k in range(1, n_later + 1)]
+    for msg in [m for frames in later for m in frames][: late_by - 2]:
+        seq.add(FRAME, msg.arbitration_id, bytes(msg.data))
+    seq.add(FRAME, held.arbitration_id, seq.reprotect(held.arbitration_id, bytes(held.data)))
+    py_events, _, _ = run_python(seq, buses)
+    # B of the first set is frame 1, its A frame late_by + 2: the set completes while late_by + 1 < 32, and as
+    # the later sets were answered first, the ECU counts it stale
+    stale = py_events[-1][3][FAULT_FIELDS.index("stale_cycles")]
+    assert stale == (1 if late_by + 1 < ASSEMBLY_WINDOW_FRAMES else 0), late_by
+    _check_sequences(range(1), [seq], buses, cecu_cls)
+
+
+_UBSAN_RUN = """
+import sys
+from pathlib import Path
+import can
+sys.path.insert(0, sys.argv[2])
+import test_firmware_c_ecu as t
+from firmware.host import CFirmware
+from firmware.host_ecu import CEcu
+fw = CFirmware(Path(sys.argv[1]))
+buses = [can.Bus(interface="virtual", channel="ubsan", receive_own_messages=False),
+         can.Bus(interface="virtual", channel="ubsan")]
+print(t._check_chunk(range(10**6, 10**6 + 2000), buses, lambda *a, **k: CEcu(*a, firmware=fw, **k)))
+for b in buses:
+    b.shutdown()
+print("clean")
+"""
+
+
+def test_c_ecu_has_no_undefined_behaviour_under_ubsan(tmp_path):
+    """2,000 more sequences against the C ECU built with -fsanitize=undefined (overflow, shifts, bounds abort)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from firmware.build import UBSAN_FLAGS, build_host_library
+
+    try:
+        lib = build_host_library(tmp_path, UBSAN_FLAGS)
+    except CBuildError as exc:
+        pytest.skip(f"no UBSan runtime for the host compiler: {exc}")
+    here = str(Path(__file__).resolve().parent)
+    run = subprocess.run(
+        [sys.executable, "-c", _UBSAN_RUN, str(lib), here], capture_output=True, text=True, timeout=600, check=False
+    )
+    assert run.returncode == 0 and run.stdout.strip().endswith("clean"), run.stderr[-2000:]
+    assert "runtime error" not in run.stderr
+
+
+def test_flash_image_boot_and_dirty_flag(cecu_cls):
+    """What the board persists: a valid image boots READY untouched; an invalid one is erased (flash_dirty, so the
+    board writes the erased flash back); an activation writes the new image (flash_dirty, its CRC reported)."""
+    good, other = IMAGE_POOL[1], IMAGE_POOL[2]
+    ecu = cecu_cls(good)
+    snap = ecu.snapshot()
+    assert (snap["state"], snap["has_image"], snap["flash_dirty"], snap["crc"]) == (2, 1, 0, genome.image_crc(good))
+    bad = cecu_cls(_corrupt(random.Random(3), good)[:98].ljust(98, b"\0"))
+    snap = bad.snapshot()
+    assert (snap["state"], snap["has_image"], snap["flash_dirty"], snap["crc"]) == (1, 0, 1, 0)
+    assert ecu.stage(other[:50]) == 0 and ecu.stage(other[60:], 60) == -1  # past the written data
+    assert ecu.stage(other[50:], 50) == 0 and ecu.activate_staged() == 0
+    snap = ecu.snapshot()
+    assert (snap["state"], snap["flash_dirty"], snap["crc"], snap["staged_len"]) == (2, 1, genome.image_crc(other), 0)
+    assert ecu.stage(other[:90]) == 0 and ecu.activate_staged() == 1  # length: refused, the active slot kept
+    assert ecu.snapshot()["crc"] == genome.image_crc(other)
+    assert ecu.snapshot()["faults"][FAULT_FIELDS.index("verify_failures")] == 1
+
+
+def test_e2e_crc_is_the_autosar_profile1_crc(cecu_cls):
+    """rfw_e2e_crc against the autosar-e2e package (Profile 1, Data ID mode BOTH) on random payloads and ids."""
+    from e2e import p01
+
+    ecu = cecu_cls(None)
+    rng = random.Random(7)
+    for _ in range(3000):
+        data, data_id = bytearray(rng.getrandbits(8) for _ in range(8)), rng.getrandbits(16)
+        p01.e2e_p01_protect(data, data_id, data_id_mode=p01.E2E_P01_DATAID_BOTH, increment_counter=False)
+        assert ecu.e2e_crc(bytes(data), data_id) == data[0]
