@@ -25,13 +25,22 @@ from firmware.header import C_DIR
 from firmware_model.errors import BadInputError
 
 #: the flight firmware: what a user's MCU project compiles (``rover firmware export``)
-FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c", "rfw_ecu.c")
-FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h", "rfw_ecu.h", "rfw_frames.h")
-#: preprocessor switches of the flight firmware (``-DRFW_ECU_WITH_UDS`` once the UDS server's sources are listed)
-FIRMWARE_DEFINES: tuple[str, ...] = ()
+FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c", "rfw_ecu.c", "rfw_uds.c", "rfw_isotp.c", "rfw_security.c")
+FIRMWARE_HEADERS = (
+    "rfw.h",
+    "rfw_spec.h",
+    "rfw_ecu.h",
+    "rfw_frames.h",
+    "rfw_uds.h",
+    "rfw_isotp.h",
+    "rfw_security.h",
+    "rfw_uds_spec.h",
+)
+#: preprocessor switches of the flight firmware: the ECU core calls the UDS server (rfw_uds.c)
+FIRMWARE_DEFINES: tuple[str, ...] = ("-DRFW_ECU_WITH_UDS",)
 #: test vectors (host tests and the emulated-MCU image) and the host batch entry points
 VECTOR_SOURCES = ("rfw_vectors.c",)
-HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c", "rfw_host_ecu.c")
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c", "rfw_host_ecu.c", "rfw_host_uds.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"

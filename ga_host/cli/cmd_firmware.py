@@ -1,8 +1,9 @@
-"""``rover firmware info|export-c|export-frames|export|emulate|run``: the ECU firmware, footprint to bus process.
+"""``rover firmware info|export-c|export-frames|export-uds|export|emulate|run``: the ECU firmware, footprint to bus.
 
 * ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
-* ``export-c`` / ``export-frames`` -- the C firmware's generated headers (``rfw_spec.h`` from the model,
-  ``rfw_frames.h`` from the DBC); ``export`` -- a drop-in export for an MCU project;
+* ``export-c`` / ``export-frames`` / ``export-uds`` -- the C firmware's generated headers (``rfw_spec.h`` from the
+  model, ``rfw_frames.h`` from the DBC, ``rfw_uds_spec.h`` from the UDS server's tables); ``export`` -- a
+  drop-in export for an MCU project;
 * ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
 * ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM
   (exit 130, the ECU and its bus closed), or exits 3 with one line when its bus fails (e.g. the broker went
@@ -105,6 +106,12 @@ def _export_frames(args: argparse.Namespace) -> int:
     from firmware import dbc_header
 
     return _write_generated(args, "export-frames", dbc_header.FRAMES_HEADER_PATH, dbc_header.render_frames_header())
+
+
+def _export_uds(args: argparse.Namespace) -> int:
+    from firmware import uds_header
+
+    return _write_generated(args, "export-uds", uds_header.HEADER_PATH, uds_header.render_header())
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -235,6 +242,14 @@ def register(reg: Registry) -> None:
     p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_frames.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
+        "firmware",
+        "export-uds",
+        "write the generated C header rfw_uds_spec.h (the UDS server's service and DID tables, NRCs, timers, ISO-TP)",
+        _export_uds,
+    )
+    p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_uds_spec.h)")
+    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
+    p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
     )
     p.add_argument("genome", help="JSON genome file or binary image")
@@ -272,6 +287,7 @@ def register(reg: Registry) -> None:
         "--seed-source",
         default="secrets",
         metavar="SRC",
-        help="SecurityAccess seeds: secrets (default, unpredictable) or xorshift[:STATE] (reproducible, tests)",
+        help="SecurityAccess seeds: secrets (default, unpredictable), xorshift[:STATE] (reproducible, tests) or "
+        "drbg:KEY[:COUNTER] (the compiled ECU's SipHash DRBG, KEY 32 hex digits; the counter is not persisted here)",
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
