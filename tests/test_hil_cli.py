@@ -153,12 +153,14 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, tmp_path):
     try:
         deadline = time.monotonic() + 60
         kids: set[int] = set()
+        seen = 0  # MOTOR_CMD frames in the trace before the signal: the recorder must keep them all
         while time.monotonic() < deadline:  # broker, firmware and plant up, and the run under way
             kids = _descendants(hil.pid)
-            if len(kids) >= 3 and trace.exists() and trace.stat().st_size > 6_000:  # ~20 realtime cycles
+            seen = _motor_commands(trace)
+            if len(kids) >= 3 and seen > 10:
                 break
             time.sleep(0.1)
-        assert len(kids) >= 3, kids
+        assert len(kids) >= 3 and seen > 10, (kids, seen)
         os.kill(hil.pid, sig)
         rc = hil.wait(30)
         assert rc == 130 and "interrupted" in hil.stderr.read()
@@ -168,9 +170,15 @@ def test_rover_hil_interrupted_stops_everything_it_started(sig, tmp_path):
         assert not [k for k in kids if _alive(k)]
     finally:
         stop_process(hil)
-    from bus.trace import decode_trace
+    assert _motor_commands(trace) >= seen  # the recorder was stopped cleanly: nothing written before was lost
 
-    assert sum(1 for r in decode_trace(trace) if r.name == "MOTOR_CMD") > 10  # the recorder was stopped cleanly
+
+def _motor_commands(trace: Path) -> int:
+    """MOTOR_CMD frames in a candump trace, also while it is being written (a cut last line is not counted)."""
+    if not trace.exists():
+        return 0
+    token = f" {frame_id('MOTOR_CMD'):03X}#"
+    return sum(1 for line in trace.read_text().splitlines() if token in line)
 
 
 def test_rover_hil_firmware_dies_mid_run_one_line_and_nothing_left(gfile):
