@@ -11,6 +11,8 @@ Modules:
 * ``evaluator_pool`` -- the local process pool (``--workers N``) and the chunk plumbing it shares with Dask
 * ``evaluator_dask`` -- the Dask evaluator (``--scheduler ADDRESS``): the pool's chunks on a cluster
 * ``evaluator_hil`` -- the ``hil`` plug-in: the GA evaluating through the bench of :mod:`hil`
+* ``genome_source`` -- the one resolver of a genome argument: a genome file, an image or a run directory (its
+  hall-of-fame best, else its last generation's best), and what it took
 * ``analyses`` -- the paper's analyses as computations (Fig. 4, Fig. 6) and the controller loaders they share
 * ``results`` -- the analyses' result types (Fig. 4, Fig. 6, the sweep) as frozen dataclasses and their JSON
 * ``robustness_results`` -- Fig. 5's result types: per terrain over arena seeds, per arena over controllers

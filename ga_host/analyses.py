@@ -3,8 +3,9 @@ paper's figures and the controller loaders they share with robustness (Fig. 5, :
 
 They return the result types of :mod:`ga_host.results` (``to_json()``: the JSON the commands print)
 and build their tables as markdown and CSV text; the figures are drawn by :mod:`ga_host.plots`.
-Controllers are given as genome files or run directories (a run directory stands for the best genome
-of its last generation, the paper's "best controller from the last generation of each run").
+Controllers are given as genome files or run directories, resolved by :mod:`ga_host.genome_source` as on every
+command (a run directory stands for its hall-of-fame best; ``LAST_BEST`` asks for its last generation's best,
+the paper's "best controller from the last generation of each run").
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from typing import TYPE_CHECKING, Any, TypedDict
 import numpy as np
 import numpy.typing as npt
 
-from firmware_model.genome import GenomeError, dequantize, load_any_q14, quantize
+from firmware_model.genome import quantize
 from firmware_model.spec import THRESHOLD_GENE
 from ga_host.evaluators import Evaluator, PartsProgress
+from ga_host.genome_source import HALL_OF_FAME, GenomeSource, resolve_genome
 from ga_host.results import (
     CURVE_KEYS,
     Band,
@@ -30,7 +32,7 @@ from ga_host.results import (
     SwapCase,
     SwapResult,
 )
-from ga_host.rundir import RunDir, RunDirError
+from ga_host.rundir import RunDir
 from plant.terrain import ARENA_SEED
 
 if TYPE_CHECKING:
@@ -66,25 +68,11 @@ def termination_names() -> tuple[str, ...]:
     return TERMINATION_NAMES
 
 
-def load_controller(path: str | Path) -> tuple[str, npt.NDArray[np.float64]]:
-    """(label, float genes on the Q14 grid) of a genome file/image or a run directory's final best."""
-    p = Path(path)
-    if p.is_dir():
-        run = RunDir(p)
-        gen = run.last_generation()
-        return f"{p.name}@{gen}", run.load_best_genome(gen)
-    return p.stem, dequantize(load_any_q14(p))
-
-
-def load_controllers(paths: list[str]) -> list[tuple[str, npt.NDArray[np.float64]]]:
-    """Every controller named on the command line; raises ValueError with a clear line on a bad one."""
-    out = []
-    for path in paths:
-        try:
-            out.append(load_controller(path))
-        except (GenomeError, RunDirError) as exc:
-            raise ValueError(f"{path}: {exc}") from exc
-    return out
+def load_controllers(paths: list[str], run_genome: str = HALL_OF_FAME) -> list[GenomeSource]:
+    """Every controller named on the command line (:func:`ga_host.genome_source.resolve_genome`, the one
+    resolver: a run directory is its hall-of-fame best, or with ``run_genome=LAST_BEST`` its last generation's
+    best); GenomeError / RunDirError with a clear line on a bad one."""
+    return [resolve_genome(path, run_genome) for path in paths]
 
 
 def per_genome(result: EvalResult, names: tuple[str, ...]) -> list[GenomeSummary]:

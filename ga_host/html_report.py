@@ -2,10 +2,11 @@
 
 The page holds Fig. 4 (fitness and threshold by generation, with the hall of fame), the run table, the
 best genome's trajectory on each of the three terrains and its animation on the first. The best genome
-is the hall of fame's of the first run (:mod:`ga_host.halloffame`), or its last generation's best for a
-run without one. No external resource is referenced: the file opens offline in any browser. The pictures
-are drawn in a scratch directory of this process (``$TMPDIR/rover-report-*``, :mod:`firmware_model.scratch`):
-removed when the page is built or the command is stopped, and by the next report after a SIGKILL.
+is what the first run directory stands for on every command (:mod:`ga_host.genome_source`): its hall-of-fame
+best, or its last generation's best for a run without one. No external resource is referenced: the file opens
+offline in any browser. The pictures are drawn in a scratch directory of this process (``$TMPDIR/rover-report-*``,
+:mod:`firmware_model.scratch`): removed when the page is built or the command is stopped, and by the next
+report after a SIGKILL.
 """
 
 from __future__ import annotations
@@ -17,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.genome import load_file, quantize
 from firmware_model.scratch import scratch_dir
-from ga_host.halloffame import HallOfFame
+from ga_host.genome_source import run_dir_genome
 from ga_host.rundir import RunDir
 from plant import TERRAIN_NAMES
 
@@ -28,19 +28,10 @@ REPORT_SCRATCH = "report"  #: the purpose of a report's scratch directory
 
 
 def best_genome(run_dir: str) -> tuple[np.ndarray, str]:
-    """(Q14 genes, what they are) of a run: its hall of fame, else its last generation's best."""
-    run = RunDir(run_dir)
-    hof = HallOfFame.read(run_dir)
-    genome_file = HallOfFame.genome_path(run_dir)  #: the run's own, whatever cwd evolve ran in
-    if hof is not None and hof.best is not None and genome_file.is_file():
-        b = hof.best
-        what = (
-            f"hall of fame of {run_dir}: generation {b['generation']}, validation fitness {b['validation_fitness']:.3f}"
-            f" ({genome_file})"
-        )
-        return quantize(load_file(genome_file)), what
-    gen = run.last_generation()
-    return quantize(run.load_best_genome(gen)), f"best of generation {gen} of {run_dir}"
+    """(Q14 genes, what they are) of a run: what a run directory stands for on every command
+    (:func:`ga_host.genome_source.run_dir_genome`: its hall of fame, else its last generation's best)."""
+    src = run_dir_genome(run_dir)
+    return src.genes_q14, src.description
 
 
 def md_table_html(md: str) -> str:

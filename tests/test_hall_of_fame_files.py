@@ -186,7 +186,7 @@ def test_report_shows_the_runs_own_genome_from_any_working_directory(
     monkeypatch.chdir(b)
     genes, what = best_genome(os.path.relpath(a / "run"))
     np.testing.assert_array_equal(genes, own)
-    assert not np.array_equal(genes, quantize(decoy)) and "hall of fame" in what
+    assert not np.array_equal(genes, quantize(decoy)) and "hall-of-fame best" in what
 
 
 def test_an_old_file_with_a_cwd_relative_path_reads_the_runs_own_genome(

@@ -5,6 +5,7 @@ Modules:
 * ``main`` -- the entry point: builds the parser from every ``cmd_*`` module, dispatches, maps errors to exit codes
 * ``registry`` -- the subcommand registry, the group descriptions, ``UserError``, ``print_json``
 * ``common`` -- argument checks and loaders the commands share (trials, genomes, output and trace files, ``--bus``)
+* ``flags`` -- the one spelling of every concept's flag (``FLAGS``) and the helpers that add them
 * ``loop_common`` -- what the HIL loop's commands share: a node's bus, the plant's flags, a run as text
 * ``outputs`` -- the shared ending of the analysis commands (files, then stdout)
 * ``cmd_analyze`` -- ``rover analyze robustness|threshold-swap|threshold-sweep|behaviour``

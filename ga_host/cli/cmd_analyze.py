@@ -13,11 +13,23 @@ from ga_host.cli.common import (
     MAX_CYCLES,
     MAX_SEED,
     MAX_TRIALS,
+    announce_genome,
     arena_seed,
-    arena_seed_arg,
     check_count,
     check_out_file,
+)
+from ga_host.cli.flags import (
+    arena_seed_arg,
+    cycles_arg,
+    json_arg,
+    out_arg,
     quiet_arg,
+    run_genome_arg,
+    scheduler_arg,
+    seed_arg,
+    terrain_arg,
+    trials_arg,
+    workers_arg,
 )
 from ga_host.cli.outputs import finish_analysis
 from ga_host.cli.registry import Registry, UserError
@@ -33,10 +45,10 @@ GROUP_HELP = "the paper's analyses of evolved controllers (Fig. 5, Fig. 6), the 
 
 
 def _evaluator_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=1000, metavar="S", help="trial seed (default 1000)")
-    p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
-    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    seed_arg(p, 1000, "trial seed (default 1000)")
+    workers_arg(p)
+    scheduler_arg(p)
+    json_arg(p, "print the result as one JSON object")
     quiet_arg(p)
 
 
@@ -44,23 +56,19 @@ def _controllers_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "paths",
         nargs="+",
-        metavar="GENOME|DIR",
-        help="genome files/images or run directories (their last generation's best)",
+        metavar="GENOME",
+        help="genome files/images or run directories (which genome of a run: --run-genome; stderr says which)",
     )
+    run_genome_arg(p)
 
 
 def _trials_args(p: argparse.ArgumentParser, per: str, cycles: int) -> None:
-    p.add_argument("--trials", type=int, default=100, metavar="N", help=f"trials per {per} (default 100)")
-    p.add_argument("--cycles", type=int, default=cycles, metavar="C", help=f"cycles per trial (default {cycles})")
+    trials_arg(p, 100, f"trials per {per} (default 100)")
+    cycles_arg(p, cycles, f"cycles per trial (default {cycles})")
 
 
 def _out_arg(p: argparse.ArgumentParser, default: str, what: str) -> None:
-    p.add_argument(
-        "--out",
-        default=default,
-        metavar="PNG",
-        help=f"{what} (default {default}); table beside it as .md/.csv/.json",
-    )
+    out_arg(p, "PNG", f"{what} (default {default}); table beside it as .md/.csv/.json", default=default)
 
 
 def register(reg: Registry) -> None:
@@ -102,9 +110,9 @@ def register(reg: Registry) -> None:
     p.add_argument("dir", metavar="DIR", help="run directory")
     p.add_argument("--gen", type=int, required=True, metavar="G", help="generation of the individual")
     p.add_argument("--threshold-of", type=int, required=True, metavar="H", help="generation whose threshold to use")
-    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per case (default 100)")
-    p.add_argument("--cycles", type=int, metavar="C", help="cycles per trial (default: the run's)")
-    p.add_argument("--terrain", metavar="T", help="terrain (default: the run's)")
+    trials_arg(p, 100, "trials per case (default 100)")
+    cycles_arg(p, None, "cycles per trial (default: the run's)")
+    terrain_arg(p, None, "terrain (default: the run's)")
     arena_seed_arg(p, "the run's arena")
     _out_arg(p, "threshold_swap.png", "figure")
     _evaluator_args(p)
@@ -124,11 +132,11 @@ def _register_behaviour(reg: Registry) -> None:
     p.set_defaults(analysis="behaviour")
     _controllers_arg(p)
     _trials_args(p, "controller", 10_000)
-    p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
+    terrain_arg(p, "original", "terrain (default original)")
     arena_seed_arg(p, "the terrain's fixed arena")
     _out_arg(p, "behaviour.png", "figure")
-    p.add_argument("--seed", type=int, default=1000, metavar="S", help="trial seed (default 1000, as robustness)")
-    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    seed_arg(p, 1000, "trial seed (default 1000, as robustness)")
+    json_arg(p, "print the result as one JSON object")
     quiet_arg(p)
 
 
@@ -185,7 +193,7 @@ def _register_sweep(reg: Registry) -> None:
         help=f"comma-separated thresholds in [0, 1] (default {','.join(f'{t:g}' for t in SWEEP_THRESHOLDS)})",
     )
     _trials_args(p, "threshold", 3000)
-    p.add_argument("--terrain", default="original", metavar="T", help="terrain (default original)")
+    terrain_arg(p, "original", "terrain (default original)")
     arena_seed_arg(p, "the terrain's fixed arena")
     _out_arg(p, "threshold_sweep.png", "figure")
     _evaluator_args(p)
@@ -258,7 +266,7 @@ def _evaluator(args: argparse.Namespace, terrains: tuple[str, ...], arena_seeds:
     try:
         return make_evaluator("fast", workers=workers, scheduler=args.scheduler, terrains=terrains_warm)
     except OSError as exc:
-        raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
+        raise UserError(f"--scheduler {args.scheduler}: cannot connect to a Dask scheduler: {exc}") from exc
 
 
 def _parts_progress(args: argparse.Namespace, what: str) -> PartsBar:
@@ -295,10 +303,10 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any]]:
     """The controllers named on the command line (genome files, images, run directories), or a usage error."""
     from ga_host.analyses import load_controllers
 
-    try:
-        return load_controllers(args.paths)
-    except ValueError as exc:
-        raise UserError(str(exc)) from exc
+    sources = load_controllers(args.paths, args.run_genome)  # GenomeError / RunDirError: one line, exit 2
+    for src in sources:
+        announce_genome(f"rover analyze {args.analysis}", src)
+    return [(src.label, src.genes) for src in sources]
 
 
 def _check_sizes(trials: int, cycles: int | None, seed: int = 0) -> None:

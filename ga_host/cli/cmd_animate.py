@@ -7,14 +7,8 @@ import argparse
 import sys
 
 from ga_host.animation_frames import DEFAULT_DPI, DEFAULT_SIZE_PX  # light: no matplotlib, no plant.world
-from ga_host.cli.common import (
-    add_one_trial_args,
-    check_count,
-    check_out_file,
-    check_run_args,
-    load_genome,
-    quiet_arg,
-)
+from ga_host.cli.common import add_one_trial_args, check_count, check_out_file, check_run_args, load_genome
+from ga_host.cli.flags import genome_arg, out_arg, quiet_arg
 from ga_host.cli.registry import Registry, UserError
 
 MIN_SIZE_PX, MAX_SIZE_PX = 96, 2048
@@ -23,7 +17,7 @@ MIN_DPI, MAX_DPI = 20, 600
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "animate", "one trial as an animation (.gif, or .mp4 where ffmpeg exists)", _animate)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
+    genome_arg(p)
     add_one_trial_args(p, cycles_default=600)
     p.add_argument("--every", type=int, default=5, help="one frame every N cycles (default 5), and the last")
     p.add_argument(
@@ -40,7 +34,7 @@ def register(reg: Registry) -> None:
         help=f"dots per inch, {MIN_DPI}..{MAX_DPI}: larger = larger text and lines in the same pixels "
         f"(default {DEFAULT_DPI})",
     )
-    p.add_argument("--out", required=True, metavar="GIF|MP4", help="output animation")
+    out_arg(p, "GIF|MP4", "output animation", required=True)
     quiet_arg(p)
 
 

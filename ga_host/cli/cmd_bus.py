@@ -15,6 +15,7 @@ from bus.broker_core import (
     DEFAULT_PORT,
 )
 from bus.broker_limits import BITRATES
+from ga_host.cli.flags import json_arg, verbose_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "the CAN bus: the socketcand broker, the DBC"
@@ -86,7 +87,7 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "bus", "dbc", "path of the packaged DBC (for cantools, can.viewer, ...)", _dbc, group_help=GROUP_HELP
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object: path and messages")
+    json_arg(p, "print one JSON object: path and messages")
     p = reg.command(
         "bus",
         "serve",
@@ -135,4 +136,4 @@ def register(reg: Registry) -> None:
         "--beacon", action="store_true", help="send socketcand's discovery beacon, to 127.0.0.1 only (never broadcast)"
     )
     p.add_argument("--beacon-port", type=int, default=None, help=f"UDP port of the beacon (default {BEACON_PORT})")
-    p.add_argument("-v", "--verbose", action="store_true", help="log every connect and disconnect")
+    verbose_arg(p, "log every connect and disconnect")

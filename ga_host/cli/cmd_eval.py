@@ -6,16 +6,17 @@ import argparse
 import sys
 
 from firmware_model.spec import N_GRID_SQUARES
-from ga_host.cli.common import add_trial_args, load_genome, quiet_arg, trial_spec
+from ga_host.cli.common import add_trial_args, load_genome, trial_spec
+from ga_host.cli.flags import genome_arg, json_arg, quiet_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "eval", "fast path: evaluate a genome on N trials (batched, in-process, no bus)", _eval)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
+    genome_arg(p)
     add_trial_args(p)
     p.add_argument("--max-batch", type=int, default=None, help="split the rovers into plants of at most this size")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    json_arg(p)
     quiet_arg(p)
 
 

@@ -6,7 +6,20 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from ga_host.cli.common import arena_seed_arg, bus_arg
+from firmware_model.errors import BadInputError
+from ga_host.cli.common import bus_arg, check_new_dir
+from ga_host.cli.flags import (
+    arena_seed_arg,
+    cycles_arg,
+    json_arg,
+    out_arg,
+    quiet_arg,
+    scheduler_arg,
+    seed_arg,
+    terrain_arg,
+    trials_arg,
+    workers_arg,
+)
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
@@ -31,7 +44,12 @@ def register(reg: Registry) -> None:
     p = reg.command(
         None, "evolve", "the paper's GA (II.B) into a run directory; defaults are the paper's values", run_evolve
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="run directory (must be new or empty unless --resume)")
+    out_arg(
+        p,
+        "DIR",
+        "run directory (must be new or empty unless --resume; created once the inputs are valid)",
+        required=True,
+    )
     p.add_argument("--generations", type=int, metavar="G", help="generations (default 100; may grow on --resume)")
     p.add_argument("--population", type=int, metavar="P", help="population size (default 100)")
     p.add_argument(
@@ -42,13 +60,13 @@ def register(reg: Registry) -> None:
     )
     p.add_argument("--mutation-rate", type=float, metavar="R", help="per-gene mutation probability (default 0.1)")
     p.add_argument("--mutation-size", type=float, metavar="D", help="a mutation adds U[-D, D] (default 1.0)")
-    p.add_argument("--trials", type=int, metavar="N", help="trials per individual and generation (default 10)")
-    p.add_argument("--cycles", type=int, metavar="C", help="sensory-motor cycles per trial (default 3000)")
-    p.add_argument("--terrain", metavar="T", help="original | rough | obstacles (default original)")
-    p.add_argument("--seed", type=int, metavar="S", help="run seed (default 0)")
+    trials_arg(p, None, "trials per individual and generation (default 10)")
+    cycles_arg(p, None, "sensory-motor cycles per trial (default 3000)")
+    terrain_arg(p, None, "original | rough | obstacles (default original)")
+    seed_arg(p, None, "run seed (default 0)")
     arena_seed_arg(p)
-    p.add_argument("--workers", type=int, metavar="W", help="local worker processes (default: all cores)")
-    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address (e.g. tcp://127.0.0.1:8786)")
+    workers_arg(p)
+    scheduler_arg(p)
     p.add_argument(
         "--evaluator",
         default="fast",
@@ -67,7 +85,8 @@ def register(reg: Registry) -> None:
         default="auto",
         help="stderr progress: tqdm bar, one line per generation, or nothing (default: auto)",
     )
-    p.add_argument("--json", action="store_true", help="print the final summary as one JSON object")
+    quiet_arg(p, "no progress on stderr (as --progress none)")
+    json_arg(p, "print the final summary as one JSON object")
 
 
 def resolve_params(args: argparse.Namespace) -> GAParams:
@@ -114,23 +133,19 @@ def run_evolve(args: argparse.Namespace) -> int:
     workers = default_workers() if args.workers is None else args.workers
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
+    if args.quiet and args.progress not in ("auto", "none"):
+        raise UserError(f"-q/--quiet and --progress {args.progress} exclude each other (-q is --progress none)")
     run = RunDir(args.out)
     if args.force and args.resume:
         raise UserError("--force and --resume exclude each other")
-    if args.force and run.path.is_dir() and run.config_path.is_file():
-        import shutil
-
-        shutil.rmtree(run.path)
-        print(f"rover evolve: --force: removed the old run {run.path}", file=sys.stderr)
-    if not args.resume and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
+    replace = args.force and run.path.is_dir() and run.config_path.is_file()
+    if not args.resume and not replace and run.path.exists() and (not run.path.is_dir() or any(run.path.iterdir())):
         raise UserError(
             f"{run.path} already exists and is not empty (--resume continues it; --force replaces a run directory)"
         )
     if not args.resume:
-        try:
-            run.path.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"--out {run.path}: cannot create the run directory ({exc.strerror or exc})") from exc
+        check_new_dir(run.path)
+    # every input is valid: now connect (a Dask scheduler, worker processes), and only then create or replace DIR
     try:
         evaluator = make_evaluator(
             args.evaluator,
@@ -139,19 +154,33 @@ def run_evolve(args: argparse.Namespace) -> int:
             terrains=((params.terrain, params.arena_seed),),
             bus=args.bus,
         )
+    except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
+        raise UserError(f"--scheduler {args.scheduler}: cannot connect to a Dask scheduler: {exc}") from exc
+    except BadInputError:  # SchedulerError: one line, exit 2
+        raise
     except ValueError as exc:
         raise UserError(str(exc)) from exc
-    except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
-        raise UserError(f"cannot connect to the Dask scheduler at {args.scheduler}: {exc}") from exc
     try:
         with evaluator:
+            if replace:
+                import shutil
+
+                shutil.rmtree(run.path)
+                print(f"rover evolve: --force: removed the old run {run.path}", file=sys.stderr)
+            if not args.resume:
+                try:
+                    run.path.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise UserError(
+                        f"--out {run.path}: cannot create the run directory ({exc.strerror or exc})"
+                    ) from exc
             summary = evolve(
                 run,
                 params,
                 evaluator,
                 resume=args.resume,
                 evaluator_name=args.evaluator,
-                progress=make_progress(args.progress),
+                progress=make_progress("none" if args.quiet else args.progress),
             )
     except RunDirError as exc:
         raise UserError(str(exc)) from exc

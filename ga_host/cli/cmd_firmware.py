@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from ga_host.cli.common import bus_arg
+from ga_host.cli.flags import firmware_impl_arg, genome_arg, json_arg, out_arg, seed_arg, verbose_arg
 from ga_host.cli.loop_common import open_node_bus
 from ga_host.cli.registry import Registry, UserError, print_json
-from hil.firmware_impl import DEFAULT_IMPL, IMPLS
 
 GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
@@ -98,15 +98,10 @@ def _export_c(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from firmware import export
-    from firmware_model import genome
+    from ga_host.cli.common import check_new_dir, load_genome
 
-    try:
-        genes_q14 = genome.load_any_q14(args.genome)
-    except genome.GenomeError as exc:
-        raise UserError(str(exc)) from exc
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} exists and is not a directory")
+    out = check_new_dir(args.out)  # nothing is created before the genome and --out are both good
+    genes_q14 = load_genome(args.genome, "rover firmware export")
     try:
         written = export.export_project(genes_q14, out)
     except OSError as exc:
@@ -171,7 +166,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
         seeds = parse_seed_source(args.seed_source)
     except ValueError as exc:
         raise UserError(f"--seed-source: {exc}") from exc
-    control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
+    control = make_control_step(args.firmware_impl)  # CBuildError (2) when the C firmware cannot be built: one line
     flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
     flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
     ecu, server = ecu_with_flash(flash, time.monotonic(), seeds, control=control)
@@ -186,7 +181,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
         node.start()
         print(
             f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name}, "
-            f"{args.impl} control step (Ctrl-C stops)",
+            f"{args.firmware_impl} control step (Ctrl-C stops)",
             file=sys.stderr,
             flush=True,
         )
@@ -206,26 +201,26 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "firmware", "info", "flash bytes, RAM bytes, operations per cycle, Q formats", _info, group_help=GROUP_HELP
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)
     p = reg.command(
         "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
     )
-    p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_spec.h)")
+    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_spec.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
     )
-    p.add_argument("genome", help="JSON genome file or binary image")
-    p.add_argument("--out", required=True, help="directory to write (created)")
+    genome_arg(p)
+    out_arg(p, "DIR", "directory to write (created after the genome is read; must not be a file)", required=True)
     p = reg.command(
         "firmware",
         "emulate",
         "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, instructions per step",
         _emulate,
     )
-    p.add_argument("--seed", type=int, default=1, help="test-vector stream seed (default 1)")
+    seed_arg(p, 1, "test-vector stream seed (default 1)")
     p.add_argument("--count", type=int, default=100_000, help="test vectors (default 100000)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)
     p = reg.command(
         "firmware",
         "run",
@@ -233,12 +228,7 @@ def register(reg: Registry) -> None:
         _firmware_run,
     )
     bus_arg(p)
-    p.add_argument(
-        "--impl",
-        choices=IMPLS,
-        default=DEFAULT_IMPL,
-        help="control step: python (the model, default) or c (the C firmware, host-built)",
-    )
+    firmware_impl_arg(p, "--impl")
     p.add_argument(
         "--flash",
         metavar="FILE",
@@ -252,4 +242,4 @@ def register(reg: Registry) -> None:
         metavar="SRC",
         help="SecurityAccess seeds: secrets (default, unpredictable) or xorshift[:STATE] (reproducible, tests)",
     )
-    p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
+    verbose_arg(p, "log at INFO level")

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ga_host.cli.flags import genome_arg, out_arg, seed_arg
 from ga_host.cli.registry import Registry, UserError
 
 GROUP_HELP = "genome files (JSON) and firmware images (binary)"
@@ -56,8 +57,8 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "genome", "random", "a random genome (paper ranges) as a JSON genome file", _random, group_help=GROUP_HELP
     )
-    p.add_argument("--seed", type=int, required=True, help="RNG seed")
-    p.add_argument("--out", help="genome file to write (default: print to stdout)")
+    seed_arg(p, None, "RNG seed", required=True)
+    out_arg(p, "FILE", "genome file to write (default: print to stdout)")
     p = reg.command("genome", "pack", "the exact binary image UDS downloads (header, 43 x int16 Q14, CRC32)", _pack)
-    p.add_argument("genome", help="JSON genome file (or an image, re-packed)")
-    p.add_argument("--out", required=True, help="image file to write")
+    genome_arg(p)
+    out_arg(p, "IMG", "image file to write", required=True)

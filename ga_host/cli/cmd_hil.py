@@ -13,9 +13,9 @@ import argparse
 import os
 
 from ga_host.cli.common import bus_arg, check_out_file, load_genome, trial_spec
+from ga_host.cli.flags import firmware_impl_arg, genome_arg
 from ga_host.cli.loop_common import add_plant_args, plant_options, print_result, quiet_uds_logs
 from ga_host.cli.registry import Registry, UserError, print_json
-from hil.firmware_impl import DEFAULT_IMPL, IMPLS
 
 
 def _hil(args: argparse.Namespace) -> int:
@@ -79,7 +79,7 @@ def _hil(args: argparse.Namespace) -> int:
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "hil", "the same trials as 'rover eval', firmware and plant talking over the bus", _hil)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary image or run directory")
+    genome_arg(p)
     bus_arg(p)
     add_plant_args(p)
     p.add_argument(
@@ -89,12 +89,7 @@ def register(reg: Registry) -> None:
         "stretches its cycle, it is not missed)",
     )
     p.add_argument("--trace", metavar="FILE", help="record every frame (.log candump, .asc, .blf)")
-    p.add_argument(
-        "--firmware-impl",
-        choices=IMPLS,
-        default=DEFAULT_IMPL,
-        help="the ECU's control step: python (default) or c (the C firmware, host-built)",
-    )
+    firmware_impl_arg(p)
     p.add_argument(
         "--allow-faults",
         action="store_true",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ga_host.cli.flags import json_arg, out_arg
 from ga_host.cli.outputs import finish_analysis
 from ga_host.cli.registry import Registry, UserError
 
@@ -13,14 +14,9 @@ def register(reg: Registry) -> None:
         None, "plot", "Fig. 4: max/mean fitness and threshold by generation (several runs: mean + band)", run_plot
     )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="run directories of `rover evolve`")
-    p.add_argument(
-        "--out",
-        default="fitness.png",
-        metavar="PNG",
-        help="figure (default fitness.png); the table goes beside it as .md/.csv/.json",
-    )
+    out_arg(p, "PNG", "figure (default fitness.png); the table goes beside it as .md/.csv/.json", default="fitness.png")
     p.add_argument("--title", help="figure title")
-    p.add_argument("--json", action="store_true", help="print the averaged curves as one JSON object")
+    json_arg(p, "print the averaged curves as one JSON object")
     p.add_argument(
         "--allow-mixed",
         action="store_true",

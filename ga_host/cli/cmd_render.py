@@ -6,14 +6,15 @@ import argparse
 import sys
 
 from ga_host.cli.common import add_one_trial_args
+from ga_host.cli.flags import genome_arg, out_arg
 from ga_host.cli.registry import Registry, UserError
 
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "render", "arena map, trajectory and visited squares of one trial (PNG)", _render)
-    p.add_argument("genome", metavar="GENOME", help="JSON genome file, binary genome image or run directory")
+    genome_arg(p)
     add_one_trial_args(p, cycles_default=3000)
-    p.add_argument("--out", required=True, metavar="PNG", help="output image")
+    out_arg(p, "PNG", "output image", required=True)
 
 
 def _render(args: argparse.Namespace) -> int:

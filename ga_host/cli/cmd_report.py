@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from ga_host.cli.common import MAX_CYCLES, MAX_SEED, check_count, check_out_file, quiet_arg
+from ga_host.cli.common import MAX_CYCLES, MAX_SEED, check_count, check_out_file
+from ga_host.cli.flags import cycles_arg, out_arg, quiet_arg, seed_arg
 from ga_host.cli.registry import Registry, UserError
 
 
@@ -18,9 +19,9 @@ def register(reg: Registry) -> None:
         _report,
     )
     p.add_argument("dirs", nargs="+", metavar="RUN_DIR", help="run directories of `rover evolve`")
-    p.add_argument("--out", default="report.html", metavar="HTML", help="output file (default report.html)")
-    p.add_argument("--cycles", type=int, default=1000, help="cycles of the trajectories and animation (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="trial seed of the trajectories (default 0)")
+    out_arg(p, "HTML", "output file (default report.html)", default="report.html")
+    cycles_arg(p, 1000, "cycles of the trajectories and animation (default 1000)")
+    seed_arg(p, 0, "trial seed of the trajectories (default 0)")
     quiet_arg(p)
 
 

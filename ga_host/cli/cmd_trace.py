@@ -15,6 +15,7 @@ import sys
 import numpy as np
 
 from ga_host.cli.common import load_genome, trace_input
+from ga_host.cli.flags import GENOME_HELP, flag, json_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
@@ -186,11 +187,10 @@ def register(reg: Registry) -> None:
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
-    p.add_argument(
-        "--genome",
-        metavar="G",
-        help="replay this genome instead of the last download the ECU accepted in the trace (JSON file, image or run "
-        "directory)",
+    flag(
+        p,
+        "genome",
+        help=f"replay this genome instead of the last download the ECU accepted in the trace: {GENOME_HELP}",
     )
     p.add_argument(
         "--allow-faults",
@@ -198,7 +198,7 @@ def register(reg: Registry) -> None:
         help="exit 0 on a disturbed run whose commands all match (E2E failures, lost or repeated frames, "
         "cycle-counter gaps, SAFE_STOP; for fault-injection runs); without it a disturbed run exits 1",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)
     p = reg.command(
         "trace",
         "decode",
@@ -208,7 +208,7 @@ def register(reg: Registry) -> None:
     )
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
-    p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
+    json_arg(p, "print one JSON object {file, frames: [...]}")
     p = reg.command(
         "trace",
         "stats",
@@ -217,4 +217,4 @@ def register(reg: Registry) -> None:
         group_help=GROUP_HELP,
     )
     p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)

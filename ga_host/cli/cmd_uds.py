@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from firmware_model.errors import EXIT_CHECK_FAILED, EXIT_OK, LoopLostError
 from ga_host.cli.common import bus_arg
+from ga_host.cli.flags import flag, timeout_arg
 from ga_host.cli.loop_common import quiet_uds_logs
 from ga_host.cli.registry import Registry, UserError, print_json
 
@@ -162,13 +163,8 @@ def _uds(args: argparse.Namespace) -> int:
 def _output_args(p: argparse.ArgumentParser, suppress: bool) -> None:
     """--timeout and --json, before the request (defaults) and after it (``suppress``: only when given)."""
     default: Any = argparse.SUPPRESS
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=default if suppress else 2.0,
-        help="seconds to wait for each ECU answer (default 2)",
-    )
-    p.add_argument("--json", action="store_true", default=default if suppress else False, help=JSON_HELP)
+    timeout_arg(p, default if suppress else 2.0, "seconds to wait for each ECU answer (default 2)")
+    flag(p, "json", action="store_true", default=default if suppress else False, help=JSON_HELP)
 
 
 def register(reg: Registry) -> None:

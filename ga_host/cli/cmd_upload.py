@@ -1,8 +1,9 @@
 """``rover upload GENOME|IMG --bus SPEC``: download a genome into a running ECU over UDS, like a flash tool.
 
-A JSON genome file is quantized and packed first; a binary image (starts with
-the genome magic) is sent exactly as it is, so the ECU's own verification
-decides. Exit 0 when the ECU runs the image afterwards (CRC read back), 1 when
+A JSON genome file or a run directory (its hall-of-fame best, else its last
+generation's best: :mod:`ga_host.genome_source`, said on stderr) is quantized and
+packed first; a binary image (starts with the genome magic) is sent exactly as it
+is, so the ECU's own verification decides. Exit 0 when the ECU runs the image afterwards (CRC read back), 1 when
 the ECU refused (the message names the step and the NRC) or did not answer,
 2 for bad user input (unreadable file, bad bus spec).
 """
@@ -12,26 +13,10 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from pathlib import Path
 
-from ga_host.cli.common import bus_arg
+from ga_host.cli.common import bus_arg, load_genome_image
+from ga_host.cli.flags import genome_arg, json_arg, timeout_arg
 from ga_host.cli.registry import Registry, UserError, print_json
-
-
-def _load_image(path: str) -> bytes:
-    from firmware_model import genome
-    from firmware_model.spec import GENOME_MAGIC
-
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"no such file: {path}")
-    data = p.read_bytes()
-    if data[: len(GENOME_MAGIC)] == GENOME_MAGIC:
-        return data
-    try:
-        return genome.pack(genome.quantize(genome.load_file(p)))
-    except genome.GenomeError as exc:
-        raise UserError(f"{path}: not a genome file or image ({exc})") from exc
 
 
 def _upload(args: argparse.Namespace) -> int:
@@ -40,7 +25,7 @@ def _upload(args: argparse.Namespace) -> int:
 
     if args.timeout <= 0:
         raise UserError("--timeout must be positive")
-    image = _load_image(args.genome)
+    image = load_genome_image(args.genome, "rover upload")
     for name in ("UdsClient", "isotp", "Connection[rover-tester]"):  # the report says it all, once
         logging.getLogger(name).setLevel(logging.CRITICAL)
     try:
@@ -66,7 +51,11 @@ def _upload(args: argparse.Namespace) -> int:
 
 def register(reg: Registry) -> None:
     p = reg.command(None, "upload", "download a genome (file or image) into a running ECU over UDS / ISO-TP", _upload)
-    p.add_argument("genome", metavar="GENOME|IMG", help="JSON genome file or binary image (rover genome pack)")
+    genome_arg(
+        p,
+        "genome image (rover genome pack; sent exactly as it is), genome file (JSON) or run directory (its "
+        "hall-of-fame best, else its last generation's best; stderr says which), packed",
+    )
     bus_arg(p)
-    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for each ECU response (default 2)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (the upload report) on stdout")
+    timeout_arg(p, 2.0, "seconds to wait for each ECU response (default 2)")
+    json_arg(p, "print one JSON object (the upload report) on stdout")

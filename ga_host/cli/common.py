@@ -14,11 +14,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ga_host.cli.flags import arena_seed_arg, cycles_arg, flag, seed_arg, terrain_arg, trials_arg
 from ga_host.cli.registry import UserError
 from ga_host.ga import MAX_ARENA_SEED
 from plant import TERRAIN_NAMES
 
 if TYPE_CHECKING:  # plant.evaluate imports pymunk: only where a command runs trials
+    from ga_host.genome_source import GenomeSource
     from plant.evaluate import TrialSpec
 
 
@@ -34,17 +36,6 @@ def check_count(flag: str, value: int, lo: int, hi: int) -> None:
         raise UserError(f"{flag} must be in {lo}..{hi}, got {value}")
 
 
-def arena_seed_arg(p: argparse.ArgumentParser, what: str = "the named terrain's fixed arena") -> None:
-    """--arena-seed N: which arena of the named terrain (default: its fixed arena, ``plant.terrain.ARENA_SEED``)."""
-    p.add_argument(
-        "--arena-seed",
-        type=int,
-        default=None,
-        metavar="N",
-        help=f"arena seed 0..{MAX_ARENA_SEED}: another layout of the named terrain (default: {what})",
-    )
-
-
 def arena_seed(args: argparse.Namespace) -> int:
     """The checked ``--arena-seed`` (the terrains' fixed arena when absent); one UserError line when bad."""
     from plant.terrain import ARENA_SEED
@@ -58,21 +49,21 @@ def arena_seed(args: argparse.Namespace) -> int:
 
 def add_one_trial_args(p: argparse.ArgumentParser, cycles_default: int) -> None:
     """--terrain / --arena-seed / --seed / --trial / --cycles: one trial (trial I of seed S, as in ``rover eval``)."""
-    p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
+    terrain_arg(p)
     arena_seed_arg(p)
-    p.add_argument("--seed", type=int, default=0, help="trial seed (default 0)")
-    p.add_argument("--trial", type=int, default=0, help="trial index under the seed (default 0)")
-    p.add_argument("--cycles", type=int, default=cycles_default, help=f"cycles to run (default {cycles_default})")
+    seed_arg(p, 0, "trial seed (default 0)")
+    flag(p, "trial", type=int, default=0, help="trial index under the seed (default 0): trial I of 'rover eval'")
+    cycles_arg(p, cycles_default, f"cycles to run (default {cycles_default})")
 
 
 def add_trial_args(p: argparse.ArgumentParser, trials_default: int = 10) -> None:
     """--terrain / --arena-seed / --trials / --cycles / --seed: which trials (trial i of seed S is the same
     everywhere)."""
-    p.add_argument("--terrain", default="original", help=f"one of {', '.join(TERRAIN_NAMES)} (default original)")
+    terrain_arg(p)
     arena_seed_arg(p)
-    p.add_argument("--trials", type=int, default=trials_default, help=f"number of trials (default {trials_default})")
-    p.add_argument("--cycles", type=int, default=3000, help="sensory-motor cycles per trial (default 3000)")
-    p.add_argument("--seed", type=int, default=0, help="trial seed: picks start poses and noise (default 0)")
+    trials_arg(p, trials_default, f"number of trials (default {trials_default})")
+    cycles_arg(p, 3000, "sensory-motor cycles per trial (default 3000)")
+    seed_arg(p, 0, "trial seed: picks start poses and noise (default 0)")
 
 
 def check_run_args(args: argparse.Namespace) -> None:
@@ -94,38 +85,50 @@ def trial_spec(args: argparse.Namespace) -> TrialSpec:
     return TrialSpec(args.terrain, args.trials, args.cycles, args.seed, args.arena_seed)
 
 
-def load_genome(path: str, command: str = "rover") -> np.ndarray:
-    """GENOME argument -> int16 Q14 genes, or a UserError naming the problem.
+def load_genome(path: str, command: str = "rover", run_genome: str = "hall-of-fame") -> np.ndarray:
+    """GENOME argument -> int16 Q14 genes, or a UserError naming the problem (:func:`ga_host.genome_source.
+    resolve_genome`, the one resolver). A run directory stands for its hall-of-fame best (else its last
+    generation's best); which genome that is goes to stderr (``command: run dir X: the hall-of-fame best (...)``)."""
+    from ga_host.genome_source import resolve_genome
 
-    A run directory of ``rover evolve`` stands for its last generation's best genome; which file
-    that is goes to stderr (``command: DIR: using the last best genome, generation G (FILE)``).
-    """
-    from firmware_model.genome import GenomeError, load_any_q14, quantize
+    src = resolve_genome(path, run_genome)  # GenomeError / RunDirError: BadInputErrors, one line, exit 2
+    announce_genome(command, src)
+    return src.genes_q14
 
+
+def announce_genome(command: str, src: GenomeSource) -> None:
+    """The line on stderr saying which genome a run directory stood for (nothing for a file: it is what it says)."""
+    if src.run_dir:
+        print(f"{command}: {src.description}", file=sys.stderr)
+
+
+def load_genome_image(path: str, command: str = "rover") -> bytes:
+    """GENOME|IMG argument -> the bytes a UDS download sends: an image as it is (the ECU's verification decides),
+    a genome file or run directory resolved (:func:`load_genome`'s rules, said on stderr) and packed."""
+    from ga_host.genome_source import run_genome_image
+
+    image, src = run_genome_image(path)
+    if src is not None:
+        announce_genome(command, src)
+    return image
+
+
+def check_new_dir(path: str | Path, flag: str = "--out") -> Path:
+    """An output directory argument, checked without creating anything: an existing writable directory, or one
+    that can be created (its nearest existing ancestor is a writable directory, no file on the way)."""
     p = Path(path)
-    if p.is_dir():
-        from ga_host.rundir import RunDir, RunDirError
-
-        run = RunDir(p)
-        try:
-            run.read_config()
-            gen = run.last_generation()
-            genes = quantize(run.load_best_genome(gen))
-        except (RunDirError, GenomeError) as exc:
-            raise UserError(f"{path}: a directory, and not a usable run directory ({exc})") from exc
-        print(
-            f"{command}: {path}: using the last best genome, generation {gen} ({run.best_genome_path(gen)})",
-            file=sys.stderr,
-        )
-        return genes
-    if not p.exists():
-        raise UserError(f"{path}: no such file (a genome file, image or run directory)")
-    try:
-        return load_any_q14(path)
-    except GenomeError as exc:
-        raise UserError(f"{path}: {exc}") from exc
-    except UnicodeDecodeError as exc:  # until the genome reader says it itself
-        raise UserError(f"{path}: not a genome file (neither a genome image nor UTF-8 JSON)") from exc
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{flag} {path}: exists and is not a directory")
+    ancestor = p
+    while not ancestor.exists():
+        if ancestor.is_symlink():
+            raise UserError(f"{flag} {path}: {str(ancestor)!r} is a dangling symbolic link")
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UserError(f"{flag} {path}: {str(ancestor)!r} is not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {path}: {str(ancestor)!r} is not writable")
+    return p
 
 
 def check_out_file(path: str, flag: str = "--out") -> Path:
@@ -139,11 +142,6 @@ def check_out_file(path: str, flag: str = "--out") -> Path:
     if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise UserError(f"{flag} {path}: not writable")
     return p
-
-
-def quiet_arg(p: argparse.ArgumentParser) -> None:
-    """-q/--quiet: no progress on stderr (results and errors still print)."""
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
 
 
 def check_trace_file(path: str) -> None:
@@ -225,7 +223,7 @@ class _BusPartAction(argparse.Action):
 def bus_arg(p: argparse.ArgumentParser) -> None:
     """--bus SPEC, or python-can's ``-i INTERFACE -c CHANNEL --bus-kwargs KEY=VALUE ...``: ``args.bus`` is the
     spec string either way (None when absent: python-can's configuration, else virtual)."""
-    p.add_argument("--bus", metavar="SPEC", action=_BusSpecAction, help=BUS_HELP)
+    flag(p, "bus", action=_BusSpecAction, help=BUS_HELP)
     p.add_argument(
         "-i",
         "--interface",

@@ -11,7 +11,8 @@ import logging
 import sys
 from typing import TYPE_CHECKING, Any
 
-from ga_host.cli.common import add_trial_args, quiet_arg
+from ga_host.cli.common import add_trial_args
+from ga_host.cli.flags import json_arg, quiet_arg, timeout_arg, verbose_arg
 from ga_host.cli.registry import UserError
 
 if TYPE_CHECKING:
@@ -67,18 +68,13 @@ def add_plant_args(p: argparse.ArgumentParser) -> None:
     ``-v`` and ``-q``."""
     add_trial_args(p)
     p.add_argument("--realtime", action="store_true", help="pace cycles at the cycle period (0.1 s)")
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=0.3,
-        help="seconds without any ECU frame before the ECU counts as lost (default 0.3 = 3 cycles)",
-    )
+    timeout_arg(p, 0.3, "seconds without any ECU frame before the ECU counts as lost (default 0.3 = 3 cycles)")
     p.add_argument("--drop-rate", type=float, default=0.0, help="probability of dropping each sensor frame")
     p.add_argument("--corrupt-rate", type=float, default=0.0, help="probability of a bit flip in each sensor frame")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the fault injection")
     p.add_argument("--start-cycle", type=int, default=0, help="first cycle counter value (default 0)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("-v", "--verbose", action="store_true", help="every counter of plant and ECU, and their logs")
+    json_arg(p)
+    verbose_arg(p, "every counter of plant and ECU, and their logs")
     quiet_arg(p)
 
 

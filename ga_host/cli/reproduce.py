@@ -195,7 +195,10 @@ def _analyses(args: argparse.Namespace, dirs: list[str], docs: Path) -> dict[str
     arenas = ["--arena-seeds", args.robust_arena_seeds] if args.robust_arena_seeds else []
     best_dir, last, mid = swap_choice(dirs)
     swap = [best_dir, "--gen", str(last), "--threshold-of", str(mid), "--trials", str(args.swap_trials)]
-    sweep = [*dirs, "--trials", str(args.sweep_trials), "--cycles", str(args.cycles)]
+    #: the paper's controllers: each run's last generation's best (not the hall of fame the commands default to)
+    last_best = ["--run-genome", "last-best"]
+    robust += last_best
+    sweep = [*dirs, *last_best, "--trials", str(args.sweep_trials), "--cycles", str(args.cycles)]
     seed = ["--seed", str(args.analysis_seed)]
     steps = {
         "plot": ["plot", *dirs, "--out", str(docs / "fig4_fitness.png")],
