@@ -198,3 +198,13 @@ def test_a_damaged_hall_of_fame_is_one_line_not_a_silent_fallback(
     assert main(["eval", str(run), "--trials", "1", "--cycles", "5", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and HOF_FILE in err[0]
+
+
+def test_report_says_which_genome_its_pictures_show(
+    dirs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "r.html"
+    assert main(["report", str(dirs["run"]), "--cycles", "20", "-o", str(out), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert f"rover report: run dir {dirs['run']}: the hall-of-fame best" in err
+    assert "the hall-of-fame best" in out.read_text()

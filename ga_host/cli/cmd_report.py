@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ga_host.cli.common import MAX_CYCLES, MAX_SEED, check_count, check_out_file
+from ga_host.cli.common import MAX_CYCLES, MAX_SEED, announce_genome, check_count, check_out_file
 from ga_host.cli.flags import cycles_arg, out_arg, quiet_arg, seed_arg
 from ga_host.cli.registry import Registry, UserError
 
@@ -27,6 +27,7 @@ def register(reg: Registry) -> None:
 
 def _report(args: argparse.Namespace) -> int:
     from firmware_model.genome import GenomeError
+    from ga_host.genome_source import run_dir_genome
     from ga_host.halloffame import HallOfFame
     from ga_host.html_report import build_report
     from ga_host.progress import WorkProgress
@@ -41,6 +42,7 @@ def _report(args: argparse.Namespace) -> int:
             HallOfFame.read(d)  # validated before any work: a damaged one is one line, exit 2
         except RunDirError as exc:
             raise UserError(str(exc)) from exc
+    announce_genome("rover report", run_dir_genome(args.dirs[0]))  # the pictures' genome: one line if there is none
     bar = WorkProgress("rover report", 5, "steps", quiet=args.quiet)
     names: list[str] = []
 
