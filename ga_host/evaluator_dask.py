@@ -99,8 +99,9 @@ class DaskEvaluator(ChunkedEvaluator):
     def __init__(self, address: str, chunks: int | None = None, terrains: WarmTerrains = ()) -> None:
         from distributed import Client
 
-        address = parse_scheduler_address(address)
-        probe_scheduler(address)
+        if not address.startswith("inproc://"):  # a scheduler in this process (tests, notebooks) has no host:port
+            address = parse_scheduler_address(address)
+            probe_scheduler(address)
         self._client = Client(address, timeout=CONNECT_TIMEOUT_S)
         self._chunks = chunks
         if terrains:
