@@ -155,7 +155,9 @@ def run_evolve(args: argparse.Namespace) -> int:
             bus=args.bus,
         )
     except OSError as exc:  # includes TimeoutError: Dask scheduler unreachable
-        raise UserError(f"--scheduler {args.scheduler}: cannot connect to a Dask scheduler: {exc}") from exc
+        if args.scheduler:
+            raise UserError(f"--scheduler {args.scheduler}: cannot connect to a Dask scheduler: {exc}") from exc
+        raise UserError(f"cannot start the {args.evaluator} evaluator: {exc.strerror or exc}") from exc
     except BadInputError:  # SchedulerError: one line, exit 2
         raise
     except ValueError as exc:

@@ -85,13 +85,14 @@ def trial_spec(args: argparse.Namespace) -> TrialSpec:
     return TrialSpec(args.terrain, args.trials, args.cycles, args.seed, args.arena_seed)
 
 
-def load_genome(path: str, command: str = "rover", run_genome: str = "hall-of-fame") -> np.ndarray:
-    """GENOME argument -> int16 Q14 genes, or a UserError naming the problem (:func:`ga_host.genome_source.
+def load_genome(path: str, command: str = "rover", run_genome: str | None = None) -> np.ndarray:
+    """GENOME argument -> int16 Q14 genes, or a one-line error naming the problem (:func:`ga_host.genome_source.
     resolve_genome`, the one resolver). A run directory stands for its hall-of-fame best (else its last
-    generation's best); which genome that is goes to stderr (``command: run dir X: the hall-of-fame best (...)``)."""
-    from ga_host.genome_source import resolve_genome
+    generation's best; ``run_genome`` may say ``LAST_BEST``); which genome that is goes to stderr
+    (``command: run dir X: the hall-of-fame best (...)``)."""
+    from ga_host.genome_source import HALL_OF_FAME, resolve_genome
 
-    src = resolve_genome(path, run_genome)  # GenomeError / RunDirError: BadInputErrors, one line, exit 2
+    src = resolve_genome(path, run_genome or HALL_OF_FAME)  # GenomeError / RunDirError: one line, exit 2
     announce_genome(command, src)
     return src.genes_q14
 
