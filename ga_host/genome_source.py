@@ -73,9 +73,10 @@ def run_dir_genome(path: str | Path, run_genome: str = HALL_OF_FAME) -> GenomeSo
     run = RunDir(p)
     if not run.config_path.is_file():
         empty = p.is_dir() and not any(p.iterdir())
+        what = "an empty directory is not a run directory" if empty else "not a run directory"
         raise RunDirError(
-            f"{path}: not a usable run directory: {'an empty directory' if empty else 'no config.json'} "
-            "(a genome argument is a genome file, an image or a run directory of rover evolve)"
+            f"{path}: not a usable run directory: {what} (no config.json; a genome argument is a genome file, an "
+            "image or a run directory of rover evolve)"
         )
     run.read_config()
     if run_genome == HALL_OF_FAME:

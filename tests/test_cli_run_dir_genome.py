@@ -165,7 +165,7 @@ def test_the_analyses_last_best_is_a_named_choice(dirs: dict[str, Path], tmp_pat
 
 BAD = {
     "empty": "not a usable run directory: an empty directory",
-    "noconf": "not a usable run directory: no config.json",
+    "noconf": "not a usable run directory: not a run directory (no config.json",
     "nogenome": "not a usable run directory: no genome yet",
 }
 UPLOAD = ("upload", ["upload", "GENOME", "--bus", "virtual:rundir-none", "--timeout", "0.2"])

@@ -13,14 +13,15 @@ Modules:
 * ``cmd_bus`` -- ``rover bus serve|dbc``
 * ``cmd_eval`` -- ``rover eval``
 * ``cmd_evolve`` -- ``rover evolve``
-* ``cmd_firmware`` -- ``rover firmware info|export-c|export|emulate|run``
+* ``cmd_firmware`` -- ``rover firmware info|export-c|export-frames|export|emulate|run``
 * ``cmd_genome`` -- ``rover genome random|pack``
 * ``cmd_hil`` -- ``rover hil``
 * ``cmd_plant`` -- ``rover plant run``
 * ``cmd_plot`` -- ``rover plot``
 * ``cmd_render`` -- ``rover render``
 * ``cmd_report`` -- ``rover report``
-* ``cmd_trace`` -- ``rover trace decode|stats|replay``
+* ``cmd_trace`` -- ``rover trace decode|stats|replay|record``
+* ``trace_record`` -- ``rover trace record``, and the options the trace commands share (``--filter``, progress)
 * ``cmd_uds`` -- ``rover uds read-did|reset|session|scan``
 * ``cmd_upload`` -- ``rover upload``
 * ``reproduce`` -- the paper's whole experiment as a script over the commands

@@ -1,7 +1,8 @@
-"""``rover firmware info|export-c|export|emulate|run``: the ECU firmware, from its footprint to a process on a bus.
+"""``rover firmware info|export-c|export-frames|export|emulate|run``: the ECU firmware, footprint to bus process.
 
 * ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
-* ``export-c`` -- the C firmware's generated header; ``export`` -- a drop-in export for an MCU project;
+* ``export-c`` / ``export-frames`` -- the C firmware's generated headers (``rfw_spec.h`` from the model,
+  ``rfw_frames.h`` from the DBC); ``export`` -- a drop-in export for an MCU project;
 * ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
 * ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM
   (exit 130, the ECU and its bus closed), or exits 3 with one line when its bus fails (e.g. the broker went
@@ -74,26 +75,36 @@ def _print_c_footprint(c: dict[str, Any]) -> None:
         print(f"  - {line}")
 
 
-def _export_c(args: argparse.Namespace) -> int:
-    from firmware import header
-
-    path = Path(args.out) if args.out else header.HEADER_PATH
-    text = header.render_header()
+def _write_generated(args: argparse.Namespace, command: str, default: Path, text: str) -> int:
+    """Write (or ``--check``) one generated header: ``default`` unless ``--out`` names a file or directory."""
+    path = Path(args.out) if args.out else default
     if args.check:
         current = path.read_text() if path.is_file() else None
         if current != text:
-            print(f"rover: {path} is stale: run `rover firmware export-c`", file=sys.stderr)
+            print(f"rover: {path} is stale: run `rover firmware {command}`", file=sys.stderr)
             return 1
         print(f"{path} is current", file=sys.stderr)
         return 0
     if path.is_dir():
-        path = path / header.HEADER_NAME
+        path = path / default.name
     try:
         path.write_text(text)
     except OSError as exc:
         raise UserError(f"cannot write {path}: {exc.strerror}") from exc
     print(f"wrote {path}", file=sys.stderr)
     return 0
+
+
+def _export_c(args: argparse.Namespace) -> int:
+    from firmware import header
+
+    return _write_generated(args, "export-c", header.HEADER_PATH, header.render_header())
+
+
+def _export_frames(args: argparse.Namespace) -> int:
+    from firmware import dbc_header
+
+    return _write_generated(args, "export-frames", dbc_header.FRAMES_HEADER_PATH, dbc_header.render_frames_header())
 
 
 def _export(args: argparse.Namespace) -> int:
@@ -154,6 +165,8 @@ def _emulate(args: argparse.Namespace) -> int:
 def _firmware_run(args: argparse.Namespace) -> int:
     import time
 
+    from bus.spec import default_bus_text
+    from firmware_model.ecu import counters_text
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
     from hil.firmware_impl import make_control_step
@@ -180,7 +193,7 @@ def _firmware_run(args: argparse.Namespace) -> int:
     try:
         node.start()
         print(
-            f"rover firmware: ECU on {args.bus or 'default bus'}, state {node.ecu.state.name}, "
+            f"rover firmware: ECU on {args.bus or default_bus_text()}, state {node.ecu.state.name}, "
             f"{args.firmware_impl} control step (Ctrl-C stops)",
             file=sys.stderr,
             flush=True,
@@ -191,7 +204,8 @@ def _firmware_run(args: argparse.Namespace) -> int:
         bus.shutdown()
         flash_lock.release()
         print(
-            f"rover firmware: stopped in {node.ecu.state.name}; {node.stats}; faults {node.ecu.faults.as_dict()}",
+            f"rover firmware: stopped in {node.ecu.state.name}; counters {counters_text(node.stats)}; "
+            f"faults {counters_text(node.ecu.faults.as_dict())}",
             file=sys.stderr,
         )
     return 0
@@ -206,6 +220,14 @@ def register(reg: Registry) -> None:
         "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
     )
     out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_spec.h)")
+    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
+    p = reg.command(
+        "firmware",
+        "export-frames",
+        "write the generated C header rfw_frames.h (CAN ids, lengths, E2E Data IDs, pack/unpack from bus/rover.dbc)",
+        _export_frames,
+    )
+    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_frames.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export

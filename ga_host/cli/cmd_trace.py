@@ -1,5 +1,6 @@
-"""``rover trace decode|stats|replay``: a bus trace's decoded frames; its rates, gaps, E2E errors and latencies;
-a fresh ECU re-run on its sensor frames.
+"""``rover trace decode|stats|replay|record``: a bus trace's decoded frames; its rates, gaps, E2E errors and
+latencies; a fresh ECU re-run on its sensor frames; recording one (:mod:`ga_host.cli.trace_record`). Every
+format python-can writes and reads (:mod:`bus.trace_formats`); ``--filter ID:MASK`` on decode, stats, record.
 
 ``rover trace replay FILE [--genome G] [--allow-faults]`` checks every recorded MOTOR_CMD (:mod:`hil.replay`); the
 genome is the last UDS download the trace's ECU accepted (:mod:`hil.trace_genome`) unless ``--genome`` overrides
@@ -15,10 +16,19 @@ import sys
 import numpy as np
 
 from ga_host.cli.common import load_genome, trace_input
-from ga_host.cli.flags import GENOME_HELP, flag, json_arg
+from ga_host.cli.flags import GENOME_HELP, flag, json_arg, quiet_arg
 from ga_host.cli.registry import Registry, UserError, print_json
+from ga_host.cli.trace_record import filter_arg, parse_filter_args, register_record, trace_file_help, trace_progress
 
-GROUP_HELP = "bus traces (.log candump, .asc, .blf): decode, statistics, replay"
+GROUP_HELP = "bus traces in every python-can format: decode, statistics, replay, record"
+EMPTY_TRACE = "empty trace (no frames)"  #: what `trace stats` and `trace replay` say of a trace without frames
+
+
+def _unreadable(file: str, exc: Exception) -> UserError:
+    """The one line of a trace that cannot be read: a TraceError names the file itself, other errors get it."""
+    from bus.trace import TraceError
+
+    return UserError(str(exc) if isinstance(exc, TraceError) else f"{file}: cannot read trace: {exc}")
 
 
 def _decode(args: argparse.Namespace) -> int:
@@ -30,10 +40,11 @@ def _decode(args: argparse.Namespace) -> int:
     unknown = sorted(wanted - set(known))
     if unknown:
         raise UserError(f"unknown message {unknown[0]!r} for --name; the DBC has {', '.join(known)}")
+    filters = parse_filter_args(args)
     path = trace_input(args.file)
     frames = []
     try:
-        for rec in decode_trace(path):
+        for rec in decode_trace(path, filters):
             if wanted and rec.name not in wanted:
                 continue
             if args.json:
@@ -55,7 +66,7 @@ def _decode(args: argparse.Namespace) -> int:
         sys.stderr.close()
         return 0
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
     if args.json:
         print_json({"file": args.file, "frames": frames})
     return 0
@@ -72,12 +83,15 @@ def _fmt(v: object, unit: str = "", scale: float = 1.0) -> str:
 def _stats(args: argparse.Namespace) -> int:
     from bus.trace_stats import trace_stats
 
+    filters = parse_filter_args(args)
     path = trace_input(args.file)
     try:
-        st = trace_stats(path)
+        st = trace_stats(path, filters, trace_progress("rover trace stats", args.quiet))
         st["file"] = args.file
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
+    if not st["frames"]:  # as `trace replay`: nothing to measure is bad input, not a clean trace
+        raise UserError(f"{args.file}: {EMPTY_TRACE}")
     if args.json:
         print_json(st)
         return 0
@@ -117,11 +131,11 @@ def _replay(args: argparse.Namespace) -> int:
 
     path = trace_input(args.file)
     try:
-        frames = list(read_trace(path))
+        frames = list(read_trace(path, on_progress=trace_progress("rover trace replay: reading", args.quiet)))
     except (ValueError, OSError) as exc:
-        raise UserError(f"{args.file}: cannot read trace: {exc}") from exc
+        raise _unreadable(args.file, exc) from exc
     if not frames:
-        raise UserError(f"{args.file}: empty trace (no frames)")
+        raise UserError(f"{args.file}: {EMPTY_TRACE}")
     found = None
     try:
         found = trace_genome(frames, args.file)
@@ -153,7 +167,7 @@ def _replay(args: argparse.Namespace) -> int:
                 f"rover trace replay: warning: the ECU did not announce the downloaded genome ({announced})",
                 file=sys.stderr,
             )
-    rep = replay(frames, genes)
+    rep = replay(frames, genes, progress=trace_progress("rover trace replay", args.quiet, "frames"))
     if args.json:
         print_json({**rep.as_dict(), "genome": source})
     else:
@@ -186,7 +200,7 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
     flag(
         p,
         "genome",
@@ -198,6 +212,7 @@ def register(reg: Registry) -> None:
         help="exit 0 on a disturbed run whose commands all match (E2E failures, lost or repeated frames, "
         "cycle-counter gaps, SAFE_STOP; for fault-injection runs); without it a disturbed run exits 1",
     )
+    quiet_arg(p)
     json_arg(p)
     p = reg.command(
         "trace",
@@ -206,8 +221,9 @@ def register(reg: Registry) -> None:
         _decode,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
+    filter_arg(p)
     json_arg(p, "print one JSON object {file, frames: [...]}")
     p = reg.command(
         "trace",
@@ -216,5 +232,8 @@ def register(reg: Registry) -> None:
         _stats,
         group_help=GROUP_HELP,
     )
-    p.add_argument("file", metavar="FILE", help="trace file (.log, .asc, .blf; - reads a candump log on stdin)")
+    p.add_argument("file", metavar="FILE", help=trace_file_help())
+    filter_arg(p)
+    quiet_arg(p)
     json_arg(p)
+    register_record(reg, GROUP_HELP)
