@@ -15,7 +15,8 @@ import sys
 
 import numpy as np
 
-from ga_host.cli.common import load_genome, quiet_arg, trace_input
+from ga_host.cli.common import load_genome, trace_input
+from ga_host.cli.flags import GENOME_HELP, flag, json_arg, quiet_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 from ga_host.cli.trace_record import filter_arg, parse_filter_args, register_record, trace_file_help, trace_progress
 
@@ -200,11 +201,10 @@ def register(reg: Registry) -> None:
         "trace", "replay", "re-run a fresh ECU on the recorded sensor frames; check every MOTOR_CMD", _replay
     )
     p.add_argument("file", metavar="FILE", help=trace_file_help())
-    p.add_argument(
-        "--genome",
-        metavar="G",
-        help="replay this genome instead of the last download the ECU accepted in the trace (JSON file, image or run "
-        "directory)",
+    flag(
+        p,
+        "genome",
+        help=f"replay this genome instead of the last download the ECU accepted in the trace: {GENOME_HELP}",
     )
     p.add_argument(
         "--allow-faults",
@@ -213,7 +213,7 @@ def register(reg: Registry) -> None:
         "cycle-counter gaps, SAFE_STOP; for fault-injection runs); without it a disturbed run exits 1",
     )
     quiet_arg(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)
     p = reg.command(
         "trace",
         "decode",
@@ -224,7 +224,7 @@ def register(reg: Registry) -> None:
     p.add_argument("file", metavar="FILE", help=trace_file_help())
     p.add_argument("--name", action="append", metavar="MESSAGE", help="only these DBC messages (repeatable)")
     filter_arg(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object {file, frames: [...]}")
+    json_arg(p, "print one JSON object {file, frames: [...]}")
     p = reg.command(
         "trace",
         "stats",
@@ -235,5 +235,5 @@ def register(reg: Registry) -> None:
     p.add_argument("file", metavar="FILE", help=trace_file_help())
     filter_arg(p)
     quiet_arg(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    json_arg(p)
     register_record(reg, GROUP_HELP)

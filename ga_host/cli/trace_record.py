@@ -17,7 +17,8 @@ import threading
 import time
 from typing import TYPE_CHECKING
 
-from ga_host.cli.common import bus_arg, check_out_file, quiet_arg
+from ga_host.cli.common import bus_arg, check_out_file
+from ga_host.cli.flags import quiet_arg
 from ga_host.cli.registry import Registry, UserError, print_json
 
 if TYPE_CHECKING:
