@@ -242,7 +242,7 @@ def register(reg: Registry) -> None:
         "write the generated C header rfw_uds_spec.h (the UDS server's service and DID tables, NRCs, timers, ISO-TP)",
         _export_uds,
     )
-    p.add_argument("--out", help="file or directory (default: the committed firmware/c/rfw_uds_spec.h)")
+    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_uds_spec.h)")
     p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
