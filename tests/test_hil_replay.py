@@ -104,7 +104,8 @@ def test_one_altered_motor_frame_is_caught(recorded, tmp_path, reprotect):
     )
     assert cli.returncode == 1
     line = cli.stderr.strip().splitlines()[-1]
-    assert f"first mismatch at cycle {cycle}" in line and "expected" in line and "got" in line
+    assert f"first mismatch at cycle {cycle}" in line and "expected speed_q15 " in line and "got speed_q15 " in line
+    assert "expected [" not in line and "got [" not in line, line  # motor words in words, not a Python list
     why = "other motor words than the fresh ECU's" if reprotect else "MOTOR_CMD E2E wrong_crc (CRC 0x"
     assert why in line and m["why"] in line
 

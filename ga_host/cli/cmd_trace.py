@@ -31,6 +31,15 @@ def _unreadable(file: str, exc: Exception) -> UserError:
     return UserError(str(exc) if isinstance(exc, TraceError) else f"{file}: cannot read trace: {exc}")
 
 
+def _motor_words(words: object) -> str:
+    """A mismatch's motor words in words: ``speed_q15 S, steering_q15 T``; none; or the frame's bytes (hex)."""
+    if words is None:
+        return "no command"
+    if isinstance(words, (list, tuple)) and len(words) == 2:
+        return f"speed_q15 {words[0]}, steering_q15 {words[1]}"
+    return f"bytes {words}"
+
+
 def _decode(args: argparse.Namespace) -> int:
     from bus.dbc import load_db
     from bus.trace import decode_trace
@@ -176,8 +185,8 @@ def _replay(args: argparse.Namespace) -> int:
     if rep.mismatches:
         m = rep.mismatches[0]
         raise CheckFailedError(
-            f"trace replay: first mismatch at cycle {m['cycle']}: expected {m['expected']}, "
-            f"got {m['got']}: {m['why']} ({len(rep.mismatches)} mismatches)"
+            f"trace replay: first mismatch at cycle {m['cycle']}: expected {_motor_words(m['expected'])}, "
+            f"got {_motor_words(m['got'])}: {m['why']} ({len(rep.mismatches)} mismatches)"
         )
     if rep.commands_checked == 0:
         raise CheckFailedError("trace replay: no MOTOR_CMD frames to check")
