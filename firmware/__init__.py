@@ -11,7 +11,9 @@ Modules:
 * ``host_uds`` -- the C UDS server and ISO-TP on the host: ctypes binding, request and frame level
 * ``vectors`` -- deterministic test vectors for the C firmware and their digest (Python half of ``c/rfw_vectors.c``)
 * ``qemu`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
-* ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one
+* ``compiled_size`` -- the whole C ECU's compiled footprint (``arm-none-eabi-size``) against its budgets
+* ``figures_script`` -- the figures image's scripted inputs (a UDS download, control cycles) and their host run
+* ``figures`` -- the whole ECU on QEMU: stack high-water mark, instructions per cycle and per UDS download
 * ``export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
 
 The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` board). The package imports

@@ -43,6 +43,11 @@ VECTOR_SOURCES = ("rfw_vectors.c",)
 HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c", "rfw_host_ecu.c", "rfw_host_uds.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
+#: the whole-ECU figures image (firmware/figures.py): the board's startup and semihosting, its own main
+FIGURES_SOURCES = ("startup.c", "semihost.c", "figures_main.c")
+FIGURES_SCRIPT_HEADER = "rfw_figures_script.h"
+#: the state structs as the board places them, compiled alone so their sizes come from the ARM compiler
+RAM_OBJECTS_SOURCE = "ram_objects.c"
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
@@ -165,6 +170,50 @@ def build_qemu_image(seed: int, count: int, opt: str = "-O2", out_dir: Path | No
     srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *VECTOR_SOURCES)]
     srcs += [str(TARGET_DIR / s) for s in TARGET_SOURCES]
     return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
+
+
+def build_figures_image(script_header: str, opt: str = "-O2", out_dir: Path | None = None) -> Path:
+    """The mps2-an386 whole-ECU figures image (``c/mps2_an386/figures_main.c``) running the script
+    ``script_header`` (the text of ``rfw_figures_script.h``, :func:`firmware.figures_script.render_script_header`)."""
+    _require_arm()
+    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, script_header, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"mps2-an386-figures-{key}.elf"
+    if out.exists():
+        return out
+    include = out.parent / f"figures-{key}"
+    include.mkdir(parents=True, exist_ok=True)
+    (include / FIGURES_SCRIPT_HEADER).write_text(script_header)
+    srcs = [str(C_DIR / s) for s in FIRMWARE_SOURCES] + [str(TARGET_DIR / s) for s in FIGURES_SOURCES]
+    return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, "-I", str(include), *ARM_LDFLAGS, *srcs], out)
+
+
+def build_ram_objects(out_dir: Path | None = None) -> Path:
+    """``c/mps2_an386/ram_objects.c`` for the Cortex-M4: one object holding an rfw_ecu_t and an rfw_uds_t."""
+    _require_arm()
+    key = _key(ARM_CFLAGS, FIRMWARE_DEFINES, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"arm-{key}" / RAM_OBJECTS_SOURCE.replace(".c", ".o")
+    if out.exists():
+        return out
+    return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, "-Os", "-c", str(TARGET_DIR / RAM_OBJECTS_SOURCE)], out)
+
+
+def arm_object_sizes(obj: Path) -> dict[str, int]:
+    """Data objects of an object file and their sizes in bytes (``arm-none-eabi-nm -S``)."""
+    _require_arm()
+    run = subprocess.run([ARM_NM, "-S", "--defined-only", str(obj)], capture_output=True, text=True, check=False)
+    if run.returncode != 0:
+        raise CBuildError(f"{ARM_NM} failed: {(run.stderr.strip().splitlines() or ['no output'])[0]}")
+    out = {}
+    for line in run.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "bBdDrR":
+            out[parts[3]] = int(parts[1], 16)
+    return out
+
+
+def compiler_version(cc: str = ARM_GCC) -> str:
+    """The first line of ``cc --version``."""
+    return _compiler_id(cc)
 
 
 def arm_size(paths: list[Path]) -> dict[str, int]:

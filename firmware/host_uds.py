@@ -111,6 +111,7 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
         [_vp, ctypes.c_uint32, _u8p, ctypes.c_uint8, ctypes.c_uint32, _u32p, _u8p, _u8p, ctypes.c_size_t],
     ),
     "rfw_host_uds_poll": (ctypes.c_size_t, [_vp, ctypes.c_uint32, _u32p, _u32p, _u8p, _u8p, ctypes.c_size_t]),
+    "rfw_host_uds_timer": (ctypes.c_size_t, [_vp, ctypes.c_uint32, _u32p, _u32p, _u8p, _u8p, ctypes.c_size_t]),
     "rfw_host_uds_state": (None, [_vp, _u32p]),
     "rfw_host_uds_flash": (None, [_vp, _u8p]),
     "rfw_host_siphash24": (ctypes.c_uint64, [_u8p, _u8p, ctypes.c_size_t]),
@@ -213,6 +214,14 @@ class CUdsBench:
         """``rfw_uds_poll``: (microseconds until it wants the next poll, the frames sent)."""
         due = ctypes.c_uint32(0)
         n = self.lib.rfw_host_uds_poll(
+            self._buf, now_us & 0xFFFFFFFF, ctypes.byref(due), self._ids, self._data, self._lens, _MAX_FRAMES
+        )
+        return due.value, self._frames(n)
+
+    def on_timer(self, now_us: int) -> tuple[int, list[SentFrame]]:
+        """``rfw_ecu_on_timer`` (watchdog, heartbeats, the UDS poll): (when it is next due, the frames sent)."""
+        due = ctypes.c_uint32(0)
+        n = self.lib.rfw_host_uds_timer(
             self._buf, now_us & 0xFFFFFFFF, ctypes.byref(due), self._ids, self._data, self._lens, _MAX_FRAMES
         )
         return due.value, self._frames(n)

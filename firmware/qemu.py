@@ -79,7 +79,13 @@ def qemu_command(elf: Path) -> list[str]:
     ]
 
 
-def _run(cmd: list[str], timeout_s: float) -> str:
+def one_insn_flags() -> list[str]:
+    """QEMU's switch for one instruction per translated block (so the exec log has one line per instruction)."""
+    return ["-accel", "tcg,one-insn-per-tb=on"] if _qemu_version() >= (8, 1) else ["-singlestep"]
+
+
+def run_qemu(cmd: list[str], timeout_s: float) -> str:
+    """Run QEMU to its exit -> what it printed (EmulationError when it fails or times out)."""
     try:
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
     except subprocess.TimeoutExpired as exc:
@@ -95,7 +101,7 @@ def run_digest(seed: int, count: int, timeout_s: float = 120.0, opt: str = "-O2"
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
-    out = _run(qemu_command(build_qemu_image(seed, count, opt)), timeout_s)
+    out = run_qemu(qemu_command(build_qemu_image(seed, count, opt)), timeout_s)
     m = _DIGEST.search(out)
     if m is None:
         raise EmulationError(f"no digest line in the emulator output: {out.strip()[:400]!r}")
@@ -139,11 +145,11 @@ def instruction_counts(
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
-    one_insn = ["-accel", "tcg,one-insn-per-tb=on"] if _qemu_version() >= (8, 1) else ["-singlestep"]
+    one_insn = one_insn_flags()
     out: dict[str, dict[str, float]] = {}
     with tempfile.TemporaryDirectory(prefix="rfw-qemu-") as tmp:
         log = Path(tmp) / "exec.log"
-        _run(
+        run_qemu(
             [*qemu_command(build_qemu_image(seed, count, opt)), *one_insn, "-d", "exec,nochain", "-D", str(log)],
             timeout_s,
         )

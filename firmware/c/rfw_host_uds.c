@@ -22,6 +22,8 @@ size_t rfw_host_uds_frame(rfw_host_uds_bench_t *b, uint32_t id, const uint8_t *d
                           uint32_t *out_ids, uint8_t *out_data, uint8_t *out_lens, size_t max_out);
 size_t rfw_host_uds_poll(rfw_host_uds_bench_t *b, uint32_t now_us, uint32_t *due_us, uint32_t *out_ids,
                          uint8_t *out_data, uint8_t *out_lens, size_t max_out);
+size_t rfw_host_uds_timer(rfw_host_uds_bench_t *b, uint32_t now_us, uint32_t *due_us, uint32_t *out_ids,
+                          uint8_t *out_data, uint8_t *out_lens, size_t max_out);
 void rfw_host_uds_state(const rfw_host_uds_bench_t *b, uint32_t out[HOST_UDS_STATE_WORDS]);
 void rfw_host_uds_flash(const rfw_host_uds_bench_t *b, uint8_t out[RFW_FLASH_UDS_BYTES]);
 uint64_t rfw_host_siphash24(const uint8_t *key, const uint8_t *msg, size_t len);
@@ -89,6 +91,14 @@ size_t rfw_host_uds_poll(rfw_host_uds_bench_t *b, uint32_t now_us, uint32_t *due
                          uint8_t *out_data, uint8_t *out_lens, size_t max_out)
 {
     *due_us = rfw_uds_poll(&b->uds, &b->ecu, now_us);
+    return drain(b, out_ids, out_data, out_lens, max_out);
+}
+
+/* The ECU's timer (rfw_ecu_on_timer: watchdog, heartbeats, and the UDS server's poll), as the board's tick. */
+size_t rfw_host_uds_timer(rfw_host_uds_bench_t *b, uint32_t now_us, uint32_t *due_us, uint32_t *out_ids,
+                          uint8_t *out_data, uint8_t *out_lens, size_t max_out)
+{
+    *due_us = rfw_ecu_on_timer(&b->ecu, now_us);
     return drain(b, out_ids, out_data, out_lens, max_out);
 }
 

@@ -1,10 +1,12 @@
 """``rover firmware info|export-c|export-frames|export-uds|export|emulate|run``: the ECU firmware, footprint to bus.
 
-* ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the compiled C firmware's sizes;
+* ``info`` -- flash, RAM and per-cycle operation counts, the Q formats, the whole compiled C ECU's sizes against
+  its budgets (flash <= 16 KiB, RAM <= 4 KiB plus the measured stack);
 * ``export-c`` / ``export-frames`` / ``export-uds`` -- the C firmware's generated headers (``rfw_spec.h`` from the
   model, ``rfw_frames.h`` from the DBC, ``rfw_uds_spec.h`` from the UDS server's tables); ``export`` -- a
   drop-in export for an MCU project;
-* ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model;
+* ``emulate`` -- the C firmware on QEMU (Cortex-M4) against the model; ``emulate --ecu`` the whole ECU there
+  (stack high-water mark, instructions per cycle and per UDS download);
 * ``run --bus SPEC`` -- the ECU as its own process (:mod:`hil.ecu_node`); runs until Ctrl-C / SIGTERM
   (exit 130, the ECU and its bus closed), or exits 3 with one line when its bus fails (e.g. the broker went
   away). It refuses to start (one line, exit 2) on a channel where another ECU already sends
@@ -63,14 +65,25 @@ def _info(args: argparse.Namespace) -> int:
 def _print_c_footprint(c: dict[str, Any]) -> None:
     counted = c["counted"]
     print(
-        f"C firmware for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
+        f"C firmware (the whole ECU) for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
         f"RAM {counted['ram']} B):"
     )
     if c["compiled"] is None:
         print(f"  not built: {c['missing']}")
         return
+    t = c["target"]
+    print(f"  target {t['cpu']} {t['isa']} {' '.join(t['flags'])} {' '.join(t['defines'])}; {c['compiler']}")
+    structs = ", ".join(f"{name} {size} B" for name, size in c["ram_structs"].items())
     for opt, size in c["compiled"].items():
-        print(f"  {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>3}")
+        b = c["budgets"][opt]
+        stack = c.get("stack", {}).get(opt)
+        stack_text = f"{stack['stack_used_bytes']} B" if isinstance(stack, dict) else f"not measured ({stack})"
+        print(
+            f"  {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>3}  "
+            f"flash {b['flash']['used']} / {b['flash']['budget']} B {b['flash']['verdict']}  "
+            f"RAM {b['ram']['used']} / {b['ram']['budget']} B {b['ram']['verdict']} + stack {stack_text}"
+        )
+    print(f"  RAM = data + bss + {structs} (the board's static state, sized by the ARM compiler)")
     print(f"  rfw_slots_t (2 genome slots + RAM genome, placed by the caller): {c['slots_struct_bytes']} B")
     for line in c["differences"]:
         print(f"  - {line}")
@@ -129,6 +142,8 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _emulate(args: argparse.Namespace) -> int:
+    if args.ecu:
+        return _emulate_ecu(args)
     from firmware import qemu, vectors
     from firmware_model import perceptron
 
@@ -167,6 +182,38 @@ def _emulate(args: argparse.Namespace) -> int:
                 f"instructions per {entry} ({c['calls']} calls): min {c['min']}, mean {c['mean']:.1f}, max {c['max']}"
             )
     return 0 if out["equal"] and mcu["verify"] == 0 else 1
+
+
+def _emulate_ecu(args: argparse.Namespace) -> int:
+    """``emulate --ecu``: the whole ECU on QEMU (firmware.figures): stack, instructions, frames equal to the host's."""
+    from firmware import figures, qemu
+
+    if not 1 <= args.cycles <= 1000:
+        raise UserError("--cycles must be in 1 .. 1000")
+    missing = qemu.qemu_missing()
+    if missing:
+        raise UserError(f"cannot emulate: {missing}")
+    out = figures.measure(args.cycles, opt=args.opt)  # EmulationError: exit 1
+    out.pop("motor_words")
+    if args.json:
+        print_json(out)
+    else:
+        print(
+            f"{out['machine']} ({out['opt']}): the whole ECU, one UDS download ({out['download_requests']} requests) "
+            f"and {out['cycles']} control cycles; frames equal to the host build: "
+            f"{'yes' if out['equal_to_host'] else 'NO'}"
+        )
+        stack = out["stack"]
+        print(
+            f"stack high-water mark: {stack['stack_used_bytes']} B below the stack top "
+            f"({stack['ecu_stack_bytes']} B below the driver's frame)"
+        )
+        print("instructions per control cycle (QEMU counts instructions, not cycles):")
+        for part, c in out["instructions_per_cycle"].items():
+            print(f"  {part:<8} min {c['min']:>6}  mean {c['mean']:>8.1f}  max {c['max']:>6}")
+        dl = out["instructions_per_download"]
+        print("instructions per UDS download: " + ", ".join(f"{k} {v}" for k, v in dl.items()))
+    return 0 if out["equal_to_host"] and out["motor_equal_to_host"] else 1
 
 
 def _firmware_run(args: argparse.Namespace) -> int:
@@ -252,9 +299,18 @@ def register(reg: Registry) -> None:
     p = reg.command(
         "firmware",
         "emulate",
-        "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, instructions per step",
+        "run the C firmware on QEMU mps2-an386 (Cortex-M4): digest vs the model, instructions per step; with "
+        "--ecu the whole ECU: stack high-water mark, instructions per cycle and per UDS download",
         _emulate,
     )
+    p.add_argument(
+        "--ecu",
+        action="store_true",
+        help="the whole ECU (core + UDS server) on a scripted UDS download and --cycles control cycles: stack "
+        "high-water mark, instructions per cycle and per download, frames compared with the host build",
+    )
+    p.add_argument("--cycles", type=int, default=10, help="with --ecu: control cycles (default 10)")
+    p.add_argument("--opt", choices=("-O2", "-Os"), default="-O2", help="with --ecu: optimisation (default -O2)")
     seed_arg(p, 1, "test-vector stream seed (default 1)")
     p.add_argument("--count", type=int, default=100_000, help="test vectors (default 100000)")
     json_arg(p)
