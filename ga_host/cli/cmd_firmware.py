@@ -65,7 +65,7 @@ def _info(args: argparse.Namespace) -> int:
 def _print_c_footprint(c: dict[str, Any]) -> None:
     counted = c["counted"]
     print(
-        f"C firmware (the whole ECU) for Cortex-M4 (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
+        f"C firmware for Cortex-M4, the whole ECU (arm-none-eabi-size; counted above: flash {counted['flash']} B, "
         f"RAM {counted['ram']} B):"
     )
     if c["compiled"] is None:
@@ -267,7 +267,11 @@ def _firmware_run(args: argparse.Namespace) -> int:
 
 def register(reg: Registry) -> None:
     p = reg.command(
-        "firmware", "info", "flash bytes, RAM bytes, operations per cycle, Q formats", _info, group_help=GROUP_HELP
+        "firmware",
+        "info",
+        "flash bytes, RAM bytes, operations per cycle, Q formats; the whole C ECU's sizes against its budgets",
+        _info,
+        group_help=GROUP_HELP,
     )
     json_arg(p)
     p = reg.command(
@@ -310,7 +314,9 @@ def register(reg: Registry) -> None:
         "high-water mark, instructions per cycle and per download, frames compared with the host build",
     )
     p.add_argument("--cycles", type=int, default=10, help="with --ecu: control cycles (default 10)")
-    p.add_argument("--opt", choices=("-O2", "-Os"), default="-O2", help="with --ecu: optimisation (default -O2)")
+    p.add_argument(
+        "--opt", choices=("-O2", "-Os"), default="-O2", help="with --ecu: optimisation, written --opt=-Os (default -O2)"
+    )
     seed_arg(p, 1, "test-vector stream seed (default 1)")
     p.add_argument("--count", type=int, default=100_000, help="test vectors (default 100000)")
     json_arg(p)
