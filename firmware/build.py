@@ -9,7 +9,8 @@ rename), so concurrent processes share one build and a stale one is never loaded
 Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
 ``-std=c99 -O2 -Wall -Wextra -Wconversion -Werror -pedantic``. Target:
 ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb`` with the same warnings, the
-startup file and linker script of ``c/mps2_an386/`` for QEMU's ``mps2-an386``.
+startup file and linker script of ``c/mps2_an386/`` for QEMU's ``mps2-an386``: the test-vector image and the
+whole-ECU figures image (:mod:`firmware.figures`), and ``ram_objects.c``, which sizes the ECU's state structs.
 """
 
 from __future__ import annotations
@@ -182,7 +183,12 @@ def build_figures_image(script_header: str, opt: str = "-O2", out_dir: Path | No
         return out
     include = out.parent / f"figures-{key}"
     include.mkdir(parents=True, exist_ok=True)
-    (include / FIGURES_SCRIPT_HEADER).write_text(script_header)
+    header = include / FIGURES_SCRIPT_HEADER
+    if not header.exists():  # a temp name, then rename: a concurrent builder never reads half a header
+        fd, tmp = tempfile.mkstemp(prefix=header.name + ".", dir=include)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(script_header)
+        os.replace(tmp, header)
     srcs = [str(C_DIR / s) for s in FIRMWARE_SOURCES] + [str(TARGET_DIR / s) for s in FIGURES_SOURCES]
     return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, "-I", str(include), *ARM_LDFLAGS, *srcs], out)
 

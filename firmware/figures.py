@@ -25,7 +25,15 @@ from pathlib import Path
 from typing import Any
 
 from firmware.build import CBuildError, build_figures_image
-from firmware.figures_script import Event, Kind, make_script, motor_words, render_script_header, run_on_host
+from firmware.figures_script import (
+    Event,
+    make_script,
+    motor_words,
+    render_script_header,
+    request_count,
+    run_cycles_on_host_core,
+    run_on_host,
+)
 from firmware.qemu import COUNTED_CALLS, EmulationError, one_insn_flags, qemu_command, qemu_missing, run_qemu
 
 #: the image's driver: instructions in these are not the ECU's
@@ -111,7 +119,9 @@ def measure_stack(cycles: int = 2, opt: str = "-O2", timeout_s: float = 120.0) -
 
 def measure(cycles: int = 10, opt: str = "-O2", timeout_s: float = 300.0) -> dict[str, Any]:
     """Run the whole ECU on the emulated board for one download and ``cycles`` control cycles: stack high-water
-    mark, instructions per cycle (by part) and per download, and whether every frame equals the host build's."""
+    mark, instructions per cycle (by part) and per download, and whether every frame equals the host build's
+    (the ECU core with its UDS server, :func:`run_on_host`) and the motor words those of the ECU core alone
+    (:func:`run_cycles_on_host_core`, booted with the downloaded genome)."""
     missing = qemu_missing()
     if missing:
         raise CBuildError(missing)
@@ -141,9 +151,10 @@ def measure(cycles: int = 10, opt: str = "-O2", timeout_s: float = 300.0) -> dic
         "stack": stack,
         "instructions_per_cycle": per_cycle,
         "instructions_per_download": {"total": dl.total, **{p: dl.parts[p] for p in PARTS}},
-        "download_requests": sum(1 for e in script if e.kind == Kind.TIMER) - 1 - cycles,
+        "download_requests": request_count(script),
         "frames_sent": len(frames),
         "motor_words": [list(w) for w in mcu_motor],
         "equal_to_host": frames == host,
         "motor_equal_to_host": mcu_motor == host_motor and len(mcu_motor) == cycles,
+        "motor_equal_to_host_core": mcu_motor == motor_words(run_cycles_on_host_core(script)),
     }

@@ -84,9 +84,14 @@ def sensor_words(cycle: int) -> SensorWords:
     return SensorWords(ground, lateral, int(rng.integers(0, ADC_MAX + 1)), int(rng.integers(0, ADC_MAX + 1)))
 
 
+def script_genome(genome_seed: int = 7) -> bytes:
+    """The image of the random genome the script downloads."""
+    return genome.pack(genome.quantize(genome.random_genes(np.random.default_rng(genome_seed))))
+
+
 def make_script(cycles: int, genome_seed: int = 7) -> list[Event]:
     """The download of a random genome (``genome_seed``), then ``cycles`` control cycles on it."""
-    image = genome.pack(genome.quantize(genome.random_genes(np.random.default_rng(genome_seed))))
+    image = script_genome(genome_seed)
     request_id = diag_ids()[0]
     t = 1_000
     events = [Event(Kind.TIMER, t), Event(Kind.DOWNLOAD, t)]
@@ -119,6 +124,12 @@ def render_script_header(events: list[Event]) -> str:
     )
 
 
+def request_count(events: list[Event]) -> int:
+    """The tester's requests in ``events``: the single and first frames on the diagnostic request id."""
+    request_id = diag_ids()[0]
+    return sum(1 for e in events if e.kind == Kind.FRAME and e.can_id == request_id and e.data[0] >> 4 in (0, 1))
+
+
 def host_uds_flash() -> bytes:
     """The UDS server's flash bytes the image boots with: the DRBG key, counter 0, no attempts, no lock-out."""
     from firmware.host_uds import FLASH_UDS_BYTES
@@ -149,4 +160,21 @@ def motor_words(frames: list[tuple[int, bytes]]) -> list[tuple[int, int, int]]:
         if can_id == c.frame_id:
             _, _, cycle, speed, steer = c.unpack(data)
             out.append((int(cycle), int(speed), int(steer)))
+    return out
+
+
+def run_cycles_on_host_core(events: list[Event], genome_seed: int = 7) -> list[tuple[int, bytes]]:
+    """The frames the host build of the ECU core alone (:class:`firmware.host_ecu.CEcu`, no UDS server) sends
+    for the control cycles of ``events``, booted from a flash already holding the downloaded genome (as the
+    ECU is after the download's activation: READY, E2E afresh)."""
+    from firmware.host_ecu import CEcu
+
+    ecu = CEcu(script_genome(genome_seed))
+    first_cycle = next(i for i, e in enumerate(events) if e.kind == Kind.CYCLE)
+    out: list[tuple[int, bytes]] = []
+    for e in events[first_cycle:]:
+        if e.kind == Kind.FRAME:
+            out += [(f.can_id, f.data) for f in ecu.on_frame(e.can_id, e.data, e.now_us)]
+        elif e.kind == Kind.TIMER:
+            out += [(f.can_id, f.data) for f in ecu.on_timer(e.now_us)[1]]
     return out

@@ -51,6 +51,8 @@ def test_the_scripted_download_is_accepted_and_the_genome_drives_the_cycles(cach
     assert bytes.fromhex("047101ff01") in {d[:5] for d in diag}  # RoutineControl: the downloaded genome is active
     words = figures_script.motor_words(frames)
     assert [w[0] for w in words] == [1, 2, 3] and len({w[1:] for w in words}) > 1
+    # the ECU core alone (host_ecu), booted with the downloaded genome, commands the same motor words
+    assert figures_script.motor_words(figures_script.run_cycles_on_host_core(script)) == words
 
 
 def test_isotp_frames_of_a_tester():
@@ -67,7 +69,8 @@ def measured(cache):
 
 @needs_qemu
 def test_whole_ecu_on_qemu_equals_the_host_build(measured):
-    assert measured["equal_to_host"] and measured["motor_equal_to_host"]
+    assert measured["equal_to_host"] and measured["motor_equal_to_host"] and measured["motor_equal_to_host_core"]
+    assert measured["download_requests"] == 10  # session, seed, key, RequestDownload, 4 x TransferData, exit, activate
     assert len(measured["motor_words"]) == CYCLES and measured["frames_sent"] > CYCLES
 
 

@@ -201,19 +201,20 @@ def _emulate_ecu(args: argparse.Namespace) -> int:
         print(
             f"{out['machine']} ({out['opt']}): the whole ECU, one UDS download ({out['download_requests']} requests) "
             f"and {out['cycles']} control cycles; frames equal to the host build: "
-            f"{'yes' if out['equal_to_host'] else 'NO'}"
+            f"{'yes' if out['equal_to_host'] else 'NO'}; motor words equal to the host ECU core's: "
+            f"{'yes' if out['motor_equal_to_host_core'] else 'NO'}"
         )
         stack = out["stack"]
         print(
             f"stack high-water mark: {stack['stack_used_bytes']} B below the stack top "
-            f"({stack['ecu_stack_bytes']} B below the driver's frame)"
+            f"({stack['ecu_stack_bytes']} B below main's frame: the script loop and the ECU's calls)"
         )
         print("instructions per control cycle (QEMU counts instructions, not cycles):")
         for part, c in out["instructions_per_cycle"].items():
             print(f"  {part:<8} min {c['min']:>6}  mean {c['mean']:>8.1f}  max {c['max']:>6}")
         dl = out["instructions_per_download"]
         print("instructions per UDS download: " + ", ".join(f"{k} {v}" for k, v in dl.items()))
-    return 0 if out["equal_to_host"] and out["motor_equal_to_host"] else 1
+    return 0 if out["equal_to_host"] and out["motor_equal_to_host"] and out["motor_equal_to_host_core"] else 1
 
 
 def _firmware_run(args: argparse.Namespace) -> int:
