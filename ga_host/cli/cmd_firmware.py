@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ga_host.cli.common import bus_arg
-from ga_host.cli.flags import firmware_impl_arg, genome_arg, json_arg, out_arg, seed_arg, verbose_arg
+from ga_host.cli.flags import cycles_arg, firmware_impl_arg, genome_arg, json_arg, out_arg, seed_arg, verbose_arg
 from ga_host.cli.loop_common import open_node_bus
 from ga_host.cli.registry import Registry, UserError, print_json
 
@@ -314,7 +314,7 @@ def register(reg: Registry) -> None:
         help="the whole ECU (core + UDS server) on a scripted UDS download and --cycles control cycles: stack "
         "high-water mark, instructions per cycle and per download, frames compared with the host build",
     )
-    p.add_argument("--cycles", type=int, default=10, help="with --ecu: control cycles (default 10)")
+    cycles_arg(p, 10, "with --ecu: control cycles (default 10)")
     p.add_argument(
         "--opt", choices=("-O2", "-Os"), default="-O2", help="with --ecu: optimisation, written --opt=-Os (default -O2)"
     )
