@@ -25,7 +25,8 @@ from firmware_model.genome import IMAGE_SIZE
 CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_ERR_FLAG = 0x80000000, 0x40000000, 0x20000000
 N_FAULTS = len(FaultCounters().as_bytes())
 _SNAPSHOT_WORDS = 24
-_STATS = (
+#: the C ECU's node counters, in its struct's order: those ``hil.ecu_node.EcuNode.stats`` keeps too ...
+NODE_STATS = (
     "frames",
     "sets",
     "commands",
@@ -34,8 +35,8 @@ _STATS = (
     "safe_stop_answers",
     "trip_announcements",
     "foreign_frames",
-    "out_overflows",
 )
+_STATS = (*NODE_STATS, "out_overflows")  #: ... and the C out-queue's own
 _u8p, _u32p, _i32p = ctypes.POINTER(ctypes.c_uint8), ctypes.POINTER(ctypes.c_uint32), ctypes.POINTER(ctypes.c_int32)
 
 

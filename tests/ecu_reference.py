@@ -16,6 +16,7 @@ import numpy as np
 from bus import dbc
 from bus.e2e import E2ESender
 from bus.messages import encode_sensor_frames
+from firmware.host_ecu import NODE_STATS
 from firmware_model import genome
 from firmware_model.ecu import Ecu, FaultCounters, Flash
 from firmware_model.perceptron import SensorWords
@@ -36,16 +37,6 @@ OTHER_IDS = [
     0x123,
     0x7FF,
 ]
-NODE_STATS = (
-    "frames",
-    "sets",
-    "commands",
-    "ignored",
-    "heartbeats",
-    "safe_stop_answers",
-    "trip_announcements",
-    "foreign_frames",
-)
 FAULT_FIELDS = tuple(FaultCounters().as_dict())
 
 

@@ -127,6 +127,24 @@ def _export_uds(args: argparse.Namespace) -> int:
     return _write_generated(args, "export-uds", uds_header.HEADER_PATH, uds_header.render_header())
 
 
+#: the generated C headers: command, what it writes, its handler, the committed file
+GENERATED_HEADERS = (
+    ("export-c", "rfw_spec.h (constants + sigmoid LUT)", _export_c, "rfw_spec.h"),
+    (
+        "export-frames",
+        "rfw_frames.h (CAN ids, lengths, E2E Data IDs, pack/unpack from bus/rover.dbc)",
+        _export_frames,
+        "rfw_frames.h",
+    ),
+    (
+        "export-uds",
+        "rfw_uds_spec.h (the UDS server's service and DID tables, NRCs, timers, ISO-TP)",
+        _export_uds,
+        "rfw_uds_spec.h",
+    ),
+)
+
+
 def _export(args: argparse.Namespace) -> int:
     from firmware import export
     from ga_host.cli.common import check_new_dir, load_genome
@@ -275,27 +293,10 @@ def register(reg: Registry) -> None:
         group_help=GROUP_HELP,
     )
     json_arg(p)
-    p = reg.command(
-        "firmware", "export-c", "write the generated C header rfw_spec.h (constants + sigmoid LUT)", _export_c
-    )
-    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_spec.h)")
-    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
-    p = reg.command(
-        "firmware",
-        "export-frames",
-        "write the generated C header rfw_frames.h (CAN ids, lengths, E2E Data IDs, pack/unpack from bus/rover.dbc)",
-        _export_frames,
-    )
-    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_frames.h)")
-    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
-    p = reg.command(
-        "firmware",
-        "export-uds",
-        "write the generated C header rfw_uds_spec.h (the UDS server's service and DID tables, NRCs, timers, ISO-TP)",
-        _export_uds,
-    )
-    out_arg(p, "FILE|DIR", "file or directory (default: the committed firmware/c/rfw_uds_spec.h)")
-    p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
+    for command, what, run, committed in GENERATED_HEADERS:
+        p = reg.command("firmware", command, f"write the generated C header {what}", run)
+        out_arg(p, "FILE|DIR", f"file or directory (default: the committed firmware/c/{committed})")
+        p.add_argument("--check", action="store_true", help="only check it is current (exit 1 when stale)")
     p = reg.command(
         "firmware", "export", "the C firmware + a genome's image as const uint8_t[] for an MCU project", _export
     )
