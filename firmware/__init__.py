@@ -9,6 +9,10 @@ Modules:
 * ``qemu`` -- the C firmware on an emulated Cortex-M4 (QEMU ``mps2-an386``) running the test vectors
 * ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one
 * ``export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
+* ``slcan_codec`` -- the C SLCAN (LAWICEL) engine of ``c/rfw_slcan.c`` on the host (ctypes), for its tests
+* ``board`` -- the emulated board on the host: QEMU ``mps2-an386`` booted with the PIL image, python-can ``slcan``
+* ``pil_protocol`` -- the control-step server's frames, host side (layout in ``c/mps2_an386/rfw_pil.h``)
+* ``pil`` -- processor in the loop: the control step on the emulated board, and the slcan <-> bus bridge
 
 The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` board). The package imports
 ``firmware_model`` (the reference it is proven equal to, and what its header is generated from) and ``bus``

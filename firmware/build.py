@@ -6,7 +6,8 @@ tree. Builds go to a cache directory (``$ROVER_HIL_CACHE``, else
 by a hash of the sources, flags and compiler, written atomically (temp file +
 rename), so concurrent processes share one build and a stale one is never loaded.
 
-Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
+The processor-in-the-loop board image (:func:`build_board_image`) adds the SLCAN engine and the board's
+UART / SysTick main loop. Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
 ``-std=c99 -O2 -Wall -Wextra -Wconversion -Werror -pedantic``. Target:
 ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb`` with the same warnings, the
 startup file and linker script of ``c/mps2_an386/`` for QEMU's ``mps2-an386``.
@@ -29,9 +30,13 @@ FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c")
 FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h")
 #: test vectors (host tests and the emulated-MCU image) and the host batch entry points
 VECTOR_SOURCES = ("rfw_vectors.c",)
-HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c")
+#: the SLCAN (LAWICEL) engine the board speaks to the host (portable: unit-tested in the host build)
+SLCAN_SOURCES = ("rfw_slcan.c",)
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, *SLCAN_SOURCES, "rfw_host.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
+#: the processor-in-the-loop board image: UART + SysTick + SLCAN main loop and its application
+BOARD_SOURCES = ("startup.c", "semihost.c", "board_main.c", "control_app.c")
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
@@ -153,6 +158,20 @@ def build_qemu_image(seed: int, count: int, opt: str = "-O2", out_dir: Path | No
         return out
     srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *VECTOR_SOURCES)]
     srcs += [str(TARGET_DIR / s) for s in TARGET_SOURCES]
+    return _compile([ARM_GCC, *ARM_CFLAGS, opt, *defines, *ARM_LDFLAGS, *srcs], out)
+
+
+def build_board_image(opt: str = "-O2", out_dir: Path | None = None, sleep: bool = True) -> Path:
+    """The mps2-an386 processor-in-the-loop image: SLCAN on UART0 and the control-step server
+    (c/mps2_an386/board_main.c, control_app.c); ``sleep=False`` polls instead of WFI (for comparison)."""
+    _require_arm()
+    defines = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
+    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, defines, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"mps2-an386-board-{key}.elf"
+    if out.exists():
+        return out
+    srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *SLCAN_SOURCES)]
+    srcs += [str(TARGET_DIR / s) for s in BOARD_SOURCES]
     return _compile([ARM_GCC, *ARM_CFLAGS, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 
 

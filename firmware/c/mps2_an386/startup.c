@@ -1,4 +1,5 @@
-/* startup.c -- minimal Cortex-M4 startup for mps2-an386: vector table, .data copy, .bss clear, main. */
+/* startup.c -- minimal Cortex-M4 startup for mps2-an386: vector table, .data copy, .bss clear, main.
+ * SysTick and the UART0 RX interrupt (IRQ 0 on this board) go to weak handlers a board image overrides. */
 #include <stdint.h>
 
 #include "semihost.h"
@@ -7,6 +8,8 @@ extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 int main(void);
 void rfw_reset_handler(void);
 void rfw_fault_handler(void);
+void rfw_systick_handler(void) __attribute__((weak, alias("rfw_fault_handler")));
+void rfw_uart0_rx_handler(void) __attribute__((weak, alias("rfw_fault_handler")));
 
 void rfw_reset_handler(void)
 {
@@ -29,8 +32,26 @@ void rfw_fault_handler(void)
 
 typedef void (*rfw_vector_t)(void);
 
-/* initial stack pointer, reset, then NMI, HardFault, MemManage, BusFault, UsageFault */
-__attribute__((section(".isr_vector"), used)) const rfw_vector_t rfw_vector_table[7] = {
-    (rfw_vector_t)(uintptr_t)&_estack, rfw_reset_handler, rfw_fault_handler, rfw_fault_handler,
-    rfw_fault_handler, rfw_fault_handler, rfw_fault_handler,
+#define RFW_VECTORS 17 /* 16 system exceptions + IRQ 0 (UART0 RX) */
+
+/* initial stack pointer, reset, NMI, HardFault, MemManage, BusFault, UsageFault, 4 reserved, SVCall,
+ * DebugMon, reserved, PendSV, SysTick, IRQ 0 */
+__attribute__((section(".isr_vector"), used)) const rfw_vector_t rfw_vector_table[RFW_VECTORS] = {
+    (rfw_vector_t)(uintptr_t)&_estack,
+    rfw_reset_handler,
+    rfw_fault_handler,
+    rfw_fault_handler,
+    rfw_fault_handler,
+    rfw_fault_handler,
+    rfw_fault_handler,
+    0,
+    0,
+    0,
+    0,
+    rfw_fault_handler,
+    rfw_fault_handler,
+    0,
+    rfw_fault_handler,
+    rfw_systick_handler,
+    rfw_uart0_rx_handler,
 };

@@ -1,0 +1,25 @@
+/* rfw_pil.h -- the control-step server's frames (control_app.c; host side: firmware/pil_protocol.py).
+ *
+ * The interim application of the board until the whole ECU runs on it: the host activates a genome and
+ * sends each cycle's sensor words; the board answers with the C control step's motor words. 11-bit ids
+ * outside the DBC's, on the host <-> board link only:
+ *   GENOME + n (n = 0 .. 10): genes 4n .. 4n+3 as int16 little-endian (the last frame 3 genes, dlc 6);
+ *                             after frame 10 the board prepares the genome and answers
+ *   GENOME_ACK:               [genes received (43, or 0 when frames were missing), thr_counts LE16]
+ *   WORDS + 0, 1, 2:          the 22 bytes of one cycle's words, 8 + 8 + 6: 12 ground counts and then
+ *                             speed, wheel as 12-bit pairs (a, b) -> a & 0xFF, a >> 8 | (b & 0xF) << 4,
+ *                             b >> 4; then the lateral bits (bit k = sensor k). WORDS + 2 runs the step
+ *   MOTOR:                    [speed word LE16, steering word LE16, cycle sequence number mod 256]
+ */
+#ifndef RFW_PIL_H
+#define RFW_PIL_H
+
+#define RFW_PIL_GENOME_ID 0x620u
+#define RFW_PIL_GENOME_FRAMES 11u
+#define RFW_PIL_GENOME_ACK_ID 0x630u
+#define RFW_PIL_WORDS_ID 0x600u
+#define RFW_PIL_WORDS_FRAMES 3u
+#define RFW_PIL_WORDS_BYTES 22u
+#define RFW_PIL_MOTOR_ID 0x610u
+
+#endif

@@ -1,0 +1,104 @@
+"""The control-step server's frames, host side (the board side and the layout: ``c/mps2_an386/rfw_pil.h``).
+
+The board's interim application answers one cycle's sensor words with the C control step's motor
+words: :func:`genome_frames` activate a genome (the board acknowledges with ``GENOME_ACK``),
+:func:`words_frames` carry one cycle's words in 22 bytes (12-bit pairs), the board answers ``MOTOR``.
+The ids are 11-bit ids outside the DBC's and are used on the host <-> board link only. The constants
+are read from the C header, so they are defined once (:func:`header_constants`).
+"""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+
+import can
+
+from firmware.header import C_DIR
+from firmware_model.perceptron import SensorWords
+from firmware_model.spec import N_GENES, N_GROUND, N_LATERAL
+
+PIL_HEADER = C_DIR / "mps2_an386" / "rfw_pil.h"
+GENES_PER_FRAME = 4
+
+
+@cache
+def header_constants() -> dict[str, int]:
+    """``RFW_PIL_*`` of the C header -> value (without the prefix)."""
+    text = PIL_HEADER.read_text()
+    return {m[1]: int(m[2], 0) for m in re.finditer(r"#define RFW_PIL_(\w+) (0x[0-9A-Fa-f]+|\d+)u", text)}
+
+
+def _c(name: str) -> int:
+    return header_constants()[name]
+
+
+def genome_frames(genome_q14: tuple[int, ...] | list[int]) -> list[can.Message]:
+    """The frames that activate ``genome_q14`` (43 int16 genes, 4 a frame, little-endian)."""
+    genes = [int(g) & 0xFFFF for g in genome_q14]
+    if len(genes) != N_GENES:
+        raise ValueError(f"a genome has {N_GENES} genes, got {len(genes)}")
+    out = []
+    for n in range(_c("GENOME_FRAMES")):
+        chunk = genes[GENES_PER_FRAME * n : GENES_PER_FRAME * (n + 1)]
+        data = b"".join(g.to_bytes(2, "little") for g in chunk)
+        out.append(can.Message(arbitration_id=_c("GENOME_ID") + n, is_extended_id=False, data=data))
+    return out
+
+
+def _pair(a: int, b: int) -> bytes:
+    return bytes((a & 0xFF, (a >> 8) | ((b & 0xF) << 4), b >> 4))
+
+
+def pack_words(words: SensorWords) -> bytes:
+    """One cycle's words as the 22 bytes of ``rfw_pil.h``."""
+    counts = [int(c) for c in words.ground]
+    if len(counts) != N_GROUND or len(words.lateral) != N_LATERAL:
+        raise ValueError("sensor words of the wrong shape")
+    body = b"".join(_pair(counts[k], counts[k + 1]) for k in range(0, N_GROUND, 2))
+    body += _pair(int(words.speed), int(words.wheel))
+    body += bytes((sum((1 << k) for k, bit in enumerate(words.lateral) if bit),))
+    assert len(body) == _c("WORDS_BYTES")
+    return body
+
+
+def words_frames(words: SensorWords) -> list[can.Message]:
+    """The frames of one cycle's words (8 + 8 + 6 bytes); the last one runs the step on the board."""
+    body = pack_words(words)
+    return [
+        can.Message(arbitration_id=_c("WORDS_ID") + n, is_extended_id=False, data=body[8 * n : 8 * (n + 1)])
+        for n in range(_c("WORDS_FRAMES"))
+    ]
+
+
+def is_motor(msg: can.Message) -> bool:
+    return msg.arbitration_id == _c("MOTOR_ID") and not msg.is_extended_id and msg.dlc >= 5
+
+
+def unpack_motor(msg: can.Message) -> tuple[int, int, int]:
+    """(speed word, steering word, sequence number mod 256) of a ``MOTOR`` frame."""
+    d = bytes(msg.data)
+    return int.from_bytes(d[0:2], "little"), int.from_bytes(d[2:4], "little"), d[4]
+
+
+def is_genome_ack(msg: can.Message) -> bool:
+    return msg.arbitration_id == _c("GENOME_ACK_ID") and not msg.is_extended_id and msg.dlc >= 3
+
+
+def unpack_genome_ack(msg: can.Message) -> tuple[int, int]:
+    """(genes received: 43, or 0 when frames were missing; the threshold as an ADC count)."""
+    d = bytes(msg.data)
+    return d[0], int.from_bytes(d[1:3], "little")
+
+
+__all__ = [
+    "PIL_HEADER",
+    "genome_frames",
+    "header_constants",
+    "is_genome_ack",
+    "is_motor",
+    "pack_words",
+    "unpack_genome_ack",
+    "unpack_motor",
+    "words_frames",
+]
