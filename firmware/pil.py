@@ -81,6 +81,11 @@ class QemuControlStep:
         self._sequence = (self._sequence + 1) & 0xFF
         return speed, steer
 
+    def check_alive(self) -> None:
+        """BoardLostError when QEMU has exited (the ECU node polls it while it waits)."""
+        if not self.board.alive:
+            raise BoardLostError(self.board.why_lost())
+
     def close(self) -> None:
         self.board.close()
 

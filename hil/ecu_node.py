@@ -351,10 +351,13 @@ class EcuNode:
 
 
 def run_until_failed(node: EcuNode, poll_s: float = 0.5) -> None:
-    """Block while the started ``node`` serves its bus; LoopLostError when the bus fails under it
-    (Ctrl-C / SIGTERM arrive as KeyboardInterrupt)."""
+    """Block while the started ``node`` serves its bus; LoopLostError when the bus fails under it or its control
+    step's processor is gone (``control.check_alive``: the emulated board) (Ctrl-C / SIGTERM arrive as
+    KeyboardInterrupt)."""
+    check_alive = getattr(node.ecu.control, "check_alive", None)  # a control step running elsewhere (QEMU)
     while not node.failed.wait(poll_s):
-        pass
+        if check_alive is not None:
+            check_alive()  # LoopLostError when it has gone, also while no sensor set comes
     if isinstance(node.bus_error, LoopLostError):
         raise node.bus_error
     raise LoopLostError(f"bus failed under the ECU: {node.bus_error}")

@@ -30,3 +30,22 @@ def make_control_step(impl: str = DEFAULT_IMPL) -> ControlStep:
 
         return QemuControlStep()  # CBuildError (exit 2, one line) when QEMU / arm gcc / pyserial are missing
     raise BadInputError(f"unknown control-step implementation {impl!r} (choose from {', '.join(IMPLS)})")
+
+
+def check_impl(impl: str) -> None:
+    """Build what ``impl`` needs without running it (a command's start check): CBuildError (exit 2, one line)
+    when the C firmware cannot be built, or QEMU / the Cortex-M4 compiler / pyserial are missing."""
+    if impl == "c":
+        from firmware.build import build_host_library
+
+        build_host_library()
+    elif impl == "qemu":
+        from firmware.board import board_missing
+        from firmware.build import CBuildError, build_board_image
+
+        missing = board_missing()
+        if missing:
+            raise CBuildError(missing)
+        build_board_image()
+    elif impl not in IMPLS:
+        raise BadInputError(f"unknown control-step implementation {impl!r} (choose from {', '.join(IMPLS)})")

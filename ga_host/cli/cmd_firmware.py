@@ -237,7 +237,8 @@ def register(reg: Registry) -> None:
         "--impl",
         choices=IMPLS,
         default=DEFAULT_IMPL,
-        help="control step: python (the model, default) or c (the C firmware, host-built)",
+        help="control step: python (the model, default), c (the C firmware, host-built) or qemu (the C control "
+        "step on the emulated Cortex-M4, QEMU mps2-an386, over SLCAN; QEMU dies with this process)",
     )
     p.add_argument(
         "--flash",

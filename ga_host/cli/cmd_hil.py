@@ -37,9 +37,9 @@ def _hil(args: argparse.Namespace) -> int:
         check_out_file(args.trace, "--trace")
     genes = load_genome(args.genome, "rover hil")
     if args.firmware_impl != "python":
-        from hil.firmware_impl import make_control_step
+        from hil.firmware_impl import check_impl
 
-        make_control_step(args.firmware_impl)  # build (or find) the C firmware here: CBuildError (2), one line
+        check_impl(args.firmware_impl)  # build (or find) the C firmware / board image here: CBuildError (2), one line
     # BusSpecError (2), HilError (1: upload refused, a process failed), LoopLostError (3): one line each
     from ga_host.progress import WorkProgress
     from hil.child import CHILD_LOG_ENV
@@ -93,7 +93,8 @@ def register(reg: Registry) -> None:
         "--firmware-impl",
         choices=IMPLS,
         default=DEFAULT_IMPL,
-        help="the ECU's control step: python (default) or c (the C firmware, host-built)",
+        help="the ECU's control step: python (default), c (the C firmware, host-built) or qemu (the C control "
+        "step on the emulated Cortex-M4, QEMU mps2-an386, over SLCAN)",
     )
     p.add_argument(
         "--allow-faults",
