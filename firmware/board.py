@@ -1,6 +1,7 @@
 """The emulated board on the host: QEMU's ``mps2-an386`` booted with the PIL image, its UART as python-can ``slcan``.
 
-:class:`QemuBoard` builds the board image (:func:`firmware.build.build_board_image`), starts
+:class:`QemuBoard` builds the board image (:func:`firmware.build.build_board_image`: the whole ECU by
+default, or the control-step server), starts
 ``qemu-system-arm -M mps2-an386 -nographic`` with UART0 as a TCP server on a free port of 127.0.0.1
 (``-serial tcp:127.0.0.1:PORT,server=on,wait=off,nodelay=on``: without ``nodelay`` QEMU's socket
 batches to ~22 frames/s) and connects python-can's own ``slcan`` interface to it
@@ -87,11 +88,13 @@ def qemu_board_command(elf: Path, port: int) -> list[str]:
 class QemuBoard:
     """One emulated board and the python-can ``slcan`` bus on its UART (:meth:`open`, :meth:`close`)."""
 
-    def __init__(self, elf: Path | None = None, *, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    def __init__(
+        self, elf: Path | None = None, *, app: str = "ecu", connect_timeout_s: float = CONNECT_TIMEOUT_S
+    ) -> None:
         missing = board_missing()
         if missing:
             raise CBuildError(missing)
-        self.elf = elf or build_board_image()
+        self.elf = elf or build_board_image(app)
         self.connect_timeout_s = connect_timeout_s
         self.port = 0
         self.proc: subprocess.Popen[bytes] | None = None

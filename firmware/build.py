@@ -37,8 +37,12 @@ SLCAN_SOURCES = ("rfw_slcan.c",)
 HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, *SLCAN_SOURCES, "rfw_host.c", "rfw_host_ecu.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
-#: the processor-in-the-loop board image: UART + SysTick + SLCAN main loop and its application
-BOARD_SOURCES = ("startup.c", "semihost.c", "board_main.c", "control_app.c")
+#: the processor-in-the-loop board: UART + SysTick + SLCAN main loop, and one application of BOARD_APPS
+BOARD_SOURCES = ("startup.c", "semihost.c", "board_main.c")
+#: the UDS server and ISO-TP in C (the whole ECU's diagnostic side), compiled in with -DRFW_ECU_WITH_UDS
+UDS_SOURCES = ("rfw_uds.c", "rfw_isotp.c", "rfw_security.c")
+#: board applications: the whole ECU (rfw_ecu + UDS), or the interim control-step server (rfw_pil.h)
+BOARD_APPS = {"ecu": ("ecu_app.c",), "control": ("control_app.c",)}
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
@@ -163,17 +167,22 @@ def build_qemu_image(seed: int, count: int, opt: str = "-O2", out_dir: Path | No
     return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 
 
-def build_board_image(opt: str = "-O2", out_dir: Path | None = None, sleep: bool = True) -> Path:
-    """The mps2-an386 processor-in-the-loop image: SLCAN on UART0 and the control-step server
-    (c/mps2_an386/board_main.c, control_app.c); ``sleep=False`` polls instead of WFI (for comparison)."""
+def build_board_image(app: str = "ecu", opt: str = "-O2", out_dir: Path | None = None, sleep: bool = True) -> Path:
+    """The mps2-an386 processor-in-the-loop image: SLCAN on UART0 (c/mps2_an386/board_main.c) running ``app``
+    (:data:`BOARD_APPS`: ``ecu`` the whole ECU with its UDS server, ``control`` the control-step server);
+    ``sleep=False`` polls instead of WFI (for comparison)."""
     _require_arm()
-    defines = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
-    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, defines, _compiler_id(ARM_GCC), files=_all_c_files())
-    out = (out_dir or cache_dir()) / f"mps2-an386-board-{key}.elf"
+    app_sources = BOARD_APPS[app]
+    firmware: tuple[str, ...] = (*FIRMWARE_SOURCES, *SLCAN_SOURCES)
+    defines: tuple[str, ...] = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
+    if app == "ecu" and all((C_DIR / s).exists() for s in UDS_SOURCES):
+        firmware, defines = (*firmware, *UDS_SOURCES), (*defines, "-DRFW_ECU_WITH_UDS")
+    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, app, defines, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"mps2-an386-{app}-{key}.elf"
     if out.exists():
         return out
-    srcs = [str(C_DIR / s) for s in (*FIRMWARE_SOURCES, *SLCAN_SOURCES)]
-    srcs += [str(TARGET_DIR / s) for s in BOARD_SOURCES]
+    srcs = [str(C_DIR / s) for s in dict.fromkeys(firmware)]
+    srcs += [str(TARGET_DIR / s) for s in (*BOARD_SOURCES, *app_sources)]
     return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 
 

@@ -3,13 +3,16 @@
 :class:`QemuControlStep` is a :class:`firmware_model.control.ControlStep` whose every step runs on
 the emulated board (:class:`firmware.board.QemuBoard`): the ECU (state machine, E2E, UDS) sends
 the cycle's sensor words over python-can's ``slcan`` to the board and waits for its motor words
-(:mod:`firmware.pil_protocol`). ``hil.firmware_impl`` names it ``"qemu"``. The board is started
+(:mod:`firmware.pil_protocol`; the board's ``control`` application, for the PIL benchmark and the
+tests). The board is started
 with the step and stopped at :meth:`QemuControlStep.close` or at the interpreter's exit (and dies
 with its parent in any case). A board that stops answering or whose QEMU exited raises
 :class:`firmware.board.BoardLostError` (exit 3); the ECU node treats it as the loop lost.
 
 :class:`SlcanBridge` copies frames both ways between the board's slcan bus and any other python-can
-bus (a bus spec's: the broker, virtual, SocketCAN), so tools on that bus talk to the board directly.
+bus (a bus spec's: the broker, virtual, SocketCAN), so tools on that bus talk to the board directly;
+:func:`serve_bus` is the whole ECU (``c/mps2_an386/ecu_app.c``: rfw_ecu + the UDS server) on a bus that
+way -- ``rover firmware run --impl qemu`` and the bench's firmware process with ``--firmware-impl qemu``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ from __future__ import annotations
 import atexit
 import contextlib
 import threading
+import time
+from collections.abc import Callable
 
 import can
 
@@ -35,7 +40,7 @@ class QemuControlStep:
     name = "qemu"
 
     def __init__(self, board: QemuBoard | None = None, answer_timeout_s: float = ANSWER_TIMEOUT_S) -> None:
-        self.board = board if board is not None else QemuBoard()  # CBuildError (exit 2): tools missing
+        self.board = board if board is not None else QemuBoard(app="control")  # CBuildError (exit 2)
         if self.board.bus is None:
             self.board.open()
         self.answer_timeout_s = answer_timeout_s
@@ -120,14 +125,18 @@ class SlcanBridge:
                     if not self.board.alive:
                         raise BoardLostError(self.board.why_lost())
                     continue
-                if msg.is_error_frame:
-                    continue
+                if msg.is_error_frame or (counter == "to_board" and self._is_board_service(msg)):
+                    continue  # board-service frames stay on the link (a node on the bus cannot reach them)
                 dst.send(msg)
                 self.stats[counter] += 1
         except (can.CanError, OSError, BoardLostError) as exc:
             if not self._stop.is_set():
                 self.error = self.board.why_lost() if not self.board.alive else f"bridge: {exc}"
                 self.lost.set()
+
+    @staticmethod
+    def _is_board_service(msg: can.Message) -> bool:
+        return not msg.is_extended_id and msg.arbitration_id in pil_protocol.board_service_ids()
 
     def stop(self) -> None:
         self._stop.set()
@@ -148,4 +157,50 @@ class SlcanBridge:
             self.stop()
 
 
-__all__ = ["ANSWER_TIMEOUT_S", "QemuControlStep", "SlcanBridge"]
+def board_report(board: QemuBoard, timeout_s: float = ANSWER_TIMEOUT_S) -> dict[str, object]:
+    """The whole-ECU board's state, fault counters and node counters (the STATS frames of ``rfw_pil.h``), asked
+    on the link while no bridge runs: {"state", "faults", "stats"} as the Python firmware job reports them;
+    BoardLostError when the board does not answer."""
+    from firmware_model.ecu import EcuState
+
+    bus = board.bus
+    if bus is None or not board.alive:
+        raise BoardLostError(board.why_lost())
+    got: dict[int, bytes] = {}
+    try:
+        bus.send(pil_protocol.stats_request())
+        deadline = time.monotonic() + timeout_s
+        while len(got) < pil_protocol.header_constants()["STATS_FRAMES"]:
+            msg = bus.recv(max(0.0, deadline - time.monotonic()))
+            if msg is None:
+                raise BoardLostError(f"{board.why_lost()} (no STATS answer in {timeout_s} s)")
+            k = pil_protocol.stats_frame_index(msg)
+            if k is not None:
+                got[k] = bytes(msg.data)
+    except (can.CanError, OSError) as exc:
+        raise BoardLostError(f"{board.why_lost()} ({exc})") from exc
+    state, faults, stats = pil_protocol.unpack_stats(got)
+    return {"state": EcuState(state).name, "faults": faults, "stats": stats}
+
+
+def serve_bus(bus: can.BusABC, on_up: Callable[[QemuBoard], None] | None = None) -> dict[str, object]:
+    """The whole ECU on the emulated board, bridged to ``bus`` until QEMU or the bus fails (BoardLostError,
+    exit 3) or Ctrl-C / SIGTERM (KeyboardInterrupt: then the board's report is returned, :func:`board_report`,
+    with the bridge's counters under "bridge"); QEMU is stopped on every way out. ``on_up`` is told the board
+    once the bridge runs."""
+    with QemuBoard(app="ecu") as board:
+        bridge = SlcanBridge(board, bus).start()
+        if on_up is not None:
+            on_up(board)
+        try:
+            bridge.wait_lost()  # BoardLostError
+        except KeyboardInterrupt:
+            pass
+        finally:
+            bridge.stop()
+        report = board_report(board)
+        report["bridge"] = dict(bridge.stats)
+        return report
+
+
+__all__ = ["ANSWER_TIMEOUT_S", "QemuControlStep", "SlcanBridge", "board_report", "serve_bus"]

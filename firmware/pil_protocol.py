@@ -91,14 +91,70 @@ def unpack_genome_ack(msg: can.Message) -> tuple[int, int]:
     return d[0], int.from_bytes(d[1:3], "little")
 
 
+#: rfw_ecu_stats_t's fields in order (hil.ecu_node.EcuNode.stats's names), two a STATS frame
+NODE_STATS_FIELDS = (
+    "frames",
+    "sets",
+    "commands",
+    "ignored",
+    "heartbeats",
+    "safe_stop_answers",
+    "trip_announcements",
+    "foreign_frames",
+    "out_overflows",
+)
+#: rfw_ecu.h's enum rfw_fault order (firmware_model.ecu.FaultCounters's fields, DID 0xF1A2 order)
+FAULT_FIELDS = (
+    "e2e_crc",
+    "e2e_sequence",
+    "stale_cycles",
+    "missed_cycles",
+    "watchdog_trips",
+    "verify_failures",
+    "no_genome",
+)
+
+
+def board_service_ids() -> frozenset[int]:
+    """The 11-bit ids of the board-service frames: the bridge never forwards them from the bus to the board."""
+    req, first, n = _c("STATS_REQ_ID"), _c("STATS_ID"), _c("STATS_FRAMES")
+    return frozenset({req, *range(first, first + n)})
+
+
+def stats_request() -> can.Message:
+    return can.Message(arbitration_id=_c("STATS_REQ_ID"), is_extended_id=False, data=b"\0")
+
+
+def stats_frame_index(msg: can.Message) -> int | None:
+    """0 .. STATS_FRAMES - 1 for a STATS frame, else None."""
+    k = msg.arbitration_id - _c("STATS_ID")
+    return k if not msg.is_extended_id and 0 <= k < _c("STATS_FRAMES") and msg.dlc == 8 else None
+
+
+def unpack_stats(frames: dict[int, bytes]) -> tuple[int, dict[str, int], dict[str, int]]:
+    """(ECU state, fault counters, node counters) from the STATS frames by index."""
+    counters: list[int] = []
+    for k in range(_c("STATS_FRAMES") - 1):
+        counters += [int.from_bytes(frames[k][0:4], "little"), int.from_bytes(frames[k][4:8], "little")]
+    last = frames[_c("STATS_FRAMES") - 1]
+    stats = dict(zip(NODE_STATS_FIELDS, counters, strict=False))
+    return last[0], dict(zip(FAULT_FIELDS, last[1:8], strict=True)), stats
+
+
 __all__ = [
+    "FAULT_FIELDS",
+    "NODE_STATS_FIELDS",
     "PIL_HEADER",
+    "board_service_ids",
     "genome_frames",
     "header_constants",
     "is_genome_ack",
     "is_motor",
     "pack_words",
+    "stats_frame_index",
+    "stats_request",
     "unpack_genome_ack",
     "unpack_motor",
+    "unpack_stats",
     "words_frames",
 ]

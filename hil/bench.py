@@ -52,7 +52,7 @@ from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
-from hil.firmware_impl import DEFAULT_IMPL, make_control_step
+from hil.firmware_impl import DEFAULT_IMPL, WHOLE_ECU_IMPLS, make_control_step
 from hil.flash_file import FlashFileError, check_flash_path
 from hil.isolation import own_channel, refuse_busy_channel, resolve_spec
 from hil.plant_node import PlantNode
@@ -167,6 +167,11 @@ class HilBench:
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
             resources.callback(self._stop_recorder)
+        if self.firmware_impl in WHOLE_ECU_IMPLS and not self.firmware_process:
+            raise HilError(
+                f"--firmware-impl {self.firmware_impl} runs the ECU as a process: use a bus spec other "
+                "than virtual (e.g. the broker: socketcand://127.0.0.1:29536)"
+            )
         if self.firmware_process:
             # this bench's own flash
             try:

@@ -123,10 +123,13 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
     from firmware_model.ecu import Ecu
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
-    from hil.firmware_impl import DEFAULT_IMPL, make_control_step
+    from hil.firmware_impl import DEFAULT_IMPL, WHOLE_ECU_IMPLS, make_control_step
     from hil.flash_file import ecu_with_flash
 
-    control = make_control_step(str(args.get("impl", DEFAULT_IMPL)))  # CBuildError: a BadInputError
+    impl = str(args.get("impl", DEFAULT_IMPL))
+    if impl in WHOLE_ECU_IMPLS:  # the whole ECU on the emulated board, bridged to the bus
+        return _firmware_on_board(args)
+    control = make_control_step(impl)  # CBuildError: a BadInputError
     seeds = parse_seed_source(str(args.get("seed_source", "secrets")))
     if args.get("flash"):
         ecu, server = ecu_with_flash(Path(args["flash"]), time.monotonic(), seeds, control=control)
@@ -143,6 +146,19 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
         node.stop()
         bus.shutdown()
     return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict(), "stats": dict(node.stats)}
+
+
+def _firmware_on_board(args: Mapping[str, Any]) -> JobResult:
+    """The firmware job with the whole C ECU on QEMU mps2-an386 (firmware.pil.serve_bus): stopped by SIGTERM,
+    it reports the board's state, faults and node counters; BoardLostError (exit 3) when QEMU dies."""
+    from bus.spec import open_bus
+    from firmware.pil import serve_bus
+
+    bus = open_bus(args.get("bus"))
+    try:
+        return serve_bus(bus)
+    finally:
+        bus.shutdown()
 
 
 def _progress_line(done: int, total: int) -> None:

@@ -86,7 +86,7 @@ def test_board_over_the_bridge_on_the_broker(broker):
     g = _genome(3)
     words, _ = _vector_words(9, 40)
     thr = perceptron.threshold_counts(g[-1])
-    with QemuBoard() as board:
+    with QemuBoard(app="control") as board:
         side = open_bus(broker.url("pil"))
         client = open_bus(broker.url("pil"))
         try:
@@ -204,7 +204,7 @@ def test_firmware_run_impl_qemu_exits_3_when_qemu_is_killed(broker, tmp_path):
     try:
         assert proc.stderr is not None
         line = proc.stderr.readline()
-        assert "rover firmware: ECU on" in line and "qemu control step" in line, line
+        assert "rover firmware: ECU on" in line and "the whole C ECU on the emulated board" in line, line
         os.kill(_qemu_child(proc.pid), signal.SIGKILL)
         _out, err = proc.communicate(timeout=WAIT_S)
     finally:
@@ -232,8 +232,9 @@ def test_missing_qemu_is_one_line_exit_2_naming_the_debian_packages(tmp_path):
 
 @pytest.mark.parametrize(("gseed", "terrain", "seed"), [(10, "rough", 4), (3, "obstacles", 6)])
 def test_rover_hil_firmware_impl_qemu_over_the_broker_equals_rover_eval(tmp_path, broker, gseed, terrain, seed):
-    """The ECU (Python state machine, E2E, UDS) in its own process with its control step on the emulated
-    Cortex-M4: the same JSON as ``rover eval`` and as ``--firmware-impl c``."""
+    """The whole C ECU (rfw_ecu: state machine, watchdog, E2E, frames; rfw_uds: the genome download over ISO-TP)
+    on the emulated Cortex-M4, bridged to the broker: the same JSON as ``rover eval``, and a clean run (the
+    board's own node counters, read over the link at the end, say no SAFE_STOP answer, no foreign frame)."""
     gfile = tmp_path / "g.json"
     genome.save_file(gfile, genome.random_genes(np.random.default_rng(gseed)))
     common = ["--terrain", terrain, "--trials", "2", "--cycles", "80", "--seed", str(seed), "--json"]
@@ -242,4 +243,5 @@ def test_rover_hil_firmware_impl_qemu_over_the_broker_equals_rover_eval(tmp_path
     fast = _rover("eval", str(gfile), *common)
     a, b = json.loads(hil.stdout), json.loads(fast.stdout)
     assert {k: a[k] for k in b} == b
-    assert a["firmware_impl"] == "qemu" and a["clean"] is True
+    assert a["firmware_impl"] == "qemu" and a["clean"] is True and a["disturbances"] == []
+    assert a["upload"]["ok"] is True and a["ecu_state"] in ("RUNNING", "SAFE_STOP")

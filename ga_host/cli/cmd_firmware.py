@@ -22,7 +22,7 @@ from typing import Any
 from ga_host.cli.common import bus_arg
 from ga_host.cli.loop_common import open_node_bus
 from ga_host.cli.registry import Registry, UserError, print_json
-from hil.firmware_impl import DEFAULT_IMPL, IMPLS
+from hil.firmware_impl import DEFAULT_IMPL, IMPLS, WHOLE_ECU_IMPLS
 
 GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
@@ -182,6 +182,8 @@ def _firmware_run(args: argparse.Namespace) -> int:
         seeds = parse_seed_source(args.seed_source)
     except ValueError as exc:
         raise UserError(f"--seed-source: {exc}") from exc
+    if args.impl in WHOLE_ECU_IMPLS:
+        return _firmware_run_on_board(args)
     control = make_control_step(args.impl)  # CBuildError (2) when the C firmware cannot be built: one line
     flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
     flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
@@ -211,6 +213,37 @@ def _firmware_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _firmware_run_on_board(args: argparse.Namespace) -> int:
+    """``firmware run --impl qemu``: the whole C ECU on QEMU mps2-an386, bridged to the bus over SLCAN;
+    exit 3 with one line when QEMU dies, 130 on Ctrl-C / SIGTERM (QEMU stopped either way)."""
+    from firmware.pil import serve_bus
+    from hil.firmware_impl import check_impl
+    from hil.isolation import refuse_busy_channel
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    check_impl(args.impl)  # CBuildError (2): QEMU / arm gcc / pyserial missing, one line naming the packages
+    bus = open_node_bus(args.bus)
+    try:
+        refuse_busy_channel(bus, args.bus)  # ChannelBusyError (2): two ECUs would both answer on 0x7E8
+        report = serve_bus(
+            bus,
+            on_up=lambda board: print(
+                f"rover firmware: ECU on {args.bus or 'default bus'}, state BOOT, the whole C ECU on the emulated "
+                f"board (QEMU mps2-an386, port {board.port}; Ctrl-C stops)",
+                file=sys.stderr,
+                flush=True,
+            ),
+        )  # BoardLostError (3) when QEMU dies
+    finally:
+        bus.shutdown()
+    print(
+        f"rover firmware: stopped in {report['state']}; {report['stats']}; faults {report['faults']}; "
+        f"bridge {report['bridge']}",
+        file=sys.stderr,
+    )
+    raise KeyboardInterrupt  # stopped by Ctrl-C / SIGTERM: exit 130 as every command
 
 
 def register(reg: Registry) -> None:

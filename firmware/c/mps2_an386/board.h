@@ -19,6 +19,7 @@
 /* provided by the board */
 void board_send_frame(const rfw_can_frame_t *f); /* to the host as an SLCAN line (blocks while TX is full) */
 uint32_t board_now_ms(void);                     /* milliseconds since boot (SysTick) */
+uint32_t board_now_us(void);                     /* microseconds since boot (SysTick and its counter; wraps) */
 
 /* provided by the application */
 void board_app_init(uint32_t now_ms);

@@ -69,6 +69,16 @@ uint32_t board_now_ms(void)
     return board.ticks;
 }
 
+uint32_t board_now_us(void)
+{
+    uint32_t ticks, count;
+    do { /* the tick count and the down-counter of the same millisecond */
+        ticks = board.ticks;
+        count = SYST_CVR;
+    } while (ticks != board.ticks);
+    return ticks * (1000000u / RFW_BOARD_TICK_HZ) + (SYST_RVR - count) / (RFW_BOARD_CORE_HZ / 1000000u);
+}
+
 static void uart_put(const char *s, size_t n)
 {
     size_t k;

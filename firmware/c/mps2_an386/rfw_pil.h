@@ -10,6 +10,10 @@
  *                             speed, wheel as 12-bit pairs (a, b) -> a & 0xFF, a >> 8 | (b & 0xF) << 4,
  *                             b >> 4; then the lateral bits (bit k = sensor k). WORDS + 2 runs the step
  *   MOTOR:                    [speed word LE16, steering word LE16, cycle sequence number mod 256]
+ * The whole-ECU application (ecu_app.c) answers one board-service request on the link, never passed to
+ * the ECU (the host bridge never forwards these ids from the bus):
+ *   STATS_REQ:                any data -> STATS + 0 .. 4: the ECU node's counters (rfw_ecu_stats_t, two
+ *                             uint32 LE a frame, in its field order), then STATS + 5: [state, faults[0..6]]
  */
 #ifndef RFW_PIL_H
 #define RFW_PIL_H
@@ -21,5 +25,8 @@
 #define RFW_PIL_WORDS_FRAMES 3u
 #define RFW_PIL_WORDS_BYTES 22u
 #define RFW_PIL_MOTOR_ID 0x610u
+#define RFW_PIL_STATS_REQ_ID 0x640u
+#define RFW_PIL_STATS_ID 0x641u
+#define RFW_PIL_STATS_FRAMES 6u
 
 #endif
