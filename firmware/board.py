@@ -146,8 +146,12 @@ class QemuBoard:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def why_lost(self) -> str:
-        """One line: how QEMU ended (its exit code and first message), or that it stopped answering."""
+    def why_lost(self, wait_s: float = 2.0) -> str:
+        """One line: how QEMU ended (its exit code and first message), or that it stopped answering. A broken
+        link usually means QEMU is going: it is given ``wait_s`` to be reaped first."""
+        if self.proc is not None and self.proc.poll() is None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(wait_s)
         if self.proc is None or self.proc.poll() is None:
             return f"the emulated {MACHINE} board stopped answering"
         said = ""

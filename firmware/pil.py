@@ -131,7 +131,8 @@ class SlcanBridge:
                 self.stats[counter] += 1
         except (can.CanError, OSError, BoardLostError) as exc:
             if not self._stop.is_set():
-                self.error = self.board.why_lost() if not self.board.alive else f"bridge: {exc}"
+                why = self.board.why_lost()
+                self.error = why if not self.board.alive else f"bridge: {exc} ({why})"
                 self.lost.set()
 
     @staticmethod
