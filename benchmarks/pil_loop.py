@@ -6,10 +6,11 @@ them (genome seed 0, terrain ``original``, trial seed 1) through the real bench 
 (``hil.bench.run_bench``: broker, firmware and plant as processes):
 
 * ``python``: the firmware process runs the Python ECU with the model's control step;
-* ``qemu``: the same ECU with its control step on the emulated Cortex-M4 (SLCAN over the board's UART).
+* ``qemu``: the whole C ECU on the emulated Cortex-M4 (SLCAN over the board's UART, bridged to the broker).
 
 Printed per path: cycles/s as the plant measures it, latency p50 / p99, frames lost (must be 0), and the
-board alone: cycles/s of :class:`firmware.pil.QemuControlStep` driven directly (no broker, no plant).
+board alone: cycles/s of the control-step server (:class:`firmware.pil.QemuControlStep`: 3 frames in,
+1 out, python-can slcan straight to QEMU, no broker, no plant).
 The load average is printed with the figures (the box is shared). Bar >= 150 cycles/s, goal >= 400.
 
     .venv/bin/python benchmarks/pil_loop.py [--cycles 1000] [--json]

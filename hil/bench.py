@@ -46,7 +46,7 @@ from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketc
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
-from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
+from firmware_model.errors import BadInputError, CheckFailedError, LoopLostError, RoverError
 from firmware_model.scratch import scratch_dir
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
@@ -89,6 +89,11 @@ class HilBench:
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
         if self.virtual and self.firmware_process:
             raise HilError("a virtual bus lives inside one process: the firmware must run in threads here")
+        if self.firmware_impl in WHOLE_ECU_IMPLS and not self.firmware_process:
+            raise BadInputError(
+                f"--firmware-impl {self.firmware_impl} runs the ECU as a process of its own, and a virtual bus lives "
+                "inside one process: use the broker (e.g. --bus socketcand://127.0.0.1:29536)"
+            )
         self.trace = Path(trace) if trace is not None else None
         self.start_timeout_s = start_timeout_s
         self.broker: subprocess.Popen[Any] | None = None
@@ -167,11 +172,6 @@ class HilBench:
         if self.trace is not None:
             self.recorder = record(self.open_bus(), self.trace)
             resources.callback(self._stop_recorder)
-        if self.firmware_impl in WHOLE_ECU_IMPLS and not self.firmware_process:
-            raise HilError(
-                f"--firmware-impl {self.firmware_impl} runs the ECU as a process: use a bus spec other "
-                "than virtual (e.g. the broker: socketcand://127.0.0.1:29536)"
-            )
         if self.firmware_process:
             # this bench's own flash
             try:

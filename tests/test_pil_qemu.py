@@ -216,6 +216,14 @@ def test_firmware_run_impl_qemu_exits_3_when_qemu_is_killed(broker, tmp_path):
     assert "Traceback" not in err
 
 
+def test_a_virtual_bus_is_refused_for_the_board_ecu():
+    from firmware_model.errors import BadInputError
+    from hil.bench import HilBench
+
+    with pytest.raises(BadInputError, match="virtual bus lives inside one process"):
+        HilBench("virtual:qv", firmware_impl="qemu")
+
+
 def test_missing_qemu_is_one_line_exit_2_naming_the_debian_packages(tmp_path):
     gfile = tmp_path / "g.json"
     genome.save_file(gfile, genome.random_genes(np.random.default_rng(1)))
