@@ -26,21 +26,28 @@ from firmware.header import C_DIR
 from firmware_model.errors import BadInputError
 
 #: the flight firmware: what a user's MCU project compiles (``rover firmware export``)
-FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c", "rfw_ecu.c")
-FIRMWARE_HEADERS = ("rfw.h", "rfw_spec.h", "rfw_ecu.h", "rfw_frames.h")
-#: preprocessor switches of the flight firmware (``-DRFW_ECU_WITH_UDS`` once the UDS server's sources are listed)
-FIRMWARE_DEFINES: tuple[str, ...] = ()
+FIRMWARE_SOURCES = ("rfw_control.c", "rfw_image.c", "rfw_ecu.c", "rfw_uds.c", "rfw_isotp.c", "rfw_security.c")
+FIRMWARE_HEADERS = (
+    "rfw.h",
+    "rfw_spec.h",
+    "rfw_ecu.h",
+    "rfw_frames.h",
+    "rfw_uds.h",
+    "rfw_isotp.h",
+    "rfw_security.h",
+    "rfw_uds_spec.h",
+)
+#: preprocessor switches of the flight firmware: the ECU core calls the UDS server (rfw_uds.c)
+FIRMWARE_DEFINES: tuple[str, ...] = ("-DRFW_ECU_WITH_UDS",)
 #: test vectors (host tests and the emulated-MCU image) and the host batch entry points
 VECTOR_SOURCES = ("rfw_vectors.c",)
 #: the SLCAN (LAWICEL) engine the board speaks to the host (portable: unit-tested in the host build)
 SLCAN_SOURCES = ("rfw_slcan.c",)
-HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, *SLCAN_SOURCES, "rfw_host.c", "rfw_host_ecu.c")
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, *SLCAN_SOURCES, "rfw_host.c", "rfw_host_ecu.c", "rfw_host_uds.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
 #: the processor-in-the-loop board: UART + SysTick + SLCAN main loop, and one application of BOARD_APPS
 BOARD_SOURCES = ("startup.c", "semihost.c", "board_main.c")
-#: the UDS server and ISO-TP in C (the whole ECU's diagnostic side), compiled in with -DRFW_ECU_WITH_UDS
-UDS_SOURCES = ("rfw_uds.c", "rfw_isotp.c", "rfw_security.c")
 #: board applications: the whole ECU (rfw_ecu + UDS), or the interim control-step server (rfw_pil.h)
 BOARD_APPS = {"ecu": ("ecu_app.c",), "control": ("control_app.c",)}
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
@@ -173,15 +180,13 @@ def build_board_image(app: str = "ecu", opt: str = "-O2", out_dir: Path | None =
     ``sleep=False`` polls instead of WFI (for comparison)."""
     _require_arm()
     app_sources = BOARD_APPS[app]
-    firmware: tuple[str, ...] = (*FIRMWARE_SOURCES, *SLCAN_SOURCES)
-    defines: tuple[str, ...] = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
-    if app == "ecu" and all((C_DIR / s).exists() for s in UDS_SOURCES):
-        firmware, defines = (*firmware, *UDS_SOURCES), (*defines, "-DRFW_ECU_WITH_UDS")
+    firmware = (*FIRMWARE_SOURCES, *SLCAN_SOURCES)  # the whole ECU with its UDS server (FIRMWARE_DEFINES)
+    defines = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
     key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, app, defines, _compiler_id(ARM_GCC), files=_all_c_files())
     out = (out_dir or cache_dir()) / f"mps2-an386-{app}-{key}.elf"
     if out.exists():
         return out
-    srcs = [str(C_DIR / s) for s in dict.fromkeys(firmware)]
+    srcs = [str(C_DIR / s) for s in firmware]
     srcs += [str(TARGET_DIR / s) for s in (*BOARD_SOURCES, *app_sources)]
     return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 

@@ -1,39 +1,49 @@
 """The C UDS server (firmware/c/rfw_uds.c) against firmware_model.uds_server.UdsServer + firmware_model.ecu.Ecu.
 
 Same requests at the same times -> every answer and NRC equal, and the same server and ECU state after each:
-over the Python server's own hypothesis fuzz corpus (tests/test_uds_fuzz.py) and over random request sequences
-that walk sessions, SecurityAccess (right and wrong keys, the lock-out and its delay to the microsecond), the whole
-genome download (RequestDownload / TransferData / RequestTransferExit / RoutineControl, good and bad images), ECUReset,
-ReadDataByIdentifier of every DID, TesterPresent, functional requests, unknown services, S3 and the
-transfer-abandon timeout, with the rover running (sensor frames through the C ECU core, Ecu.step in Python).
-Time is microseconds on both sides (the Python server takes any unit), so boundaries compare exactly.
+over the Python server's own hypothesis fuzz corpus (tests/uds_corpus.py, as tests/test_uds_fuzz.py uses it)
+and over random request sequences that walk sessions, SecurityAccess (right and wrong keys, the lock-out and
+its delay to the microsecond), the whole genome download (RequestDownload / TransferData / RequestTransferExit
+/ RoutineControl, good and bad images), ECUReset, ReadDataByIdentifier of every DID, TesterPresent, functional
+requests, unknown services, S3 and the transfer-abandon timeout, with the rover running (sensor frames through
+the C ECU core, Ecu.step in Python). Time is microseconds on both sides (the Python server takes any unit), so
+boundaries compare exactly.
 """
 
 from __future__ import annotations
 
 import random
+import subprocess
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from support import GOOD, NEW
-from test_uds_fuzz import steps as fuzz_steps
+from uds_corpus import steps as fuzz_steps
 
 from bus.e2e import E2ESender
 from bus.messages import encode_sensor_frames
 from firmware import uds_header
-from firmware.build import build_host_library, host_compiler
+from firmware.build import (
+    ARM_NM,
+    arm_size,
+    arm_toolchain_missing,
+    build_arm_objects,
+    build_host_library,
+    host_compiler,
+)
 from firmware_model import genome
 from firmware_model.ecu import Ecu, Flash
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import UDS_DOWNLOAD_ADDRESS
 from firmware_model.uds_dids import DIDS
-from firmware_model.uds_security import DrbgSeedSource, XorShift32, key_for_seed, siphash24
+from firmware_model.uds_security import DrbgSeedSource, XorShift32, key_for_seed, parse_seed_source, siphash24
 from firmware_model.uds_server import MAX_BLOCK_LENGTH, UdsServer
 
 pytestmark = pytest.mark.skipif(host_compiler() is None, reason="no host C compiler (cc/gcc or $CC) on PATH")
 
 US = 1_000_000
+UDS_OBJECTS = ("rfw_uds.o", "rfw_isotp.o", "rfw_security.o")
 DRBG_KEY = bytes.fromhex("00112233445566778899aabbccddeeff")
 
 
@@ -145,8 +155,25 @@ class Pair:
 
 def test_generated_uds_header_is_current():
     assert uds_header.HEADER_PATH.read_text() == uds_header.render_header(), (
-        "firmware/c/rfw_uds_spec.h is stale: run `rover firmware export-c`"
+        "firmware/c/rfw_uds_spec.h is stale: run `rover firmware export-uds`"
     )
+
+
+@pytest.mark.skipif(arm_toolchain_missing() is not None, reason=str(arm_toolchain_missing()))
+@pytest.mark.parametrize("opt", ["-Os", "-O2"])
+def test_cortex_m4_uds_objects_build_warning_free_with_no_globals(opt, tmp_path):
+    objs = [o for o in build_arm_objects(opt, out_dir=tmp_path) if o.name in UDS_OBJECTS]  # -Werror: no warning
+    assert sorted(o.name for o in objs) == sorted(UDS_OBJECTS)
+    size = arm_size(objs)
+    assert size["data"] == 0 and size["bss"] == 0, size  # all state in the caller's rfw_uds_t
+    assert size["text"] < 8 * 1024, size
+    run = subprocess.run([ARM_NM, "-u", *map(str, objs)], capture_output=True, text=True, check=True)
+    undefined = {ln.split()[-1] for ln in run.stdout.splitlines() if ln.strip() and not ln.endswith(":")}
+    run = subprocess.run([ARM_NM, "--defined-only", *map(str, objs)], capture_output=True, text=True, check=True)
+    undefined -= {ln.split()[-1] for ln in run.stdout.splitlines() if len(ln.split()) == 3}
+    ecu_api = {"rfw_ecu_state", "rfw_ecu_stage", "rfw_ecu_clear_staged", "rfw_ecu_activate_staged", "rfw_ecu_reset"}
+    ecu_api |= {"rfw_ecu_active_crc", "rfw_ecu_send", "rfw_ecu_out_room"}
+    assert undefined <= {"memcpy", "memset", *ecu_api}, undefined  # no soft-float, no 64-bit helpers, no heap
 
 
 def test_siphash_matches_the_reference_vectors(lib):
@@ -182,6 +209,16 @@ def test_drbg_seeds_equal_and_the_counter_persists(lib):
     assert pair2.req("2701") not in seeds
 
 
+def test_drbg_seed_source_parses_and_refuses_bad_keys():
+    source = parse_seed_source(f"drbg:{DRBG_KEY.hex()}:5")
+    assert isinstance(source, DrbgSeedSource) and source.counter == 5
+    assert source() == siphash24(DRBG_KEY, (5).to_bytes(4, "little")) & 0xFFFFFFFF and source.counter == 6
+    for bad in ("drbg", "drbg:00", f"drbg:{DRBG_KEY.hex()}:x", f"drbg:{DRBG_KEY.hex()}:-1"):
+        with pytest.raises(ValueError):
+            parse_seed_source(bad)
+    assert isinstance(parse_seed_source("xorshift:3"), XorShift32) and callable(parse_seed_source("secrets"))
+
+
 def test_download_every_did_reset_and_lockout_equal(lib):
     pair = Pair(lib)
     for d in DIDS:
@@ -198,9 +235,15 @@ def test_download_every_did_reset_and_lockout_equal(lib):
     for _ in range(3):  # three wrong keys: 0x35, 0x35, 0x36
         pair.req("2701")
         pair.req("270200000000")
-    pair.req("2701", dt=pair.cfg.security_delay_us - 2 * 1000)  # still inside the delay: 0x37
-    pair.req("2701", dt=1000)  # exactly at its end: a seed
-    pair.req("270200000000")  # the one more attempt after the delay: 0x36 again
+    keep_alive = pair.cfg.s3_us - 1000
+    for _ in range(pair.cfg.security_delay_us // keep_alive):  # TesterPresent keeps the session through the delay
+        pair.req("3E00", dt=keep_alive)
+    assert pair.req("2701", dt=pair.cfg.security_delay_us % keep_alive - 1) == b"\x7f\x27\x37"  # 1 us before
+    assert pair.req("2701", dt=1)[:2] == b"\x67\x01"  # exactly at its end: a seed
+    assert pair.req("270200000000") == b"\x7f\x27\x36"  # the one more attempt after the delay: locked again
+    for _ in range(pair.cfg.security_delay_us // keep_alive + 1):
+        pair.req("3E00", dt=keep_alive)
+    pair.unlock()  # a right key clears the counter
     pair.req("3E00", dt=pair.cfg.s3_us)  # exactly S3 after the last request: still extended
     pair.req("22F186", dt=pair.cfg.s3_us + 1)  # S3 expired: default again
 
@@ -285,7 +328,7 @@ def test_random_request_sequences_equal(lib, seeds):
             pair.unlock()
         for _ in range(rng.randrange(20, 120)):
             roll = rng.random()
-            if roll < 0.08 and pair.py.ecu.flash.active_image is not None:  # (no-genome sets: ecu-core's test)
+            if roll < 0.08:
                 pair.step(rng.choice([1, 1, 1, 2, 5, 0]), _random_gap(rng, pair.cfg))
                 continue
             if roll < 0.12:
