@@ -1,8 +1,8 @@
 """Benchmark of processor in the loop: the HIL loop over the broker with the ECU's control step on QEMU mps2-an386,
 beside the same loop with the Python ECU, in the same run.
 
-Each path is one trial of ``--cycles`` (default 1,000) lock-step cycles of a random genome that survives
-them (genome seed 0, terrain ``original``, trial seed 1) through the real bench over a socketcand broker
+Each path is one trial of up to ``--cycles`` (default 1,000; the trial of genome seed 0 on terrain
+``original``, trial seed 1, ends at cycle 521) lock-step cycles through the real bench over a socketcand broker
 (``hil.bench.run_bench``: broker, firmware and plant as processes):
 
 * ``python``: the firmware process runs the Python ECU with the model's control step;
