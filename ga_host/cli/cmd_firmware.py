@@ -10,6 +10,8 @@
   away). It refuses to start (one line, exit 2) on a channel where another ECU already sends
   (:func:`hil.isolation.refuse_busy_channel`, as ``rover hil`` does) and on a flash file another ECU holds
   (:mod:`hil.flash_lock`); the default flash is per bus spec.
+  With ``--impl qemu`` the whole C ECU runs on QEMU ``mps2-an386``, bridged to the bus over SLCAN
+  (:func:`firmware.pil.serve_bus`; QEMU's death: one line, exit 3; ``--flash`` is not used yet).
 """
 
 from __future__ import annotations
@@ -237,7 +239,7 @@ def _firmware_run_on_board(args: argparse.Namespace) -> int:
         report = serve_bus(
             bus,
             on_up=lambda board: print(
-                f"rover firmware: ECU on {args.bus or 'default bus'}, state BOOT, the whole C ECU on the emulated "
+                f"rover firmware: ECU on {args.bus or 'default bus'}, the whole C ECU on the emulated "
                 f"board (QEMU mps2-an386, port {board.port}; Ctrl-C stops)",
                 file=sys.stderr,
                 flush=True,
