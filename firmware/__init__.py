@@ -16,6 +16,7 @@ Modules:
 * ``slcan_codec`` -- the C SLCAN (LAWICEL) engine of ``c/rfw_slcan.c`` on the host (ctypes), for its tests
 * ``board`` -- the emulated board on the host: QEMU ``mps2-an386`` booted with the PIL image, python-can ``slcan``
 * ``pil_protocol`` -- the control-step server's frames, host side (layout in ``c/mps2_an386/rfw_pil.h``)
+* ``flash_image`` -- the C ECU's flash image (``rfw_flash_t``) as bytes: the one mapping to and from its fields
 * ``pil`` -- processor in the loop: the control step on the emulated board, and the slcan <-> bus bridge
 
 The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` board). The package imports

@@ -10,6 +10,12 @@ TCP_NODELAY is set on its socket here). QEMU is started first (bytes the board s
 connects are lost; the board sends nothing unasked). QEMU dies with its parent (``PR_SET_PDEATHSIG``,
 own process group) and :meth:`QemuBoard.close` stops it on every exit path.
 
+The whole-ECU image's flash (:mod:`firmware.flash_image`) is a file in QEMU's own working directory
+(``RFW_PIL_FLASH_FILE``), read and written by the firmware over semihosting: :class:`QemuBoard` writes it
+from its :class:`BoardFlash` before the boot (without one: an erased flash with a fresh random DRBG key) and
+hands it back to ``BoardFlash.save`` whenever the board says it wrote it (``FLASH_SAVED``, see
+:meth:`QemuBoard.sync_flash`) and once more after QEMU stopped.
+
 QEMU, the Cortex-M4 compiler or pyserial (python-can's slcan transport) missing: :class:`CBuildError`
 (one line naming the Debian packages, exit 2). QEMU gone mid-run: :class:`BoardLostError` (exit 3).
 """
@@ -20,16 +26,19 @@ import contextlib
 import ctypes
 import importlib.util
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import can
 
+from firmware import flash_image, pil_protocol
 from firmware.build import CBuildError, build_board_image
 from firmware.qemu import MACHINE, QEMU, qemu_missing
 from firmware_model.errors import LoopLostError
@@ -85,31 +94,63 @@ def qemu_board_command(elf: Path, port: int) -> list[str]:
     ]
 
 
+class BoardFlash(Protocol):
+    """Where a board's flash image lives between QEMU runs (``hil.flash_file.BoardFlashFile``: the flash file)."""
+
+    def load(self) -> bytes:
+        """The ``rfw_flash_t`` bytes to boot from (:mod:`firmware.flash_image`)."""
+        ...
+
+    def save(self, raw: bytes) -> None:
+        """Keep the ``rfw_flash_t`` bytes the board wrote."""
+        ...
+
+
 class QemuBoard:
     """One emulated board and the python-can ``slcan`` bus on its UART (:meth:`open`, :meth:`close`)."""
 
     def __init__(
-        self, elf: Path | None = None, *, app: str = "ecu", connect_timeout_s: float = CONNECT_TIMEOUT_S
+        self,
+        elf: Path | None = None,
+        *,
+        app: str = "ecu",
+        connect_timeout_s: float = CONNECT_TIMEOUT_S,
+        flash: BoardFlash | None = None,
     ) -> None:
         missing = board_missing()
         if missing:
             raise CBuildError(missing)
         self.elf = elf or build_board_image(app)
         self.connect_timeout_s = connect_timeout_s
+        self.flash = flash
         self.port = 0
         self.proc: subprocess.Popen[bytes] | None = None
         self.bus: can.BusABC | None = None
+        self.flash_saves = 0  #: flash images handed to ``flash.save``
         self._log: IO[bytes] | None = None
+        self._workdir: Path | None = None
+        self._flash_lock = threading.Lock()
+        self._last_saved: bytes | None = None
+
+    @property
+    def flash_path(self) -> Path | None:
+        """The board's flash file (in QEMU's working directory) while it runs."""
+        return None if self._workdir is None else self._workdir / pil_protocol.flash_file_name()
 
     def open(self) -> QemuBoard:
         """Start QEMU (first), then connect python-can's slcan to its UART; CBuildError/BoardLostError."""
         self.port = free_port()
         self._log = tempfile.TemporaryFile(prefix="rfw-qemu-")  # noqa: SIM115 - closed by close()
+        self._workdir = Path(tempfile.mkdtemp(prefix="rfw-board-"))
+        raw = self.flash.load() if self.flash is not None else flash_image.pack(flash_image.provisioned())
+        self._last_saved = raw
+        (self._workdir / pil_protocol.flash_file_name()).write_bytes(raw)
         self.proc = subprocess.Popen(
             qemu_board_command(self.elf, self.port),
             stdin=subprocess.DEVNULL,
             stdout=self._log,
             stderr=subprocess.STDOUT,
+            cwd=self._workdir,
             start_new_session=True,
             preexec_fn=_die_with_parent,
         )
@@ -163,8 +204,28 @@ class QemuBoard:
         how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
         return f"QEMU ({MACHINE}) {how}" + (f": {said}" if said else "")
 
+    def sync_flash(self) -> bool:
+        """Hand the flash image the board last wrote to ``flash.save`` (when it is whole and changed); True when
+        it was. A half-written or missing file (QEMU killed mid-write) is left alone: the last saved stays."""
+        path = self.flash_path
+        if path is None or self.flash is None:
+            return False
+        with self._flash_lock:
+            try:
+                raw = path.read_bytes()
+                flash_image.unpack(raw)
+            except (OSError, flash_image.FlashImageError):
+                return False
+            if raw == self._last_saved:
+                return False
+            self.flash.save(raw)
+            self._last_saved = raw
+            self.flash_saves += 1
+            return True
+
     def close(self) -> None:
-        """Close the slcan bus and stop QEMU (SIGTERM, then SIGKILL of its group); idempotent."""
+        """Close the slcan bus and stop QEMU (SIGTERM, then SIGKILL of its group), then keep its flash;
+        idempotent."""
         bus, self.bus = self.bus, None
         if bus is not None:
             with contextlib.suppress(Exception):
@@ -182,6 +243,12 @@ class QemuBoard:
         if self._log is not None and proc is not None and proc.poll() is not None:
             self._log.close()
             self._log = None
+        if self._workdir is not None and (proc is None or proc.poll() is not None):
+            try:
+                self.sync_flash()
+            finally:
+                shutil.rmtree(self._workdir, ignore_errors=True)
+                self._workdir = None
 
     def __enter__(self) -> QemuBoard:
         return self.open()
@@ -192,6 +259,7 @@ class QemuBoard:
 
 __all__ = [
     "DEBIAN_PACKAGES",
+    "BoardFlash",
     "BoardLostError",
     "QemuBoard",
     "board_missing",

@@ -26,7 +26,7 @@ from collections.abc import Callable
 import can
 
 from firmware import pil_protocol
-from firmware.board import BoardLostError, QemuBoard
+from firmware.board import BoardFlash, BoardLostError, QemuBoard
 from firmware_model.perceptron import SensorWords
 
 #: how long a step or an activation waits for the board's answer (generous: a loaded 2-core box)
@@ -125,6 +125,9 @@ class SlcanBridge:
                     if not self.board.alive:
                         raise BoardLostError(self.board.why_lost())
                     continue
+                if counter == "from_board" and pil_protocol.is_flash_saved(msg):
+                    self.board.sync_flash()  # the board wrote its flash: into the flash file
+                    continue
                 if msg.is_error_frame or (counter == "to_board" and self._is_board_service(msg)):
                     continue  # board-service frames stay on the link (a node on the bus cannot reach them)
                 dst.send(msg)
@@ -184,12 +187,14 @@ def board_report(board: QemuBoard, timeout_s: float = ANSWER_TIMEOUT_S) -> dict[
     return {"state": EcuState(state).name, "faults": faults, "stats": stats}
 
 
-def serve_bus(bus: can.BusABC, on_up: Callable[[QemuBoard], None] | None = None) -> dict[str, object]:
+def serve_bus(
+    bus: can.BusABC, on_up: Callable[[QemuBoard], None] | None = None, flash: BoardFlash | None = None
+) -> dict[str, object]:
     """The whole ECU on the emulated board, bridged to ``bus`` until QEMU or the bus fails (BoardLostError,
     exit 3) or Ctrl-C / SIGTERM (KeyboardInterrupt: then the board's report is returned, :func:`board_report`,
     with the bridge's counters under "bridge"); QEMU is stopped on every way out. ``on_up`` is told the board
-    once the bridge runs."""
-    with QemuBoard(app="ecu") as board:
+    once the bridge runs; ``flash`` keeps the board's flash (None: an erased flash, forgotten at the end)."""
+    with QemuBoard(app="ecu", flash=flash) as board:
         bridge = SlcanBridge(board, bus).start()
         if on_up is not None:
             on_up(board)

@@ -29,6 +29,20 @@ def header_constants() -> dict[str, int]:
     return {m[1]: int(m[2], 0) for m in re.finditer(r"#define RFW_PIL_(\w+) (0x[0-9A-Fa-f]+|\d+)u", text)}
 
 
+@cache
+def flash_file_name() -> str:
+    """``RFW_PIL_FLASH_FILE``: the board's flash image file in QEMU's working directory."""
+    m = re.search(r'#define RFW_PIL_FLASH_FILE "([^"]+)"', PIL_HEADER.read_text())
+    if m is None:
+        raise RuntimeError(f"{PIL_HEADER}: no RFW_PIL_FLASH_FILE")
+    return m[1]
+
+
+def is_flash_saved(msg: can.Message) -> bool:
+    """The board's FLASH_SAVED frame (it wrote its flash image)."""
+    return not msg.is_extended_id and msg.arbitration_id == _c("FLASH_SAVED_ID")
+
+
 def _c(name: str) -> int:
     return header_constants()[name]
 
@@ -118,7 +132,7 @@ FAULT_FIELDS = (
 def board_service_ids() -> frozenset[int]:
     """The 11-bit ids of the board-service frames: the bridge never forwards them from the bus to the board."""
     req, first, n = _c("STATS_REQ_ID"), _c("STATS_ID"), _c("STATS_FRAMES")
-    return frozenset({req, *range(first, first + n)})
+    return frozenset({req, *range(first, first + n), _c("FLASH_SAVED_ID")})
 
 
 def stats_request() -> can.Message:
@@ -146,8 +160,10 @@ __all__ = [
     "NODE_STATS_FIELDS",
     "PIL_HEADER",
     "board_service_ids",
+    "flash_file_name",
     "genome_frames",
     "header_constants",
+    "is_flash_saved",
     "is_genome_ack",
     "is_motor",
     "pack_words",

@@ -151,12 +151,16 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
 def _firmware_on_board(args: Mapping[str, Any]) -> JobResult:
     """The firmware job with the whole C ECU on QEMU mps2-an386 (firmware.pil.serve_bus): stopped by SIGTERM,
     it reports the board's state, faults and node counters; BoardLostError (exit 3) when QEMU dies."""
+    from pathlib import Path
+
     from bus.spec import open_bus
     from firmware.pil import serve_bus
+    from hil.flash_file import BoardFlashFile
 
+    flash = BoardFlashFile(Path(args["flash"])) if args.get("flash") else None
     bus = open_bus(args.get("bus"))
     try:
-        return serve_bus(bus)
+        return serve_bus(bus, flash=flash)
     finally:
         bus.shutdown()
 

@@ -10,9 +10,13 @@ Format (JSON, written atomically after every request that changed it, at most
 ``MAX_FLASH_FILE_BYTES``)::
 
     {"format": "rover-flash", "version": 1, "image": HEX or null,
-     "security": {"failed_attempts": N, "delay_left_s": S, "saved_at_unix": T}}
+     "security": {"failed_attempts": N, "delay_left_s": S, "saved_at_unix": T},
+     "drbg": {"key": HEX, "counter": N}}
 
-The delay left is counted down by wall-clock time while the process is not running.
+The delay left is counted down by wall-clock time while the process is not running. ``drbg`` (optional) is the
+seed DRBG of the C ECU on the emulated board (``rover firmware run --impl qemu``), which has no TRNG: its key is
+provisioned at random by the bench the first time (:class:`BoardFlashFile`, the mapping of this file to the C
+flash image, :mod:`firmware.flash_image`); the Python ECU keeps it as it found it.
 
 The path is checked at start (:func:`check_flash_path`: a directory where the file goes, a path under a file,
 an unwritable directory are one line, exit 2). A write that fails later is a fault, never silence: the request
@@ -33,11 +37,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from firmware import flash_image
 from firmware_model import genome
 from firmware_model.atomic_file import atomic_write_text, create_temp
 from firmware_model.control import ControlStep
 from firmware_model.ecu import Ecu, EcuRam, Flash
 from firmware_model.errors import BadInputError
+from firmware_model.uds_security import DRBG_KEY_BYTES
 from firmware_model.uds_server import NEGATIVE_RESPONSE, UdsServer
 
 FLASH_FORMAT = "rover-flash"
@@ -93,13 +99,38 @@ def read_flash(path: Path) -> tuple[bytes | None, int, float]:
     return image, max(0, attempts), max(0.0, left - max(0.0, time.time() - saved))
 
 
-def write_flash(path: Path, image: bytes | None, attempts: int, delay_left_s: float) -> None:
+def read_drbg(path: Path) -> tuple[bytes, int] | None:
+    """The board's DRBG (key, counter) kept in the flash file at ``path``; None when it holds none (or no file,
+    or one :func:`read_flash` refuses)."""
+    try:
+        drbg = json.loads(path.read_bytes().decode("utf-8"))["drbg"]
+        key, counter = bytes.fromhex(drbg["key"]), int(drbg["counter"])
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
+        return None
+    return (key, counter) if len(key) == DRBG_KEY_BYTES and counter >= 0 else None
+
+
+def write_flash(
+    path: Path,
+    image: bytes | None,
+    attempts: int,
+    delay_left_s: float,
+    *,
+    saved_at_unix: float | None = None,
+    drbg: tuple[bytes, int] | None = None,
+) -> None:
     obj: dict[str, Any] = {
         "format": FLASH_FORMAT,
         "version": FLASH_VERSION,
         "image": None if image is None else image.hex(),
-        "security": {"failed_attempts": attempts, "delay_left_s": delay_left_s, "saved_at_unix": time.time()},
+        "security": {
+            "failed_attempts": attempts,
+            "delay_left_s": delay_left_s,
+            "saved_at_unix": time.time() if saved_at_unix is None else saved_at_unix,
+        },
     }
+    if drbg is not None:
+        obj["drbg"] = {"key": drbg[0].hex(), "counter": drbg[1]}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(path, json.dumps(obj) + "\n")
@@ -130,6 +161,7 @@ class PersistentUdsServer(UdsServer):
         super().__init__(ecu, now=now, **options)
         self.path = path
         self.flash_write_failures = 0  #: requests answered NRC 0x72 because the file could not be written
+        self.drbg = read_drbg(path)  #: the board's DRBG, kept as found
         self._saved = self._state(now)
 
     def restore_security(self, attempts: int, delay_left_s: float, now: float) -> None:
@@ -151,7 +183,7 @@ class PersistentUdsServer(UdsServer):
         if state == self._saved:
             return response
         try:
-            write_flash(self.path, state[0], state[1], self.security.persistent(now)[1])
+            write_flash(self.path, state[0], state[1], self.security.persistent(now)[1], drbg=self.drbg)
         except FlashFileError as exc:
             if state == before or not request:  # only time passed (a delay ran out): nothing to refuse
                 log.error("%s; the expired security delay is kept in RAM only", exc)
@@ -199,13 +231,49 @@ def ecu_with_flash(
     return ecu, server
 
 
+class BoardFlashFile:
+    """The flash file as the emulated board's flash (:class:`firmware.board.BoardFlash`): :meth:`load` maps it to
+    the C flash image (a random DRBG key when the file has none: the provisioning step), :meth:`save` back.
+
+    The C ECU keeps the lock-out left as the full delay while it runs; a save that leaves it unchanged keeps the
+    file's ``delay_left_s`` and ``saved_at_unix``, so the wall-clock countdown runs on across restarts."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._delay: tuple[int, float, float] | None = None  #: (delay µs in the image, delay_left_s, saved_at)
+
+    def load(self) -> bytes:
+        image, attempts, left = read_flash(self.path)
+        check_flash_path(self.path)
+        delay_us = round(left * 1e6)
+        drbg = read_drbg(self.path)
+        content = flash_image.provisioned(image, attempts, delay_us)
+        if drbg is not None:
+            content = dataclasses.replace(content, drbg_key=drbg[0], drbg_counter=drbg[1])
+        self._delay = (delay_us, left, time.time())
+        return flash_image.pack(content)
+
+    def save(self, raw: bytes) -> None:
+        c = flash_image.unpack(raw)
+        if self._delay is not None and self._delay[0] == c.delay_left_us:
+            left, saved_at = self._delay[1], self._delay[2]
+        else:
+            left, saved_at = c.delay_left_us / 1e6, time.time()
+            self._delay = (c.delay_left_us, left, saved_at)
+        write_flash(
+            self.path, c.image, c.failed_attempts, left, saved_at_unix=saved_at, drbg=(c.drbg_key, c.drbg_counter)
+        )
+
+
 __all__ = [
     "FLASH_WRITE_NRC",
+    "BoardFlashFile",
     "FlashFileError",
     "PersistentUdsServer",
     "check_flash_path",
     "default_flash_path",
     "ecu_with_flash",
+    "read_drbg",
     "read_flash",
     "write_flash",
 ]

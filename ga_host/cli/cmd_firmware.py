@@ -11,7 +11,8 @@
   (:func:`hil.isolation.refuse_busy_channel`, as ``rover hil`` does) and on a flash file another ECU holds
   (:mod:`hil.flash_lock`); the default flash is per bus spec.
   With ``--impl qemu`` the whole C ECU runs on QEMU ``mps2-an386``, bridged to the bus over SLCAN
-  (:func:`firmware.pil.serve_bus`; QEMU's death: one line, exit 3; ``--flash`` is not used yet).
+  (:func:`firmware.pil.serve_bus`; QEMU's death: one line, exit 3); its flash (genome, SecurityAccess
+  attempts and delay, the DRBG) is the same ``--flash`` file (:class:`hil.flash_file.BoardFlashFile`).
 """
 
 from __future__ import annotations
@@ -229,10 +230,16 @@ def _firmware_run_on_board(args: argparse.Namespace) -> int:
     exit 3 with one line when QEMU dies, 130 on Ctrl-C / SIGTERM (QEMU stopped either way)."""
     from firmware.pil import serve_bus
     from hil.firmware_impl import check_impl
+    from hil.flash_file import BoardFlashFile, check_flash_path, default_flash_path, read_flash
+    from hil.flash_lock import lock_flash
     from hil.isolation import refuse_busy_channel
 
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
     check_impl(args.impl)  # CBuildError (2): QEMU / arm gcc / pyserial missing, one line naming the packages
+    flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
+    read_flash(flash)  # FlashFileError (2): a corrupt flash file, one line
+    check_flash_path(flash)
+    flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
     bus = open_node_bus(args.bus)
     try:
         refuse_busy_channel(bus, args.bus)  # ChannelBusyError (2): two ECUs would both answer on 0x7E8
@@ -244,9 +251,11 @@ def _firmware_run_on_board(args: argparse.Namespace) -> int:
                 file=sys.stderr,
                 flush=True,
             ),
+            flash=BoardFlashFile(flash),
         )  # BoardLostError (3) when QEMU dies
     finally:
         bus.shutdown()
+        flash_lock.release()
     print(
         f"rover firmware: stopped in {report['state']}; {report['stats']}; faults {report['faults']}; "
         f"bridge {report['bridge']}",

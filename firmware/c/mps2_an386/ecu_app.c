@@ -1,11 +1,14 @@
 /* ecu_app.c -- the board's application: the whole ECU (rfw_ecu.h, with the UDS server when built with
  * RFW_ECU_WITH_UDS) on the SLCAN link. Every received frame and every millisecond tick go to the ECU; the
- * frames it queues go out at once. Time: SysTick in microseconds (board_now_us). */
+ * frames it queues go out at once. Time: SysTick in microseconds (board_now_us).
+ * Flash: rfw_flash_t read from RFW_PIL_FLASH_FILE over semihosting at boot (the host provisions the DRBG key
+ * into it) and written back whenever the ECU marks it dirty, followed by a FLASH_SAVED frame (rfw_pil.h). */
 #include <string.h>
 
 #include "../rfw_ecu.h"
 #include "board.h"
 #include "rfw_pil.h"
+#include "semihost.h"
 #ifdef RFW_ECU_WITH_UDS
 #include "../rfw_uds.h"
 #endif
@@ -17,6 +20,16 @@ static rfw_uds_t uds;
 #else
 #define RFW_APP_UDS NULL
 #endif
+
+static rfw_flash_t flash_file; /* the boot read's buffer */
+
+static void save_flash(void)
+{
+    rfw_can_frame_t c = {RFW_PIL_FLASH_SAVED_ID, 0u, 0u, 1u, {0u}};
+    ecu.flash_dirty = 0u;
+    c.data[0] = (uint8_t)(rfw_semihost_write_file(RFW_PIL_FLASH_FILE, &ecu.flash, sizeof ecu.flash) == 0 ? 0u : 1u);
+    board_send_frame(&c);
+}
 
 static void drain(void)
 {
@@ -31,14 +44,18 @@ static void drain(void)
         board_send_frame(&c);
     }
     if (ecu.flash_dirty) {
-        ecu.flash_dirty = 0u; /* no persistent flash on this board image yet: RAM only */
+        save_flash();
     }
 }
 
 void board_app_init(uint32_t now_ms)
 {
+    const rfw_flash_t *boot_flash = NULL;
     (void)now_ms;
-    rfw_ecu_init(&ecu, NULL, NULL, RFW_APP_UDS);
+    if (rfw_semihost_read_file(RFW_PIL_FLASH_FILE, &flash_file, sizeof flash_file) == 0) {
+        boot_flash = &flash_file;
+    }
+    rfw_ecu_init(&ecu, boot_flash, NULL, RFW_APP_UDS);
 #ifdef RFW_ECU_WITH_UDS
     {
         rfw_uds_config_t cfg;

@@ -14,6 +14,11 @@
  * the ECU (the host bridge never forwards these ids from the bus):
  *   STATS_REQ:                any data -> STATS + 0 .. 4: the ECU node's counters (rfw_ecu_stats_t, two
  *                             uint32 LE a frame, in its field order), then STATS + 5: [state, faults[0..6]]
+ * and sends one board-service frame of its own:
+ *   FLASH_SAVED:              [write result: 0 written, 1 failed] after the ECU changed its flash and the board
+ *                             wrote the flash image (rfw_flash_t, as it is in memory) to RFW_PIL_FLASH_FILE
+ *                             over semihosting; the host then copies it into the flash file. At boot the
+ *                             board reads the same file (missing or short: an erased flash).
  */
 #ifndef RFW_PIL_H
 #define RFW_PIL_H
@@ -28,5 +33,7 @@
 #define RFW_PIL_STATS_REQ_ID 0x640u
 #define RFW_PIL_STATS_ID 0x641u
 #define RFW_PIL_STATS_FRAMES 6u
+#define RFW_PIL_FLASH_SAVED_ID 0x650u
+#define RFW_PIL_FLASH_FILE "rfw-flash.bin" /* in QEMU's working directory */
 
 #endif
