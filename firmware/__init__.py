@@ -14,6 +14,7 @@ Modules:
 * ``compiled_size`` -- the C firmware's compiled footprint (``arm-none-eabi-size``) beside the counted one
 * ``export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
 * ``slcan_codec`` -- the C SLCAN (LAWICEL) engine of ``c/rfw_slcan.c`` on the host (ctypes), for its tests
+* ``slcan_bus`` -- python-can's ``slcan`` on the board's TCP UART with bulk reads and writes
 * ``board`` -- the emulated board on the host: QEMU ``mps2-an386`` booted with the PIL image, python-can ``slcan``
 * ``pil_protocol`` -- the control-step server's frames, host side (layout in ``c/mps2_an386/rfw_pil.h``)
 * ``flash_image`` -- the C ECU's flash image (``rfw_flash_t``) as bytes: the one mapping to and from its fields

@@ -5,8 +5,8 @@ default, or the control-step server), starts
 ``qemu-system-arm -M mps2-an386 -nographic`` with UART0 as a TCP server on a free port of 127.0.0.1
 (``-serial tcp:127.0.0.1:PORT,server=on,wait=off,nodelay=on``: without ``nodelay`` QEMU's socket
 batches to ~22 frames/s) and connects python-can's own ``slcan`` interface to it
-(``socket://127.0.0.1:PORT``, ``sleep_after_open=0``; pyserial's ``socket://`` leaves Nagle on, so
-TCP_NODELAY is set on its socket here). QEMU is started first (bytes the board sends before the host
+(``socket://127.0.0.1:PORT``, ``sleep_after_open=0``; as :class:`firmware.slcan_bus.BulkSlcanBus`: bulk reads
+and writes, TCP_NODELAY). QEMU is started first (bytes the board sends before the host
 connects are lost; the board sends nothing unasked). QEMU dies with its parent (``PR_SET_PDEATHSIG``,
 own process group) and :meth:`QemuBoard.close` stops it on every exit path.
 
@@ -41,6 +41,7 @@ import can
 from firmware import flash_image, pil_protocol
 from firmware.build import CBuildError, build_board_image
 from firmware.qemu import MACHINE, QEMU, qemu_missing
+from firmware.slcan_bus import BulkSlcanBus
 from firmware_model.errors import LoopLostError
 
 LOOPBACK = "127.0.0.1"
@@ -176,12 +177,7 @@ class QemuBoard:
                         f"{QEMU} did not open its UART on {LOOPBACK}:{self.port} in {self.connect_timeout_s:.0f} s"
                     ) from None
                 time.sleep(0.05)  # polling a port QEMU is about to open: a bounded wait, not synchronisation
-        bus = can.Bus(interface="slcan", channel=f"socket://{LOOPBACK}:{self.port}", sleep_after_open=0)
-        sock = getattr(bus, "serialPortOrig", None)
-        raw = getattr(sock, "_socket", None)
-        if isinstance(raw, socket.socket):
-            raw.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        return bus
+        return BulkSlcanBus(channel=f"socket://{LOOPBACK}:{self.port}", sleep_after_open=0)
 
     @property
     def alive(self) -> bool:

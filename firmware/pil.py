@@ -27,11 +27,13 @@ import can
 
 from firmware import pil_protocol
 from firmware.board import BoardFlash, BoardLostError, QemuBoard
+from firmware.slcan_bus import send_frames
 from firmware_model.perceptron import SensorWords
 
 #: how long a step or an activation waits for the board's answer (generous: a loaded 2-core box)
 ANSWER_TIMEOUT_S = 5.0
 BRIDGE_POLL_S = 0.1
+BRIDGE_BATCH = 16  #: frames the bridge copies in one write at most
 
 
 class QemuControlStep:
@@ -58,8 +60,7 @@ class QemuControlStep:
         """Send ``frames``, return the first answer that ``pil_protocol.is_<want>`` accepts."""
         accept = pil_protocol.is_motor if want == "motor" else pil_protocol.is_genome_ack
         try:
-            for msg in frames:
-                self.bus.send(msg)
+            send_frames(self.bus, frames)
             while True:
                 reply = self.bus.recv(self.answer_timeout_s)
                 if reply is None:
@@ -125,18 +126,26 @@ class SlcanBridge:
                     if not self.board.alive:
                         raise BoardLostError(self.board.why_lost())
                     continue
-                if counter == "from_board" and pil_protocol.is_flash_saved(msg):
-                    self.board.sync_flash()  # the board wrote its flash: into the flash file
-                    continue
-                if msg.is_error_frame or (counter == "to_board" and self._is_board_service(msg)):
-                    continue  # board-service frames stay on the link (a node on the bus cannot reach them)
-                dst.send(msg)
-                self.stats[counter] += 1
+                batch = [msg]
+                while len(batch) < BRIDGE_BATCH and (more := src.recv(0)) is not None:
+                    batch.append(more)  # what already arrived (a cycle's sensor frames) goes out in one write
+                out = [m for m in batch if self._forward(m, counter)]
+                if out:
+                    send_frames(dst, out)
+                    self.stats[counter] += len(out)
         except (can.CanError, OSError, BoardLostError) as exc:
             if not self._stop.is_set():
                 why = self.board.why_lost()
                 self.error = why if not self.board.alive else f"bridge: {exc} ({why})"
                 self.lost.set()
+
+    def _forward(self, msg: can.Message, counter: str) -> bool:
+        """Whether ``msg`` crosses the bridge; a board's FLASH_SAVED is acted on here instead."""
+        if counter == "from_board" and pil_protocol.is_flash_saved(msg):
+            self.board.sync_flash()  # the board wrote its flash: into the flash file
+            return False
+        # board-service frames stay on the link (a node on the bus cannot reach them)
+        return not (msg.is_error_frame or (counter == "to_board" and self._is_board_service(msg)))
 
     @staticmethod
     def _is_board_service(msg: can.Message) -> bool:
