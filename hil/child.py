@@ -10,7 +10,8 @@ stdout and the exit code of its error family (:mod:`firmware_model.errors`)::
 :func:`child_command` builds the argv, :func:`read_outcome` turns the line back into the
 results or re-raises the same error family with the child's one-line message. SIGINT and SIGTERM stop a
 child as they stop the ``rover`` command (:func:`firmware_model.errors.stop_on_signals`: ``finally`` blocks
-run); a child dies with its parent (:func:`hil.processes.spawn`).
+run); a child dies with its parent (:func:`hil.processes.spawn`). A child imports python-can without its MF4
+support (asammdf): seconds of start-up it never needs.
 """
 
 from __future__ import annotations
@@ -22,9 +23,13 @@ import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import can
+#: python-can imports its MF4 support with ``import can`` when asammdf is installed (asammdf and pandas: 3 to 8 s
+#: of a child's start at nice 19 on a loaded 2-core box, measured, inside the bench's FIRMWARE_START_TIMEOUT_S);
+#: a bench child never reads or writes .mf4 (the bench's trace recorder runs in the parent), so here it is off
+sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
+import can  # noqa: E402
 
-from firmware_model.errors import (
+from firmware_model.errors import (  # noqa: E402
     EXIT_INTERRUPTED,
     BadInputError,
     CheckFailedError,

@@ -4,6 +4,7 @@ over the broker, ``--firmware-impl qemu`` == ``rover eval``, QEMU's lifetime (no
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import signal
@@ -253,3 +254,14 @@ def test_rover_hil_firmware_impl_qemu_over_the_broker_equals_rover_eval(tmp_path
     assert {k: a[k] for k in b} == b
     assert a["firmware_impl"] == "qemu" and a["clean"] is True and a["disturbances"] == []
     assert a["upload"]["ok"] is True and a["ecu_state"] in ("RUNNING", "SAFE_STOP")
+
+
+def test_bench_children_start_without_pythoncan_mf4_support():
+    """The cause of a ``no ECU heartbeat within 20 s`` under load: python-can's ``import can`` loads asammdf and
+    pandas (3 to 8 s of the firmware child's start at nice 19); a bench child never uses .mf4, so it skips them."""
+    if importlib.util.find_spec("asammdf") is None:
+        pytest.skip("asammdf not installed: nothing to skip")
+    code = "import sys, hil.child; print(sys.modules.get('asammdf') is None, 'pandas' in sys.modules)"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == ["True", "False"], run.stdout
