@@ -7,6 +7,8 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from support import GOOD, NEW
 from udsoncan.exceptions import NegativeResponseException
 from udsoncan.ResponseCode import ResponseCode
 
+from bus.spec import open_bus
 from firmware import flash_image
 from firmware.board import QemuBoard, board_missing
 from firmware.build import build_board_image
@@ -26,6 +29,7 @@ from hil.flash_file import BoardFlashFile, read_drbg, read_flash, write_flash
 from hil.tester import open_client, upload_image
 
 pytestmark = pytest.mark.skipif(board_missing() is not None, reason=str(board_missing()))
+ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 20.0  #: udsoncan's wait for an answer on a loaded 2-core box
 _channels = itertools.count()
 
@@ -104,3 +108,29 @@ def test_genome_attempts_lockout_and_drbg_survive_qemu_restarts(tmp_path: Path):
         assert nrc_of(lambda: seed(client)) == ResponseCode.RequiredTimeDelayNotExpired  # the lock-out survived
     after = read_drbg(flash)
     assert after is not None and after[0] == drbg[0] and after[1] == drbg[1] + 1  # no seed replayed
+
+
+def test_firmware_run_impl_qemu_keeps_an_upload_in_its_flash_file(broker, tmp_path: Path):
+    """``rover firmware run --impl qemu --flash FILE``: a genome uploaded over the broker is in FILE after
+    SIGTERM (exit 130), and the Python ECU boots from that file."""
+    flash = tmp_path / "flash.json"
+    url = broker.url("qflash")
+    cmd = [sys.executable, "-m", "ga_host.cli.main", "firmware", "run", "--impl", "qemu", "--bus", url]
+    proc = subprocess.Popen([*cmd, "--flash", str(flash)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        line = proc.stderr.readline()
+        assert "the whole C ECU on the emulated board" in line, line
+        bus = open_bus(url)
+        try:
+            assert upload_image(bus, GOOD, timeout=TIMEOUT_S).ok
+        finally:
+            bus.shutdown()
+        proc.terminate()
+        _out, err = proc.communicate(timeout=TIMEOUT_S * 3)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert read_flash(flash)[:2] == (GOOD, 0) and read_drbg(flash) is not None
