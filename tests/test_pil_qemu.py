@@ -265,3 +265,18 @@ def test_bench_children_start_without_pythoncan_mf4_support():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert run.returncode == 0, run.stderr
     assert run.stdout.split() == ["True", "False"], run.stdout
+
+
+def test_a_trace_of_a_qemu_run_replays_on_the_python_ecu(tmp_path, broker):
+    """``rover hil --firmware-impl qemu --trace`` then ``rover trace replay``: the Python ECU answers the recorded
+    sensor sets with the C ECU's motor commands, every one (C == Python on a recorded run)."""
+    gfile, trace = tmp_path / "g.json", tmp_path / "q.log"
+    genome.save_file(gfile, genome.random_genes(np.random.default_rng(10)))
+    hil = _rover(
+        "hil", str(gfile), "--bus", broker.url("qtrace"), "--firmware-impl", "qemu", "--trials", "1", "--cycles", "40",
+        "--trace", str(trace), "--json",
+    )  # fmt: skip
+    assert hil.returncode == 0, hil.stderr
+    replay = _rover("trace", "replay", str(trace))
+    assert replay.returncode == 0, replay.stderr
+    assert "replay OK: 40 motor commands checked, 40 match, 0 mismatch" in replay.stdout, replay.stdout
