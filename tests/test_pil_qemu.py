@@ -280,3 +280,28 @@ def test_a_trace_of_a_qemu_run_replays_on_the_python_ecu(tmp_path, broker):
     replay = _rover("trace", "replay", str(trace))
     assert replay.returncode == 0, replay.stderr
     assert "replay OK: 40 motor commands checked, 40 match, 0 mismatch" in replay.stdout, replay.stdout
+
+
+def test_rover_upload_into_the_qemu_ecu_then_a_plant_run_equals_rover_eval(tmp_path, broker):
+    """``rover firmware run --impl qemu``, ``rover upload GENOME``, then ``rover plant run`` against that ECU: the
+    trials' JSON equals ``rover eval``'s on every key they share."""
+    gfile, url = tmp_path / "g.json", broker.url("qup")
+    genome.save_file(gfile, genome.random_genes(np.random.default_rng(5)))
+    cmd = [sys.executable, "-m", "ga_host.cli.main", "firmware", "run", "--impl", "qemu", "--bus", url]
+    fw = subprocess.Popen([*cmd, "--flash", str(tmp_path / "flash.json")], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        assert fw.stderr is not None
+        line = fw.stderr.readline()
+        assert "the whole C ECU on the emulated board" in line, line
+        up = _rover("upload", str(gfile), "--bus", url)
+        assert up.returncode == 0 and "uploaded 98 bytes" in up.stdout, up.stdout + up.stderr
+        common = ["--terrain", "rough", "--trials", "1", "--cycles", "40", "--seed", "3", "--json"]
+        plant = _rover("plant", "run", "--bus", url, *common)
+        assert plant.returncode == 0, plant.stderr
+    finally:
+        fw.terminate()
+        fw.communicate(timeout=WAIT_S)
+    fast = _rover("eval", str(gfile), *common)
+    a, b = json.loads(plant.stdout), json.loads(fast.stdout)
+    shared = set(a) & set(b)
+    assert {"fitness", "trials", "final_poses"} <= shared and {k: a[k] for k in shared} == {k: b[k] for k in shared}
