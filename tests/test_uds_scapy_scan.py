@@ -1,7 +1,7 @@
-"""An outside tool scans the ECU: scapy's ``UDS_Scanner`` against ``rover firmware run``
-through the broker, unmodified, over python-can's socketcand interface (``PythonCANSocket``) and scapy's own
-ISO-TP. It must find exactly the documented surface and leave the ECU as it was (active genome CRC, state)
-(issue 16, "Done when").
+"""An outside tool scans the ECU: scapy's ``UDS_Scanner`` against ``rover firmware run`` (the Python ECU, and
+the whole C ECU on QEMU mps2-an386: the same surface) through the broker, unmodified, over python-can's
+socketcand interface (``PythonCANSocket``) and scapy's own ISO-TP. It must find exactly the documented surface
+and leave the ECU as it was (active genome CRC, state) (issue 16, "Done when").
 
 Bounded (about 5 s of scanning here): ServiceEnumerator (every SID without the 0x40 bit, scapy's default
 range), DSCEnumerator (sessions 1..4), TPEnumerator, RDBIEnumerator over 0xF180..0xF1AF, each in every
@@ -37,11 +37,21 @@ DOCUMENTED_DIDS = {0xF186, 0xF195, 0xF1A0, 0xF1A1, 0xF1A2, 0xF1A3, 0xF1A4}
 NRC_SERVICE_NOT_SUPPORTED = 0x11
 
 
-@pytest.fixture
-def ecu_process(broker: Broker, tmp_path: Path) -> Iterator[str]:
+def _board_missing() -> str | None:
+    from firmware.board import board_missing
+
+    return board_missing()
+
+
+@pytest.fixture(
+    params=["python", pytest.param("qemu", marks=pytest.mark.skipif(_board_missing() is not None, reason="no board"))]
+)
+def ecu_process(request: pytest.FixtureRequest, broker: Broker, tmp_path: Path) -> Iterator[str]:
+    """``rover firmware run`` with the Python ECU, or the whole C ECU on QEMU (``--impl qemu``), up and holding
+    a genome."""
     url = broker.url("scapy")
     proc = subprocess.Popen(
-        [*ROVER, "firmware", "run", "--bus", url, "--flash", str(tmp_path / "flash.json")],
+        [*ROVER, "firmware", "run", "--impl", request.param, "--bus", url, "--flash", str(tmp_path / "flash.json")],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
