@@ -108,6 +108,12 @@ def _compiler_id(cc: str) -> str:
     return run.stdout.splitlines()[0] if run.stdout else cc
 
 
+def arm_compiler() -> str:
+    """The Cortex-M4 compiler's first ``--version`` line (what ``rover firmware info --json`` names)."""
+    _require_arm()
+    return _compiler_id(ARM_GCC)
+
+
 def _compile(cmd: list[str], out: Path) -> Path:
     """Run ``cmd`` writing to a temp name beside ``out``, then rename: concurrent builders never clash."""
     try:

@@ -11,7 +11,16 @@ from __future__ import annotations
 
 import ctypes
 
-from firmware.build import CBuildError, arm_size, arm_toolchain_missing, build_arm_objects
+from firmware.build import (
+    ARM_CPU_FLAGS,
+    CBuildError,
+    arm_compiler,
+    arm_size,
+    arm_toolchain_missing,
+    build_arm_objects,
+    build_board_image,
+)
+from firmware.qemu import MACHINE
 from firmware_model import footprint
 
 DIFFERENCES = (
@@ -45,6 +54,11 @@ def compiled_footprint() -> dict[str, object]:
         return out
     try:
         out["compiled"] = {opt: arm_size(build_arm_objects(opt)) for opt in ("-O2", "-Os")}
+        #: the whole ECU as the emulated board runs it: + SLCAN, UART/SysTick main loop, startup; bss holds the
+        #: state structs (rfw_ecu_t, rfw_uds_t), the flash buffer and the RX ring
+        out["board_image"] = {opt: arm_size([build_board_image("ecu", opt)]) for opt in ("-O2", "-Os")}
+        out["target"] = f"Cortex-M4 ({' '.join(ARM_CPU_FLAGS)}), board image for QEMU {MACHINE}"
+        out["compiler"] = arm_compiler()
     except CBuildError as exc:
         out["compiled"] = None
         out["missing"] = str(exc).splitlines()[0]

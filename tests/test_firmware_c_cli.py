@@ -116,6 +116,10 @@ def test_info_shows_compiled_sizes_beside_the_counted_footprint():
     else:
         o2 = c["compiled"]["-O2"]
         assert o2["text"] > 514 and o2["data"] == 0 and o2["bss"] == 0 and c["differences"]
+        board = c["board_image"]
+        assert set(board) == {"-O2", "-Os"} and board["-Os"]["text"] < board["-O2"]["text"]
+        assert board["-Os"]["text"] > c["compiled"]["-Os"]["text"] and board["-Os"]["bss"] > 1468  # + rfw_ecu_t
+        assert c["compiler"].startswith("arm-none-eabi-gcc") and "Cortex-M4" in c["target"]
     text = _rover("firmware", "info").stdout
     assert "C firmware for Cortex-M4" in text and ("text" in text or "not built" in text)
 

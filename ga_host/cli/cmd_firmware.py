@@ -74,6 +74,11 @@ def _print_c_footprint(c: dict[str, Any]) -> None:
         return
     for opt, size in c["compiled"].items():
         print(f"  {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>3}")
+    for opt, size in c.get("board_image", {}).items():
+        print(
+            f"  whole ECU board image {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>5}"
+            f"  ({c['compiler']})"
+        )
     print(f"  rfw_slots_t (2 genome slots + RAM genome, placed by the caller): {c['slots_struct_bytes']} B")
     for line in c["differences"]:
         print(f"  - {line}")
