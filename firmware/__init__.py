@@ -15,6 +15,12 @@ Modules:
 * ``figures_script`` -- the figures image's scripted inputs (a UDS download, control cycles) and their host run
 * ``figures`` -- the whole ECU on QEMU: stack high-water mark, instructions per cycle and per UDS download
 * ``export`` -- ``rover firmware export``: the C firmware and one genome as a drop-in for an MCU project
+* ``slcan_codec`` -- the C SLCAN (LAWICEL) engine of ``c/rfw_slcan.c`` on the host (ctypes), for its tests
+* ``slcan_bus`` -- python-can's ``slcan`` on the board's TCP UART with bulk reads and writes
+* ``board`` -- the emulated board on the host: QEMU ``mps2-an386`` booted with the PIL image, python-can ``slcan``
+* ``pil_protocol`` -- the control-step server's frames, host side (layout in ``c/mps2_an386/rfw_pil.h``)
+* ``flash_image`` -- the C ECU's flash image (``rfw_flash_t``) as bytes: the one mapping to and from its fields
+* ``pil`` -- processor in the loop: the control step on the emulated board, and the slcan <-> bus bridge
 
 The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` board). The package imports
 ``firmware_model`` (the reference it is proven equal to, and what its header is generated from) and ``bus``

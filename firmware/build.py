@@ -6,7 +6,8 @@ tree. Builds go to a cache directory (``$ROVER_HIL_CACHE``, else
 by a hash of the sources, flags and compiler, written atomically (temp file +
 rename), so concurrent processes share one build and a stale one is never loaded.
 
-Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
+The processor-in-the-loop board image (:func:`build_board_image`) adds the SLCAN engine and the board's
+UART / SysTick main loop. Host: the system C compiler (``$CC``, else ``cc``/``gcc``) with
 ``-std=c99 -O2 -Wall -Wextra -Wconversion -Werror -pedantic``. Target:
 ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb`` with the same warnings, the
 startup file and linker script of ``c/mps2_an386/`` for QEMU's ``mps2-an386``: the test-vector image and the
@@ -41,7 +42,9 @@ FIRMWARE_HEADERS = (
 FIRMWARE_DEFINES: tuple[str, ...] = ("-DRFW_ECU_WITH_UDS",)
 #: test vectors (host tests and the emulated-MCU image) and the host batch entry points
 VECTOR_SOURCES = ("rfw_vectors.c",)
-HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, "rfw_host.c", "rfw_host_ecu.c", "rfw_host_uds.c")
+#: the SLCAN (LAWICEL) engine the board speaks to the host (portable: unit-tested in the host build)
+SLCAN_SOURCES = ("rfw_slcan.c",)
+HOST_SOURCES = (*FIRMWARE_SOURCES, *VECTOR_SOURCES, *SLCAN_SOURCES, "rfw_host.c", "rfw_host_ecu.c", "rfw_host_uds.c")
 TARGET_DIR = C_DIR / "mps2_an386"
 TARGET_SOURCES = ("startup.c", "semihost.c", "vectors_main.c")
 #: the whole-ECU figures image (firmware/figures.py): the board's startup and semihosting, its own main
@@ -49,6 +52,10 @@ FIGURES_SOURCES = ("startup.c", "semihost.c", "figures_main.c")
 FIGURES_SCRIPT_HEADER = "rfw_figures_script.h"
 #: the state structs as the board places them, compiled alone so their sizes come from the ARM compiler
 RAM_OBJECTS_SOURCE = "ram_objects.c"
+#: the processor-in-the-loop board: UART + SysTick + SLCAN main loop, and one application of BOARD_APPS
+BOARD_SOURCES = ("startup.c", "semihost.c", "board_main.c")
+#: board applications: the whole ECU (rfw_ecu + UDS), or the interim control-step server (rfw_pil.h)
+BOARD_APPS = {"ecu": ("ecu_app.c",), "control": ("control_app.c",)}
 LINKER_SCRIPT = TARGET_DIR / "mps2_an386.ld"
 
 WARNINGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Werror")
@@ -220,6 +227,23 @@ def arm_object_sizes(obj: Path) -> dict[str, int]:
 def compiler_version(cc: str = ARM_GCC) -> str:
     """The first line of ``cc --version``."""
     return _compiler_id(cc)
+
+
+def build_board_image(app: str = "ecu", opt: str = "-O2", out_dir: Path | None = None, sleep: bool = True) -> Path:
+    """The mps2-an386 processor-in-the-loop image: SLCAN on UART0 (c/mps2_an386/board_main.c) running ``app``
+    (:data:`BOARD_APPS`: ``ecu`` the whole ECU with its UDS server, ``control`` the control-step server);
+    ``sleep=False`` polls instead of WFI (for comparison)."""
+    _require_arm()
+    app_sources = BOARD_APPS[app]
+    firmware = (*FIRMWARE_SOURCES, *SLCAN_SOURCES)  # the whole ECU with its UDS server (FIRMWARE_DEFINES)
+    defines = (f"-DRFW_BOARD_SLEEP={int(sleep)}",)
+    key = _key(ARM_CFLAGS, ARM_LDFLAGS, opt, app, defines, _compiler_id(ARM_GCC), files=_all_c_files())
+    out = (out_dir or cache_dir()) / f"mps2-an386-{app}-{key}.elf"
+    if out.exists():
+        return out
+    srcs = [str(C_DIR / s) for s in firmware]
+    srcs += [str(TARGET_DIR / s) for s in (*BOARD_SOURCES, *app_sources)]
+    return _compile([ARM_GCC, *ARM_CFLAGS, *FIRMWARE_DEFINES, opt, *defines, *ARM_LDFLAGS, *srcs], out)
 
 
 def arm_size(paths: list[Path]) -> dict[str, int]:

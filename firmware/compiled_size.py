@@ -24,9 +24,11 @@ from firmware.build import (
     arm_size,
     arm_toolchain_missing,
     build_arm_objects,
+    build_board_image,
     build_ram_objects,
     compiler_version,
 )
+from firmware.qemu import MACHINE
 from firmware_model import footprint
 
 FLASH_BUDGET_BYTES = 16 * 1024  #: flash for the whole ECU: code, constants, initialised data
@@ -59,6 +61,7 @@ def target() -> dict[str, object]:
         "flags": list(ARM_CPU_FLAGS),
         "float_abi": "soft (arm-none-eabi-gcc's default: no -mfloat-abi given, the firmware has no float)",
         "defines": list(FIRMWARE_DEFINES),
+        "board": f"QEMU {MACHINE} (the processor-in-the-loop image: + SLCAN, UART/SysTick main loop, startup)",
     }
 
 
@@ -113,6 +116,10 @@ def compiled_footprint(with_stack: bool = True) -> dict[str, object]:
         return out
     out["compiler"] = compiler_version(ARM_GCC)
     out["compiled"] = sizes
+    try:  # the whole ECU as the emulated board runs it; its bss holds the state structs, the flash copy, the RX ring
+        out["board_image"] = {opt: arm_size([build_board_image("ecu", opt)]) for opt in OPTS}
+    except CBuildError as exc:
+        out["board_image"] = str(exc).splitlines()[0]
     out["ram_structs"] = ram_structs
     out["budgets"] = budgets(sizes, ram_structs)
     if with_stack:

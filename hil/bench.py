@@ -47,13 +47,13 @@ from bus.spec import BusSpecError, open_bus, parse_socketcand_url, probe_socketc
 from bus.trace import TraceRecorder, record
 from firmware_model import genome
 from firmware_model.ecu import Ecu, EcuState, FaultCounters
-from firmware_model.errors import CheckFailedError, LoopLostError, RoverError
+from firmware_model.errors import BadInputError, CheckFailedError, LoopLostError, RoverError
 from firmware_model.scratch import scratch_dir
 from firmware_model.spec import DID_ECU_STATE, DID_FAULTS, DID_UDS_HISTORY
 from hil.bench_outcome import BenchOutcome, EcuReadout
 from hil.child import BROKER_IDLE_EXIT_S, PROGRESS_PREFIX, TrialProgress, child_command, read_outcome
 from hil.ecu_node import EcuNode
-from hil.firmware_impl import DEFAULT_IMPL, make_control_step
+from hil.firmware_impl import DEFAULT_IMPL, WHOLE_ECU_IMPLS, make_control_step
 from hil.flash_file import FlashFileError, check_flash_path
 from hil.isolation import own_channel, refuse_busy_channel, resolve_spec
 from hil.plant_node import PlantNode
@@ -90,6 +90,11 @@ class HilBench:
         self.firmware_process = (not self.virtual) if firmware_process is None else firmware_process
         if self.virtual and self.firmware_process:
             raise HilError("a virtual bus lives inside one process: the firmware must run in threads here")
+        if self.firmware_impl in WHOLE_ECU_IMPLS and not self.firmware_process:
+            raise BadInputError(
+                f"--firmware-impl {self.firmware_impl} runs the ECU as a process of its own, and a virtual bus lives "
+                "inside one process: use the broker (e.g. --bus socketcand://127.0.0.1:29536)"
+            )
         self.trace = Path(trace) if trace is not None else None
         self.start_timeout_s = start_timeout_s
         self.broker: subprocess.Popen[Any] | None = None

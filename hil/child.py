@@ -10,7 +10,8 @@ stdout and the exit code of its error family (:mod:`firmware_model.errors`)::
 :func:`child_command` builds the argv, :func:`read_outcome` turns the line back into the
 results or re-raises the same error family with the child's one-line message. SIGINT and SIGTERM stop a
 child as they stop the ``rover`` command (:func:`firmware_model.errors.stop_on_signals`: ``finally`` blocks
-run); a child dies with its parent (:func:`hil.processes.spawn`).
+run); a child dies with its parent (:func:`hil.processes.spawn`). A child imports python-can without its MF4
+support (asammdf): seconds of start-up it never needs.
 """
 
 from __future__ import annotations
@@ -22,9 +23,13 @@ import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import can
+#: python-can imports its MF4 support with ``import can`` when asammdf is installed (asammdf and pandas: 3 to 8 s
+#: of a child's start at nice 19 on a loaded 2-core box, measured, inside the bench's FIRMWARE_START_TIMEOUT_S);
+#: a bench child never reads or writes .mf4 (the bench's trace recorder runs in the parent), so here it is off
+sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
+import can  # noqa: E402
 
-from firmware_model.errors import (
+from firmware_model.errors import (  # noqa: E402
     EXIT_INTERRUPTED,
     BadInputError,
     CheckFailedError,
@@ -123,10 +128,13 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
     from firmware_model.ecu import Ecu
     from firmware_model.uds_security import parse_seed_source
     from hil.ecu_node import EcuNode, run_until_failed
-    from hil.firmware_impl import DEFAULT_IMPL, make_control_step
+    from hil.firmware_impl import DEFAULT_IMPL, WHOLE_ECU_IMPLS, make_control_step
     from hil.flash_file import ecu_with_flash
 
-    control = make_control_step(str(args.get("impl", DEFAULT_IMPL)))  # CBuildError: a BadInputError
+    impl = str(args.get("impl", DEFAULT_IMPL))
+    if impl in WHOLE_ECU_IMPLS:  # the whole ECU on the emulated board, bridged to the bus
+        return _firmware_on_board(args)
+    control = make_control_step(impl)  # CBuildError: a BadInputError
     seeds = parse_seed_source(str(args.get("seed_source", "secrets")))
     if args.get("flash"):
         ecu, server = ecu_with_flash(Path(args["flash"]), time.monotonic(), seeds, control=control)
@@ -143,6 +151,23 @@ def _firmware(args: Mapping[str, Any]) -> JobResult:
         node.stop()
         bus.shutdown()
     return {"state": node.ecu.state.name, "faults": node.ecu.faults.as_dict(), "stats": dict(node.stats)}
+
+
+def _firmware_on_board(args: Mapping[str, Any]) -> JobResult:
+    """The firmware job with the whole C ECU on QEMU mps2-an386 (firmware.pil.serve_bus): stopped by SIGTERM,
+    it reports the board's state, faults and node counters; BoardLostError (exit 3) when QEMU dies."""
+    from pathlib import Path
+
+    from bus.spec import open_bus
+    from firmware.pil import serve_bus
+    from hil.flash_file import BoardFlashFile
+
+    flash = BoardFlashFile(Path(args["flash"])) if args.get("flash") else None
+    bus = open_bus(args.get("bus"))
+    try:
+        return serve_bus(bus, flash=flash)
+    finally:
+        bus.shutdown()
 
 
 def _progress_line(done: int, total: int) -> None:

@@ -12,6 +12,9 @@
   away). It refuses to start (one line, exit 2) on a channel where another ECU already sends
   (:func:`hil.isolation.refuse_busy_channel`, as ``rover hil`` does) and on a flash file another ECU holds
   (:mod:`hil.flash_lock`); the default flash is per bus spec.
+  With ``--impl qemu`` the whole C ECU runs on QEMU ``mps2-an386``, bridged to the bus over SLCAN
+  (:func:`firmware.pil.serve_bus`; QEMU's death: one line, exit 3); its flash (genome, SecurityAccess
+  attempts and delay, the DRBG) is the same ``--flash`` file (:class:`hil.flash_file.BoardFlashFile`).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from ga_host.cli.common import bus_arg
 from ga_host.cli.flags import cycles_arg, firmware_impl_arg, genome_arg, json_arg, out_arg, seed_arg, verbose_arg
 from ga_host.cli.loop_common import open_node_bus
 from ga_host.cli.registry import Registry, UserError, print_json
+from hil.firmware_impl import WHOLE_ECU_IMPLS
 
 GROUP_HELP = "the ECU firmware model: footprint, and running it on a bus"
 
@@ -84,6 +88,9 @@ def _print_c_footprint(c: dict[str, Any]) -> None:
             f"RAM {b['ram']['used']} / {b['ram']['budget']} B {b['ram']['verdict']} + stack {stack_text}"
         )
     print(f"  RAM = data + bss + {structs} (the board's static state, sized by the ARM compiler)")
+    board = c.get("board_image")
+    for opt, size in (board if isinstance(board, dict) else {}).items():
+        print(f"  whole ECU board image {opt:<4} text {size['text']:>5}  data {size['data']:>3}  bss {size['bss']:>5}")
     print(f"  rfw_slots_t (2 genome slots + RAM genome, placed by the caller): {c['slots_struct_bytes']} B")
     for line in c["differences"]:
         print(f"  - {line}")
@@ -252,6 +259,8 @@ def _firmware_run(args: argparse.Namespace) -> int:
         seeds = parse_seed_source(args.seed_source)
     except ValueError as exc:
         raise UserError(f"--seed-source: {exc}") from exc
+    if args.firmware_impl in WHOLE_ECU_IMPLS:
+        return _firmware_run_on_board(args)
     control = make_control_step(args.firmware_impl)  # CBuildError (2) when the C firmware cannot be built: one line
     flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
     flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
@@ -282,6 +291,45 @@ def _firmware_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return 0
+
+
+def _firmware_run_on_board(args: argparse.Namespace) -> int:
+    """``firmware run --impl qemu``: the whole C ECU on QEMU mps2-an386, bridged to the bus over SLCAN;
+    exit 3 with one line when QEMU dies, 130 on Ctrl-C / SIGTERM (QEMU stopped either way)."""
+    from firmware.pil import serve_bus
+    from hil.firmware_impl import check_impl
+    from hil.flash_file import BoardFlashFile, check_flash_path, default_flash_path, read_flash
+    from hil.flash_lock import lock_flash
+    from hil.isolation import refuse_busy_channel
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    check_impl(args.firmware_impl)  # CBuildError (2): QEMU / arm gcc / pyserial missing, one line naming the packages
+    flash = Path(args.flash) if args.flash else default_flash_path(args.bus)
+    read_flash(flash)  # FlashFileError (2): a corrupt flash file, one line
+    check_flash_path(flash)
+    flash_lock = lock_flash(flash)  # FlashInUseError (2): another ECU runs on this flash; held until exit
+    bus = open_node_bus(args.bus)
+    try:
+        refuse_busy_channel(bus, args.bus)  # ChannelBusyError (2): two ECUs would both answer on 0x7E8
+        report = serve_bus(
+            bus,
+            on_up=lambda board: print(
+                f"rover firmware: ECU on {args.bus or 'default bus'}, the whole C ECU on the emulated "
+                f"board (QEMU mps2-an386, port {board.port}; Ctrl-C stops)",
+                file=sys.stderr,
+                flush=True,
+            ),
+            flash=BoardFlashFile(flash),
+        )  # BoardLostError (3) when QEMU dies
+    finally:
+        bus.shutdown()
+        flash_lock.release()
+    print(
+        f"rover firmware: stopped in {report['state']}; {report['stats']}; faults {report['faults']}; "
+        f"bridge {report['bridge']}",
+        file=sys.stderr,
+    )
+    raise KeyboardInterrupt  # stopped by Ctrl-C / SIGTERM: exit 130 as every command
 
 
 def register(reg: Registry) -> None:

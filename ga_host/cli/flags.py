@@ -162,8 +162,9 @@ def firmware_impl_arg(p: argparse.ArgumentParser, *aliases: str) -> None:
         *aliases,
         choices=IMPLS,
         default=DEFAULT_IMPL,
-        help=f"the ECU's control step: {' | '.join(IMPLS)} (default {DEFAULT_IMPL}: the Python model; c: the C "
-        "firmware, host-built); identical results",
+        help=f"the ECU's firmware: {' | '.join(IMPLS)} (default {DEFAULT_IMPL}: the Python model; c: the C control "
+        "step, host-built; qemu: the whole ECU in C on the emulated Cortex-M4, QEMU mps2-an386, over SLCAN, "
+        "QEMU dying with this process); identical results",
     )
 
 
