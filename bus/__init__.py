@@ -23,6 +23,7 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 * ``broker_protocol`` -- the socketcand ASCII protocol as text: parsing, formats, the beacon
 * ``trace`` -- recording every frame of a bus (python-can's Logger) and decoding a trace with the DBC
 * ``trace_formats`` -- the trace formats recorded and read (every one python-can writes and reads back, .gz too)
+* ``mf4_support`` -- python-can's ``.mf4`` support loaded only by a process that opens a ``.mf4`` trace
 * ``trace_read`` -- reading a trace through python-can's readers: streamed, bounded, one line per problem
 * ``id_filter`` -- candump-style ``ID:MASK`` filters as python-can ``can_filters``, matched on traces
 * ``trace_stats`` -- statistics of a trace: rates and gaps, E2E errors, per-cycle latency, missing cycles
@@ -31,3 +32,7 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 Transport only: ``bus`` imports ``firmware_model`` and nothing else of the project; what runs on the
 bus (the ECU node, the plant node, the bench) is :mod:`hil`.
 """
+
+from bus.mf4_support import defer as _defer_mf4
+
+_defer_mf4()  # before any module of the package imports python-can (mf4_support says why)

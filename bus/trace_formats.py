@@ -17,9 +17,9 @@ CAN FD flag. The project's own traffic is classic CAN data frames, which every f
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
+from bus import mf4_support
 from firmware_model.errors import BadInputError
 
 #: the plain formats, in the order the help lists them
@@ -68,7 +68,7 @@ def is_gzip(suffix: str) -> bool:
 
 def mf4_available() -> bool:
     """Whether python-can's ``.mf4`` reader and writer can run (they need asammdf: ``python-can[mf4]``)."""
-    return importlib.util.find_spec("asammdf") is not None
+    return mf4_support.available()
 
 
 def trace_format(path: str | Path, what: str = "trace") -> str:
@@ -76,10 +76,12 @@ def trace_format(path: str | Path, what: str = "trace") -> str:
     :class:`TraceError` line (``{what} {path}: ...``, e.g. ``--trace run.txt: ...``) saying why and what to use."""
     suffix = trace_suffix(path)
     if suffix in TRACE_SUFFIXES:
-        if base_format(suffix) == MF4_FORMAT and not mf4_available():
-            raise TraceError(
-                f"{what} {path}: .mf4 needs asammdf, python-can's [mf4] extra (pip install 'python-can[mf4]')"
-            )
+        if base_format(suffix) == MF4_FORMAT:
+            if not mf4_available():
+                raise TraceError(
+                    f"{what} {path}: .mf4 needs asammdf, python-can's [mf4] extra (pip install 'python-can[mf4]')"
+                )
+            mf4_support.load()
         return suffix
     if suffix in (".txt", ".txt.gz"):
         why = "python-can writes .txt (its Printer) but cannot read it back"

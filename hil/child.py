@@ -23,13 +23,9 @@ import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
-#: python-can imports its MF4 support with ``import can`` when asammdf is installed (asammdf and pandas: 3 to 8 s
-#: of a child's start at nice 19 on a loaded 2-core box, measured, inside the bench's FIRMWARE_START_TIMEOUT_S);
-#: a bench child never reads or writes .mf4 (the bench's trace recorder runs in the parent), so here it is off
-sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
-import can  # noqa: E402
+import can
 
-from firmware_model.errors import (  # noqa: E402
+from firmware_model.errors import (
     EXIT_INTERRUPTED,
     BadInputError,
     CheckFailedError,

@@ -8,7 +8,10 @@ The recorder runs in this process on python-can's ``virtual`` bus (``support.rec
 from __future__ import annotations
 
 import gzip
+import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import can
@@ -21,6 +24,8 @@ from bus.trace_formats import TRACE_SUFFIXES, base_format, mf4_available
 from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 from firmware_model.perceptron import SensorWords
 from ga_host.cli.main import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 WORDS = SensorWords(tuple(range(100, 1300, 100)), (1, 0, 0, 1, 1, 0), 2047, 4095)
 
@@ -134,3 +139,26 @@ def test_a_gzip_trace_cut_short_keeps_the_frames_before(
     assert main(["trace", "decode", str(garbage)]) == EXIT_BAD_INPUT
     assert "not a gzip file" in capsys.readouterr().err
     assert gzip.decompress(data)  # the whole one was valid all along
+
+
+def test_mf4_support_is_loaded_only_when_a_mf4_trace_is_named(tmp_path: Path) -> None:
+    """bus.mf4_support: a process of ours imports python-can without asammdf (0.7 s of every start); naming a
+    .mf4 trace loads it, and python-can's Logger and LogReader then write and read .mf4 in that process."""
+    if importlib.util.find_spec("asammdf") is None:
+        pytest.skip("asammdf not installed (python-can[mf4])")
+    code = f"""
+import sys
+import bus.trace_formats as tf
+import can
+assert sys.modules["asammdf"] is None and "pandas" not in sys.modules
+assert tf.mf4_available()
+path = {str(tmp_path / "t.mf4")!r}
+tf.trace_format(path)
+assert sys.modules["asammdf"] is not None
+with can.Logger(path) as log:
+    log(can.Message(timestamp=1.0, arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False))
+print([(m.arbitration_id, bytes(m.data).hex()) for m in can.LogReader(path)])
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "[(272, '0001020304050607')]", run.stdout
