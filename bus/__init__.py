@@ -32,7 +32,3 @@ Modules (the DBC ``rover.dbc`` is the one source of ids and layouts):
 Transport only: ``bus`` imports ``firmware_model`` and nothing else of the project; what runs on the
 bus (the ECU node, the plant node, the bench) is :mod:`hil`.
 """
-
-from bus.mf4_support import defer as _defer_mf4
-
-_defer_mf4()  # before any module of the package imports python-can (mf4_support says why)

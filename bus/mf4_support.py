@@ -2,8 +2,10 @@
 
 With asammdf installed (python-can's ``[mf4]`` extra, a dependency here), ``import can`` imports asammdf
 and pandas: measured 0.17 s -> 0.9 s for ``import can`` on this box, in every ``rover`` command, every bench
-child and every test subprocess, for a format most of them never touch. :func:`defer` (run by each
-package's ``__init__`` before anything of it imports python-can) hides asammdf from that import;
+child and every test subprocess, for a format most of them never touch. :func:`defer`, run first by the
+processes this project starts (the ``rover`` command, ``ga_host/cli/main.py``; the bench's children,
+``hil/child.py``), hides asammdf from that import; a program that imports the packages as a library is left
+alone (python-can as installed, ``.mf4`` included);
 :func:`load` (run by :func:`bus.trace_formats.trace_format` when a ``.mf4`` trace is named) imports it and
 re-runs python-can's ``can.io.mf4`` so that ``can.Logger`` and ``can.LogReader`` get its working classes.
 A process that imported python-can before :func:`defer` keeps it as it is (nothing to undo).

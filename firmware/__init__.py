@@ -26,7 +26,3 @@ The C sources live in ``c/`` (the portable firmware, and the ``mps2_an386/`` boa
 ``firmware_model`` (the reference it is proven equal to, and what its header is generated from) and ``bus``
 (the DBC its frames come from), nothing above them; ``hil`` chooses which implementation an ECU runs.
 """
-
-from bus.mf4_support import defer as _defer_mf4
-
-_defer_mf4()  # before anything of this package imports python-can (bus/mf4_support.py says why)

@@ -27,7 +27,3 @@ Modules:
 * ``report`` -- ``docs/results.md`` from the run directories and the analyses' JSON, beside the paper
 * ``cli`` -- (subpackage) the ``rover`` command; nothing outside it imports it
 """
-
-from bus.mf4_support import defer as _defer_mf4
-
-_defer_mf4()  # before anything of this package imports python-can (bus/mf4_support.py says why)

@@ -18,7 +18,3 @@ Modules:
 * ``tester`` -- the host's UDS client: genome download
 * ``uds_requests`` -- the tester's everyday requests (read a DID, reset, session, scan), one answer each
 """
-
-from bus.mf4_support import defer as _defer_mf4
-
-_defer_mf4()  # before anything of this package imports python-can (bus/mf4_support.py says why)

@@ -23,9 +23,12 @@ import sys
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import can
+from bus.mf4_support import defer as defer_mf4_support
 
-from firmware_model.errors import (
+defer_mf4_support()  # a bench child never reads or writes .mf4 (the bench records in the parent): bus.mf4_support
+import can  # noqa: E402
+
+from firmware_model.errors import (  # noqa: E402
     EXIT_INTERRUPTED,
     BadInputError,
     CheckFailedError,

@@ -142,12 +142,14 @@ def test_a_gzip_trace_cut_short_keeps_the_frames_before(
 
 
 def test_mf4_support_is_loaded_only_when_a_mf4_trace_is_named(tmp_path: Path) -> None:
-    """bus.mf4_support: a process of ours imports python-can without asammdf (0.7 s of every start); naming a
-    .mf4 trace loads it, and python-can's Logger and LogReader then write and read .mf4 in that process."""
+    """bus.mf4_support: the rover command imports python-can without asammdf (0.7 s of every start); naming a
+    .mf4 trace loads it, and python-can's Logger and LogReader then write and read .mf4 in that process. A
+    program importing the packages as a library keeps python-can as installed."""
     if importlib.util.find_spec("asammdf") is None:
         pytest.skip("asammdf not installed (python-can[mf4])")
-    code = f"""
+    cli = f"""
 import sys
+import ga_host.cli.main
 import bus.trace_formats as tf
 import can
 assert sys.modules["asammdf"] is None and "pandas" not in sys.modules
@@ -159,6 +161,8 @@ with can.Logger(path) as log:
     log(can.Message(timestamp=1.0, arbitration_id=0x110, data=bytes(range(8)), is_extended_id=False))
 print([(m.arbitration_id, bytes(m.data).hex()) for m in can.LogReader(path)])
 """
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.strip() == "[(272, '0001020304050607')]", run.stdout
+    library = "import sys, bus.trace, hil.replay; print(sys.modules['asammdf'] is not None)"
+    for code, out in ((cli, "[(272, '0001020304050607')]"), (library, "True")):
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+        assert run.returncode == 0, run.stderr
+        assert run.stdout.strip() == out, run.stdout

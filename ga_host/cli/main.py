@@ -10,9 +10,12 @@ import platform
 import sys
 from typing import Any, NoReturn
 
+from bus.mf4_support import defer as defer_mf4_support
 from firmware_model.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, RoverError, stop_on_signals
 from ga_host import cli as cli_pkg
 from ga_host.cli.registry import Registry
+
+defer_mf4_support()  # python-can without asammdf until a .mf4 trace is named: 0.7 s of every start (bus.mf4_support)
 
 #: the distributions whose versions ``rover --version`` shows (they decide the numbers and the bus)
 VERSION_DISTS = ("numpy", "pymunk", "python-can", "cantools", "can-isotp", "udsoncan", "matplotlib", "tqdm")
