@@ -40,7 +40,7 @@ import can
 
 from firmware import flash_image, pil_protocol
 from firmware.build import CBuildError, build_board_image
-from firmware.qemu import MACHINE, QEMU, qemu_missing
+from firmware.qemu import MACHINE, QEMU, qemu_command, qemu_missing
 from firmware.slcan_bus import BulkSlcanBus
 from firmware_model.errors import LoopLostError
 
@@ -80,19 +80,7 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
 
 def qemu_board_command(elf: Path, port: int) -> list[str]:
     """QEMU booting ``elf`` with UART0 as a TCP server on 127.0.0.1:``port`` (semihosting on)."""
-    return [
-        QEMU,
-        "-M",
-        MACHINE,
-        "-nographic",
-        "-semihosting",
-        "-monitor",
-        "none",
-        "-serial",
-        f"tcp:{LOOPBACK}:{port},server=on,wait=off,nodelay=on",
-        "-kernel",
-        str(elf),
-    ]
+    return qemu_command(elf, f"tcp:{LOOPBACK}:{port},server=on,wait=off,nodelay=on")
 
 
 class BoardFlash(Protocol):

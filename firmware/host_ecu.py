@@ -36,7 +36,7 @@ NODE_STATS = (
     "trip_announcements",
     "foreign_frames",
 )
-_STATS = (*NODE_STATS, "out_overflows")  #: ... and the C out-queue's own
+ECU_STATS = (*NODE_STATS, "out_overflows")  #: ... and the C out-queue's own (rfw_ecu_stats_t)
 _u8p, _u32p, _i32p = ctypes.POINTER(ctypes.c_uint8), ctypes.POINTER(ctypes.c_uint32), ctypes.POINTER(ctypes.c_int32)
 
 
@@ -144,7 +144,7 @@ def _snapshot_dict(w: list[int]) -> dict[str, int | bytes]:
     snap: dict[str, int | bytes] = dict(zip(names, w[:7], strict=True))
     snap["last_cycle"] = w[1] - (1 << 32) if w[1] & 0x80000000 else w[1]
     snap["faults"] = bytes(w[7 : 7 + N_FAULTS])
-    snap.update(zip(_STATS, w[7 + N_FAULTS : 7 + N_FAULTS + len(_STATS)], strict=True))
+    snap.update(zip(ECU_STATS, w[7 + N_FAULTS : 7 + N_FAULTS + len(ECU_STATS)], strict=True))
     return snap
 
 

@@ -15,6 +15,8 @@ from functools import cache
 import can
 
 from firmware.header import C_DIR
+from firmware.host_ecu import ECU_STATS
+from firmware_model.ecu import FaultCounters
 from firmware_model.perceptron import SensorWords
 from firmware_model.spec import N_GENES, N_GROUND, N_LATERAL
 
@@ -106,27 +108,9 @@ def unpack_genome_ack(msg: can.Message) -> tuple[int, int]:
 
 
 #: rfw_ecu_stats_t's fields in order (hil.ecu_node.EcuNode.stats's names), two a STATS frame
-NODE_STATS_FIELDS = (
-    "frames",
-    "sets",
-    "commands",
-    "ignored",
-    "heartbeats",
-    "safe_stop_answers",
-    "trip_announcements",
-    "foreign_frames",
-    "out_overflows",
-)
-#: rfw_ecu.h's enum rfw_fault order (firmware_model.ecu.FaultCounters's fields, DID 0xF1A2 order)
-FAULT_FIELDS = (
-    "e2e_crc",
-    "e2e_sequence",
-    "stale_cycles",
-    "missed_cycles",
-    "watchdog_trips",
-    "verify_failures",
-    "no_genome",
-)
+NODE_STATS_FIELDS = ECU_STATS
+#: rfw_ecu.h's enum rfw_fault order: firmware_model.ecu.FaultCounters's fields (DID 0xF1A2 order)
+FAULT_FIELDS = tuple(FaultCounters().as_dict())
 
 
 def board_service_ids() -> frozenset[int]:

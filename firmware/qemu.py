@@ -62,8 +62,9 @@ def _qemu_version() -> tuple[int, int]:
     return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
 
 
-def qemu_command(elf: Path) -> list[str]:
-    """The command line that boots ``elf`` on the emulated board, output over semihosting only."""
+def qemu_command(elf: Path, serial: str = "none") -> list[str]:
+    """The command line that boots ``elf`` on the emulated board: semihosting on, UART0 as QEMU's ``-serial``
+    ``serial`` (default none: output over semihosting only)."""
     return [
         QEMU,
         "-M",
@@ -73,7 +74,7 @@ def qemu_command(elf: Path) -> list[str]:
         "-monitor",
         "none",
         "-serial",
-        "none",
+        serial,
         "-kernel",
         str(elf),
     ]
