@@ -9,8 +9,7 @@ One :class:`EcuNode` wires a :class:`firmware_model.ecu.Ecu` to a python-can bus
   are counted in the ECU's fault counters (``e2e_crc`` / ``e2e_sequence``) and
   never used. Unknown ids, remote and error frames are ignored; an exception in
   the listener is counted and logged, never fatal (the node survives malformed
-  traffic) -- except a LoopLostError from the control step (the emulated board's QEMU
-  exited): the node has failed, :func:`run_until_failed` raises it (exit 3).
+  traffic).
 * the UDS endpoint (:class:`bus.isotp_link.UdsEcuEndpoint`) gets the ``DIAG_REQ``
   frames through a thread-less relay notifier, so the ISO-TP thread is woken for
   diagnostic frames only, not for the 5 cyclic frames of every cycle.
@@ -245,9 +244,6 @@ class EcuNode:
                 self.stats["foreign_frames"] += 1  # only this ECU sends these: another node forges them
             else:
                 self.stats["ignored"] += 1
-        except LoopLostError as exc:  # the ECU's own processor is gone (the emulated board's QEMU exited)
-            self.bus_error = exc
-            self.failed.set()
         except Exception:  # a malformed frame must never stop the ECU
             self.stats["listener_errors"] += 1
             log.exception("ECU node: frame 0x%X %s dropped", msg.arbitration_id, bytes(msg.data).hex())
@@ -351,15 +347,10 @@ class EcuNode:
 
 
 def run_until_failed(node: EcuNode, poll_s: float = 0.5) -> None:
-    """Block while the started ``node`` serves its bus; LoopLostError when the bus fails under it or its control
-    step's processor is gone (``control.check_alive``: the emulated board) (Ctrl-C / SIGTERM arrive as
-    KeyboardInterrupt)."""
-    check_alive = getattr(node.ecu.control, "check_alive", None)  # a control step running elsewhere (QEMU)
+    """Block while the started ``node`` serves its bus; LoopLostError when the bus fails under it
+    (Ctrl-C / SIGTERM arrive as KeyboardInterrupt)."""
     while not node.failed.wait(poll_s):
-        if check_alive is not None:
-            check_alive()  # LoopLostError when it has gone, also while no sensor set comes
-    if isinstance(node.bus_error, LoopLostError):
-        raise node.bus_error
+        pass
     raise LoopLostError(f"bus failed under the ECU: {node.bus_error}")
 
 
